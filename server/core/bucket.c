@@ -1,0 +1,1 @@
+/* bucket.c - in progress */

@@ -1,0 +1,1 @@
+/* gen.c - in progress */

@@ -1,0 +1,24 @@
+# libcvrcore: grid sources, camera, transfer function, the Hong-Kaufman
+# ray caster and its worker pool.  No HTTP, no JSON, no PNG in here.
+core_src = files(
+  'error.c',     # error codes (X-macro table)
+  'grid.c',      # grid model, bounds, ranges
+  'plot3d.c',    # PLOT3D reader and probe
+  'gen.c',       # built-in generators (demo grids, fixtures)
+  'camera.c',    # VTK camera, ResetCamera, azimuth/elevation/zoom
+  'tf.c',        # transfer functions and presets
+  'pool.c',      # worker pool, round-robin batches
+  'project.c',   # per-frame vertex projection
+  'bucket.c',    # exterior triangles -> tiles -> per-pixel entry buckets
+  'traverse.c',  # cell-to-cell ray traversal
+  'compose.c',   # segment compositing
+  'image.c',     # RGBA buffers
+  'render.c',    # stages, tiles, stats
+)
+libcvrcore = static_library('cvrcore', core_src,
+  dependencies : [m_dep, thread_dep],
+  include_directories : proto_inc)
+core_inc = include_directories('.')
+core_dep = declare_dependency(link_with : libcvrcore,
+  include_directories : core_inc,
+  dependencies : [m_dep, thread_dep])

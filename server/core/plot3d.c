@@ -1,0 +1,1 @@
+/* plot3d.c - in progress */

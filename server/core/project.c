@@ -1,0 +1,1 @@
+/* project.c - in progress */

@@ -1,0 +1,68 @@
+/* render.h - one render: grid + camera + transfer function -> image.
+ *
+ * The data path, each stage a batch of jobs on the pool:
+ *   1. project   every vertex once (screen x, y fixed point; depth)
+ *   2. bin       the exterior triangles (and near-plane caps) to tiles
+ *   3. tiles     per tile: build the per-pixel entry buckets (entry phase),
+ *                cast each pixel's ray cell to cell (traversal), composite
+ *                its segments (compositing)
+ * Output is bitwise identical for any thread count and tile size.
+ * Memory per render: the projected vertices (16 bytes per vertex), the tile
+ * bins, and per-worker tile scratch (buckets and segments) kept in the pool.
+ */
+#ifndef CVR_RENDER_H
+#define CVR_RENDER_H
+
+#include <stdint.h>
+#include <stdio.h>
+
+#include "camera.h"
+#include "grid.h"
+#include "image.h"
+#include "pool.h"
+#include "tf.h"
+
+#define CVR_MAX_IMAGE_SIDE   8192
+#define CVR_MAX_IMAGE_PIXELS (16 * 1024 * 1024)
+
+typedef struct cvr_render_opts {
+    int          width, height;       /* 1..8192, product <= 16M */
+    cvr_camera_t camera;
+    const cvr_tf_t *tf;               /* compiled */
+    int          field;               /* index into grid->fields */
+    float        background[4];       /* straight RGBA in [0,1] */
+    double       early_termination;   /* (0,1]; 1 disables */
+    double       sample_distance;     /* 0: one sample per segment */
+    int          tile_size;           /* 4..512, default 32 */
+    int          max_workers;         /* 0: the whole pool */
+    int          keep_float;          /* also fill image->rgbaf */
+    const volatile int *cancel;       /* optional: non-zero cancels */
+    int          trace_x, trace_y;    /* pixel to trace, or -1 */
+    FILE        *trace;               /* trace output (stderr if NULL) */
+} cvr_render_opts_t;
+
+typedef struct cvr_render_stats {
+    double   entry_ms;        /* projection + binning + bucket building */
+    double   traversal_ms;    /* cell stepping + interpolation */
+    double   composite_ms;    /* colour/opacity accumulation */
+    double   total_ms;        /* wall clock, whole render */
+    uint64_t rays, rays_hit, cells_visited, triangle_tests, lost_rays, reentries;
+    uint64_t exterior_triangles;  /* front-facing exterior triangles binned */
+    uint64_t bucket_entries;
+    uint64_t bytes;           /* memory used by this render (see above) */
+    int      workers;         /* workers the render ran on */
+} cvr_render_stats_t;
+
+/* Defaults: 512x512, default camera unset (caller resets it), field 0,
+ * background 0, early termination 0.99, whole segments, tile 32, no trace. */
+void cvr_render_opts_init(cvr_render_opts_t *o);
+
+/* Render.  `image` is allocated here (caller frees with cvr_image_free).
+ * Returns 0, or CVR_EINVAL / CVR_ECAMERA (bad options, err->field set),
+ * CVR_ENOMEM, CVR_ECANCELED; on failure *image is left empty.  Phase times
+ * in *stats are the summed worker time of each phase divided by the number
+ * of workers (so they add up to about the wall clock). */
+int cvr_render(cvr_pool_t *pool, const cvr_grid_t *grid, const cvr_render_opts_t *opts,
+               cvr_image_t *image, cvr_render_stats_t *stats, cvr_err_t *err);
+
+#endif

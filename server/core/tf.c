@@ -1,0 +1,1 @@
+/* tf.c - in progress */

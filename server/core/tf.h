@@ -1,0 +1,60 @@
+/* tf.h - transfer functions (PROTOCOL §3): colour and opacity as piecewise
+ * linear functions of the scalar, named ParaView presets, range rescaling,
+ * and the sampled table the compositor reads.
+ *
+ * Build a cvr_tf_t with cvr_tf_init, set what the request gives, then
+ * cvr_tf_compile with the field's data range.  The compiled table has
+ * CVR_TF_SAMPLES entries over [lo, hi] (the span of the points after
+ * rescaling); scalars outside clamp to the end entries.  Opacity is stored
+ * as an extinction per world unit, sigma = -ln(1 - a) / unit_distance, so a
+ * segment of length d has alpha = 1 - exp(-sigma d) = 1 - (1-a)^(d/u).
+ */
+#ifndef CVR_TF_H
+#define CVR_TF_H
+
+#include "error.h"
+
+#define CVR_TF_MAX_POINTS 1024
+#define CVR_TF_SAMPLES    4096
+
+typedef struct cvr_tf {
+    int    n_rgb;                          /* points: s r g b */
+    double rgb[CVR_TF_MAX_POINTS * 4];
+    int    diverging;                      /* interpolate colour in Msh space */
+    int    n_opacity;                      /* points: s a */
+    double opacity[CVR_TF_MAX_POINTS * 2];
+    int    has_range;
+    double range[2];
+    int    preset_range;                   /* rgb came from a preset: rescale to data range */
+    double unit_distance;                  /* > 0, default 1 */
+    /* compiled */
+    double lo, hi, inv_step;               /* table maps s in [lo,hi] */
+    float  table[CVR_TF_SAMPLES][4];       /* r g b (straight, 0..1), sigma */
+} cvr_tf_t;
+
+/* Defaults of PROTOCOL §3: "Cool to Warm", opacity ramp 0 -> 0.5, unit 1. */
+void cvr_tf_init(cvr_tf_t *tf);
+
+/* Names of the built-in presets (NULL-terminated). */
+const char *const *cvr_tf_preset_names(void);
+
+/* Use a named preset's colours.  CVR_ETF (field "transfer_function.preset")
+ * for an unknown name. */
+int cvr_tf_set_preset(cvr_tf_t *tf, const char *name, cvr_err_t *err);
+
+/* Set colour points (s r g b)*n or opacity points (s a)*n.  Points must be
+ * sorted by s, values finite, colours/opacities in [0,1]: else CVR_ETF with
+ * err->field = `field` and nothing changed. */
+int cvr_tf_set_rgb(cvr_tf_t *tf, const double *pts, int n, const char *field, cvr_err_t *err);
+int cvr_tf_set_opacity(cvr_tf_t *tf, const double *pts, int n, const char *field, cvr_err_t *err);
+
+/* Resolve ranges and build the table.  data_range is the field's [min,max]
+ * (used for presets without an explicit range and for the default opacity
+ * ramp).  Returns 0 or CVR_ETF. */
+int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err);
+
+/* Evaluate the compiled table at s: rgb straight in out[0..2], opacity
+ * (not extinction) in out[3].  For tests and the web histogram. */
+void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4]);
+
+#endif

@@ -1,0 +1,1 @@
+/* traverse.c - in progress */
