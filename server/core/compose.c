@@ -1,1 +1,2 @@
 /* compose.c - in progress */
+typedef int cvr_compose_placeholder_t;
