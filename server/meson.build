@@ -1,12 +1,31 @@
 # cvrd: the daemon (serve) and the offline tools (render, info, bench).
+# The daemon's files follow one request:
+#   http.c (libmicrohttpd) -> api.c (routing, JSON, errors) -> request.c
+#   -> store.c (grids in shared memory, proto/cvr_shm.c) -> core render
+#   -> png.c -> http.c; metrics.c, log.c and hangup.c observe from the side.
+# libcvrserve holds everything but main/commands, so tests link it too.
+serve_src = files(
+  'request.c',     # render request / grid source JSON -> structs -> render opts
+  'png.c',         # libpng encoder to memory
+)
+libcvrserve = static_library('cvrserve', serve_src,
+  dependencies : [core_dep, mhd_dep, jansson_dep, png_dep, rt_dep, thread_dep, m_dep],
+  include_directories : proto_inc,
+  # Off so that <png.h> is libpng's and "png.h" (quote form) is ours.
+  implicit_include_directories : false)
+serve_inc = include_directories('.')
+serve_dep = declare_dependency(link_with : libcvrserve,
+  dependencies : [core_dep, mhd_dep, jansson_dep, png_dep, rt_dep, thread_dep, m_dep])
+
 cvrd_src = files(
   'main.c',        # subcommand dispatch
   'cmd_render.c',  # cvrd render: request file -> PNG
   'cmd_info.c',    # cvrd info: PLOT3D probe
   'bench.c',       # cvrd bench: paper tables
-  'serve.c',       # cvrd serve: the daemon
+  'serve.c',       # cvrd serve: options, startup, signals, shutdown
 )
 cvrd = executable('cvrd', cvrd_src,
-  dependencies : [core_dep, mhd_dep, jansson_dep, png_dep, rt_dep, thread_dep, m_dep],
+  dependencies : [serve_dep],
   include_directories : proto_inc,
+  implicit_include_directories : false,
   install : true)

@@ -21,6 +21,10 @@
 #include "render.h"
 #include "tf.h"
 
+#define CVR_ID_MAX 64   /* grid ids: 1..64 chars of [A-Za-z0-9_.-] (PROTOCOL §6) */
+
+struct json_t;          /* jansson */
+
 typedef enum {
     CVR_GRIDSRC_NONE = 0,   /* absent */
     CVR_GRIDSRC_ID,         /* "grid": "bluntfin" */
@@ -79,6 +83,19 @@ typedef enum {
 int  cvr_request_parse(const char *json, size_t len, cvr_req_mode_t mode,
                        cvr_render_request_t *out, cvr_err_t *err);
 void cvr_request_free(cvr_render_request_t *r);   /* NULL-safe, idempotent */
+
+/* Same, from an already parsed jansson object (the GET render form builds
+ * one from its query parameters). */
+int  cvr_request_parse_value(const struct json_t *root, cvr_req_mode_t mode,
+                             cvr_render_request_t *out, cvr_err_t *err);
+
+/* Fill *r with the defaults of PROTOCOL §5 (no allocation, no TF). */
+void cvr_request_init(cvr_render_request_t *r);
+
+/* 0 if `id` is a valid grid id (1..64 of [A-Za-z0-9_.-]), else CVR_EINVAL
+ * naming `field`.  Field names use the same characters, 1..31 long. */
+int  cvr_request_check_id(const char *id, const char *field, cvr_err_t *err);
+int  cvr_request_check_field_name(const char *name, const char *field, cvr_err_t *err);
 
 /* Parse the body of POST /v1/grids ({"id", plus one of plot3d / generator /
  * dims+fields}) into *src.  Returns 0 or a negative code. */

@@ -1,0 +1,35 @@
+/* png.h - PNG encoding of a cvr_image_t into memory (libpng).
+ *
+ * Output: 8-bit RGBA, straight alpha, row 0 at the top, no interlace - the
+ * PROTOCOL §5 image format.  Compression level 0..9 (zlib); level 1 is the
+ * daemon's default because the encode sits on every request's latency path
+ * (see png.c for the filter/strategy choice and its measurement).
+ * A 500x500 frame is 1 MB raw and typically 50..300 KB encoded.
+ */
+#ifndef CVR_PNG_H
+#define CVR_PNG_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "error.h"
+#include "image.h"
+
+#define CVR_PNG_DEFAULT_LEVEL 1
+
+typedef struct cvr_png {
+    uint8_t *data;       /* malloc'ed; caller frees with cvr_png_free (or free()) */
+    size_t   len;
+    double   encode_ms;  /* wall clock of the encode */
+} cvr_png_t;
+
+/* Encode im->rgba8 at zlib level `level` (0..9; out of range -> default).
+ * Returns 0 and *out, or CVR_ENOMEM / CVR_EINTERNAL with *out empty. */
+int  cvr_png_encode(const cvr_image_t *im, int level, cvr_png_t *out, cvr_err_t *err);
+void cvr_png_free(cvr_png_t *p);   /* frees data; NULL and empty are no-ops */
+
+/* Decode a PNG from memory into 8-bit RGBA (tests and tools).  Returns 0 and
+ * *im (free with cvr_image_free), or CVR_EFORMAT. */
+int  cvr_png_decode(const void *data, size_t len, cvr_image_t *im, cvr_err_t *err);
+
+#endif

@@ -1,0 +1,282 @@
+/* test_request.c - the request parser and PNG codec without the daemon:
+ * a table of JSON requests with the code and err->field each must give,
+ * camera resolution against a generated box (explicit vs default camera,
+ * azimuth/elevation/zoom order), TF setters reached, and a PNG round trip
+ * at every compression level.  Prints one line per failure and exits 1.
+ */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "../../server/png.h"
+#include "../../server/request.h"
+
+static int failures, checks;
+
+#define CHECK(cond, ...)                                            \
+    do {                                                            \
+        checks++;                                                   \
+        if (!(cond)) {                                              \
+            failures++;                                             \
+            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__);    \
+            fprintf(stderr, __VA_ARGS__);                           \
+            fputc('\n', stderr);                                    \
+        }                                                           \
+    } while (0)
+
+typedef struct {
+    cvr_req_mode_t mode;
+    const char    *json;
+    int            code;
+    const char    *field;   /* expected err.field (NULL: do not check) */
+} case_t;
+
+static const case_t CASES[] = {
+    /* accepted */
+    { CVR_REQ_BY_ID, "{\"grid\":\"demo\"}", 0, NULL },
+    { CVR_REQ_BY_ID, "{\"grid\":\"a.b-c_9\",\"width\":8192,\"height\":2048}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"azimuth\":30,\"elevation\":20,\"zoom\":1.5}}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"position\":[0,0,5],\"focal_point\":[0,0,0]}}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":\"Cool to Warm\",\"range\":[0,1]}}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":{\"Name\":\"x\",\"ColorSpace\":\"Diverging\",\"RGBPoints\":[0,0,0,1,1,1,0,0]}}}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":[{\"RGBPoints\":[0,0,0,1,1,1,0,0]}]}}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"sample_distance\":null,\"background\":[1,1,1],\"png_compression\":9,\"tile_size\":16}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"vertices\":[0,0,0,1,1,1]}", 0, NULL },
+    { CVR_REQ_INLINE, "{\"grid\":{\"generator\":{\"name\":\"box\",\"dims\":[4,5,6],\"hole\":true}}}", 0, NULL },
+    { CVR_REQ_INLINE, "{\"grid\":{\"plot3d\":{\"xyz\":\"a.bin\",\"q\":\"b.bin\",\"block\":0,\"iblank\":\"ignore\"}}}", 0, NULL },
+    /* rejected */
+    { CVR_REQ_BY_ID, "", CVR_EJSON, "" },
+    { CVR_REQ_BY_ID, "{\"grid\":", CVR_EJSON, "" },
+    { CVR_REQ_BY_ID, "[1,2]", CVR_ETYPE, "" },
+    { CVR_REQ_BY_ID, "{\"grid\":\"a\",\"grid\":\"b\"}", CVR_EJSON, "" },
+    { CVR_REQ_BY_ID, "{\"width\":10}", CVR_EMISSING, "grid" },
+    { CVR_REQ_BY_ID, "{\"grid\":7}", CVR_ETYPE, "grid" },
+    { CVR_REQ_BY_ID, "{\"grid\":\"a/b\"}", CVR_EINVAL, "grid" },
+    { CVR_REQ_BY_ID, "{\"grid\":\"\"}", CVR_EINVAL, "grid" },
+    { CVR_REQ_NO_GRID, "{\"grid\":\"x\"}", CVR_EUNKNOWN, "grid" },
+    { CVR_REQ_NO_GRID, "{\"widht\":5}", CVR_EUNKNOWN, "widht" },
+    { CVR_REQ_NO_GRID, "{\"width\":0}", CVR_EINVAL, "width" },
+    { CVR_REQ_NO_GRID, "{\"width\":8193}", CVR_ELIMIT, "width" },
+    { CVR_REQ_NO_GRID, "{\"width\":8192,\"height\":8192}", CVR_ELIMIT, "" },
+    { CVR_REQ_NO_GRID, "{\"width\":10.5}", CVR_ETYPE, "width" },
+    { CVR_REQ_NO_GRID, "{\"height\":\"10\"}", CVR_ETYPE, "height" },
+    { CVR_REQ_NO_GRID, "{\"field\":\"\"}", CVR_EINVAL, "field" },
+    { CVR_REQ_NO_GRID, "{\"camera\":[]}", CVR_ETYPE, "camera" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"fov\":30}}", CVR_EUNKNOWN, "camera.fov" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"position\":[0,0]}}", CVR_EINVAL, "camera.position" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"position\":[0,0,1]}}", CVR_EMISSING, "camera.focal_point" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"position\":[1,1,1],\"focal_point\":[1,1,1]}}", CVR_ECAMERA, "camera.position" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"position\":[0,0,1],\"focal_point\":[0,0,0],\"view_up\":[0,0,1]}}", CVR_ECAMERA, "camera.view_up" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"view_angle\":180}}", CVR_ECAMERA, "camera.view_angle" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"parallel_scale\":0}}", CVR_ECAMERA, "camera.parallel_scale" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"zoom\":-1}}", CVR_ECAMERA, "camera.zoom" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"position\":[0,\"a\",0],\"focal_point\":[0,0,0]}}", CVR_ETYPE, "camera.position[1]" },
+    { CVR_REQ_NO_GRID, "{\"camera\":{\"parallel_projection\":1}}", CVR_ETYPE, "camera.parallel_projection" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"colors\":[]}}", CVR_EUNKNOWN, "transfer_function.colors" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":\"Nope\"}}", CVR_ETF, "transfer_function.preset" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":5}}", CVR_ETYPE, "transfer_function.preset" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":{\"Name\":\"x\"}}}", CVR_EMISSING, "transfer_function.preset.RGBPoints" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"rgb_points\":[0,0,0]}}", CVR_ETF, "transfer_function.rgb_points" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"rgb_points\":[1,0,0,0,0,1,1,1]}}", CVR_ETF, "transfer_function.rgb_points[4]" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"rgb_points\":[0,0,0,2]}}", CVR_ETF, "transfer_function.rgb_points[3]" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"opacity_points\":[0,0,1,0.5,0.5,1]}}", CVR_ETF, "transfer_function.opacity_points[4]" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"opacity_points\":[0,0,1]}}", CVR_ETF, "transfer_function.opacity_points" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"range\":[1,1]}}", CVR_ETF, "transfer_function.range" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"range\":[0]}}", CVR_EINVAL, "transfer_function.range" },
+    { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"unit_distance\":0}}", CVR_ETF, "transfer_function.unit_distance" },
+    { CVR_REQ_NO_GRID, "{\"background\":[0,0,0,2]}", CVR_EINVAL, "background" },
+    { CVR_REQ_NO_GRID, "{\"background\":[0,0]}", CVR_EINVAL, "background" },
+    { CVR_REQ_NO_GRID, "{\"early_termination\":0}", CVR_EINVAL, "early_termination" },
+    { CVR_REQ_NO_GRID, "{\"sample_distance\":-1}", CVR_EINVAL, "sample_distance" },
+    { CVR_REQ_NO_GRID, "{\"png_compression\":10}", CVR_EINVAL, "png_compression" },
+    { CVR_REQ_NO_GRID, "{\"tile_size\":2}", CVR_EINVAL, "tile_size" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":[0,0]}", CVR_ESIZE, "vertices" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":[]}", CVR_ESIZE, "vertices" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":[0,0,1e39]}", CVR_ENONFINITE, "vertices[2]" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":[0,null,0]}", CVR_ETYPE, "vertices[1]" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":[NaN,0,0]}", CVR_EJSON, "" },
+    { CVR_REQ_INLINE, "{}", CVR_EMISSING, "grid" },
+    { CVR_REQ_INLINE, "{\"grid\":{\"plot3d\":{}}}", CVR_EMISSING, "grid.plot3d.xyz" },
+    { CVR_REQ_INLINE, "{\"grid\":{\"plot3d\":{\"xyz\":\"a\",\"iblank\":\"maybe\"}}}", CVR_EINVAL, "grid.plot3d.iblank" },
+    { CVR_REQ_INLINE, "{\"grid\":{\"plot3d\":{\"xyz\":\"a\",\"bogus\":1}}}", CVR_EUNKNOWN, "grid.plot3d.bogus" },
+    { CVR_REQ_INLINE, "{\"grid\":{\"generator\":{\"name\":\"box\",\"dims\":[1,2,2]}}}", CVR_EINVAL, "grid.generator.dims[0]" },
+    { CVR_REQ_INLINE, "{\"grid\":{\"generator\":{\"name\":\"box\"},\"plot3d\":{\"xyz\":\"a\"}}}", CVR_EINVAL, "grid" },
+};
+
+static void test_table(void)
+{
+    for (size_t i = 0; i < sizeof CASES / sizeof CASES[0]; i++) {
+        const case_t *c = &CASES[i];
+        cvr_render_request_t r;
+        cvr_err_t err;
+        cvr_err_clear(&err);
+        int rc = cvr_request_parse(c->json, strlen(c->json), c->mode, &r, &err);
+        CHECK(rc == c->code, "case %zu %s: code %d (%s) want %d; msg: %s", i, c->json, rc,
+              cvr_errname(rc), c->code, err.msg);
+        if (c->code && c->field)
+            CHECK(!strcmp(err.field, c->field), "case %zu %s: field '%s' want '%s' (%s)", i,
+                  c->json, err.field, c->field, err.msg);
+        if (c->code) CHECK(r.tf == NULL && r.vertices == NULL, "case %zu: output not freed", i);
+        if (c->code) CHECK(err.msg[0] != '\0', "case %zu: empty message", i);
+        cvr_request_free(&r);
+    }
+}
+
+static const char *const GRID_CASES[][3] = {
+    { "{\"id\":\"g\",\"generator\":{\"name\":\"box\"}}", "0", NULL },
+    { "{\"id\":\"g\",\"dims\":[2,3,4],\"fields\":[\"a\",\"b\"]}", "0", NULL },
+    { "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"x.bin\"}}", "0", NULL },
+    { "{\"generator\":{\"name\":\"box\"}}", "-16", "id" },
+    { "{\"id\":\"bad id\",\"generator\":{\"name\":\"box\"}}", "-1", "id" },
+    { "{\"id\":\"g\"}", "-16", "" },
+    { "{\"id\":\"g\",\"dims\":[2,2,2],\"generator\":{\"name\":\"box\"}}", "-1", "" },
+    { "{\"id\":\"g\",\"fields\":[\"a\"]}", "-1", "fields" },
+    { "{\"id\":\"g\",\"dims\":[2,2,2],\"fields\":[\"a\",\"a\"]}", "-1", "fields[1]" },
+    { "{\"id\":\"g\",\"dims\":[2,2,2],\"fields\":[\"a b\"]}", "-1", "fields[0]" },
+    { "{\"id\":\"g\",\"dims\":[2,2],\"fields\":[]}", "-1", "dims" },
+    { "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"seed\":-1}}", "-1", "generator.seed" },
+    { "{\"id\":\"g\",\"extra\":1,\"generator\":{\"name\":\"box\"}}", "-17", "extra" },
+};
+
+static void test_grid_source(void)
+{
+    for (size_t i = 0; i < sizeof GRID_CASES / sizeof GRID_CASES[0]; i++) {
+        cvr_grid_source_t src;
+        cvr_err_t err;
+        cvr_err_clear(&err);
+        int rc = cvr_grid_source_parse(GRID_CASES[i][0], strlen(GRID_CASES[i][0]), &src, &err);
+        int want = atoi(GRID_CASES[i][1]);
+        CHECK(rc == want, "grid case %zu %s: %d want %d (%s)", i, GRID_CASES[i][0], rc, want, err.msg);
+        if (want && GRID_CASES[i][2])
+            CHECK(!strcmp(err.field, GRID_CASES[i][2]), "grid case %zu: field '%s' want '%s'", i,
+                  err.field, GRID_CASES[i][2]);
+    }
+    /* A generator source loads, bounded by max_vertices. */
+    cvr_grid_source_t src;
+    cvr_err_t err;
+    const char *j = "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"dims\":[5,6,7]}}";
+    CHECK(cvr_grid_source_parse(j, strlen(j), &src, &err) == 0, "generator parse: %s", err.msg);
+    cvr_grid_t *g = NULL;
+    CHECK(cvr_grid_source_load(&src, NULL, 0, 1000, &g, &err) == 0, "generator load: %s", err.msg);
+    CHECK(g && g->dims[0] == 5 && g->dims[1] == 6 && g->dims[2] == 7, "generator dims");
+    cvr_grid_destroy(g);
+    g = NULL;
+    CHECK(cvr_grid_source_load(&src, NULL, 0, 100, &g, &err) == CVR_ELIMIT && !g,
+          "max_vertices enforced: %s", err.msg);
+    CHECK(strstr(err.msg, "max_vertices") != NULL, "limit named: %s", err.msg);
+    /* Unknown generator: 404 naming the member. */
+    j = "{\"id\":\"g\",\"generator\":{\"name\":\"teapot\"}}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    CHECK(cvr_grid_source_load(&src, NULL, 0, 0, &g, &err) == CVR_ENOTFOUND, "unknown generator");
+    CHECK(!strcmp(err.field, "generator.name"), "unknown generator field '%s'", err.field);
+    /* Confinement: a path leaving the base is 403 whether it exists or not. */
+    j = "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"../../../../etc/passwd\"}}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_EFORBIDDEN, "traversal: %s", err.msg);
+    j = "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"../no/such/file\"}}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_EFORBIDDEN, "lexical traversal: %s", err.msg);
+    j = "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"no-such-file-here.bin\"}}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_ENOTFOUND, "missing file: %s", err.msg);
+    CHECK(!strcmp(err.field, "plot3d.xyz"), "missing file field '%s'", err.field);
+}
+
+static double dist(const double a[3], const double b[3])
+{
+    return sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]));
+}
+
+static void test_resolve(void)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    cvr_grid_t *g = NULL;
+    cvr_err_t err;
+    CHECK(cvr_generate("box", &go, &g, &err) == 0, "box: %s", err.msg);
+    if (!g) return;
+    cvr_render_request_t r;
+    cvr_render_opts_t o;
+    const char *j = "{\"width\":300,\"height\":200}";
+    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
+    CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    /* Default camera == ResetCamera on the bounds, looking down -z. */
+    cvr_camera_t ref;
+    cvr_camera_init(&ref);
+    cvr_camera_reset(&ref, g->bounds, 1.5);
+    CHECK(dist(o.camera.position, ref.position) < 1e-12 && dist(o.camera.focal_point, ref.focal_point) < 1e-12,
+          "default camera = reset camera");
+    CHECK(o.width == 300 && o.height == 200 && o.field == 0 && o.tf == r.tf && o.tile_size == 32,
+          "opts copied");
+    cvr_request_free(&r);
+
+    /* azimuth, elevation, zoom are applied in that order to the reset camera. */
+    j = "{\"camera\":{\"azimuth\":40,\"elevation\":25,\"zoom\":2}}";
+    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
+    CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    cvr_camera_init(&ref);
+    cvr_camera_reset(&ref, g->bounds, 1.0);
+    cvr_camera_azimuth(&ref, 40);
+    cvr_camera_elevation(&ref, 25);
+    cvr_camera_zoom(&ref, 2);
+    CHECK(dist(o.camera.position, ref.position) < 1e-12 && fabs(o.camera.view_angle - 15) < 1e-12,
+          "azimuth/elevation/zoom order");
+    cvr_request_free(&r);
+
+    /* Explicit camera used as given; view_up defaults to +y. */
+    j = "{\"camera\":{\"position\":[3,4,5],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}}";
+    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
+    CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    double p[3] = { 3, 4, 5 };
+    CHECK(dist(o.camera.position, p) == 0 && o.camera.view_up[1] == 1 && o.camera.view_angle == 40,
+          "explicit camera");
+    cvr_request_free(&r);
+
+    /* Unknown field: 404 naming "field"; vertex count mismatch: size_mismatch. */
+    j = "{\"field\":\"nope\"}";
+    cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err);
+    CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ENOTFOUND && !strcmp(err.field, "field"),
+          "unknown field: %s", err.msg);
+    cvr_request_free(&r);
+    j = "{\"field\":\"linear\",\"vertices\":[0,0,0]}";
+    cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err);
+    CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ESIZE && !strcmp(err.field, "vertices"),
+          "vertex count: %s", err.msg);
+    cvr_request_free(&r);
+    cvr_request_free(&r); /* idempotent */
+    cvr_grid_destroy(g);
+}
+
+static void test_png(void)
+{
+    cvr_image_t im;
+    cvr_err_t err;
+    CHECK(cvr_image_init(&im, 37, 23, 0, &err) == 0, "image");
+    for (int i = 0; i < 37 * 23 * 4; i++) im.rgba8[i] = (uint8_t)(i * 7 + (i >> 5));
+    for (int level = 0; level <= 9; level++) {
+        cvr_png_t png;
+        CHECK(cvr_png_encode(&im, level, &png, &err) == 0, "encode level %d: %s", level, err.msg);
+        CHECK(png.len > 8 && !memcmp(png.data, "\x89PNG\r\n\x1a\n", 8), "PNG signature");
+        cvr_image_t back;
+        CHECK(cvr_png_decode(png.data, png.len, &back, &err) == 0, "decode: %s", err.msg);
+        CHECK(back.width == 37 && back.height == 23 && !memcmp(back.rgba8, im.rgba8, 37 * 23 * 4),
+              "round trip level %d (row 0 top, straight RGBA)", level);
+        cvr_image_free(&back);
+        cvr_png_free(&png);
+    }
+    cvr_image_t bad;
+    CHECK(cvr_png_decode("not a png", 9, &bad, &err) == CVR_EFORMAT, "decode garbage");
+    cvr_image_free(&im);
+}
+
+int main(void)
+{
+    test_table();
+    test_grid_source();
+    test_resolve();
+    test_png();
+    printf("%d checks, %d failures\n", checks, failures);
+    return failures ? 1 : 0;
+}
