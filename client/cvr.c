@@ -1,0 +1,714 @@
+/* cvr.c - the `cvr` command: libcvrclient from the shell.
+ *
+ *   cvr [--server URL] [--token-file F] COMMAND [options]
+ *   grids [ID] | load ID --plot3d XYZ [--q Q] | render ID -o OUT.png ... |
+ *   delete ID | stream ID --frames N [--fps F] [--shm] [--out DIR]
+ *
+ * Exit status: 0 success, 1 a failed request (one line on stderr naming the
+ * command, the server's error code, HTTP status and message), 2 bad arguments.
+ * The global options may also follow the command name.
+ */
+#include <errno.h>
+#include <getopt.h>
+#include <math.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+
+#include "cvr_client.h"
+#include "sim.h"
+
+typedef struct globals {
+    const char *server;
+    const char *token_file;
+} globals_t;
+
+enum { OPT_SERVER = 1000, OPT_TOKEN_FILE, OPT_HELP };
+
+#define GLOBAL_LONGOPTS                                             \
+    { "server", required_argument, NULL, OPT_SERVER },              \
+    { "token-file", required_argument, NULL, OPT_TOKEN_FILE },      \
+    { "help", no_argument, NULL, 'h' }
+
+static const char *prog_cmd = "cvr";
+
+static int usage_error(const char *fmt, ...) __attribute__((format(printf, 1, 2)));
+static int usage_error(const char *fmt, ...)
+{
+    va_list ap;
+    fprintf(stderr, "%s: ", prog_cmd);
+    va_start(ap, fmt);
+    vfprintf(stderr, fmt, ap);
+    va_end(ap);
+    fprintf(stderr, " (try '%s --help')\n", prog_cmd);
+    return 2;
+}
+
+static int fail(const char *what, const cvr_client_error_t *e)
+{
+    const int fld = e->field[0] != 0;
+    if (e->http_status)
+        fprintf(stderr, "%s: %s: %s (HTTP %d): %s%s%s%s\n", prog_cmd, what, e->name, e->http_status,
+                e->message, fld ? " [field " : "", e->field, fld ? "]" : "");
+    else
+        fprintf(stderr, "%s: %s: %s\n", prog_cmd, what, e->message);
+    return 1;
+}
+
+/* getopt's '?' (unknown option) or ':' (missing value), as one line. */
+static int bad_opt(char **argv, int c)
+{
+    const char *arg = optind > 0 ? argv[optind - 1] : "?";
+    if (c == ':') return usage_error("option '%s' needs a value", arg);
+    if (optopt) return usage_error("unknown option '-%c'", optopt);
+    return usage_error("unknown option '%s'", arg);
+}
+
+static int global_opt(globals_t *g, int c)
+{
+    if (c == OPT_SERVER) g->server = optarg;
+    else if (c == OPT_TOKEN_FILE) g->token_file = optarg;
+    else return 0;
+    return 1;
+}
+
+/* Read the first line of the token file. */
+static int read_token(const char *path, char *out, size_t cap)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        fprintf(stderr, "%s: token file %s: %s\n", prog_cmd, path, strerror(errno));
+        return 1;
+    }
+    if (!fgets(out, (int)cap, f)) out[0] = 0;
+    fclose(f);
+    out[strcspn(out, "\r\n")] = 0;
+    if (!out[0]) {
+        fprintf(stderr, "%s: token file %s is empty\n", prog_cmd, path);
+        return 1;
+    }
+    return 0;
+}
+
+static int connect_client(const globals_t *g, cvr_client_t **c)
+{
+    char token[4096] = "";
+    if (g->token_file && read_token(g->token_file, token, sizeof token)) return 1;
+    cvr_client_error_t e;
+    if (cvr_client_create(g->server, token[0] ? token : NULL, c, &e)) return fail("connect", &e);
+    return 0;
+}
+
+static int parse_double(const char *s, double *out, const char *opt)
+{
+    char *end;
+    errno = 0;
+    double v = strtod(s, &end);
+    if (end == s || *end || errno || !isfinite(v)) return usage_error("%s: '%s' is not a number", opt, s);
+    *out = v;
+    return 0;
+}
+
+static int parse_int(const char *s, long lo, long hi, long *out, const char *opt)
+{
+    char *end;
+    errno = 0;
+    long v = strtol(s, &end, 10);
+    if (end == s || *end || errno || v < lo || v > hi)
+        return usage_error("%s: '%s' is not an integer in [%ld, %ld]", opt, s, lo, hi);
+    *out = v;
+    return 0;
+}
+
+static char *read_file(const char *path, size_t *len)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        fprintf(stderr, "%s: %s: %s\n", prog_cmd, path, strerror(errno));
+        return NULL;
+    }
+    size_t cap = 4096, n = 0;
+    char *b = malloc(cap);
+    while (b) {
+        if (n + 1 >= cap) {
+            char *nb = realloc(b, cap *= 2);
+            if (!nb) {
+                free(b);
+                b = NULL;
+                break;
+            }
+            b = nb;
+        }
+        size_t r = fread(b + n, 1, cap - n - 1, f);
+        n += r;
+        if (r == 0) break;
+    }
+    int bad = ferror(f);
+    fclose(f);
+    if (!b || bad) {
+        free(b);
+        fprintf(stderr, "%s: %s: read error\n", prog_cmd, path);
+        return NULL;
+    }
+    b[n] = 0;
+    if (len) *len = n;
+    return b;
+}
+
+static int write_file(const char *path, const void *data, size_t len)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f || fwrite(data, 1, len, f) != len || fclose(f)) {
+        fprintf(stderr, "%s: cannot write %s: %s\n", prog_cmd, path, strerror(errno));
+        if (f) fclose(f);
+        return 1;
+    }
+    return 0;
+}
+
+static double now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
+}
+
+/* ---- render options, shared by render and stream ---------------------- */
+
+typedef struct render_opts {
+    cvr_render_params_t p;
+    int have_az, have_el, have_zoom;
+    char *tf_json;          /* owned */
+    const char *request;    /* --request FILE: raw JSON body */
+} render_opts_t;
+
+enum { OPT_FIELD = 2000, OPT_SIZE, OPT_AZ, OPT_EL, OPT_ZOOM, OPT_PRESET, OPT_TF, OPT_RANGE,
+       OPT_UNIT, OPT_REQUEST, OPT_FRAMES, OPT_FPS, OPT_SHM, OPT_SHM_PREFIX, OPT_OUT, OPT_PLOT3D,
+       OPT_Q, OPT_KEEP, OPT_VERBOSE, OPT_PERIOD, OPT_VIA_RENDER };
+
+#define RENDER_LONGOPTS                                                 \
+    { "field", required_argument, NULL, OPT_FIELD },                    \
+    { "size", required_argument, NULL, OPT_SIZE },                      \
+    { "azimuth", required_argument, NULL, OPT_AZ },                     \
+    { "elevation", required_argument, NULL, OPT_EL },                   \
+    { "zoom", required_argument, NULL, OPT_ZOOM },                      \
+    { "preset", required_argument, NULL, OPT_PRESET },                  \
+    { "tf", required_argument, NULL, OPT_TF },                          \
+    { "range", required_argument, NULL, OPT_RANGE },                    \
+    { "unit-distance", required_argument, NULL, OPT_UNIT }
+
+#define RENDER_HELP                                                                      \
+    "  --field F            field to render (default: the grid's first)\n"               \
+    "  --size WxH           image size (default: the server's, 512x512)\n"               \
+    "  --azimuth A --elevation E --zoom Z\n"                                             \
+    "                       orbit the default camera (degrees; zoom factor)\n"            \
+    "  --preset P           colour preset, e.g. 'Cool to Warm', 'Viridis (matplotlib)'\n" \
+    "  --tf FILE.json       transfer function object (PROTOCOL §3), or a ParaView\n"      \
+    "                       preset file (object or array with RGBPoints)\n"              \
+    "  --range LO,HI        rescale the transfer function to [LO, HI]\n"                 \
+    "  --unit-distance U    opacity unit distance (world units)\n"
+
+/* A --tf file: a transfer_function object as is; a ParaView preset (object
+ * with RGBPoints, or the exported array of them) becomes {"preset": {...}}. */
+static int load_tf(const char *path, char **out)
+{
+    char *text = read_file(path, NULL);
+    if (!text) return 1;
+    const char *t = text;
+    while (*t == ' ' || *t == '\n' || *t == '\t' || *t == '\r') t++;
+    int preset = strstr(text, "\"RGBPoints\"") && !strstr(text, "\"rgb_points\"") &&
+                 !strstr(text, "\"preset\"");
+    if (*t == '[' || preset) {
+        const char *obj = t;
+        size_t n = strlen(obj);
+        if (*t == '[') {   /* strip the outer array of a ParaView export: keep the first element */
+            obj = t + 1;
+            const char *end = strrchr(t, ']');
+            n = end ? (size_t)(end - obj) : strlen(obj);
+        }
+        size_t cap = n + 32;
+        *out = malloc(cap);
+        if (*out) snprintf(*out, cap, "{\"preset\": %.*s}", (int)n, obj);
+        free(text);
+        if (!*out) return 1;
+        /* a multi-preset array leaves "{...},{...}": the server reports it */
+        return 0;
+    }
+    *out = text;
+    return 0;
+}
+
+/* Returns 1 if c was a render option (consumed), 0 if not, -1 on a bad value. */
+static int render_opt(render_opts_t *r, int c)
+{
+    long w = 0, h = 0;
+    char *x;
+    switch (c) {
+    case OPT_FIELD: r->p.field = optarg; return 1;
+    case OPT_SIZE:
+        x = strchr(optarg, 'x');
+        if (!x) { usage_error("--size: '%s' is not WxH", optarg); return -1; }
+        *x = 0;
+        if (parse_int(optarg, 1, 8192, &w, "--size width") || parse_int(x + 1, 1, 8192, &h, "--size height"))
+            return -1;
+        r->p.width = (int)w, r->p.height = (int)h;
+        return 1;
+    case OPT_AZ: r->have_az = 1; return parse_double(optarg, &r->p.azimuth, "--azimuth") ? -1 : 1;
+    case OPT_EL: r->have_el = 1; return parse_double(optarg, &r->p.elevation, "--elevation") ? -1 : 1;
+    case OPT_ZOOM:
+        r->have_zoom = 1;
+        if (parse_double(optarg, &r->p.zoom, "--zoom")) return -1;
+        if (!(r->p.zoom > 0)) { usage_error("--zoom must be > 0"); return -1; }
+        return 1;
+    case OPT_PRESET: r->p.preset = optarg; return 1;
+    case OPT_TF:
+        free(r->tf_json);
+        r->tf_json = NULL;
+        if (load_tf(optarg, &r->tf_json)) return -1;
+        r->p.tf_json = r->tf_json;
+        return 1;
+    case OPT_RANGE:
+        x = strchr(optarg, ',');
+        if (!x) { usage_error("--range: '%s' is not LO,HI", optarg); return -1; }
+        *x = 0;
+        if (parse_double(optarg, &r->p.range[0], "--range") || parse_double(x + 1, &r->p.range[1], "--range"))
+            return -1;
+        r->p.has_range = 1;
+        return 1;
+    case OPT_UNIT:
+        if (parse_double(optarg, &r->p.unit_distance, "--unit-distance")) return -1;
+        if (!(r->p.unit_distance > 0)) { usage_error("--unit-distance must be > 0"); return -1; }
+        return 1;
+    }
+    return 0;
+}
+
+static void render_opts_finish(render_opts_t *r)
+{
+    if (r->have_az || r->have_el || r->have_zoom) r->p.camera = CVR_CAMERA_ORBIT;
+    if (!r->have_zoom) r->p.zoom = 0;
+}
+
+/* ---- cvr grids -------------------------------------------------------- */
+
+static void print_grid(const cvr_grid_info_t *g, int verbose)
+{
+    printf("%-20s %5dx%-5dx%-5d gen %-6llu %10lld bytes  ", g->id, g->dims[0], g->dims[1], g->dims[2],
+           (unsigned long long)g->generation, (long long)g->bytes);
+    for (int f = 0; f < g->nfields; f++) printf("%s%s", f ? "," : "", g->fields[f]);
+    printf("\n");
+    if (!verbose) return;
+    printf("  bounds x [%g, %g] y [%g, %g] z [%g, %g]\n", g->bounds[0], g->bounds[1], g->bounds[2],
+           g->bounds[3], g->bounds[4], g->bounds[5]);
+    for (int f = 0; f < g->nfields; f++)
+        printf("  %-20s [%g, %g]\n", g->fields[f], g->field_ranges[f][0], g->field_ranges[f][1]);
+}
+
+static int cmd_grids(globals_t *g, int argc, char **argv)
+{
+    static const struct option lo[] = { GLOBAL_LONGOPTS, { 0 } };
+    int c;
+    while ((c = getopt_long(argc, argv, ":h", lo, NULL)) != -1) {
+        if (global_opt(g, c)) continue;
+        if (c == 'h') {
+            printf("usage: cvr grids [ID]\n"
+                   "List the daemon's grids (id, dims, generation, bytes, fields);\n"
+                   "with ID, show that grid with its bounds and field ranges.\n");
+            return 0;
+        }
+        return bad_opt(argv, c);
+    }
+    if (argc - optind > 1) return usage_error("expected at most one grid id");
+    cvr_client_t *cl;
+    if (connect_client(g, &cl)) return 1;
+    cvr_client_error_t e;
+    int rc = 0;
+    if (optind < argc) {
+        cvr_grid_info_t info;
+        if (cvr_client_get_grid(cl, argv[optind], &info, &e)) rc = fail(argv[optind], &e);
+        else print_grid(&info, 1);
+    } else {
+        cvr_grid_info_t *v;
+        int n;
+        if (cvr_client_list_grids(cl, &v, &n, &e)) rc = fail("list grids", &e);
+        else {
+            for (int i = 0; i < n; i++) print_grid(&v[i], 0);
+            free(v);
+        }
+    }
+    cvr_client_destroy(cl);
+    return rc;
+}
+
+/* ---- cvr load --------------------------------------------------------- */
+
+static int cmd_load(globals_t *g, int argc, char **argv)
+{
+    static const struct option lo[] = { GLOBAL_LONGOPTS, { "plot3d", required_argument, NULL, OPT_PLOT3D },
+                                        { "q", required_argument, NULL, OPT_Q }, { 0 } };
+    const char *xyz = NULL, *q = NULL;
+    int c;
+    while ((c = getopt_long(argc, argv, ":h", lo, NULL)) != -1) {
+        if (global_opt(g, c)) continue;
+        if (c == OPT_PLOT3D) xyz = optarg;
+        else if (c == OPT_Q) q = optarg;
+        else if (c == 'h') {
+            printf("usage: cvr load ID --plot3d XYZ [--q Q]\n"
+                   "Load a PLOT3D grid (and its Q fields) into the daemon as grid ID.\n"
+                   "Paths are read by the daemon, relative to its --data-dir.\n");
+            return 0;
+        } else return bad_opt(argv, c);
+    }
+    if (argc - optind != 1) return usage_error("expected one grid id");
+    if (!xyz) return usage_error("--plot3d XYZ is required");
+    cvr_client_t *cl;
+    if (connect_client(g, &cl)) return 1;
+    cvr_client_error_t e;
+    cvr_grid_info_t info;
+    int rc = 0;
+    char what[128];
+    snprintf(what, sizeof what, "load %s", argv[optind]);
+    if (cvr_client_load_plot3d(cl, argv[optind], xyz, q, &info, &e)) rc = fail(what, &e);
+    else print_grid(&info, 0);
+    cvr_client_destroy(cl);
+    return rc;
+}
+
+/* ---- cvr delete ------------------------------------------------------- */
+
+static int cmd_delete(globals_t *g, int argc, char **argv)
+{
+    static const struct option lo[] = { GLOBAL_LONGOPTS, { 0 } };
+    int c;
+    while ((c = getopt_long(argc, argv, ":h", lo, NULL)) != -1) {
+        if (global_opt(g, c)) continue;
+        if (c == 'h') {
+            printf("usage: cvr delete ID\nRemove grid ID from the daemon (and its shared memory).\n");
+            return 0;
+        }
+        return bad_opt(argv, c);
+    }
+    if (argc - optind != 1) return usage_error("expected one grid id");
+    cvr_client_t *cl;
+    if (connect_client(g, &cl)) return 1;
+    cvr_client_error_t e;
+    int rc = 0;
+    char what[128];
+    snprintf(what, sizeof what, "delete %s", argv[optind]);
+    if (cvr_client_delete_grid(cl, argv[optind], &e)) rc = fail(what, &e);
+    else printf("deleted %s\n", argv[optind]);
+    cvr_client_destroy(cl);
+    return rc;
+}
+
+/* ---- cvr render ------------------------------------------------------- */
+
+static void print_timing(const char *out, const cvr_render_result_t *r)
+{
+    printf("%s: %zu bytes, generation %llu, render %.2f ms (entry %.2f, traversal %.2f, "
+           "composite %.2f), encode %.2f ms, round trip %.2f ms\n",
+           out, r->png_size, (unsigned long long)r->generation, r->render_ms, r->entry_ms,
+           r->traversal_ms, r->composite_ms, r->encode_ms, r->round_trip_ms);
+}
+
+static int cmd_render(globals_t *g, int argc, char **argv)
+{
+    static const struct option lo[] = { GLOBAL_LONGOPTS, RENDER_LONGOPTS,
+                                        { "output", required_argument, NULL, 'o' },
+                                        { "request", required_argument, NULL, OPT_REQUEST }, { 0 } };
+    render_opts_t r = { 0 };
+    cvr_render_params_init(&r.p);
+    const char *out = NULL;
+    int c, rc = 0;
+    while ((c = getopt_long(argc, argv, ":ho:", lo, NULL)) != -1) {
+        if (global_opt(g, c)) continue;
+        int k = render_opt(&r, c);
+        if (k < 0) { rc = 2; goto done; }
+        if (k) continue;
+        if (c == 'o') out = optarg;
+        else if (c == OPT_REQUEST) r.request = optarg;
+        else if (c == 'h') {
+            printf("usage: cvr render ID -o OUT.png [options]\n"
+                   "Render grid ID and write the PNG; prints the generation and phase times.\n"
+                   "  -o, --output FILE    the PNG to write (required)\n" RENDER_HELP
+                   "  --request FILE.json  send this render request body as is\n"
+                   "                       (PROTOCOL §5, without \"grid\"); other render options\n"
+                   "                       are then ignored\n");
+            goto done;
+        } else { rc = bad_opt(argv, c); goto done; }
+    }
+    if (argc - optind != 1) { rc = usage_error("expected one grid id"); goto done; }
+    if (!out) { rc = usage_error("-o OUT.png is required"); goto done; }
+    render_opts_finish(&r);
+    cvr_client_t *cl;
+    if (connect_client(g, &cl)) { rc = 1; goto done; }
+    cvr_client_error_t e;
+    cvr_render_result_t res = { 0 };
+    char what[128];
+    snprintf(what, sizeof what, "render %s", argv[optind]);
+    if (r.request) {
+        size_t len;
+        char *body = read_file(r.request, &len);
+        if (!body) rc = 1;
+        else if (cvr_client_render_json(cl, argv[optind], body, len, &res, &e)) rc = fail(what, &e);
+        free(body);
+    } else if (cvr_client_render(cl, argv[optind], &r.p, &res, &e)) {
+        rc = fail(what, &e);
+    }
+    if (!rc && !(rc = write_file(out, res.png, res.png_size))) print_timing(out, &res);
+    cvr_render_result_free(&res);
+    cvr_client_destroy(cl);
+done:
+    free(r.tf_json);
+    return rc;
+}
+
+/* ---- cvr stream ------------------------------------------------------- */
+
+static int cmp_double(const void *a, const void *b)
+{
+    double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static double percentile(const double *sorted, int n, double p)
+{   /* nearest rank */
+    if (n == 0) return 0;
+    int k = (int)ceil(p / 100.0 * n);
+    if (k < 1) k = 1;
+    if (k > n) k = n;
+    return sorted[k - 1];
+}
+
+static void sleep_ms(double ms)
+{
+    if (ms <= 0) return;
+    struct timespec ts = { (time_t)(ms / 1000), (long)(fmod(ms, 1000.0) * 1e6) };
+    nanosleep(&ts, NULL);
+}
+
+static int cmd_stream(globals_t *g, int argc, char **argv)
+{
+    static const struct option lo[] = { GLOBAL_LONGOPTS, RENDER_LONGOPTS,
+                                        { "frames", required_argument, NULL, OPT_FRAMES },
+                                        { "fps", required_argument, NULL, OPT_FPS },
+                                        { "shm", no_argument, NULL, OPT_SHM },
+                                        { "shm-prefix", required_argument, NULL, OPT_SHM_PREFIX },
+                                        { "out", required_argument, NULL, OPT_OUT },
+                                        { "period", required_argument, NULL, OPT_PERIOD },
+                                        { "keep", no_argument, NULL, OPT_KEEP },
+                                        { "verbose", no_argument, NULL, 'v' }, { 0 } };
+    render_opts_t r = { 0 };
+    cvr_render_params_init(&r.p);
+    long frames = -1, period = 48;
+    double fps = 0;
+    int use_shm = 0, keep = 0, verbose = 0, c, rc = 0;
+    const char *shm_prefix = NULL, *outdir = NULL;
+    while ((c = getopt_long(argc, argv, ":hv", lo, NULL)) != -1) {
+        if (global_opt(g, c)) continue;
+        int k = render_opt(&r, c);
+        if (k < 0) { rc = 2; goto done; }
+        if (k) continue;
+        switch (c) {
+        case OPT_FRAMES: if (parse_int(optarg, 1, 1000000, &frames, "--frames")) { rc = 2; goto done; } break;
+        case OPT_FPS:
+            if (parse_double(optarg, &fps, "--fps")) { rc = 2; goto done; }
+            if (!(fps > 0)) { rc = usage_error("--fps must be > 0"); goto done; }
+            break;
+        case OPT_PERIOD: if (parse_int(optarg, 2, 1000000, &period, "--period")) { rc = 2; goto done; } break;
+        case OPT_SHM: use_shm = 1; break;
+        case OPT_SHM_PREFIX: shm_prefix = optarg; break;
+        case OPT_OUT: outdir = optarg; break;
+        case OPT_KEEP: keep = 1; break;
+        case 'v': verbose = 1; break;
+        case 'h':
+            printf("usage: cvr stream ID --frames N [--fps F] [--shm] [--out DIR] [options]\n"
+                   "Toy simulation: bend and twist grid ID about its bounding box, frame by\n"
+                   "frame; push each frame's vertices (HTTP PUT, or shared memory with --shm),\n"
+                   "render it, and report frames per second and latency percentiles\n"
+                   "(latency = push + render round trip).  The grid's shape at the start is\n"
+                   "the rest shape; it is put back at the end unless --keep.\n"
+                   "  --frames N           number of frames (required)\n"
+                   "  --fps F              pace the frames at F per second (default: flat out)\n"
+                   "  --shm                publish through the grid's shared-memory segment\n"
+                   "  --shm-prefix P       the daemon's --shm-prefix (default $CVR_SHM_PREFIX\n"
+                   "                       or /cvrd-)\n"
+                   "  --out DIR            write frame-NNNN.png into DIR (created if missing)\n"
+                   "  --period N           frames per deformation cycle (default 48)\n"
+                   "  --keep               leave the last frame's shape on the grid\n"
+                   "  -v, --verbose        one line per frame (generation, push, render times)\n"
+                   RENDER_HELP);
+            goto done;
+        default: rc = bad_opt(argv, c); goto done;
+        }
+    }
+    if (argc - optind != 1) { rc = usage_error("expected one grid id"); goto done; }
+    if (frames < 0) { rc = usage_error("--frames N is required"); goto done; }
+    render_opts_finish(&r);
+    if (outdir && mkdir(outdir, 0777) && errno != EEXIST) {
+        fprintf(stderr, "%s: cannot create %s: %s\n", prog_cmd, outdir, strerror(errno));
+        rc = 1;
+        goto done;
+    }
+    const char *id = argv[optind];
+    cvr_client_t *cl = NULL;
+    cvr_shm_writer_t *w = NULL;
+    float *rest = NULL, *cur = NULL;
+    double *lat = NULL;
+    cvr_client_error_t e;
+    cvr_grid_info_t info;
+    char what[160];
+    if (connect_client(g, &cl)) { rc = 1; goto done; }
+    snprintf(what, sizeof what, "stream %s", id);
+    if (cvr_client_get_grid(cl, id, &info, &e)) { rc = fail(what, &e); goto out; }
+    int64_t n = info.n_vertices;
+    rest = malloc((size_t)n * 12);
+    cur = malloc((size_t)n * 12);
+    lat = malloc((size_t)frames * sizeof *lat);
+    if (!rest || !cur || !lat) {
+        fprintf(stderr, "%s: %s: out of memory for %lld vertices\n", prog_cmd, what, (long long)n);
+        rc = 1;
+        goto out;
+    }
+    if (use_shm) {
+        if (cvr_shm_writer_attach(shm_prefix, id, &w, &e)) { rc = fail(what, &e); goto out; }
+        if (cvr_shm_writer_n_vertices(w) != n) {
+            fprintf(stderr, "%s: %s: shared memory holds %lld vertices, the daemon says %lld\n",
+                    prog_cmd, what, (long long)cvr_shm_writer_n_vertices(w), (long long)n);
+            rc = 1;
+            goto out;
+        }
+        if (cvr_shm_writer_read_vertices(w, rest, &e)) { rc = fail(what, &e); goto out; }
+    } else if (cvr_client_get_vertices(cl, id, rest, n, NULL, &e)) {
+        rc = fail(what, &e);
+        goto out;
+    }
+    cvr_sim_t sim;
+    cvr_sim_init(&sim, rest, n);
+    sim.period = (int)period;
+    uint64_t first_gen = 0, last_gen = 0;
+    double t_start = now_ms();
+    for (long f = 0; f < frames; f++) {
+        if (fps > 0) sleep_ms(t_start + f * 1000.0 / fps - now_ms());
+        double t0 = now_ms();
+        uint64_t gen = 0;
+        int err_rc;
+        if (w) {
+            float *back;
+            err_rc = cvr_shm_writer_begin(w, &back, &e);
+            if (!err_rc) {
+                cvr_sim_frame(&sim, (int)f, back);   /* straight into the back buffer */
+                err_rc = cvr_shm_writer_commit(w, &gen, &e);
+            }
+        } else {
+            cvr_sim_frame(&sim, (int)f, cur);
+            err_rc = cvr_client_put_vertices(cl, id, cur, n, &gen, &e);
+        }
+        if (err_rc) { rc = fail(what, &e); goto out; }
+        double t1 = now_ms();
+        cvr_render_result_t res = { 0 };
+        if (cvr_client_render(cl, id, &r.p, &res, &e)) { rc = fail(what, &e); goto out; }
+        double t2 = now_ms();
+        lat[f] = t2 - t0;
+        if (res.generation < gen) {
+            fprintf(stderr, "%s: %s: frame %ld rendered generation %llu, older than the pushed %llu\n",
+                    prog_cmd, what, f, (unsigned long long)res.generation, (unsigned long long)gen);
+            cvr_render_result_free(&res);
+            rc = 1;
+            goto out;
+        }
+        if (f == 0) first_gen = res.generation;
+        last_gen = res.generation;
+        if (verbose)
+            printf("frame %ld generation %llu push %.2f ms render %.2f ms (server %.2f ms) %zu bytes\n",
+                   f, (unsigned long long)res.generation, t1 - t0, t2 - t1, res.render_ms, res.png_size);
+        if (outdir) {
+            char path[4096];
+            snprintf(path, sizeof path, "%s/frame-%04ld.png", outdir, f);
+            if (write_file(path, res.png, res.png_size)) {
+                cvr_render_result_free(&res);
+                rc = 1;
+                goto out;
+            }
+        }
+        cvr_render_result_free(&res);
+    }
+    double wall = now_ms() - t_start;
+    qsort(lat, (size_t)frames, sizeof *lat, cmp_double);
+    printf("stream %s (%s): %ld frames in %.3f s: %.2f frames/s; latency p50 %.2f ms p90 %.2f ms "
+           "p99 %.2f ms; generations %llu..%llu\n",
+           id, w ? "shm" : "http", frames, wall / 1000, frames * 1000.0 / wall, percentile(lat, (int)frames, 50),
+           percentile(lat, (int)frames, 90), percentile(lat, (int)frames, 99),
+           (unsigned long long)first_gen, (unsigned long long)last_gen);
+    if (!keep) {   /* put the rest shape back, the same way it was streamed */
+        int err_rc = w ? cvr_shm_writer_publish(w, rest, NULL, &e)
+                       : cvr_client_put_vertices(cl, id, rest, n, NULL, &e);
+        if (err_rc) rc = fail(what, &e);
+    }
+out:
+    cvr_shm_writer_detach(w);
+    cvr_client_destroy(cl);
+    free(rest);
+    free(cur);
+    free(lat);
+done:
+    free(r.tf_json);
+    return rc;
+}
+
+/* ---- main ------------------------------------------------------------- */
+
+static void usage(FILE *f)
+{
+    fputs("usage: cvr [--server URL] [--token-file F] COMMAND [options]\n"
+          "  --server URL       the daemon (default $CVR_SERVER, else " CVR_CLIENT_DEFAULT_URL ")\n"
+          "  --token-file F     send the Bearer token in F (first line)\n"
+          "commands:\n"
+          "  grids [ID]                           list grids, or show one\n"
+          "  load ID --plot3d XYZ [--q Q]         load a PLOT3D grid (daemon-relative paths)\n"
+          "  render ID -o OUT.png [options]       render to a PNG\n"
+          "  delete ID                            remove a grid\n"
+          "  stream ID --frames N [--fps F] [--shm] [--out DIR]\n"
+          "                                       deform + render loop, reports frames/s\n"
+          "Run 'cvr COMMAND --help' for a command's options.\n",
+          f);
+}
+
+int main(int argc, char **argv)
+{
+    globals_t g = { 0 };
+    static const struct option lo[] = { GLOBAL_LONGOPTS, { 0 } };
+    int c;
+    opterr = 0;   /* bad_opt() prints one line instead */
+    while ((c = getopt_long(argc, argv, "+:h", lo, NULL)) != -1) {
+        if (global_opt(&g, c)) continue;
+        if (c == 'h') {
+            usage(stdout);
+            return 0;
+        }
+        return bad_opt(argv, c);
+    }
+    if (optind >= argc) {
+        usage(stderr);
+        return 2;
+    }
+    const char *cmd = argv[optind];
+    int sub_argc = argc - optind;
+    char **sub_argv = argv + optind;
+    static char name[64];
+    snprintf(name, sizeof name, "cvr %s", cmd);
+    optind = 0;   /* glibc: re-initialise getopt for the subcommand */
+    if (!strcmp(cmd, "grids")) return prog_cmd = name, cmd_grids(&g, sub_argc, sub_argv);
+    if (!strcmp(cmd, "load")) return prog_cmd = name, cmd_load(&g, sub_argc, sub_argv);
+    if (!strcmp(cmd, "render")) return prog_cmd = name, cmd_render(&g, sub_argc, sub_argv);
+    if (!strcmp(cmd, "delete")) return prog_cmd = name, cmd_delete(&g, sub_argc, sub_argv);
+    if (!strcmp(cmd, "stream")) return prog_cmd = name, cmd_stream(&g, sub_argc, sub_argv);
+    if (!strcmp(cmd, "help")) {
+        usage(stdout);
+        return 0;
+    }
+    return usage_error("unknown command '%s'", cmd);
+}
