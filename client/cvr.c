@@ -296,8 +296,10 @@ static void render_opts_finish(render_opts_t *r)
 
 static void print_grid(const cvr_grid_info_t *g, int verbose)
 {
-    printf("%-20s %5dx%-5dx%-5d gen %-6llu %10lld bytes  ", g->id, g->dims[0], g->dims[1], g->dims[2],
-           (unsigned long long)g->generation, (long long)g->bytes);
+    char dims[48];
+    snprintf(dims, sizeof dims, "%dx%dx%d", g->dims[0], g->dims[1], g->dims[2]);
+    printf("%-20s %-14s gen %-6llu %10lld bytes  ", g->id, dims, (unsigned long long)g->generation,
+           (long long)g->bytes);
     for (int f = 0; f < g->nfields; f++) printf("%s%s", f ? "," : "", g->fields[f]);
     printf("\n");
     if (!verbose) return;
