@@ -283,6 +283,8 @@
     var body = renderBody(res), id = state.grid.id, t0 = performance.now();
     state.inflight = true;
     state.requests++;
+    state.active = (state.active || 0) + 1;   /* fetches really open: for the tests */
+    state.maxInflight = Math.max(state.maxInflight || 0, state.active);
     state.lastBody = body;
     el.busy.hidden = false;
     var generation = null, hdrs = null;
@@ -300,6 +302,7 @@
       state.shownGeneration = generation === null ? null : +generation;
       state.shownCamera = body.camera;
       state.shownRes = res;
+      if (res === "low") state.lowSeen = (state.lowSeen || 0) + 1;
       el.image.dataset.seq = state.seq;
       el.image.dataset.generation = generation === null ? "" : generation;
       el.image.dataset.res = res;
@@ -318,6 +321,7 @@
       state.errors = (state.errors || 0) + 1;
       showError(e, "render " + id);
     }).then(function () {
+      state.active--;
       state.inflight = false;
       el.busy.hidden = true;
       if (state.want) sendRender();

@@ -1,0 +1,290 @@
+// browser.test.mjs - the cvrd web page in Debian's chromium (playwright-core).
+//
+// Starts cvrd on a free 127.0.0.1 port with a private --shm-prefix and the
+// source tree's web/ directory, creates a generated grid, then drives the page:
+// first image, orbit drag, TF edit, a bad request's server message, follow
+// mode picking up `cvr stream`, and the token flow (a second daemon with
+// --token-file).  Screenshots go to $CVR_BROWSER_OUT (the build directory).
+// Env: CVRD, CVR (binaries), CVR_SOURCE_ROOT, CVR_BROWSER_OUT.
+import { test, before, after } from "node:test";
+import assert from "node:assert/strict";
+import { spawn, execFile } from "node:child_process";
+import { createServer } from "node:net";
+import { createHash } from "node:crypto";
+import fs from "node:fs";
+import os from "node:os";
+import path from "node:path";
+import { chromium } from "playwright-core";
+
+const CVRD = process.env.CVRD, CVR = process.env.CVR;
+const SRC = process.env.CVR_SOURCE_ROOT || path.resolve(import.meta.dirname, "../..");
+const OUT = process.env.CVR_BROWSER_OUT || fs.mkdtempSync(path.join(os.tmpdir(), "cvr-browser-"));
+const SHM_PREFIX = `/cvrt-br${process.pid}-`;
+const GRID = "bt";
+const daemons = [];
+let browser, context, page, base;
+
+function freePort() {
+  return new Promise((resolve, reject) => {
+    const s = createServer();
+    s.once("error", reject);
+    s.listen(0, "127.0.0.1", () => { const p = s.address().port; s.close(() => resolve(p)); });
+  });
+}
+
+async function startDaemon(extra = []) {
+  assert.ok(CVRD, "CVRD (path of cvrd) must be set");
+  const port = await freePort();
+  const url = `http://127.0.0.1:${port}`;
+  const log = fs.openSync(path.join(OUT, `cvrd-${port}.log`), "w");
+  const child = spawn(CVRD, ["serve", "--listen", `127.0.0.1:${port}`, "--web-dir", path.join(SRC, "web"),
+                             "--shm-prefix", SHM_PREFIX + port + "-", ...extra],
+                      { stdio: ["ignore", log, log] });
+  const d = { child, url, exited: null };
+  child.on("exit", (code, sig) => { d.exited = `exit ${code} ${sig || ""}`; });
+  daemons.push(d);
+  for (let i = 0; i < 100; i++) {
+    if (d.exited) throw new Error(`cvrd serve died at start (${d.exited}); see ${OUT}/cvrd-${port}.log`);
+    try { if ((await fetch(url + "/healthz")).ok) return d; } catch { /* not up yet */ }
+    await new Promise((r) => setTimeout(r, 100));
+  }
+  throw new Error(`cvrd did not answer /healthz on ${url} within 10 s`);
+}
+
+async function createGrid(url, headers = {}) {
+  const r = await fetch(url + "/v1/grids", {
+    method: "POST", headers: { "Content-Type": "application/json", ...headers },
+    body: JSON.stringify({ id: GRID, generator: { name: "warped_box", dims: [24, 20, 16] } }),
+  });
+  assert.equal(r.status, 201, `POST /v1/grids: ${r.status} ${await r.text()}`);
+}
+
+function run(cmd, args) {
+  return new Promise((resolve) => {
+    execFile(cmd, args, { timeout: 60000 }, (err, stdout, stderr) =>
+      resolve({ code: err ? (err.code ?? 1) : 0, stdout, stderr }));
+  });
+}
+
+// What the page shows now: seq, generation, resolution, PNG hash, opaque fraction.
+async function shown() {
+  return page.evaluate(async () => {
+    const s = window.cvr.state;
+    if (!s.imageBlob) return { seq: s.seq };
+    const buf = await s.imageBlob.arrayBuffer();
+    const digest = Array.from(new Uint8Array(await crypto.subtle.digest("SHA-256", buf)))
+      .map((b) => b.toString(16).padStart(2, "0")).join("");
+    const bmp = await createImageBitmap(s.imageBlob);
+    const cv = new OffscreenCanvas(bmp.width, bmp.height);
+    const cx = cv.getContext("2d");
+    cx.drawImage(bmp, 0, 0);
+    const px = cx.getImageData(0, 0, bmp.width, bmp.height).data;
+    let opaque = 0;
+    for (let i = 3; i < px.length; i += 4) if (px[i] > 8) opaque++;
+    return { seq: s.seq, generation: s.shownGeneration, res: s.shownRes, hash: digest,
+             width: bmp.width, height: bmp.height, opaque: opaque / (bmp.width * bmp.height),
+             camera: s.shownCamera, lowSeen: s.lowSeen || 0 };
+  });
+}
+
+// Wait until a full-resolution image newer than seq is on screen and no render is pending.
+async function settledAfter(seq, timeout = 20000) {
+  await page.waitForFunction((q) => {
+    const s = window.cvr.state;
+    return s.seq > q && s.shownRes === "full" && !s.inflight && !s.want;
+  }, seq, { timeout });
+  return shown();
+}
+
+async function shot(name) { await page.screenshot({ path: path.join(OUT, `${name}.png`) }); }
+
+before(async () => {
+  const d = await startDaemon();
+  base = d.url;
+  await createGrid(base);
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), "cvr-chromium-"));
+  context = await chromium.launchPersistentContext(profile, {
+    executablePath: "/usr/bin/chromium", headless: true,
+    args: ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+           "--disable-background-networking", "--disable-component-update", "--disable-sync"],
+    viewport: { width: 1000, height: 640 },
+  });
+  browser = context;
+  page = context.pages()[0] || await context.newPage();
+  page.on("pageerror", (e) => { console.error("page error:", e.message); pageErrors.push(e.message); });
+  // Nothing may be fetched from anywhere but the daemon.
+  await context.route("**/*", (route) => {
+    const u = route.request().url();
+    if (u.startsWith(base) || u.startsWith("blob:") || u.startsWith("data:") || daemons.some((x) => u.startsWith(x.url)))
+      return route.continue();
+    foreign.push(u);
+    return route.abort();
+  });
+});
+const pageErrors = [], foreign = [];
+
+after(async () => {
+  if (browser) await browser.close().catch(() => {});
+  for (const d of daemons) {
+    await fetch(d.url + `/v1/grids/${GRID}`, { method: "DELETE", headers: d.headers || {} }).catch(() => {});
+    d.child.kill("SIGTERM");
+  }
+  await new Promise((r) => setTimeout(r, 300));
+  for (const f of fs.readdirSync("/dev/shm"))   // segments of our private prefix only
+    if (("/" + f).startsWith(SHM_PREFIX)) fs.rmSync(path.join("/dev/shm", f), { force: true });
+});
+
+test("the page loads and shows a rendered image of the grid", async () => {
+  await page.goto(`${base}/#grid=${GRID}&field=scalar`);
+  const s = await settledAfter(0);
+  const view = await page.evaluate(() => [document.getElementById("view").clientWidth,
+                                          document.getElementById("view").clientHeight]);
+  assert.deepEqual([s.width, s.height], view, "the image is rendered at the view's size");
+  assert.ok(s.opaque > 0.02, `the image shows the grid (opaque fraction ${s.opaque})`);
+  assert.ok(s.generation >= 1, "X-Cvr-Generation shown");
+  assert.match(await page.textContent("#s-render"), /ms/, "render time from the headers is shown");
+  assert.match(await page.textContent("#s-traversal"), /ms/);
+  assert.equal(await page.inputValue("#grid"), GRID);
+  assert.equal(await page.inputValue("#field"), "scalar");
+  await shot("01-loaded");
+});
+
+test("a drag orbits the camera: low-resolution images while moving, then a new full image", async () => {
+  const before = await settledAfter(0);
+  const box = await page.locator("#view").boundingBox();
+  const x = box.x + box.width / 2, y = box.y + box.height / 2;
+  const requestsBefore = await page.evaluate(() => window.cvr.state.requests);
+  await page.mouse.move(x, y);
+  await page.mouse.down();
+  for (let i = 1; i <= 12; i++) {
+    await page.mouse.move(x + i * 12, y + i * 4);
+    await page.waitForTimeout(30);
+  }
+  await page.mouse.up();
+  const s = await settledAfter(before.seq);
+  assert.notDeepEqual(s.camera.position, before.camera.position, "camera position changed");
+  assert.ok(s.lowSeen > before.lowSeen, "a reduced-resolution image arrived during the drag");
+  assert.notEqual(s.hash, before.hash, "the new image differs");
+  const st = await page.evaluate(() => ({ req: window.cvr.state.requests, max: window.cvr.state.maxInflight }));
+  assert.equal(st.max, 1, "never more than one render request in flight");
+  assert.ok(st.req - requestsBefore < 12 + 2, "moves coalesce instead of queueing");
+  await shot("02-orbited");
+});
+
+test("wheel zoom and shift-drag pan change the camera", async () => {
+  const before = await settledAfter(0);
+  const box = await page.locator("#view").boundingBox();
+  await page.mouse.move(box.x + box.width / 2, box.y + box.height / 2);
+  await page.mouse.wheel(0, -300);
+  const zoomed = await settledAfter(before.seq);
+  const dist = (c) => Math.hypot(...c.position.map((p, i) => p - c.focal_point[i]));
+  assert.ok(dist(zoomed.camera) < dist(before.camera) * 0.9, "wheel up dollies in");
+  await page.keyboard.down("Shift");
+  await page.mouse.down();
+  await page.mouse.move(box.x + box.width / 2 + 60, box.y + box.height / 2 + 30, { steps: 5 });
+  await page.mouse.up();
+  await page.keyboard.up("Shift");
+  const panned = await settledAfter(zoomed.seq);
+  assert.notDeepEqual(panned.camera.focal_point, zoomed.camera.focal_point, "pan moves the focal point");
+  assert.ok(Math.abs(dist(panned.camera) - dist(zoomed.camera)) < 1e-6 * dist(zoomed.camera), "pan keeps the distance");
+  await page.click("#reset-camera");
+  await settledAfter(panned.seq);
+});
+
+test("editing the transfer function re-renders a different image", async () => {
+  const before = await settledAfter(0);
+  // Drag the right end point of the opacity curve from 0.5 to the top (opacity 1).
+  const p = await page.evaluate(() => window.cvr.editor.clientPoint(1));
+  const top = await page.evaluate(() => window.cvr.editor.clientPoint(1).y -
+    0.5 * (window.cvr.editor.area().y1 - window.cvr.editor.area().y0));
+  await page.mouse.move(p.x, p.y);
+  await page.mouse.down();
+  await page.mouse.move(p.x, top, { steps: 4 });
+  await page.mouse.up();
+  const s = await settledAfter(before.seq);
+  const pts = await page.evaluate(() => window.cvr.state.lastBody.transfer_function.opacity_points);
+  assert.ok(Math.abs(pts[pts.length - 1] - 1) < 0.02, `last opacity point dragged to 1 (${pts})`);
+  assert.notEqual(s.hash, before.hash, "more opacity gives a different image");
+  assert.ok(s.opaque >= before.opaque, "and at least as much coverage");
+  // A preset change re-renders too.
+  await page.selectOption("#preset", "Grayscale");
+  const g = await settledAfter(s.seq);
+  assert.notEqual(g.hash, s.hash, "another colour preset gives a different image");
+  await shot("03-tf-edited");
+});
+
+test("a bad request shows the server's JSON error message", async () => {
+  const before = await settledAfter(0);
+  await page.fill("#unit-distance", "-1");
+  await page.dispatchEvent("#unit-distance", "change");
+  await page.waitForSelector("#error:not([hidden])", { timeout: 10000 });
+  const shownText = await page.textContent("#error");
+  // The same body straight to the daemon: the page must show its message.
+  const body = await page.evaluate(() => window.cvr.state.lastBody);
+  const r = await fetch(`${base}/v1/grids/${GRID}/render`, {
+    method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) });
+  assert.ok(r.status >= 400 && r.status < 500, `the daemon rejects unit_distance -1 (${r.status})`);
+  const err = (await r.json()).error;
+  assert.ok(err && err.message, "the daemon sent a JSON error");
+  assert.ok(shownText.includes(err.message), `page shows "${err.message}" (shows "${shownText}")`);
+  assert.ok(shownText.includes(String(r.status)), "and the HTTP status");
+  await shot("04-error");
+  await page.fill("#unit-distance", "1");
+  await page.dispatchEvent("#unit-distance", "change");
+  await settledAfter(before.seq);
+  assert.equal(await page.isHidden("#error"), true, "the error clears after a good render");
+});
+
+test("follow mode picks up the generations pushed by `cvr stream`", async () => {
+  const before = await settledAfter(0);
+  await page.check("#follow");
+  const res = await run(CVR, ["--server", base, "stream", GRID, "--frames", "6", "--fps", "8", "--keep"]);
+  assert.equal(res.code, 0, `cvr stream failed: ${res.stderr}`);
+  const m = res.stdout.match(/generations (\d+)\.\.(\d+)/);
+  assert.ok(m, `cvr stream reports generations: ${res.stdout}`);
+  const last = Number(m[2]);
+  await page.waitForFunction((g) => window.cvr.state.shownGeneration >= g && !window.cvr.state.inflight,
+                             last, { timeout: 15000 });
+  const s = await shown();
+  assert.ok(s.generation > before.generation, `generation advanced ${before.generation} -> ${s.generation}`);
+  assert.notEqual(s.hash, before.hash, "the deformed grid renders differently");
+  assert.equal(await page.textContent("#s-generation"), String(s.generation), "generation shown in the panel");
+  await shot("05-followed");
+  await page.uncheck("#follow");
+});
+
+test("the save button downloads the current PNG", async () => {
+  const s = await settledAfter(0);
+  const [dl] = await Promise.all([page.waitForEvent("download"), page.click("#save")]);
+  const file = path.join(OUT, "saved.png");
+  await dl.saveAs(file);
+  const bytes = fs.readFileSync(file);
+  assert.equal(createHash("sha256").update(bytes).digest("hex"), s.hash, "the saved file is the image on screen");
+  assert.match(dl.suggestedFilename(), new RegExp(`^${GRID}-scalar-gen\\d+\\.png$`));
+});
+
+test("with a token: 401 shown, token entered once, kept for the session", async () => {
+  const tokenFile = path.join(OUT, "token.txt");
+  fs.writeFileSync(tokenFile, "s3cret-browser-token\n");
+  const d = await startDaemon(["--token-file", tokenFile]);
+  d.headers = { Authorization: "Bearer s3cret-browser-token" };
+  await createGrid(d.url, d.headers);
+  const p2 = await context.newPage();
+  await p2.goto(`${d.url}/#grid=${GRID}`);
+  await p2.waitForSelector("#error:not([hidden])", { timeout: 10000 });
+  assert.match(await p2.textContent("#error"), /401/);
+  await p2.fill("#token", "s3cret-browser-token");
+  await p2.click("#token-set");
+  await p2.waitForFunction(() => window.cvr.state.seq > 0 && window.cvr.state.shownRes === "full", null, { timeout: 20000 });
+  assert.equal(await p2.evaluate(() => sessionStorage.getItem("cvr.token")), "s3cret-browser-token");
+  await p2.reload();
+  await p2.waitForFunction(() => window.cvr.state.seq > 0, null, { timeout: 20000 });
+  assert.equal(await p2.isHidden("#error"), true, "after a reload the kept token still works");
+  await p2.screenshot({ path: path.join(OUT, "06-token.png") });
+  await p2.close();
+});
+
+test("the page made no foreign requests and threw no errors", () => {
+  assert.deepEqual(foreign, [], "nothing fetched from outside the daemon");
+  assert.deepEqual(pageErrors, []);
+});
