@@ -1,2 +1,351 @@
-/* bucket.c - in progress */
-typedef int cvr_bucket_placeholder_t;
+/* bucket.c - the entry phase (Hong & Kaufman §2.1), in parallel.
+ *
+ * Bin jobs (one per slice of grid planes) find the exterior faces — grid
+ * boundary faces of live cells, and faces between live cells and IBLANK
+ * holes — keep the triangles that face the eye (front-facing: their
+ * outward normal points at the eye; back faces are exits, which the
+ * traversal finds itself), and append each to the tiles its screen
+ * bounding box touches; with the eye near or inside the grid they also bin
+ * the near-plane caps.  Each bin job keeps its own per-tile lists, so no
+ * job waits for another.  Then each tile job scan-converts the triangles
+ * of its tile into (depth, scalar, cell, triangle) tuples per pixel and
+ * sorts every pixel's bucket by depth.  Buckets live only for the tile.
+ */
+#include "bucket.h"
+
+#include <math.h>
+#include <stdlib.h>
+#include <string.h>
+
+/* ---- growable (tile, ref) list of one bin job ------------------------- */
+typedef struct pairs {
+    uint32_t *tile;
+    uint64_t *ref;
+    size_t    n, cap;
+} pairs_t;
+
+static int pairs_push(pairs_t *p, uint32_t tile, uint64_t ref)
+{
+    if (p->n == p->cap) {
+        size_t cap = p->cap ? 2 * p->cap : 1024;
+        uint32_t *t = realloc(p->tile, cap * sizeof *t);
+        if (t) p->tile = t;
+        uint64_t *r = realloc(p->ref, cap * sizeof *r);
+        if (r) p->ref = r;
+        if (!t || !r) return CVR_ENOMEM;
+        p->cap = cap;
+    }
+    p->tile[p->n] = tile;
+    p->ref[p->n] = ref;
+    p->n++;
+    return 0;
+}
+
+static void pairs_free(pairs_t *p)
+{
+    free(p->tile);
+    free(p->ref);
+}
+
+/* Pixel range [lo, hi] whose perturbed centres can lie inside a shape with
+ * fixed-point extent [mn, mx]: a centre c is strictly inside only if some
+ * vertex has X > c and some has X <= c. */
+static inline void px_range(int32_t mn, int32_t mx, int bits, int size, int *lo, int *hi)
+{
+    int64_t l = -((-(int64_t)mn) >> bits), h = ((int64_t)mx - 1) >> bits;
+    if (l < 0) l = 0;
+    if (h > size - 1) h = size - 1;
+    *lo = (int)l, *hi = (int)h;
+}
+
+static int bin_bbox(const cvr_rctx_t *rc, pairs_t *p, const int32_t bb[4], uint64_t ref)
+{
+    int x0, x1, y0, y1;
+    px_range(bb[0], bb[1], rc->view.sub_bits, rc->view.width, &x0, &x1);
+    px_range(bb[2], bb[3], rc->view.sub_bits, rc->view.height, &y0, &y1);
+    if (x0 > x1 || y0 > y1) return 0;
+    for (int ty = y0 / rc->ts; ty <= y1 / rc->ts; ty++)
+        for (int tx = x0 / rc->ts; tx <= x1 / rc->ts; tx++)
+            if (pairs_push(p, (uint32_t)(ty * rc->tx + tx), ref)) return CVR_ENOMEM;
+    return 0;
+}
+
+/* Handedness of cell `base` seen from face f: +1 when the cell maps index
+ * space with positive orientation near that face (its outward normal is
+ * CVR_FACE_OUT[f] times the spec-order normal), -1 when mirrored. */
+static int handedness(const cvr_rctx_t *rc, int64_t base, int f)
+{
+    const float *xyz = rc->g->xyz;
+    double cc[3] = { 0, 0, 0 }, fc[3] = { 0, 0, 0 }, p[4][3];
+    for (int c = 0; c < 8; c++)
+        for (int a = 0; a < 3; a++) cc[a] += 0.125 * xyz[3 * (base + rc->off[c]) + a];
+    const int corner[4] = { CVR_TRI[2 * f][0], CVR_TRI[2 * f][1], CVR_TRI[2 * f][2], CVR_TRI[2 * f + 1][2] };
+    for (int q = 0; q < 4; q++)
+        for (int a = 0; a < 3; a++) {
+            p[q][a] = xyz[3 * (base + rc->off[corner[q]]) + a];
+            fc[a] += 0.25 * p[q][a];
+        }
+    double d1[3], d2[3];   /* diagonals p00->p11 and p10->p01 */
+    for (int a = 0; a < 3; a++) d1[a] = p[2][a] - p[0][a], d2[a] = p[3][a] - p[1][a];
+    double n[3] = { d1[1] * d2[2] - d1[2] * d2[1], d1[2] * d2[0] - d1[0] * d2[2], d1[0] * d2[1] - d1[1] * d2[0] };
+    double dot = n[0] * (fc[0] - cc[0]) + n[1] * (fc[1] - cc[1]) + n[2] * (fc[2] - cc[2]);
+    int h = (dot > 0) - (dot < 0);
+    return h == 0 ? 1 : h * CVR_FACE_OUT[f];
+}
+
+static inline int pv_valid(const cvr_pvert_t *v) { return v->X != CVR_PV_INVALID; }
+
+/* Bin the front-facing triangles of exterior face f of live cell base. */
+static int bin_face(const cvr_rctx_t *rc, cvr_binjob_t *bj, pairs_t *p, int64_t base, int f)
+{
+    int h = handedness(rc, base, f);
+    for (int half = 0; half < 2; half++) {
+        int t = 2 * f + half;
+        const uint8_t *tc = CVR_TRI[t];
+        int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
+        const cvr_pvert_t *a = &rc->pv[vid[0]], *b = &rc->pv[vid[1]], *c = &rc->pv[vid[2]];
+        int nv = pv_valid(a) + pv_valid(b) + pv_valid(c), o2d;
+        int32_t bb[4];
+        if (nv == 0) continue;
+        if (nv == 3) {
+            int64_t area = ((int64_t)b->X - a->X) * ((int64_t)c->Y - a->Y) -
+                           ((int64_t)b->Y - a->Y) * ((int64_t)c->X - a->X);
+            if (area == 0) continue;   /* edge-on: no perturbed centre is inside */
+            o2d = area > 0 ? 1 : -1;
+            bb[0] = a->X < b->X ? (a->X < c->X ? a->X : c->X) : (b->X < c->X ? b->X : c->X);
+            bb[1] = a->X > b->X ? (a->X > c->X ? a->X : c->X) : (b->X > c->X ? b->X : c->X);
+            bb[2] = a->Y < b->Y ? (a->Y < c->Y ? a->Y : c->Y) : (b->Y < c->Y ? b->Y : c->Y);
+            bb[3] = a->Y > b->Y ? (a->Y > c->Y ? a->Y : c->Y) : (b->Y > c->Y ? b->Y : c->Y);
+        } else if (!cvr_clip_tri_bbox(rc, vid, bb, &o2d)) {
+            continue;
+        }
+        /* Front-facing: screen winding (y down) is clockwise for an outward
+         * normal pointing at the eye, i.e. o2d * winding * handedness < 0. */
+        if (o2d * CVR_FACE_OUT[f] * h > 0) continue;
+        bj->n_front++;
+        if (bin_bbox(rc, p, bb, (uint64_t)base << 4 | (uint64_t)t)) return CVR_ENOMEM;
+    }
+    return 0;
+}
+
+static int bin_plane(const cvr_rctx_t *rc, cvr_binjob_t *bj, pairs_t *p, const cvr_binitem_t *it)
+{
+    const int n[3] = { rc->ni, rc->nj, rc->nk };
+    const int64_t stride[3] = { 1, rc->sj, rc->sk };
+    const int a = it->axis, b = a == 0 ? 1 : 0, c = a == 2 ? 1 : 2;
+    const int pl = it->plane;
+    const int has_lo = pl >= 1, has_up = pl <= n[a] - 2;
+    for (int uc = it->row0; uc < it->row1; uc++)
+        for (int ub = 0; ub < n[b] - 1; ub++) {
+            int64_t base_up = (int64_t)ub * stride[b] + (int64_t)uc * stride[c] + (int64_t)pl * stride[a];
+            int64_t base_lo = base_up - stride[a];
+            int live_lo = has_lo && cvr_cell_live(rc, base_lo);
+            int live_up = has_up && cvr_cell_live(rc, base_up);
+            if (live_lo == live_up) continue;
+            int rcode = live_up ? bin_face(rc, bj, p, base_up, 2 * a) : bin_face(rc, bj, p, base_lo, 2 * a + 1);
+            if (rcode) return rcode;
+        }
+    return 0;
+}
+
+/* Cells of k-slabs [row0,row1) that the near plane cuts. */
+static int bin_caps(const cvr_rctx_t *rc, pairs_t *p, const cvr_binitem_t *it)
+{
+    for (int k = it->row0; k < it->row1; k++)
+        for (int j = 0; j < rc->nj - 1; j++)
+            for (int i = 0; i < rc->ni - 1; i++) {
+                int64_t base = i + j * rc->sj + k * rc->sk;
+                int nv = 0;
+                for (int c = 0; c < 8; c++) nv += pv_valid(&rc->pv[base + rc->off[c]]);
+                if (nv == 0 || nv == 8 || !cvr_cell_live(rc, base)) continue;
+                int32_t bb[4];
+                if (!cvr_cap_bbox(rc, base, bb)) continue;
+                if (bin_bbox(rc, p, bb, (uint64_t)base)) return CVR_ENOMEM;
+            }
+    return 0;
+}
+
+/* CSR by tile of a pair list. */
+static int to_csr(const cvr_rctx_t *rc, const pairs_t *p, uint32_t **start, void **items, int wide)
+{
+    uint32_t *st = calloc((size_t)rc->ntiles + 1, sizeof *st);
+    void *it = malloc((p->n ? p->n : 1) * (wide ? sizeof(uint64_t) : sizeof(uint32_t)));
+    if (!st || !it) {
+        free(st);
+        free(it);
+        return CVR_ENOMEM;
+    }
+    for (size_t i = 0; i < p->n; i++) st[p->tile[i] + 1]++;
+    for (int t = 0; t < rc->ntiles; t++) st[t + 1] += st[t];
+    uint32_t *fill = malloc(((size_t)rc->ntiles + 1) * sizeof *fill);
+    if (!fill) {
+        free(st);
+        free(it);
+        return CVR_ENOMEM;
+    }
+    memcpy(fill, st, ((size_t)rc->ntiles + 1) * sizeof *fill);
+    for (size_t i = 0; i < p->n; i++) {
+        uint32_t at = fill[p->tile[i]]++;
+        if (wide) ((uint64_t *)it)[at] = p->ref[i];
+        else ((uint32_t *)it)[at] = (uint32_t)p->ref[i];
+    }
+    free(fill);
+    *start = st;
+    *items = it;
+    return 0;
+}
+
+void cvr_bin_job(void *ctx, int job, int worker)
+{
+    cvr_rctx_t *rc = ctx;
+    cvr_binjob_t *bj = &rc->bj[job];
+    double t0 = cvr_now();
+    pairs_t tri = { 0 }, cap = { 0 };
+    int rcode = 0;
+    for (int i = bj->item0; i < bj->item1 && !rcode; i++) {
+        const cvr_binitem_t *it = &rc->items[i];
+        rcode = it->axis < 3 ? bin_plane(rc, bj, &tri, it) : bin_caps(rc, &cap, it);
+    }
+    if (!rcode) rcode = to_csr(rc, &tri, &bj->tri_start, (void **)&bj->tri, 1);
+    if (!rcode && rc->need_clip) rcode = to_csr(rc, &cap, &bj->cap_start, (void **)&bj->cap, 0);
+    pairs_free(&tri);
+    pairs_free(&cap);
+    bj->rc = rcode;
+    rc->wst[worker].t_entry += cvr_now() - t0;
+}
+
+/* ---- per-tile buckets ---------------------------------------------------- */
+
+static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int local, int o_in, int pix)
+{
+    if (CVR_UNLIKELY(ws->nent == ws->ent_cap)) {
+        size_t cap = ws->ent_cap ? 2 * ws->ent_cap : 4096;
+        cvr_bentry_t *e = realloc(ws->ent, cap * sizeof *e);
+        if (!e) return CVR_ENOMEM;
+        ws->ent = e;
+        cvr_bentry_t *s2 = realloc(ws->sorted, cap * sizeof *s2);
+        if (!s2) return CVR_ENOMEM;
+        ws->sorted = s2;
+        ws->bytes += (cap - ws->ent_cap) * 2 * sizeof *e;
+        ws->ent_cap = cap;
+    }
+    cvr_bentry_t *e = &ws->ent[ws->nent++];
+    e->z = z, e->s = s, e->base = (uint32_t)base, e->local = (uint8_t)local, e->o_in = (int8_t)o_in;
+    e->pix = (uint16_t)pix;
+    return 0;
+}
+
+static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, int x0, int y0, int w, int h)
+{
+    int64_t base = (int64_t)(ref >> 4);
+    int t = (int)(ref & 15);
+    const uint8_t *tc = CVR_TRI[t];
+    int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
+    const cvr_pvert_t *a = &rc->pv[vid[0]], *b = &rc->pv[vid[1]], *c = &rc->pv[vid[2]];
+    const int o_face = CVR_FACE_OUT[t >> 1];
+    int clipped = !(pv_valid(a) && pv_valid(b) && pv_valid(c));
+    int32_t bb[4];
+    int o2d, xa, xb, ya, yb;
+    if (clipped) {
+        if (!cvr_clip_tri_bbox(rc, vid, bb, &o2d)) return 0;
+    } else {
+        bb[0] = a->X < b->X ? (a->X < c->X ? a->X : c->X) : (b->X < c->X ? b->X : c->X);
+        bb[1] = a->X > b->X ? (a->X > c->X ? a->X : c->X) : (b->X > c->X ? b->X : c->X);
+        bb[2] = a->Y < b->Y ? (a->Y < c->Y ? a->Y : c->Y) : (b->Y < c->Y ? b->Y : c->Y);
+        bb[3] = a->Y > b->Y ? (a->Y > c->Y ? a->Y : c->Y) : (b->Y > c->Y ? b->Y : c->Y);
+    }
+    px_range(bb[0], bb[1], rc->view.sub_bits, rc->view.width, &xa, &xb);
+    px_range(bb[2], bb[3], rc->view.sub_bits, rc->view.height, &ya, &yb);
+    if (xa < x0) xa = x0;
+    if (xb > x0 + w - 1) xb = x0 + w - 1;
+    if (ya < y0) ya = y0;
+    if (yb > y0 + h - 1) yb = y0 + h - 1;
+    const int parallel = rc->view.parallel;
+    const int64_t id[3] = { tc[0], tc[1], tc[2] };
+    for (int y = ya; y <= yb; y++)
+        for (int x = xa; x <= xb; x++) {
+            double z, s;
+            if (clipped) {
+                if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
+            } else {
+                const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
+                const int64_t dx[3] = { (int64_t)a->X - px, (int64_t)b->X - px, (int64_t)c->X - px };
+                const int64_t dy[3] = { (int64_t)a->Y - py, (int64_t)b->Y - py, (int64_t)c->Y - py };
+                cvr_tri_hit_t hit;
+                if (!cvr_tri_test3(dx, dy, id, &hit)) continue;
+                o2d = hit.o2d;
+                z = cvr_interp(parallel, hit.l, a, b, c, &s);
+            }
+            if (push_entry(ws, (float)z, (float)s, base, t, o2d * o_face, (y - y0) * w + (x - x0)))
+                return CVR_ENOMEM;
+        }
+    return 0;
+}
+
+static int raster_cap(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base, int x0, int y0, int w, int h)
+{
+    int32_t bb[4];
+    int xa, xb, ya, yb;
+    if (!cvr_cap_bbox(rc, base, bb)) return 0;
+    px_range(bb[0], bb[1], rc->view.sub_bits, rc->view.width, &xa, &xb);
+    px_range(bb[2], bb[3], rc->view.sub_bits, rc->view.height, &ya, &yb);
+    if (xa < x0) xa = x0;
+    if (xb > x0 + w - 1) xb = x0 + w - 1;
+    if (ya < y0) ya = y0;
+    if (yb > y0 + h - 1) yb = y0 + h - 1;
+    for (int y = ya; y <= yb; y++)
+        for (int x = xa; x <= xb; x++) {
+            float s;
+            if (!cvr_cap_test(rc, base, x, y, &s)) continue;
+            if (push_entry(ws, (float)rc->view.z_near, s, base, CVR_ENTRY_CAP, 0, (y - y0) * w + (x - x0)))
+                return CVR_ENOMEM;
+        }
+    return 0;
+}
+
+static inline int entry_less(const cvr_bentry_t *p, const cvr_bentry_t *q)
+{
+    if (p->z != q->z) return p->z < q->z;
+    if (p->base != q->base) return p->base < q->base;
+    return p->local < q->local;
+}
+
+int cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0, int y0, int w, int h)
+{
+    ws->nent = 0;
+    for (int b = 0; b < rc->nbj; b++) {
+        const cvr_binjob_t *bj = &rc->bj[b];
+        for (uint32_t r = bj->tri_start[tile]; r < bj->tri_start[tile + 1]; r++)
+            if (raster_tri(rc, ws, bj->tri[r], x0, y0, w, h)) return CVR_ENOMEM;
+        if (bj->cap_start)
+            for (uint32_t r = bj->cap_start[tile]; r < bj->cap_start[tile + 1]; r++)
+                if (raster_cap(rc, ws, bj->cap[r], x0, y0, w, h)) return CVR_ENOMEM;
+    }
+    /* Counting sort by pixel, then insertion sort of each bucket by depth
+     * (ties by cell and triangle, so the order never depends on tiling). */
+    int npix = w * h;
+    uint32_t *st = ws->pix_start;
+    memset(st, 0, ((size_t)npix + 1) * sizeof *st);
+    for (size_t i = 0; i < ws->nent; i++) st[ws->ent[i].pix + 1]++;
+    for (int p = 0; p < npix; p++) st[p + 1] += st[p];
+    for (size_t i = 0; i < ws->nent; i++) {
+        uint32_t at = st[ws->ent[i].pix]++;
+        ws->sorted[at] = ws->ent[i];
+    }
+    for (int p = npix; p > 0; p--) st[p] = st[p - 1];
+    st[0] = 0;
+    for (int p = 0; p < npix; p++) {
+        cvr_bentry_t *e = ws->sorted + st[p];
+        int n = (int)(st[p + 1] - st[p]);
+        for (int i = 1; i < n; i++) {
+            cvr_bentry_t v = e[i];
+            int j = i - 1;
+            while (j >= 0 && entry_less(&v, &e[j])) {
+                e[j + 1] = e[j];
+                j--;
+            }
+            e[j + 1] = v;
+        }
+    }
+    return 0;
+}

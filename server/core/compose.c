@@ -1,2 +1,75 @@
-/* compose.c - in progress */
-typedef int cvr_compose_placeholder_t;
+/* compose.c - front-to-back compositing of ray segments (PROTOCOL §4).
+ *
+ * The traversal leaves, per tile, a buffer of segments (scalar at both
+ * ends, world length, pixel) in ray order; here each segment becomes
+ * colour and opacity: C += (1-A) alpha c(s), A += (1-A) alpha, with
+ * alpha = 1 - exp(-sigma(s) d) = 1 - (1-a)^(d/unit), sampled at the
+ * segment midpoint or at sub-steps no longer than sample_distance.  Pixel
+ * accumulators are premultiplied; the background goes under at the end and
+ * the PNG gets straight alpha.
+ */
+#include "compose.h"
+
+#include <math.h>
+
+#include "tfsample.h"
+
+static inline void over(float *acc, const float *t, float dl)
+{
+    float alpha = 1.0f - expf(-t[3] * dl);
+    float w = (1.0f - acc[3]) * alpha;
+    acc[0] += w * t[0];
+    acc[1] += w * t[1];
+    acc[2] += w * t[2];
+    acc[3] += w;
+}
+
+void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
+{
+    const cvr_tf_t *tf = rc->tf;
+    const float et = rc->et, sd = rc->sdist;
+    for (size_t i = 0; i < ws->nseg; i++) {
+        const cvr_seg_t *sg = &ws->seg[i];
+        float *acc = &ws->acc[4 * sg->pix];
+        if (acc[3] >= et) continue;
+        if (sd <= 0) {
+            over(acc, cvr_tf_lookup(tf, 0.5f * (sg->s0 + sg->s1)), sg->len);
+            continue;
+        }
+        int n = (int)ceilf(sg->len / sd);
+        if (n < 1) n = 1;
+        float dl = sg->len / n;
+        for (int m = 0; m < n && acc[3] < et; m++)
+            over(acc, cvr_tf_lookup(tf, sg->s0 + (sg->s1 - sg->s0) * ((m + 0.5f) / n)), dl);
+    }
+    ws->nseg = 0;
+}
+
+static inline uint8_t to8(float v)
+{
+    v = v < 0 ? 0 : v > 1 ? 1 : v;
+    return (uint8_t)(v * 255.0f + 0.5f);
+}
+
+void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h)
+{
+    cvr_compose_flush(rc, ws);
+    const float *bg = rc->bg;
+    cvr_image_t *im = rc->img;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            const float *acc = &ws->acc[4 * (y * w + x)];
+            float A = acc[3], T = 1.0f - A;
+            float pr = acc[0] + T * bg[0], pg = acc[1] + T * bg[1], pb = acc[2] + T * bg[2];
+            float pa = A + T * bg[3];
+            size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)(x0 + x));
+            if (im->rgbaf) {
+                im->rgbaf[o] = pr, im->rgbaf[o + 1] = pg, im->rgbaf[o + 2] = pb, im->rgbaf[o + 3] = pa;
+            }
+            float inv = pa > 0 ? 1.0f / pa : 0.0f;
+            im->rgba8[o] = to8(pr * inv);
+            im->rgba8[o + 1] = to8(pg * inv);
+            im->rgba8[o + 2] = to8(pb * inv);
+            im->rgba8[o + 3] = to8(pa);
+        }
+}

@@ -6,13 +6,15 @@ core_src = files(
   'plot3d.c',    # PLOT3D reader and probe
   'gen.c',       # built-in generators (demo grids, fixtures)
   'camera.c',    # VTK camera, ResetCamera, azimuth/elevation/zoom
-  'tf.c',        # transfer functions and presets
+  'tf.c',        # transfer functions
+  'presets.c',   # ParaView colour presets (data)
   'pool.c',      # worker pool, round-robin batches
   'project.c',   # per-frame vertex projection
   'bucket.c',    # exterior triangles -> tiles -> per-pixel entry buckets
   'traverse.c',  # cell-to-cell ray traversal
   'compose.c',   # segment compositing
   'image.c',     # RGBA buffers
+  'clip.c',      # near-plane clipping: clipped triangles, caps
   'render.c',    # stages, tiles, stats
 )
 libcvrcore = static_library('cvrcore', core_src,

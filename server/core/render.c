@@ -1,15 +1,339 @@
-/* render.c - in progress: returns a transparent image until the ray caster lands. */
+/* render.c - one render as three batches of jobs on the pool:
+ *
+ *   project (vertex ranges) -> bin (slices of grid planes) -> tiles
+ *
+ * A tile job builds its pixels' entry buckets, casts their rays and
+ * composites them, all in the worker's scratch; nothing in a tile depends
+ * on another tile or on the tile size, so images are bitwise identical for
+ * any thread count and tile size.  The only memory of the render itself is
+ * the projected vertices (16 bytes per vertex) and the bin lists; tile
+ * scratch belongs to the worker and is reused (no allocation per ray or,
+ * in steady state, per tile).
+ */
 #include "render.h"
+
+#include <math.h>
+#include <stdlib.h>
 #include <string.h>
+
+#include "rctx.h"
+
+#define SEG_CAP (1 << 16)          /* segments per worker before a flush: 1 MB */
+#define FACES_PER_ITEM 4096
+
 void cvr_render_opts_init(cvr_render_opts_t *o)
 {
-    memset(o, 0, sizeof *o); o->width = o->height = 512; cvr_camera_init(&o->camera);
-    o->early_termination = 0.99; o->tile_size = 32; o->trace_x = o->trace_y = -1;
+    memset(o, 0, sizeof *o);
+    o->width = o->height = 512;
+    cvr_camera_init(&o->camera);
+    o->early_termination = 0.99;
+    o->tile_size = 32;
+    o->trace_x = o->trace_y = -1;
 }
-int cvr_render(cvr_pool_t *pool, const cvr_grid_t *grid, const cvr_render_opts_t *opts,
-               cvr_image_t *image, cvr_render_stats_t *stats, cvr_err_t *err)
+
+/* ---- worker scratch ------------------------------------------------------ */
+static void scratch_free(void *p)
 {
-    (void)pool; (void)grid;
-    if (stats) memset(stats, 0, sizeof *stats);
-    return cvr_image_init(image, opts->width, opts->height, opts->keep_float, err);
+    cvr_wscratch_t *ws = p;
+    if (!ws) return;
+    free(ws->ent);
+    free(ws->sorted);
+    free(ws->pix_start);
+    free(ws->seg);
+    free(ws->acc);
+    free(ws);
+}
+
+static cvr_wscratch_t *scratch_get(cvr_pool_t *pool, int worker, int npix)
+{
+    cvr_pool_slot_t *sl = cvr_pool_worker_slot(pool, worker, CVR_POOL_SLOT_RENDER);
+    cvr_wscratch_t *ws = sl->ptr;
+    if (!ws) {
+        ws = calloc(1, sizeof *ws);
+        if (!ws) return NULL;
+        ws->seg = malloc(SEG_CAP * sizeof *ws->seg);
+        if (!ws->seg) {
+            free(ws);
+            return NULL;
+        }
+        ws->seg_cap = SEG_CAP;
+        ws->bytes = sizeof *ws + SEG_CAP * sizeof *ws->seg;
+        sl->ptr = ws;
+        sl->free_fn = scratch_free;
+    }
+    if (ws->pix_cap < npix) {
+        uint32_t *ps = realloc(ws->pix_start, ((size_t)npix + 1) * sizeof *ps);
+        if (ps) ws->pix_start = ps;
+        float *acc = realloc(ws->acc, (size_t)npix * 4 * sizeof *acc);
+        if (acc) ws->acc = acc;
+        if (!ps || !acc) return NULL;
+        ws->bytes += (size_t)(npix - ws->pix_cap) * (sizeof *ps + 4 * sizeof *acc);
+        ws->pix_cap = npix;
+    }
+    return ws;
+}
+
+/* ---- jobs -------------------------------------------------------------------- */
+typedef struct proj_ctx {
+    cvr_rctx_t *rc;
+    int64_t     chunk;
+    int64_t    *behind;   /* per job */
+} proj_ctx_t;
+
+static void project_job(void *ctx, int job, int worker)
+{
+    proj_ctx_t *pc = ctx;
+    cvr_rctx_t *rc = pc->rc;
+    double t0 = cvr_now();
+    int64_t first = job * pc->chunk, count = pc->chunk;
+    if (first + count > rc->n) count = rc->n - first;
+    const float *field = rc->o->field >= 0 ? rc->g->fields[rc->o->field].values : NULL;
+    pc->behind[job] = cvr_project_range(&rc->view, rc->g, field, first, count, rc->pv);
+    rc->wst[worker].t_entry += cvr_now() - t0;
+}
+
+static void tile_job(void *ctx, int tile, int worker)
+{
+    cvr_rctx_t *rc = ctx;
+    cvr_wstats_t *st = &rc->wst[worker];
+    cvr_wscratch_t *ws = scratch_get(rc->pool, worker, rc->ts * rc->ts);
+    if (!ws) {
+        rc->fail = 1;
+        return;
+    }
+    int x0 = (tile % rc->tx) * rc->ts, y0 = (tile / rc->tx) * rc->ts;
+    int w = rc->view.width - x0 < rc->ts ? rc->view.width - x0 : rc->ts;
+    int h = rc->view.height - y0 < rc->ts ? rc->view.height - y0 : rc->ts;
+    double t0 = cvr_now();
+    if (cvr_tile_buckets(rc, ws, tile, x0, y0, w, h)) {
+        rc->fail = 1;
+        return;
+    }
+    double t1 = cvr_now();
+    st->t_entry += t1 - t0;
+    st->entries += ws->nent;
+    memset(ws->acc, 0, (size_t)w * h * 4 * sizeof *ws->acc);
+    ws->nseg = 0;
+    double comp0 = st->t_comp;
+    for (int y = 0; y < h; y++)
+        for (int x = 0; x < w; x++) {
+            int pix = y * w + x;
+            uint32_t a = ws->pix_start[pix], b = ws->pix_start[pix + 1];
+            cvr_cast_ray(rc, ws, st, x0 + x, y0 + y, pix, ws->sorted + a, (int)(b - a));
+        }
+    double t2 = cvr_now();
+    st->t_trav += (t2 - t1) - (st->t_comp - comp0);
+    cvr_compose_tile(rc, ws, x0, y0, w, h);
+    st->t_comp += cvr_now() - t2;
+}
+
+/* ---- the bin work list ------------------------------------------------------- */
+static int build_items(cvr_rctx_t *rc, int workers)
+{
+    const int n[3] = { rc->ni, rc->nj, rc->nk };
+    int cap = 64, count = 0;
+    cvr_binitem_t *it = malloc((size_t)cap * sizeof *it);
+    if (!it) return CVR_ENOMEM;
+    for (int a = 0; a < 4; a++) {
+        if (a == 3 && !rc->need_clip) break;
+        int b = a == 0 ? 1 : 0, c = a == 2 ? 1 : 2;
+        int rows = a < 3 ? n[c] - 1 : rc->nk - 1;
+        int per_row = a < 3 ? n[b] - 1 : (rc->ni - 1) * (rc->nj - 1);
+        int step = FACES_PER_ITEM / per_row;
+        if (step < 1) step = 1;
+        int nplanes = a == 3 ? 1 : rc->blank ? n[a] : 2;
+        for (int q = 0; q < nplanes; q++) {
+            int plane = a == 3 ? 0 : rc->blank ? q : (q == 0 ? 0 : n[a] - 1);
+            for (int r = 0; r < rows; r += step) {
+                if (count == cap) {
+                    cap *= 2;
+                    cvr_binitem_t *t = realloc(it, (size_t)cap * sizeof *t);
+                    if (!t) {
+                        free(it);
+                        return CVR_ENOMEM;
+                    }
+                    it = t;
+                }
+                it[count++] = (cvr_binitem_t){ a, plane, r, r + step < rows ? r + step : rows };
+            }
+        }
+    }
+    rc->items = it;
+    rc->nitems = count;
+    /* Jobs: contiguous runs of items, a few per worker for balance. */
+    rc->nbj = count < 4 * workers ? count : 4 * workers;
+    rc->bj = calloc((size_t)rc->nbj, sizeof *rc->bj);
+    if (!rc->bj) return CVR_ENOMEM;
+    for (int j = 0; j < rc->nbj; j++) {
+        rc->bj[j].item0 = (int)((int64_t)count * j / rc->nbj);
+        rc->bj[j].item1 = (int)((int64_t)count * (j + 1) / rc->nbj);
+    }
+    return 0;
+}
+
+static void free_bins(cvr_rctx_t *rc)
+{
+    for (int j = 0; j < rc->nbj; j++) {
+        free(rc->bj[j].tri_start);
+        free(rc->bj[j].tri);
+        free(rc->bj[j].cap_start);
+        free(rc->bj[j].cap);
+    }
+    free(rc->bj);
+    free(rc->items);
+}
+
+/* ---- validation ---------------------------------------------------------------- */
+static int check_opts(const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_err_t *err)
+{
+    if (o->width < 1 || o->width > CVR_MAX_IMAGE_SIDE)
+        return cvr_err_set(err, CVR_EINVAL, "width", "width %d outside 1..%d", o->width, CVR_MAX_IMAGE_SIDE);
+    if (o->height < 1 || o->height > CVR_MAX_IMAGE_SIDE)
+        return cvr_err_set(err, CVR_EINVAL, "height", "height %d outside 1..%d", o->height,
+                           CVR_MAX_IMAGE_SIDE);
+    if ((int64_t)o->width * o->height > CVR_MAX_IMAGE_PIXELS)
+        return cvr_err_set(err, CVR_ELIMIT, "width", "%d x %d exceeds the limit max_pixels=%d", o->width,
+                           o->height, CVR_MAX_IMAGE_PIXELS);
+    if (o->tile_size < 4 || o->tile_size > 256)
+        return cvr_err_set(err, CVR_EINVAL, "tile_size", "tile_size %d outside 4..256", o->tile_size);
+    if (!o->tf) return cvr_err_set(err, CVR_EINVAL, "transfer_function", "no transfer function");
+    if (!(o->early_termination > 0 && o->early_termination <= 1))
+        return cvr_err_set(err, CVR_EINVAL, "early_termination", "early_termination must be in (0, 1]");
+    if (!(o->sample_distance >= 0) || !isfinite(o->sample_distance))
+        return cvr_err_set(err, CVR_EINVAL, "sample_distance", "sample_distance must be >= 0");
+    for (int i = 0; i < 4; i++)
+        if (!(o->background[i] >= 0 && o->background[i] <= 1))
+            return cvr_err_set(err, CVR_EINVAL, "background", "background components must be in [0, 1]");
+    if (o->field < -1 || o->field >= g->nfields)
+        return cvr_err_set(err, CVR_EINVAL, "field", "field index %d out of range", o->field);
+    for (int a = 0; a < 3; a++)
+        if (g->dims[a] < 2)
+            return cvr_err_set(err, CVR_EINVAL, "grid", "grid dimension %d is %d, must be >= 2", a, g->dims[a]);
+    if (g->n_vertices >= ((int64_t)1 << 32) / 2)
+        return cvr_err_set(err, CVR_ELIMIT, "grid", "grid of %lld vertices exceeds the renderer's limit",
+                           (long long)g->n_vertices);
+    return 0;
+}
+
+int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_image_t *image,
+               cvr_render_stats_t *stats, cvr_err_t *err)
+{
+    double t_start = cvr_now();
+    memset(image, 0, sizeof *image);
+    int rcode = check_opts(g, o, err);
+    if (rcode) return rcode;
+    cvr_rctx_t rc = { 0 };
+    rc.g = g, rc.o = o, rc.pool = pool, rc.tf = o->tf;
+    rcode = cvr_view_setup(&rc.view, &o->camera, o->width, o->height, g->bounds, err);
+    if (rcode) return rcode;
+    int workers = cvr_pool_size(pool);
+    if (o->max_workers > 0 && o->max_workers < workers) workers = o->max_workers;
+    rc.n = g->n_vertices;
+    rc.ni = g->dims[0], rc.nj = g->dims[1], rc.nk = g->dims[2];
+    rc.sj = rc.ni, rc.sk = (int64_t)rc.ni * rc.nj;
+    for (int c = 0; c < 8; c++) rc.off[c] = (c & 1) + ((c >> 1) & 1) * rc.sj + ((c >> 2) & 1) * rc.sk;
+    rc.blank = g->blank;
+    rc.ts = o->tile_size;
+    rc.tx = (o->width + rc.ts - 1) / rc.ts, rc.ty = (o->height + rc.ts - 1) / rc.ts;
+    rc.ntiles = rc.tx * rc.ty;
+    rc.et = (float)o->early_termination;
+    rc.tau_max = o->early_termination >= 1 ? INFINITY : (float)-log(1.0 - o->early_termination);
+    rc.sdist = (float)o->sample_distance;
+    for (int i = 0; i < 3; i++) rc.bg[i] = o->background[i] * o->background[3];
+    rc.bg[3] = o->background[3];
+    rc.max_steps = 8 * (rc.ni + rc.nj + rc.nk) + 1024;
+    rc.trace_x = o->trace_x, rc.trace_y = o->trace_y;
+    rc.trace = o->trace ? o->trace : o->on_segment ? NULL : stderr;
+
+    int nproj = (int)((rc.n + 16383) / 16384);
+    if (nproj > 8 * workers) nproj = 8 * workers;
+    if (nproj < 1) nproj = 1;
+    proj_ctx_t pc = { .rc = &rc, .chunk = (rc.n + nproj - 1) / nproj };
+    nproj = (int)((rc.n + pc.chunk - 1) / pc.chunk);
+    rc.pv = malloc((size_t)rc.n * sizeof *rc.pv);
+    rc.wst = calloc((size_t)cvr_pool_size(pool), sizeof *rc.wst);
+    pc.behind = calloc((size_t)nproj, sizeof *pc.behind);
+    if (!rc.pv || !rc.wst || !pc.behind) {
+        rcode = cvr_err_set(err, CVR_ENOMEM, "", "cannot allocate %lld projected vertices", (long long)rc.n);
+        goto done;
+    }
+    rcode = cvr_image_init(image, o->width, o->height, o->keep_float, err);
+    if (rcode) goto done;
+    rc.img = image;
+
+    /* 1. project every vertex once */
+    rcode = cvr_pool_run(pool, project_job, &pc, nproj, workers, o->cancel);
+    if (rcode) goto canceled;
+    for (int j = 0; j < nproj; j++) rc.need_clip |= pc.behind[j] > 0;
+
+    /* 2. bin exterior triangles (and caps) to tiles */
+    rcode = build_items(&rc, workers);
+    if (rcode) {
+        cvr_err_set(err, rcode, "", "out of memory for the tile bins");
+        goto done;
+    }
+    rcode = cvr_pool_run(pool, cvr_bin_job, &rc, rc.nbj, workers, o->cancel);
+    if (rcode) goto canceled;
+    for (int j = 0; j < rc.nbj; j++)
+        if (rc.bj[j].rc) {
+            rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory while binning exterior triangles");
+            goto done;
+        }
+
+    if (o->trace_x >= 0 && o->trace_y >= 0 && rc.trace)
+        fprintf(rc.trace, "trace: %dx%d %s z_near=%.9g need_clip=%d f=%.9g\n", o->width, o->height,
+                rc.view.parallel ? "parallel" : "perspective", rc.view.z_near, rc.need_clip, rc.view.f);
+
+    /* 3. tiles: buckets, traversal, compositing */
+    rcode = cvr_pool_run(pool, tile_job, &rc, rc.ntiles, workers, o->cancel);
+    if (rcode) goto canceled;
+    if (rc.fail) {
+        rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory in a tile job");
+        goto done;
+    }
+
+    if (stats) {
+        memset(stats, 0, sizeof *stats);
+        uint64_t bins = 0;
+        for (int j = 0; j < rc.nbj; j++) {
+            const cvr_binjob_t *bj = &rc.bj[j];
+            stats->exterior_triangles += bj->n_front;
+            bins += ((uint64_t)rc.ntiles + 1) * 4 + (uint64_t)bj->tri_start[rc.ntiles] * 8;
+            if (bj->cap_start) bins += ((uint64_t)rc.ntiles + 1) * 4 + (uint64_t)bj->cap_start[rc.ntiles] * 4;
+        }
+        double te = 0, tt = 0, tc = 0;
+        for (int w = 0; w < cvr_pool_size(pool); w++) {
+            const cvr_wstats_t *s = &rc.wst[w];
+            te += s->t_entry, tt += s->t_trav, tc += s->t_comp;
+            stats->rays_hit += s->rays_hit;
+            stats->cells_visited += s->cells;
+            stats->triangle_tests += s->tests;
+            stats->lost_rays += s->lost;
+            stats->reentries += s->reentries;
+            stats->bucket_entries += s->entries;
+        }
+        uint64_t scratch = 0;
+        for (int w = 0; w < cvr_pool_size(pool); w++) {
+            const cvr_wscratch_t *ws = cvr_pool_worker_slot(pool, w, CVR_POOL_SLOT_RENDER)->ptr;
+            if (ws && w < workers) scratch += ws->bytes;
+        }
+        stats->workers = workers;
+        stats->entry_ms = 1e3 * te / workers;
+        stats->traversal_ms = 1e3 * tt / workers;
+        stats->composite_ms = 1e3 * tc / workers;
+        stats->rays = (uint64_t)o->width * o->height;
+        stats->bytes = (uint64_t)rc.n * sizeof *rc.pv + bins + scratch +
+                       (uint64_t)o->width * o->height * 4 * (o->keep_float ? 5 : 1);
+        stats->total_ms = 1e3 * (cvr_now() - t_start);
+    }
+    goto done;
+canceled:
+    rcode = cvr_err_set(err, CVR_ECANCELED, "", "render canceled");
+done:
+    if (rc.bj) free_bins(&rc);
+    free(rc.pv);
+    free(rc.wst);
+    free(pc.behind);
+    if (rcode) cvr_image_free(image);
+    return rcode;
 }

@@ -39,6 +39,10 @@ typedef struct cvr_render_opts {
     const volatile int *cancel;       /* optional: non-zero cancels */
     int          trace_x, trace_y;    /* pixel to trace, or -1 */
     FILE        *trace;               /* trace output (stderr if NULL) */
+    /* Tests: called for every segment of the traced pixel's ray (depths
+     * z0, z1 along the view direction, scalars at both ends). */
+    void       (*on_segment)(void *arg, double z0, double z1, double s0, double s1);
+    void        *on_segment_arg;
 } cvr_render_opts_t;
 
 typedef struct cvr_render_stats {

@@ -1,2 +1,218 @@
-/* traverse.c - in progress */
-typedef int cvr_traverse_placeholder_t;
+/* traverse.c - casting one pixel's ray cell to cell (Hong & Kaufman §2.2).
+ *
+ * A ray enters the grid at the nearest unused bucket entry, then steps: in
+ * the current cell it tests the pixel against the cell's other 11
+ * triangles in 2D (bounding-box reject by quadrant bits, exact edge
+ * functions, then perspective-correct interpolation).  The exit is the
+ * nearest hit beyond the entry depth whose orientation is opposite to the
+ * entry's (o2d * face winding), which is exact for convex cells and handles
+ * concave ones (a ray may re-enter the same cell later).  Crossing the exit
+ * face gives the neighbour and its entry triangle; a face with no live
+ * neighbour leaves the grid, and the ray continues at the next bucket
+ * entry at or beyond that depth (re-entry).  Steps per entry are bounded; a
+ * ray that finds no exit is "lost" and resumes at the next bucket entry.
+ */
+#include "traverse.h"
+
+#include <math.h>
+
+#include "tfsample.h"
+
+typedef struct cell_exit {
+    int    local;   /* exit triangle */
+    int    o;       /* its orientation o2d * face winding */
+    double z, s;
+} cell_exit_t;
+
+static inline double depth_tol(double z) { return 1e-6 * fabs(z); }
+
+/* Consider a hit at depth z for the exit of a cell entered at z_in. */
+static inline void take_hit(int t, int o, double z, double s, double z_in, cell_exit_t *best,
+                            cell_exit_t *back)
+{
+    if (z >= z_in - depth_tol(z_in)) {
+        if (z < best->z) best->local = t, best->o = o, best->z = z, best->s = s;
+    } else if (z > back->z) {
+        back->local = t, back->o = o, back->z = z, back->s = s;
+    }
+}
+
+/* Find the exit of cell `base` entered through triangle `entry` (-1: the ray
+ * starts inside, at a near-plane cap) with orientation o_in (0: any) at
+ * depth z_in.  Returns 1 and *ex, or 0 if the ray finds no way out. */
+static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o_in, double z_in,
+                            int x, int y, cell_exit_t *ex, uint64_t *tests, int trace)
+{
+    const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
+    const cvr_pvert_t *v[8];
+    int64_t dx[8], dy[8];
+    unsigned mx = 0, my = 0, invalid = 0;
+    for (int c = 0; c < 8; c++) {
+        v[c] = &rc->pv[base + rc->off[c]];
+        dx[c] = (int64_t)v[c]->X - px;
+        dy[c] = (int64_t)v[c]->Y - py;
+        mx |= (unsigned)(dx[c] > 0) << c;
+        my |= (unsigned)(dy[c] > 0) << c;
+        invalid |= (unsigned)(v[c]->X == CVR_PV_INVALID) << c;
+    }
+    const int parallel = rc->view.parallel;
+    cell_exit_t best = { -1, 0, INFINITY, 0 }, back = { -1, 0, -INFINITY, 0 };
+    for (int t = 0; t < 12; t++) {
+        if (t == entry) continue;
+        const unsigned m = CVR_TRI_MASK[t];
+        const uint8_t *tc = CVR_TRI[t];
+        const int o_face = CVR_FACE_OUT[t >> 1];
+        if (CVR_UNLIKELY(invalid & m)) {
+            if ((invalid & m) == m) continue;  /* wholly behind the near plane */
+            int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
+            double z, s;
+            int o2d;
+            (*tests)++;
+            if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
+            int o = o2d * o_face;
+            if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
+            if (o_in != 0 && o != -o_in) continue;
+            take_hit(t, o, z, s, z_in, &best, &back);
+            continue;
+        }
+        const unsigned bx = mx & m, by = my & m;
+        if (bx == 0 || bx == m || by == 0 || by == m) continue;
+        (*tests)++;
+        const int a = tc[0], b = tc[1], c = tc[2];
+        const int64_t tdx[3] = { dx[a], dx[b], dx[c] }, tdy[3] = { dy[a], dy[b], dy[c] };
+        const int64_t id[3] = { a, b, c };
+        cvr_tri_hit_t h;
+        if (!cvr_tri_test3(tdx, tdy, id, &h)) continue;
+        int o = h.o2d * o_face;
+        double s, z = cvr_interp(parallel, h.l, v[a], v[b], v[c], &s);
+        if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
+        if (o_in != 0 && o != -o_in) continue;
+        take_hit(t, o, z, s, z_in, &best, &back);
+    }
+    if (best.local < 0) {
+        if (back.local < 0) return 0;
+        /* Only exits a hair behind the entry (a ray grazing the cell's
+         * silhouette): take the latest, as a zero-length segment. */
+        best = back;
+        best.z = z_in;
+    }
+    *ex = best;
+    return 1;
+}
+
+/* Append a segment; flush through the compositor when the buffer is full. */
+static inline void emit(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int pix, float s0,
+                        float s1, float len)
+{
+    if (CVR_UNLIKELY(ws->nseg == ws->seg_cap)) {
+        double t = cvr_now();
+        cvr_compose_flush(rc, ws);
+        st->t_comp += cvr_now() - t;
+    }
+    cvr_seg_t *sg = &ws->seg[ws->nseg++];
+    sg->s0 = s0, sg->s1 = s1, sg->len = len, sg->pix = (uint32_t)pix;
+}
+
+/* Optical depth of a segment, sampled as the compositor samples it. */
+static inline float seg_tau(const cvr_rctx_t *rc, float s0, float s1, float len)
+{
+    if (rc->sdist <= 0) return cvr_tf_lookup(rc->tf, 0.5f * (s0 + s1))[3] * len;
+    int n = (int)ceilf(len / rc->sdist);
+    if (n < 1) n = 1;
+    float dl = len / n, tau = 0;
+    for (int m = 0; m < n; m++) tau += cvr_tf_lookup(rc->tf, s0 + (s1 - s0) * ((m + 0.5f) / n))[3] * dl;
+    return tau;
+}
+
+void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x, int y, int pix,
+                  const cvr_bentry_t *e, int ne)
+{
+    if (ne == 0) return;
+    const int traced = CVR_UNLIKELY(x == rc->trace_x && y == rc->trace_y);
+    const int trace = traced && rc->trace != NULL;   /* print the trace */
+    st->rays_hit++;
+    const double kray = cvr_view_ray_scale(&rc->view, x, y);
+    const int ni1 = rc->ni - 1, nj1 = rc->nj - 1, nk1 = rc->nk - 1;
+    float tau = 0;
+    double zcur = -INFINITY;
+    int used = 0;
+    if (trace) fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, ne, kray);
+    for (int cur = 0; cur < ne; cur++) {
+        const cvr_bentry_t *en = &e[cur];
+        if (en->z < zcur - depth_tol(zcur)) {
+            if (trace) fprintf(rc->trace, "  skip entry z=%.9g (behind %.9g)\n", en->z, zcur);
+            continue;
+        }
+        if (used++) st->reentries++;
+        int64_t base = en->base;
+        int i = (int)(base % rc->ni), j = (int)((base / rc->ni) % rc->nj), k = (int)(base / rc->sk);
+        int entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
+        int o_in = en->o_in;
+        double z_in = en->z, z0 = entry < 0 ? 0.0 : z_in;  /* a cap start integrates from the eye */
+        float s_in = en->s;
+        if (trace)
+            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", i, j, k,
+                    entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
+        int steps = 0;
+        for (;;) {
+            cell_exit_t ex;
+            if (CVR_UNLIKELY(++steps > rc->max_steps) ||
+                CVR_UNLIKELY(!cell_exit(rc, base, entry, o_in, z_in, x, y, &ex, &st->tests, trace))) {
+                st->lost++;
+                if (trace) fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", i, j, k, steps);
+                zcur = z_in;
+                break;
+            }
+            st->cells++;
+            if (o_in == 0) o_in = -ex.o;
+            float len = (float)((ex.z - z0) * kray);
+            if (len < 0) len = 0;
+            float s_out = (float)ex.s;
+            if (trace)
+                fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", i, j, k,
+                        ex.local, ex.z, s_out, len);
+            if (CVR_UNLIKELY(traced) && rc->o->on_segment)
+                rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, s_out);
+            if (len > 0) {
+                emit(rc, ws, st, pix, s_in, s_out, len);
+                st->segs++;
+                tau += seg_tau(rc, s_in, s_out, len);
+                if (tau >= rc->tau_max) {
+                    if (trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", tau);
+                    return;
+                }
+            }
+            /* Cross the exit face. */
+            int f = ex.local >> 1, ok;
+            int64_t nb;
+            switch (f) {
+            case 0: ok = i > 0, nb = base - 1, i -= ok; break;
+            case 1: ok = i < ni1 - 1, nb = base + 1, i += ok; break;
+            case 2: ok = j > 0, nb = base - rc->sj, j -= ok; break;
+            case 3: ok = j < nj1 - 1, nb = base + rc->sj, j += ok; break;
+            case 4: ok = k > 0, nb = base - rc->sk, k -= ok; break;
+            default: ok = k < nk1 - 1, nb = base + rc->sk, k += ok; break;
+            }
+            if (ok && !cvr_cell_live(rc, nb)) {
+                /* undo the index step: the neighbour is a hole */
+                switch (f) {
+                case 0: i++; break;
+                case 1: i--; break;
+                case 2: j++; break;
+                case 3: j--; break;
+                case 4: k++; break;
+                default: k--; break;
+                }
+                ok = 0;
+            }
+            if (!ok) {
+                zcur = ex.z;
+                if (trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", zcur);
+                break;
+            }
+            base = nb;
+            entry = ((f ^ 1) << 1) | (ex.local & 1);
+            z_in = ex.z, z0 = ex.z, s_in = s_out;
+        }
+    }
+}

@@ -1,0 +1,132 @@
+/* cell.h - a hexahedral cell's 8 corners, 6 faces and 12 triangles, and the
+ * exact 2D point-in-triangle test every phase shares (internal header).
+ *
+ * Corner c = di + 2 dj + 4 dk sits at vertex base + di + ni dj + ni nj dk, so
+ * corner numbers order like global vertex indices.  Faces: 0 i-min, 1 i-max,
+ * 2 j-min, 3 j-max, 4 k-min, 5 k-max; triangle t = 2 face + half, corners in
+ * the order of PROTOCOL §1: (p00,p10,p11) and (p00,p11,p01).
+ *
+ * Watertightness: projected vertices are fixed point (1/256 pixel or finer), edge
+ * functions are exact int64, every edge is evaluated in one canonical
+ * direction (lower vertex first), and ties are broken by symbolically moving
+ * the pixel centre by (eps, eps^2).  So every decision is exact for one
+ * consistent picture: a ray through a shared edge or vertex is claimed by
+ * exactly one side, and a closed cell is always left through some face.
+ */
+#ifndef CVR_CELL_H
+#define CVR_CELL_H
+
+#include <stdint.h>
+
+#include "error.h"
+
+/* Fixed-point sub-pixel resolution of projected vertices: chosen per frame
+ * (cvr_view_t.sub_bits) between these, as fine as the coordinate range allows. */
+#define CVR_SUBPIXEL_MIN_BITS 8
+#define CVR_SUBPIXEL_MAX_BITS 14
+/* Projected coordinates stay within +-CVR_FIX_LIMIT so that differences fit
+ * in int32 and edge functions in int64 without overflow. */
+#define CVR_FIX_LIMIT     (1 << 30)
+#define CVR_PV_INVALID    INT32_MIN   /* X of a vertex behind the near plane */
+
+/* A projected vertex: 16 bytes, four to a cache line.  The scalar of the
+ * field being rendered is copied in, so a ray step touches nothing else. */
+typedef struct cvr_pvert {
+    int32_t X, Y;   /* pixel coordinates << sub_bits (pixel centres are multiples),
+                       X == CVR_PV_INVALID behind the near plane */
+    float   q;      /* perspective: 1/depth; parallel: depth */
+    float   s;      /* scalar */
+} cvr_pvert_t;
+
+/* Triangle t -> its three corners, spec order. */
+static const uint8_t CVR_TRI[12][3] = {
+    { 0, 2, 6 }, { 0, 6, 4 },   /* i-min: p00=0 p10=2 p11=6 p01=4 */
+    { 1, 3, 7 }, { 1, 7, 5 },   /* i-max */
+    { 0, 1, 5 }, { 0, 5, 4 },   /* j-min: p00=0 p10=1 p11=5 p01=4 */
+    { 2, 3, 7 }, { 2, 7, 6 },   /* j-max */
+    { 0, 1, 3 }, { 0, 3, 2 },   /* k-min: p00=0 p10=1 p11=3 p01=2 */
+    { 4, 5, 7 }, { 4, 7, 6 },   /* k-max */
+};
+/* +1 if the spec order of the face's triangles winds outward in index space
+ * (right-handed identity map), -1 if inward. */
+static const int8_t CVR_FACE_OUT[6] = { -1, +1, +1, -1, -1, +1 };
+/* 3-bit-per-triangle corner masks for the bounding-box reject. */
+static const uint8_t CVR_TRI_MASK[12] = {
+    (1 << 0) | (1 << 2) | (1 << 6), (1 << 0) | (1 << 6) | (1 << 4),
+    (1 << 1) | (1 << 3) | (1 << 7), (1 << 1) | (1 << 7) | (1 << 5),
+    (1 << 0) | (1 << 1) | (1 << 5), (1 << 0) | (1 << 5) | (1 << 4),
+    (1 << 2) | (1 << 3) | (1 << 7), (1 << 2) | (1 << 7) | (1 << 6),
+    (1 << 0) | (1 << 1) | (1 << 3), (1 << 0) | (1 << 3) | (1 << 2),
+    (1 << 4) | (1 << 5) | (1 << 7), (1 << 4) | (1 << 7) | (1 << 6),
+};
+
+/* Sign of the edge function of the canonical edge a->b at the perturbed
+ * pixel centre, from pixel-relative coordinates (dx = X - px, ...).
+ * (a-p) x (b-p), ties broken by p + (eps, eps^2): first (ay - by), then
+ * (bx - ax).  Returns -1, +1, or 0 only for a degenerate edge (a == b). */
+static inline int cvr_edge_sign(int64_t dxa, int64_t dya, int64_t dxb, int64_t dyb, int64_t *val)
+{
+    int64_t e = dxa * dyb - dya * dxb;
+    *val = e;
+    if (CVR_LIKELY(e != 0)) return e > 0 ? 1 : -1;
+    int64_t t = dya - dyb;
+    if (t != 0) return t > 0 ? 1 : -1;
+    t = dxb - dxa;
+    return (t > 0) - (t < 0);
+}
+
+/* The result of testing one triangle (a, b, c) in spec order at a pixel:
+ * hit = 1 when the perturbed pixel centre is inside; then o2d is the
+ * orientation (+1 / -1) and l[] the unnormalised screen barycentric weights
+ * of a, b, c (all > 0 after sign correction, up to ties). */
+typedef struct cvr_tri_hit {
+    int    hit, o2d;
+    double l[3];
+} cvr_tri_hit_t;
+
+/* Test triangle (a, b, c) from its pixel-relative corner coordinates and
+ * the corners' global vertex ids (only their order matters: each edge is
+ * evaluated from its lower-id end, so both triangles sharing it, in this
+ * cell or the neighbour, compute bitwise the same value). */
+static inline int cvr_tri_test3(const int64_t dx[3], const int64_t dy[3], const int64_t id[3],
+                                cvr_tri_hit_t *h)
+{
+    int s[3];
+    int64_t v[3];
+    for (int e = 0; e < 3; e++) {
+        int a = e, b = (e + 1) % 3;   /* edge a->b of the cycle, opposite corner (e+2)%3 */
+        int flip = id[a] > id[b];
+        if (flip) { int t = a; a = b; b = t; }
+        s[e] = cvr_edge_sign(dx[a], dy[a], dx[b], dy[b], &v[e]);
+        if (flip) s[e] = -s[e], v[e] = -v[e];
+    }
+    h->hit = (s[0] == s[1]) & (s[1] == s[2]) & (s[0] != 0);
+    h->o2d = s[0];
+    /* weight of corner c is the edge function of the opposite edge */
+    double sg = s[0];
+    h->l[2] = sg * (double)v[0];
+    h->l[0] = sg * (double)v[1];
+    h->l[1] = sg * (double)v[2];
+    return h->hit;
+}
+
+/* Perspective-correct interpolation of depth and scalar from the screen
+ * weights l[]: with w = 1/depth linear on screen, depth = sum l / sum l w
+ * and s = sum l w s / sum l w; parallel projection is plain linear.  Every
+ * phase calls this one function, so coincident triangles (grid seams) get
+ * bitwise equal depths in the buckets and in the traversal. */
+static inline double cvr_interp(int parallel, const double l[3], const cvr_pvert_t *a,
+                                const cvr_pvert_t *b, const cvr_pvert_t *c, double *s_out)
+{
+    if (parallel) {
+        double den = l[0] + l[1] + l[2];
+        *s_out = (l[0] * a->s + l[1] * b->s + l[2] * c->s) / den;
+        return (l[0] * a->q + l[1] * b->q + l[2] * c->q) / den;
+    }
+    double w0 = l[0] * a->q, w1 = l[1] * b->q, w2 = l[2] * c->q;
+    double den = w0 + w1 + w2;
+    *s_out = (w0 * a->s + w1 * b->s + w2 * c->s) / den;
+    return (l[0] + l[1] + l[2]) / den;
+}
+
+#endif

@@ -1,0 +1,5 @@
+/* compose.h - segment compositing (declared in rctx.h). */
+#ifndef CVR_COMPOSE_H
+#define CVR_COMPOSE_H
+#include "rctx.h"
+#endif

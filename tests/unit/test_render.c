@@ -1,0 +1,286 @@
+/* test_render.c - the renderer against known answers (STYLE habit 8).
+ *
+ * 1. Constant opacity a, unit u: every pixel's alpha must be
+ *    1 - (1-a)^(L/u) within 1/255, L the exact chord: by the slab method for
+ *    boxes, by brute force over all exterior triangles (same diagonal rule,
+ *    IBLANK holes included) for non-convex, concave, warped, holed grids,
+ *    with perspective and parallel cameras, an eye inside the grid, and
+ *    rays that run exactly along grid lines and through vertices.
+ * 2. A linear field is reproduced at every face intersection.
+ * 3. Images are bitwise identical across thread counts and tile sizes.
+ * Every failing pixel prints the command that re-renders it with a trace.
+ */
+#include "testutil.h"
+
+static cvr_pool_t *pool1, *pool2;
+
+typedef struct scene {
+    const char    *tag, *gen;
+    cvr_gen_opts_t go;
+    cvr_camera_t   cam;
+    int            W, H;
+    double         a, u;
+    int            box_exact;   /* unit cube: slab-method chord */
+} scene_t;
+
+static double slab_chord(const double o[3], const double d[3])
+{
+    double t0 = 0, t1 = INFINITY;
+    for (int a = 0; a < 3; a++) {
+        if (fabs(d[a]) < 1e-300) {
+            if (o[a] < 0 || o[a] > 1) return 0;
+            continue;
+        }
+        double ta = (0 - o[a]) / d[a], tb = (1 - o[a]) / d[a];
+        if (ta > tb) { double t = ta; ta = tb; tb = t; }
+        if (ta > t0) t0 = ta;
+        if (tb < t1) t1 = tb;
+    }
+    return t1 > t0 ? t1 - t0 : 0;
+}
+
+static int render_scene(const scene_t *sc, cvr_grid_t *g, cvr_pool_t *pool, int tile, cvr_image_t *im,
+                        cvr_render_stats_t *st)
+{
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, sc->a, sc->u);
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = sc->W, o.height = sc->H, o.camera = sc->cam, o.tf = tf, o.field = 0;
+    o.early_termination = 1.0, o.keep_float = 1, o.tile_size = tile;
+    /* CVR_TEST_TRACE=tag:x,y traces one pixel of one scene */
+    const char *tr = getenv("CVR_TEST_TRACE");
+    size_t tl = strlen(sc->tag);
+    if (tr && !strncmp(tr, sc->tag, tl) && tr[tl] == ':') sscanf(tr + tl + 1, "%d,%d", &o.trace_x, &o.trace_y);
+    cvr_err_t err;
+    int rc = cvr_render(pool, g, &o, im, st, &err);
+    if (rc) fprintf(stderr, "render %s: %s\n", sc->tag, err.msg);
+    free(tf);
+    return rc;
+}
+
+static void check_chords(const scene_t *sc)
+{
+    cvr_grid_t *g;
+    cvr_err_t err;
+    if (cvr_generate(sc->gen, &sc->go, &g, &err)) {
+        TU_CHECK(0, "%s: generate: %s", sc->tag, err.msg);
+        return;
+    }
+    cvr_image_t im;
+    cvr_render_stats_t st;
+    if (render_scene(sc, g, pool2, 16, &im, &st)) {
+        TU_CHECK(0, "%s: render failed", sc->tag);
+        cvr_grid_destroy(g);
+        return;
+    }
+    int ntri = 0;
+    tu_tri_t *tris = sc->box_exact ? NULL : tu_exterior(g, &ntri);
+    int bad = 0, skipped = 0, hit = 0, shown = 0;
+    double worst = 0;
+    for (int y = 0; y < sc->H; y++)
+        for (int x = 0; x < sc->W; x++) {
+            double o[3], d[3];
+            /* The renderer decides pixel centres on edges as if moved by
+             * (eps, eps^2): so does the exact box chord. */
+            if (sc->box_exact) tu_rayf(&sc->cam, sc->W, sc->H, x + 1e-7, y + 1e-11, o, d);
+            else tu_ray(&sc->cam, sc->W, sc->H, x, y, o, d);
+            double L = sc->box_exact ? slab_chord(o, d) : tu_chord(tris, ntri, o, d, 1e-7);
+            if (L < 0) {
+                skipped++;
+                continue;
+            }
+            if (L > 0) hit++;
+            double want = 1 - pow(1 - sc->a, L / sc->u);
+            double got = im.rgbaf[4 * ((size_t)y * sc->W + x) + 3];
+            double e = fabs(got - want);
+            if (e > worst) worst = e;
+            if (e > 1.0 / 255) {
+                bad++;
+                if (shown++ < 3) {
+                    fprintf(stderr, "  %s pixel %d,%d: alpha %.6f, chord %.6f gives %.6f\n", sc->tag, x, y, got,
+                            L, want);
+                    tu_repro(sc->tag, sc->gen, &sc->go, &sc->cam, sc->W, sc->H, sc->a, sc->u, x, y);
+                }
+            }
+        }
+    printf("  %-22s %dx%d: %5d hit pixels, %3d undecidable by the oracle, max |alpha error| %.2e, "
+           "lost %llu, re-entries %llu, cells %llu\n", sc->tag, sc->W, sc->H, hit, skipped, worst,
+           (unsigned long long)st.lost_rays, (unsigned long long)st.reentries,
+           (unsigned long long)st.cells_visited);
+    TU_CHECK(bad == 0, "%s: %d pixels off by more than 1/255", sc->tag, bad);
+    TU_CHECK(hit > sc->W * sc->H / 20, "%s: only %d pixels hit the grid", sc->tag, hit);
+    TU_CHECK(skipped * 50 <= hit, "%s: oracle undecidable on %d of %d pixels", sc->tag, skipped, hit);
+    TU_CHECK(st.lost_rays == 0, "%s: %llu lost rays", sc->tag, (unsigned long long)st.lost_rays);
+    free(tris);
+    cvr_image_free(&im);
+    cvr_grid_destroy(g);
+}
+
+/* ---- linear field at the faces ---------------------------------------------- */
+typedef struct seg_probe {
+    const cvr_camera_t *cam;
+    int W, H, x, y, nseg, bad;
+    double worst;
+} seg_probe_t;
+
+static void probe_point(seg_probe_t *p, double z, double s)
+{
+    /* The point at depth z on the pixel's ray, from PROTOCOL §2 alone. */
+    double o[3], d[3];
+    tu_ray(p->cam, p->W, p->H, p->x, p->y, o, d);
+    double D[3], n = 0;
+    for (int a = 0; a < 3; a++) D[a] = p->cam->focal_point[a] - p->cam->position[a], n += D[a] * D[a];
+    n = sqrt(n);
+    double cosang = (d[0] * D[0] + d[1] * D[1] + d[2] * D[2]) / n;
+    double t = z / cosang, P[3];
+    for (int a = 0; a < 3; a++) P[a] = o[a] + t * d[a];
+    double want = cvr_gen_linear(P[0], P[1], P[2]);
+    double e = fabs(want - s);
+    if (e > p->worst) p->worst = e;
+    if (e > 1e-4) p->bad++;
+}
+
+static void on_seg(void *arg, double z0, double z1, double s0, double s1)
+{
+    seg_probe_t *p = arg;
+    if (p->nseg++ == 0) probe_point(p, z0, s0);
+    probe_point(p, z1, s1);
+}
+
+static void check_linear_field(int parallel)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = 5, go.dims[1] = 6, go.dims[2] = 7;
+    cvr_grid_t *g;
+    cvr_generate("box", &go, &g, NULL);
+    cvr_camera_t cam;
+    tu_cam(&cam, 2.2, 1.7, 2.9, 0.5, 0.45, 0.55, 0, 1, 0, 35, parallel, 0.9);
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, 0.01, 1);
+    int W = 40, H = 36, probes = 0, bad = 0, segs = 0;
+    double worst = 0;
+    for (int y = 1; y < H; y += 5)
+        for (int x = 2; x < W; x += 5) {
+            seg_probe_t p = { &cam, W, H, x, y, 0, 0, 0 };
+            cvr_render_opts_t o;
+            cvr_render_opts_init(&o);
+            o.width = W, o.height = H, o.camera = cam, o.tf = tf, o.field = 1, o.early_termination = 1;
+            o.trace_x = x, o.trace_y = y, o.on_segment = on_seg, o.on_segment_arg = &p;
+            cvr_image_t im;
+            cvr_render_stats_t st;
+            if (cvr_render(pool1, g, &o, &im, &st, NULL)) {
+                TU_CHECK(0, "linear: render failed");
+                continue;
+            }
+            cvr_image_free(&im);
+            probes += p.nseg > 0;
+            segs += p.nseg;
+            bad += p.bad;
+            if (p.worst > worst) worst = p.worst;
+            if (p.bad) fprintf(stderr, "  linear field off at pixel %d,%d (max error %.3g)\n", x, y, p.worst);
+        }
+    printf("  linear field (%s): %d pixels, %d segments, max |s - (x+2y+3z)| = %.2e\n",
+           parallel ? "parallel" : "perspective", probes, segs, worst);
+    TU_CHECK(probes > 20, "linear: only %d probed pixels hit", probes);
+    TU_CHECK(bad == 0, "linear: %d face intersections off by more than 1e-4", bad);
+    free(tf);
+    cvr_grid_destroy(g);
+}
+
+/* ---- determinism -------------------------------------------------------------- */
+static void check_determinism(const scene_t *sc)
+{
+    cvr_grid_t *g;
+    cvr_generate(sc->gen, &sc->go, &g, NULL);
+    cvr_image_t ref;
+    cvr_render_stats_t st;
+    if (render_scene(sc, g, pool1, 32, &ref, &st)) {
+        TU_CHECK(0, "determinism: reference render failed");
+        cvr_grid_destroy(g);
+        return;
+    }
+    const int tiles[] = { 4, 8, 13, 16, 64, 256 };
+    for (int t = 0; t < 6; t++)
+        for (int p = 0; p < 2; p++) {
+            cvr_image_t im;
+            if (render_scene(sc, g, p ? pool2 : pool1, tiles[t], &im, &st)) {
+                TU_CHECK(0, "determinism: render failed");
+                continue;
+            }
+            size_t n = (size_t)sc->W * sc->H * 4;
+            TU_CHECK(memcmp(im.rgba8, ref.rgba8, n) == 0 && memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float)) == 0,
+                     "%s: image differs with %d threads, tile %d", sc->tag, p + 1, tiles[t]);
+            cvr_image_free(&im);
+        }
+    printf("  determinism %-16s identical over 1-2 threads x tiles 4..256\n", sc->tag);
+    cvr_image_free(&ref);
+    cvr_grid_destroy(g);
+}
+
+static scene_t mk(const char *tag, const char *gen, int ni, int nj, int nk, double amp, int hole,
+                  cvr_camera_t cam, int W, int H, double a, double u, int box_exact)
+{
+    scene_t s = { tag, gen, { { 0 } }, cam, W, H, a, u, box_exact };
+    cvr_gen_opts_init(&s.go);
+    s.go.dims[0] = ni, s.go.dims[1] = nj, s.go.dims[2] = nk;
+    s.go.amplitude = amp;
+    s.go.hole = hole;
+    return s;
+}
+
+int main(void)
+{
+    if (cvr_pool_create(1, &pool1, NULL) || cvr_pool_create(2, &pool2, NULL)) return 2;
+    cvr_camera_t c;
+    scene_t sc[32];
+    int n = 0;
+    printf("chord-length oracle, constant opacity:\n");
+    tu_cam(&c, 2.3, 1.6, 3.1, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
+    sc[n++] = mk("box-persp", "box", 5, 4, 6, 0, 0, c, 64, 48, 0.3, 0.25, 1);
+    tu_cam(&c, -1.5, 2.4, 2.0, 0.5, 0.5, 0.5, 0.2, 1, 0, 30, 1, 1.1);
+    sc[n++] = mk("box-parallel", "box", 7, 7, 7, 0, 0, c, 50, 60, 0.5, 0.4, 1);
+    /* rays exactly along grid lines and through vertices: pixel centres at
+     * every vertex column of a 9^3 cube (1/16 spacing) */
+    tu_cam(&c, 0.5, 0.5, 3, 0.5, 0.5, 0, 0, 1, 0, 30, 1, 17.0 / 32);
+    sc[n++] = mk("gridlines-parallel", "box", 9, 9, 9, 0, 0, c, 17, 17, 0.4, 0.3, 1);
+    tu_cam(&c, 0.5, 0.5, 3, 0.5, 0.5, 0, 0, 1, 0, 20, 0, 1);
+    sc[n++] = mk("gridlines-persp", "box", 9, 9, 9, 0, 0, c, 33, 33, 0.4, 0.3, 1);
+    tu_cam(&c, 2.0, 2.1, 2.6, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
+    sc[n++] = mk("warped-persp", "warped_box", 10, 10, 10, 0.06, 0, c, 56, 56, 0.35, 0.3, 0);
+    tu_cam(&c, 2.4, -1.1, 1.9, 0.5, 0.5, 0.5, 0, 0, 1, 30, 0, 1);
+    sc[n++] = mk("concave-persp", "concave_box", 8, 8, 8, 0.35, 0, c, 56, 56, 0.3, 0.25, 0);
+    tu_cam(&c, -1.0, 2.0, -1.7, 0.5, 0.5, 0.5, 0, 1, 0, 30, 1, 0.95);
+    sc[n++] = mk("concave-parallel", "concave_box", 7, 9, 8, 0.4, 0, c, 48, 52, 0.3, 0.25, 0);
+    tu_cam(&c, 0.2, 2.3, 1.6, 0, 0, 0.25, 0, 0, 1, 40, 0, 1);
+    sc[n++] = mk("annulus-reentry", "annulus", 6, 24, 4, 0.75, 0, c, 64, 64, 0.4, 0.2, 0);
+    tu_cam(&c, 3.0, 0.1, 0.3, 0, 0, 0.25, 0, 0, 1, 1, 1, 1.1);
+    sc[n++] = mk("annulus-parallel-side", "annulus", 8, 32, 5, 0.75, 0, c, 64, 40, 0.4, 0.2, 0);
+    tu_cam(&c, 1.9, 2.2, 2.4, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
+    sc[n++] = mk("iblank-hole", "box", 9, 9, 9, 0, 1, c, 56, 56, 0.5, 0.2, 0);
+    tu_cam(&c, -1.2, 1.9, 2.1, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
+    sc[n++] = mk("iblank-concave", "concave_box", 10, 10, 10, 0.3, 1, c, 56, 56, 0.5, 0.2, 0);
+    tu_cam(&c, 0.46, 0.52, 0.47, 1.3, 0.9, 0.7, 0, 1, 0, 100, 0, 1);
+    sc[n++] = mk("eye-inside-warped", "warped_box", 9, 9, 9, 0.06, 0, c, 48, 48, 0.3, 0.3, 0);
+    tu_cam(&c, 0.55, 0.41, 0.5, -0.2, 0.1, 0.9, 0.3, 1, 0, 90, 0, 1);
+    sc[n++] = mk("eye-inside-concave", "concave_box", 8, 8, 8, 0.3, 0, c, 40, 40, 0.3, 0.3, 0);
+    tu_cam(&c, 0.5, 0.5, 0.5, 0.5, 0.5, -1, 0, 1, 0, 60, 0, 1);
+    sc[n++] = mk("eye-inside-box", "box", 6, 6, 6, 0, 0, c, 32, 32, 0.3, 0.3, 1);
+    tu_cam(&c, 0.45, 0.5, 0.5, 0.45, 0.5, -1, 0, 1, 0, 30, 1, 0.7);
+    sc[n++] = mk("eye-inside-parallel", "concave_box", 8, 8, 8, 0.3, 0, c, 40, 40, 0.3, 0.3, 0);
+    for (int i = 0; i < n; i++) check_chords(&sc[i]);
+
+    printf("linear field at the faces:\n");
+    check_linear_field(0);
+    check_linear_field(1);
+
+    printf("determinism:\n");
+    check_determinism(&sc[5]);
+    check_determinism(&sc[7]);
+    check_determinism(&sc[11]);
+
+    cvr_pool_destroy(pool1);
+    cvr_pool_destroy(pool2);
+    return tu_summary("test_render");
+}
