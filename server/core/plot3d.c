@@ -111,6 +111,7 @@ typedef struct walk {
     size_t         pos;
     layout_t      *L;
     int            level;   /* on failure */
+    int            header_ok; /* block count and dims records read and plausible */
     char           why[256];
 } walk_t;
 
@@ -207,6 +208,7 @@ static int walk(walk_t *w, visit_fn visit, void *ctx)
     const int be = L->be;
     size_t at;
     int64_t nb = 1;
+    int any_live = 0;
     w->pos = 0;
     if (L->multi) {
         if (record(w, 4, &at, "block count", LV_STRUCT)) return -1;
@@ -225,6 +227,7 @@ static int walk(walk_t *w, visit_fn visit, void *ctx)
                              "ijk"[a], (long)d,
                              d < 0 ? "negative" : d == 0 ? "zero" : "larger than the maximum");
         }
+    w->header_ok = 1;
 
     for (int64_t b = 0; b < nb; b++) {
         block_loc_t loc = { .index = (int)b };
@@ -251,6 +254,7 @@ static int walk(walk_t *w, visit_fn visit, void *ctx)
                 const uint8_t *ib = w->buf + loc.data + 3 * (size_t)L->prec * (size_t)n;
                 for (uint64_t v = 0; v < n; v++) {
                     int32_t x = get_i32(ib + 4 * v, be);
+                    any_live |= x > 0;
                     if (x <= -IBLANK_LIMIT || x >= IBLANK_LIMIT)
                         return wfail(w, LV_CONTENT,
                                      "block %lld: IBLANK %ld at vertex %llu is not a blanking "
@@ -282,6 +286,11 @@ static int walk(walk_t *w, visit_fn visit, void *ctx)
             if (rc) return rc;
         }
     }
+    /* An IBLANK array that blanks every vertex is far more likely zero
+     * padding (or zero data) misread as one than a grid with nothing in it. */
+    if (L->kind == 'X' && L->iblank && !any_live)
+        return wfail(w, LV_CONTENT, "no IBLANK value is positive (every vertex blanked): "
+                     "not an IBLANK array?");
     L->nblocks = (int)nb;
     L->end = w->pos;
     return 0;
@@ -302,9 +311,12 @@ static int plausible(uint32_t v) { return v >= 1 && v <= (uint32_t)CVR_MAX_DIM; 
  * when there are no record markers.  Why: nothing else delimits the data, and
  * a truncated IBLANK or float64 file reads as a complete file of a smaller
  * layout followed by its remains (which are not zeros); padding is zeros
- * (bluntfinq.bin: 484).  Exact beats trailing bytes, fewer beat more, ties go
- * to the first tried.  Returns 0 and *out, or CVR_EFORMAT with the
- * explanation of the layout that got furthest. */
+ * (bluntfinq.bin: 484).  Choice: an exact fit wins; else the layout that ends
+ * earliest, because a larger layout ending inside the zero padding would
+ * swallow padding as data (on a small grid 484 zero bytes can hold a whole
+ * IBLANK array, or the tail of a float64 reading); ties go to the first
+ * tried.  Returns 0 and *out, or CVR_EFORMAT with the explanation of the
+ * layout that got furthest. */
 static int detect(const uint8_t *buf, size_t len, const char *name, int kind, layout_t *out,
                   cvr_err_t *err)
 {
@@ -315,21 +327,31 @@ static int detect(const uint8_t *buf, size_t len, const char *name, int kind, la
      * so that messages about garbage speak of the likelier reading. */
     int be_first = plausible(get_u32(buf, 1)) || !plausible(get_u32(buf, 0));
     const int kinds[2] = { kind ? kind : 'X', kind ? 0 : 'Q' };
-    int found = 0, best_level = 0;
+    int found = 0, best_level = 0, framed = 0;
     size_t best_pos = 0;
     uint64_t best_trailing = 0;
     char why[256] = "";
     for (int ki = 0; ki < 2 && kinds[ki]; ki++)
-        for (int e = 0; e < 2; e++)
-            for (int mi = 0; mi < 3; mi++)
+        for (int mi = 1; mi <= 3; mi++) /* markers 4, 8, then none (see framed) */
+            for (int e = 0; e < 2; e++)
                 for (int multi = 0; multi < 2; multi++)
                     for (int pi = 0; pi < 2; pi++)
                         for (int ib = 0; ib < (kinds[ki] == 'X' ? 2 : 1); ib++) {
                             layout_t L = { .kind = kinds[ki], .be = e == 0 ? be_first : !be_first,
-                                           .markers = mi * 4, .multi = multi,
+                                           .markers = (mi % 3) * 4, .multi = multi,
                                            .prec = pi ? 8 : 4, .iblank = ib };
                             walk_t w = { .buf = buf, .len = len, .L = &L };
-                            int rc = walk(&w, NULL, NULL);
+                            int rc;
+                            if (!L.markers && framed) {
+                                /* Leading records framed by matching markers around a
+                                 * plausible header: a Fortran file, whatever else its
+                                 * first bytes could be read as ("4 3 4" is the framing of a
+                                 * 3-block header, and also dims). */
+                                rc = wfail(&w, LV_STRUCT, "record markers frame the header");
+                            } else {
+                                rc = walk(&w, NULL, NULL);
+                                if (L.markers && w.header_ok) framed = 1;
+                            }
                             if (!rc) {
                                 uint64_t trailing = len - L.end;
                                 if (trailing && !L.markers && !all_zero(buf + L.end, trailing)) {
@@ -342,7 +364,8 @@ static int detect(const uint8_t *buf, size_t len, const char *name, int kind, la
                                                (unsigned long long)L.end,
                                                (unsigned long long)trailing);
                                     w.pos = L.end;
-                                } else if (!found || trailing < best_trailing) {
+                                } else if (!found || (best_trailing && (trailing == 0 ||
+                                                                        trailing > best_trailing))) {
                                     found = 1;
                                     best_trailing = trailing;
                                     *out = L;
@@ -420,8 +443,8 @@ int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
         return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load_mem: no XYZ buffer");
     if (o.max_vertices <= 0) o.max_vertices = CVR_DEFAULT_MAX_VERTICES;
     if (o.iblank != CVR_IBLANK_HONOR && o.iblank != CVR_IBLANK_IGNORE)
-        return cvr_err_set(err, CVR_EINVAL, "iblank", "iblank mode %d is not honor or ignore",
-                           o.iblank);
+        return cvr_err_set(err, CVR_EINVAL, "iblank", "%s: iblank mode %d is not honor or ignore",
+                           xyz_name, o.iblank);
     if (o.block < 0)
         return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d is negative", xyz_name, o.block);
 
