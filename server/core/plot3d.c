@@ -1,13 +1,13 @@
 /* plot3d.c - PLOT3D whole-grid binary reader (XYZ + Q) and probe.
  *
  * A file is tried under every layout it could have (byte order x record
- * markers none/4/8 x single/multi-block x float32/64 x IBLANK) and each one is
+ * markers 4/8/none x single/multi-block x float32/64 x IBLANK) and each one is
  * walked record by record against the file length without allocating; the
- * layout kept is the one that consumes the file exactly, else the one leaving
- * the fewest trailing bytes.  Only then is the grid allocated, so a header can
- * never make us allocate more than the file backs.  Files are read whole
- * (Blunt Fin xyz is 0.5 MB, LOX Post q 2 MB).  Byte offsets are size_t,
- * sizes are checked with __builtin_*_overflow: nothing wraps.
+ * layout kept is the one that consumes the file exactly, else (zero padding)
+ * the one that ends earliest -- see detect().  Only then is the grid
+ * allocated, so a header can never make us allocate more than the file
+ * backs.  Files are read whole (Blunt Fin xyz is 0.5 MB, LOX Post q 2 MB).
+ * Byte offsets are size_t, sizes saturate or use __builtin_*_overflow.
  */
 #include "plot3d.h"
 
@@ -112,6 +112,8 @@ typedef struct walk {
     layout_t      *L;
     int            level;   /* on failure */
     int            header_ok; /* block count and dims records read and plausible */
+    uint64_t       need;    /* with header_ok: bytes the layout needs (saturated) */
+    char           shape[96]; /* with header_ok: "40x32x32 float32 XYZ" for messages */
     char           why[256];
 } walk_t;
 
@@ -121,7 +123,7 @@ static int wfail(walk_t *w, int level, const char *fmt, ...) __attribute__((form
 static int wfail(walk_t *w, int level, const char *fmt, ...)
 {
     const layout_t *L = w->L;
-    int k = snprintf(w->why, sizeof w->why, "(as %s-endian, %s, %s) ",
+    int k = snprintf(w->why, sizeof w->why, "as %s-endian, %s, %s: ",
                      L->be ? "big" : "little",
                      L->markers == 0 ? "no record markers"
                                      : L->markers == 4 ? "4-byte record markers"
@@ -222,12 +224,56 @@ static int walk(walk_t *w, visit_fn visit, void *ctx)
     for (int64_t b = 0; b < nb; b++)
         for (int a = 0; a < 3; a++) {
             int32_t d = get_i32(w->buf + dims_at + 12 * (size_t)b + 4 * (size_t)a, be);
-            if (d < 1 || d > CVR_MAX_DIM)
-                return wfail(w, LV_DIMS, "block %lld: dimension %c = %ld is %s", (long long)b,
-                             "ijk"[a], (long)d,
+            if (d < 1 || d > CVR_MAX_DIM) {
+                char blk[32] = "";
+                if (L->multi) snprintf(blk, sizeof blk, "block %lld: ", (long long)b);
+                return wfail(w, LV_DIMS, "%sdimension %c = %ld is %s", blk, "ijk"[a], (long)d,
                              d < 0 ? "negative" : d == 0 ? "zero" : "larger than the maximum");
+            }
         }
     w->header_ok = 1;
+
+    /* The whole size this layout needs (saturating: a header may claim
+     * 2^60 vertices), checked before walking any data record so that a
+     * truncated file gets one message in whole-file terms. */
+    {
+        const uint64_t m2 = 2 * (uint64_t)L->markers;
+        uint64_t need = w->pos, total_n = 0;
+        for (int64_t b = 0; b < nb; b++) {
+            uint64_t n = 1, rec, per;
+            for (int a = 0; a < 3; a++)
+                n *= (uint64_t)get_i32(w->buf + dims_at + 12 * (size_t)b + 4 * (size_t)a, be);
+            if (__builtin_add_overflow(total_n, n, &total_n)) total_n = UINT64_MAX;
+            if (L->kind == 'X') {
+                per = 3 * (uint64_t)L->prec + (L->iblank ? 4 : 0);
+                if (__builtin_mul_overflow(n, per, &rec) || __builtin_add_overflow(rec, m2, &rec))
+                    rec = UINT64_MAX;
+            } else {
+                per = 5 * (uint64_t)L->prec;
+                if (__builtin_mul_overflow(n, per, &rec) ||
+                    __builtin_add_overflow(rec, 2 * m2 + 4 * (uint64_t)L->prec, &rec))
+                    rec = UINT64_MAX;
+            }
+            if (__builtin_add_overflow(need, rec, &need)) need = UINT64_MAX;
+        }
+        w->need = need;
+        if (nb == 1)
+            snprintf(w->shape, sizeof w->shape, "%dx%dx%d %s %s", get_i32(w->buf + dims_at, be),
+                     get_i32(w->buf + dims_at + 4, be), get_i32(w->buf + dims_at + 8, be),
+                     L->prec == 8 ? "float64" : "float32",
+                     L->kind == 'Q' ? "Q" : L->iblank ? "XYZ+IBLANK" : "XYZ");
+        else
+            snprintf(w->shape, sizeof w->shape, "%lld blocks (%llu vertices) of %s %s",
+                     (long long)nb, (unsigned long long)total_n,
+                     L->prec == 8 ? "float64" : "float32",
+                     L->kind == 'Q' ? "Q" : L->iblank ? "XYZ+IBLANK" : "XYZ");
+        if (need == UINT64_MAX)
+            return wfail(w, LV_SIZE, "%s: needs more bytes than any file holds, the file has %zu",
+                         w->shape, w->len);
+        if (need > w->len)
+            return wfail(w, LV_SIZE, "%s: needs %llu bytes but the file has %zu (truncated)",
+                         w->shape, (unsigned long long)need, w->len);
+    }
 
     for (int64_t b = 0; b < nb; b++) {
         block_loc_t loc = { .index = (int)b };
@@ -322,13 +368,13 @@ static int detect(const uint8_t *buf, size_t len, const char *name, int kind, la
 {
     if (len < 12)
         return cvr_err_set(err, CVR_EFORMAT, name, "%s: %zu bytes is too short for a PLOT3D %s file",
-                           name, len, kind ? kind_name(kind) : "");
+                           name, len, kind ? kind_name(kind) : "XYZ or Q");
     /* Try the byte order that makes the first int a plausible count first,
      * so that messages about garbage speak of the likelier reading. */
     int be_first = plausible(get_u32(buf, 1)) || !plausible(get_u32(buf, 0));
     const int kinds[2] = { kind ? kind : 'X', kind ? 0 : 'Q' };
     int found = 0, best_level = 0, framed = 0;
-    size_t best_pos = 0;
+    uint64_t best_miss = 0;
     uint64_t best_trailing = 0;
     char why[256] = "";
     for (int ki = 0; ki < 2 && kinds[ki]; ki++)
@@ -356,14 +402,11 @@ static int detect(const uint8_t *buf, size_t len, const char *name, int kind, la
                                 uint64_t trailing = len - L.end;
                                 if (trailing && !L.markers && !all_zero(buf + L.end, trailing)) {
                                     rc = wfail(&w, LV_CONTENT,
-                                               "%s %s grid ends at byte %llu but %llu bytes "
-                                               "follow that are not zero padding (truncated "
-                                               "or another layout?)",
-                                               L.prec == 8 ? "a float64" : "a float32",
-                                               L.kind == 'Q' ? "Q" : L.iblank ? "IBLANK" : "xyz",
-                                               (unsigned long long)L.end,
+                                               "%s: ends at byte %llu but %llu bytes follow "
+                                               "that are not zero padding (truncated, or "
+                                               "another layout?)",
+                                               w.shape, (unsigned long long)L.end,
                                                (unsigned long long)trailing);
-                                    w.pos = L.end;
                                 } else if (!found || (best_trailing && (trailing == 0 ||
                                                                         trailing > best_trailing))) {
                                     found = 1;
@@ -371,11 +414,25 @@ static int detect(const uint8_t *buf, size_t len, const char *name, int kind, la
                                     *out = L;
                                 }
                             }
-                            if (rc && !found &&
-                                (w.level > best_level || (w.level == best_level && w.pos > best_pos))) {
-                                best_level = w.level;
-                                best_pos = w.pos;
-                                memcpy(why, w.why, sizeof why);
+                            /* The explanation: among layouts whose header made sense,
+                             * the one whose size is nearest the file's (a truncated
+                             * IBLANK file is best explained by the IBLANK layout, not
+                             * by a smaller one that fits but leaves junk); else the
+                             * one that got furthest; ties go to the first tried. */
+                            if (rc && !found) {
+                                int better;
+                                uint64_t miss = 0;
+                                if (w.level >= LV_SIZE) {
+                                    miss = w.need > len ? w.need - len : len - w.need;
+                                    better = best_level < LV_SIZE || miss < best_miss;
+                                } else {
+                                    better = best_level < LV_SIZE && w.level > best_level;
+                                }
+                                if (better) {
+                                    best_level = w.level;
+                                    best_miss = miss;
+                                    memcpy(why, w.why, sizeof why);
+                                }
                             }
                         }
     if (found) return 0;
@@ -466,15 +523,15 @@ int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
         rc = detect(qb, q_len, q_name, 'Q', &LQ, err);
         if (rc) return rc;
         if (LQ.nblocks != LX.nblocks)
-            return cvr_err_set(err, CVR_EFORMAT, q_name, "%s has %d block%s but %s has %d",
+            return cvr_err_set(err, CVR_EFORMAT, q_name, "%s: %d block%s but %s has %d",
                                q_name, LQ.nblocks, LQ.nblocks == 1 ? "" : "s", xyz_name,
                                LX.nblocks);
         if (locate(qb, q_len, &LQ, o.block, &bq))
             return cvr_err_set(err, CVR_EINTERNAL, q_name, "%s: block %d vanished", q_name, o.block);
         if (memcmp(bq.dims, bx.dims, sizeof bx.dims))
             return cvr_err_set(err, CVR_EFORMAT, q_name,
-                               "block %d is %dx%dx%d in %s but %dx%dx%d in %s", o.block,
-                               bq.dims[0], bq.dims[1], bq.dims[2], q_name, bx.dims[0], bx.dims[1],
+                               "%s: block %d is %dx%dx%d but %dx%dx%d in %s", q_name, o.block,
+                               bq.dims[0], bq.dims[1], bq.dims[2], bx.dims[0], bx.dims[1],
                                bx.dims[2], xyz_name);
     }
 

@@ -7,7 +7,7 @@
  * with a matching/mutated Q, under random options.  A load must either
  * succeed with a sound grid no larger than the file backs, or fail with a
  * negative code, a one-line message and *out untouched.  Fixed seed, fixed
- * iteration count (CVR_FUZZ_ITERS overrides), wall-clock cap of 20 s.
+ * iteration count (CVR_FUZZ_ITERS overrides), wall-clock cap of 15 s.
  */
 #include <math.h>
 #include <stdio.h>
@@ -235,7 +235,7 @@ int main(void)
         cvr_grid_destroy(g);
     }
 
-    long iters = 30000;
+    long iters = 150000; /* ~5 s optimized; ASan stops at the cap */
     if (getenv("CVR_FUZZ_ITERS")) iters = atol(getenv("CVR_FUZZ_ITERS"));
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
@@ -278,7 +278,7 @@ int main(void)
         if ((it & 255) == 255) {
             clock_gettime(CLOCK_MONOTONIC, &t1);
             secs = (double)(t1.tv_sec - t0.tv_sec) + 1e-9 * (double)(t1.tv_nsec - t0.tv_nsec);
-            if (secs > 20.0) {
+            if (secs > 15.0) {
                 it++;
                 break;
             }

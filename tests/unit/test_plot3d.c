@@ -8,6 +8,7 @@
  *    tests/fuzz/p3d_synth.h, through both the path and the memory API: exact.
  * 3. Malformed files: truncation at every offset, bad dims, bad block counts,
  *    Q/XYZ mismatches, garbage: a negative code, a message, *out untouched.
+ * 4. `cvrd info` ($CVR_BUILD_ROOT/server/cvrd) on the six files and on errors.
  */
 #include <errno.h>
 #include <float.h>
@@ -17,6 +18,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/stat.h>
+#include <sys/wait.h>
 #include <unistd.h>
 
 #include "plot3d.h"
@@ -696,6 +698,16 @@ static void test_truncation(void)
                     g = NULL;
                 }
             }
+            /* the message of a truncated file says what the file should hold */
+            const char *want_msg[3] = { "40x32x32 float32 XYZ: needs 491532 bytes but the file has 400000 (truncated)",
+                                        "38x76x38 float32 XYZ+IBLANK: needs 1755916 bytes but the file has 1700000 (truncated)",
+                                        "57x33x25 float32 XYZ: needs 564312 bytes but the file has 400000 (truncated)" };
+            int rc = cvr_plot3d_load_mem(xb, si == 1 ? 1700000 : 400000, s->xyz, NULL, 0, NULL, NULL, &g, &err);
+            CHECK(rc == CVR_EFORMAT && strstr(err.msg, want_msg[si]) && strstr(err.msg, s->xyz),
+                  "truncated %s: '%s'", s->xyz, err.msg);
+            rc = cvr_plot3d_load_mem(xb, xl, s->xyz, qb, qend - 1000, s->q, NULL, &g, &err);
+            CHECK(rc == CVR_EFORMAT && strstr(err.msg, "float32 Q: needs") && strstr(err.msg, s->q),
+                  "truncated %s: '%s'", s->q, err.msg);
             if (si == 1) /* postxyz.bin cut 1..8 bytes into IBLANK (it starts with -1s) */
                 for (size_t k = 1; k <= 8; k++)
                     expect_fail(xb, 12 + 12 * n + k, "postxyz.bin", NULL, 0, NULL, NULL, CVR_EFORMAT,
@@ -951,6 +963,98 @@ static void test_malformed(void)
     p3s_block_free(&blk);
 }
 
+/* ------------------------------------------------------------------------ */
+/* 4. cvrd info                                                              */
+/* ------------------------------------------------------------------------ */
+
+/* Run a shell command; *out gets stdout+stderr (caller frees); returns the
+ * exit status, or -1 if it did not exit normally. */
+static int run(const char *cmd, char **out)
+{
+    FILE *f = popen(cmd, "r");
+    if (!f) return -1;
+    size_t cap = 1 << 16, len = 0;
+    char *buf = p3s_xmalloc(cap);
+    size_t r;
+    while ((r = fread(buf + len, 1, cap - 1 - len, f)) > 0) {
+        len += r;
+        if (len + 1 == cap) {
+            cap *= 2;
+            char *nb = realloc(buf, cap);
+            if (!nb) abort();
+            buf = nb;
+        }
+    }
+    buf[len] = '\0';
+    *out = buf;
+    int st = pclose(f);
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+static void test_cmd_info(void)
+{
+    const char *build = getenv("CVR_BUILD_ROOT"), *dir = getenv("CVR_DATA_DIR");
+    CHECK(build && dir, "CVR_BUILD_ROOT / CVR_DATA_DIR not set (run under meson test)");
+    if (!build || !dir) return;
+    char cmd[4096], *out = NULL;
+    snprintf(cmd, sizeof cmd,
+             "'%s/server/cvrd' info '%s'/bluntfin/bluntfinxyz.bin '%s'/bluntfin/bluntfinq.bin "
+             "'%s'/lox-post/postxyz.bin '%s'/lox-post/postq.bin '%s'/combustor/combxyz.bin "
+             "'%s'/combustor/combq.bin 2>&1", build, dir, dir, dir, dir, dir, dir);
+    int st = run(cmd, &out);
+    CHECK(st == 0, "cvrd info on the six files: exit %d\n%s", st, out ? out : "");
+    static const char *const want[] = {
+        "bluntfinxyz.bin: PLOT3D XYZ file, 491532 bytes",
+        "bluntfinq.bin: PLOT3D Q file, 819712 bytes",
+        "  encoding:   big-endian, no record markers, single block (no block count), float32",
+        "    block 0: 40 x 32 x 32",
+        "  Q header:   mach 2.95, alpha 0, re 2.1e+06,",
+        "  density:    [0.1926, 4.9775]",
+        "  trailing:   484 bytes",
+        "    block 0: 38 x 76 x 38",
+        "  IBLANK:     yes: 105412 > 0, 0 = 0, 4332 < 0",
+        "  density:    [1, 1]",
+        "    block 0: 57 x 33 x 25",
+        "  Q header:   mach 0, alpha 0, re 0, time 0",
+        "  energy:     [0, 0]",
+    };
+    for (size_t i = 0; out && i < sizeof want / sizeof want[0]; i++)
+        CHECK(strstr(out, want[i]) != NULL, "cvrd info output lacks '%s'", want[i]);
+    free(out);
+    out = NULL;
+
+    /* one bad file among good ones: the others are still described, exit 1 */
+    snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info '%s/nope.xyz' '%s'/bluntfin/bluntfinxyz.bin 2>&1 >/dev/null",
+             build, tmpdir, dir);
+    st = run(cmd, &out);
+    CHECK(st == 1 && out && !strncmp(out, "cvrd info: ", 11) && strstr(out, "nope.xyz") &&
+          strchr(out, '\n') == out + strlen(out) - 1,
+          "cvrd info on a missing file: exit %d, stderr '%s'", st, out ? out : "");
+    free(out);
+    out = NULL;
+    snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info '%s/nope.xyz' '%s'/bluntfin/bluntfinxyz.bin 2>/dev/null",
+             build, tmpdir, dir);
+    st = run(cmd, &out);
+    CHECK(st == 1 && out && strstr(out, "bluntfinxyz.bin: PLOT3D XYZ file"), "the good file is still described");
+    free(out);
+    out = NULL;
+
+    snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info 2>&1", build);
+    st = run(cmd, &out);
+    CHECK(st == 2 && out && strstr(out, "cvrd info: "), "cvrd info without files: exit %d '%s'", st, out);
+    free(out);
+    out = NULL;
+    snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info --bogus x 2>&1", build);
+    st = run(cmd, &out);
+    CHECK(st == 2, "cvrd info --bogus: exit %d", st);
+    free(out);
+    out = NULL;
+    snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info --help", build);
+    st = run(cmd, &out);
+    CHECK(st == 0 && out && strstr(out, "usage: cvrd info FILE..."), "cvrd info --help: exit %d", st);
+    free(out);
+}
+
 int main(void)
 {
     snprintf(tmpdir, sizeof tmpdir, "%s/cvr-plot3d-XXXXXX", getenv("TMPDIR") ? getenv("TMPDIR") : "/tmp");
@@ -971,7 +1075,8 @@ int main(void)
     printf("truncations:     %lld cuts (%lld complete files of another layout), %d checks so far, "
            "%d failed\n", (long long)n_truncations, (long long)n_ambiguous, n_checks, n_failed);
     test_malformed();
-    printf("malformed:       %d checks in all, %d failed\n", n_checks, n_failed);
+    test_cmd_info();
+    printf("malformed, info: %d checks in all, %d failed\n", n_checks, n_failed);
     rmdir(tmpdir);
     return n_failed ? 1 : 0;
 }
