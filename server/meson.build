@@ -7,6 +7,14 @@
 serve_src = files(
   'request.c',     # render request / grid source JSON -> structs -> render opts
   'png.c',         # libpng encoder to memory
+  'http.c',        # libmicrohttpd transport: bodies, limits, responses
+  'hangup.c',      # client hang-up watcher -> render cancel flags
+  'api.c',         # routes, auth, errors (the one status table), handlers
+  'static.c',      # the web page from --web-dir
+  'store.c',       # grids in POSIX shared memory
+  'metrics.c',     # Prometheus counters
+  'log.c',         # one line per request / event
+  '../proto/cvr_shm.c',  # the shared-memory protocol (also in libcvrclient)
 )
 libcvrserve = static_library('cvrserve', serve_src,
   dependencies : [core_dep, mhd_dep, jansson_dep, png_dep, rt_dep, thread_dep, m_dep],
@@ -26,6 +34,7 @@ cvrd_src = files(
 )
 cvrd = executable('cvrd', cvrd_src,
   dependencies : [serve_dep],
+  c_args : ['-DCVR_DEFAULT_WEB_DIR="' + meson.project_source_root() / 'web' + '"'],
   include_directories : proto_inc,
   implicit_include_directories : false,
   install : true)

@@ -577,39 +577,65 @@ static int parse_tf(const json_t *o, cvr_tf_t *tf, cvr_err_t *err)
 /* The render request (PROTOCOL §5)                                      */
 /* ===================================================================== */
 
-/* Inline vertices: a JSON array of 3N finite numbers, stored as float32.
- * A value that is finite as a double but overflows float32 is non-finite. */
-static int parse_vertices(const json_t *v, cvr_render_request_t *r, cvr_err_t *err)
+/* A JSON array of finite numbers as float32 (malloc'ed into *out).  A value
+ * that is finite as a double but overflows float32 is non-finite. */
+static int parse_float_array(const json_t *v, const char *field, float **out, int64_t *count,
+                             cvr_err_t *err)
 {
-    if (!json_is_array(v)) return wrong_type("vertices", v, "an array of numbers [x0, y0, z0, ...]", err);
+    if (!json_is_array(v)) return wrong_type(field, v, "an array of numbers", err);
     size_t n = json_array_size(v);
-    if (n == 0 || n % 3)
-        return cvr_err_set(err, CVR_ESIZE, "vertices",
-                           "vertices must hold 3 numbers per vertex; %zu is not a multiple of 3", n);
-    float *xyz = malloc(n * sizeof *xyz);
-    if (!xyz) return cvr_err_set(err, CVR_ENOMEM, "vertices", "cannot allocate %zu vertices", n / 3);
+    float *a = malloc((n ? n : 1) * sizeof *a);
+    if (!a) return cvr_err_set(err, CVR_ENOMEM, field, "cannot allocate %zu numbers", n);
     for (size_t i = 0; i < n; i++) {
         const json_t *e = json_array_get(v, i);
         double d;
         if (CVR_LIKELY(json_is_real(e))) d = json_real_value(e);
         else if (json_is_integer(e)) d = (double)json_integer_value(e);
         else {
-            char f[48];
-            snprintf(f, sizeof f, "vertices[%zu]", i);
-            free(xyz);
+            char f[80];
+            snprintf(f, sizeof f, "%s[%zu]", field, i);
+            free(a);
             return wrong_type(f, e, "a number", err);
         }
         if (CVR_UNLIKELY(!(fabs(d) <= FLT_MAX))) {
-            char f[48];
-            snprintf(f, sizeof f, "vertices[%zu]", i);
-            free(xyz);
+            char f[80];
+            snprintf(f, sizeof f, "%s[%zu]", field, i);
+            free(a);
             return cvr_err_set(err, CVR_ENONFINITE, f, "%s = %g is not a finite float32", f, d);
         }
-        xyz[i] = (float)d;
+        a[i] = (float)d;
     }
-    r->vertices = xyz;
-    r->n_vertex_floats = (int64_t)n;
+    *out = a;
+    *count = (int64_t)n;
     return 0;
+}
+
+/* Inline vertices: 3N numbers. */
+static int parse_vertices(const json_t *v, cvr_render_request_t *r, cvr_err_t *err)
+{
+    if (json_is_array(v) && (json_array_size(v) == 0 || json_array_size(v) % 3))
+        return cvr_err_set(err, CVR_ESIZE, "vertices",
+                           "vertices must hold 3 numbers per vertex; %zu is not a multiple of 3",
+                           json_array_size(v));
+    return parse_float_array(v, "vertices", &r->vertices, &r->n_vertex_floats, err);
+}
+
+int cvr_parse_array_body(const char *json, size_t len, const char *key, float **out,
+                         int64_t *count, cvr_err_t *err)
+{
+    json_t *root;
+    *out = NULL;
+    *count = 0;
+    int rc = load_json(json, len, &root, err);
+    if (rc) return rc;
+    const char *const keys[] = { key, NULL };
+    if (!(rc = check_keys(root, keys, "", err))) {
+        const json_t *v = json_object_get(root, key);
+        if (!v) rc = cvr_err_set(err, CVR_EMISSING, key, "the body needs {\"%s\": [...]}", key);
+        else rc = parse_float_array(v, key, out, count, err);
+    }
+    json_decref(root);
+    return rc;
 }
 
 void cvr_request_init(cvr_render_request_t *r)

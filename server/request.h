@@ -89,6 +89,13 @@ void cvr_request_free(cvr_render_request_t *r);   /* NULL-safe, idempotent */
 int  cvr_request_parse_value(const struct json_t *root, cvr_req_mode_t mode,
                              cvr_render_request_t *out, cvr_err_t *err);
 
+/* Parse an array upload body {"KEY": [numbers...]} (PUT vertices: KEY =
+ * "vertices", PUT fields: "values") into float32.  Returns 0 and *out
+ * (malloc'ed, caller frees) with *count numbers, or a negative code:
+ * CVR_EJSON / CVR_ETYPE / CVR_EUNKNOWN / CVR_EMISSING / CVR_ENONFINITE. */
+int  cvr_parse_array_body(const char *json, size_t len, const char *key, float **out,
+                          int64_t *count, cvr_err_t *err);
+
 /* Fill *r with the defaults of PROTOCOL §5 (no allocation, no TF). */
 void cvr_request_init(cvr_render_request_t *r);
 

@@ -1,4 +1,336 @@
-/* serve.c - placeholder while the subcommand is being built. */
+/* serve.c - `cvrd serve`: options, start-up, signals, graceful shutdown.
+ *
+ * Start-up order: options -> token / listen policy -> store (prefix lock,
+ * re-attach segments) -> demo grids (only those missing) -> worker pool ->
+ * API -> HTTP (bind).  SIGINT/SIGTERM are blocked in every thread and taken
+ * by sigwait here: on the first one the daemon stops accepting connections,
+ * lets requests in progress finish (renders included, bounded by
+ * --timeout), then stops; the shared-memory segments are kept for the next
+ * start.  A second signal skips the wait.
+ */
+#include <errno.h>
+#include <getopt.h>
+#include <limits.h>
+#include <signal.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "api.h"
 #include "commands.h"
-int cvrd_cmd_serve(int argc, char **argv) { (void)argc; (void)argv; fputs("cvrd serve: not built yet\n", stderr); return 2; }
+#include "gen.h"
+#include "http.h"
+#include "log.h"
+#include "metrics.h"
+#include "pool.h"
+#include "request.h"
+#include "store.h"
+
+#ifndef CVR_DEFAULT_WEB_DIR
+#define CVR_DEFAULT_WEB_DIR ""
+#endif
+
+typedef struct serve_opts {
+    const char *listen, *data_dir, *web_dir, *shm_prefix, *token_file, *log_level;
+    int         threads, max_queue, max_connections, timeout_s, insecure, no_demo;
+    long long   max_body, max_vertices;
+} serve_opts_t;
+
+static void usage(FILE *f)
+{
+    fputs("usage: cvrd serve [options]\n"
+          "Serve the HTTP/JSON API of PROTOCOL v1 (proto/API.md); renders PNGs of grids kept in\n"
+          "POSIX shared memory.  Built-in demo grids are loaded at start (GET /v1/grids).\n"
+          "  --listen HOST:PORT    address to bind (default 127.0.0.1:8080; port 0 = any free port)\n"
+          "  --data-dir DIR        PLOT3D files for POST /v1/grids, paths confined to DIR\n"
+          "                        (default: none, PLOT3D loading refused)\n"
+          "  --web-dir DIR         static web page served at / (default: the source tree's web/)\n"
+          "  --threads N           render worker threads (default: one per core)\n"
+          "  --shm-prefix P        shared-memory object prefix (default /cvrd-)\n"
+          "  --token-file F        require 'Authorization: Bearer TOKEN' (TOKEN = F's first line)\n"
+          "  --max-queue N         renders running or waiting before 503 (default 16)\n"
+          "  --max-body BYTES      largest request body (default 67108864 = 64 MiB)\n"
+          "  --max-vertices N      largest grid (default 4194304)\n"
+          "  --max-connections N   open connections before 503 (default 64)\n"
+          "  --timeout S           idle connection timeout, seconds (default 30)\n"
+          "  --insecure            allow a non-loopback --listen without --token-file\n"
+          "  --no-demo             do not create the demo grids\n"
+          "  --log-level L         error, warn, info (default; one line per request), debug\n"
+          "  --help                this text\n",
+          f);
+}
+
+static int parse_ll(const char *s, long long lo, long long hi, long long *out)
+{
+    char *end;
+    errno = 0;
+    long long v = strtoll(s, &end, 10);
+    if (errno || !*s || *end || v < lo || v > hi) return -1;
+    *out = v;
+    return 0;
+}
+
+static int parse_args(int argc, char **argv, serve_opts_t *o)
+{
+    static const struct option longopts[] = {
+        { "listen", required_argument, 0, 'l' },         { "data-dir", required_argument, 0, 'd' },
+        { "web-dir", required_argument, 0, 'w' },        { "threads", required_argument, 0, 't' },
+        { "shm-prefix", required_argument, 0, 's' },     { "token-file", required_argument, 0, 'k' },
+        { "max-queue", required_argument, 0, 'q' },      { "max-body", required_argument, 0, 'b' },
+        { "max-vertices", required_argument, 0, 'v' },   { "max-connections", required_argument, 0, 'c' },
+        { "timeout", required_argument, 0, 'T' },        { "insecure", no_argument, 0, 'I' },
+        { "log-level", required_argument, 0, 'L' },      { "no-demo", no_argument, 0, 'N' },
+        { "help", no_argument, 0, 'h' },                 { 0, 0, 0, 0 },
+    };
+    *o = (serve_opts_t){ .listen = "127.0.0.1:8080", .shm_prefix = "/cvrd-", .log_level = "info",
+                         .max_queue = 16, .max_connections = 64, .timeout_s = 30,
+                         .max_body = 64LL << 20, .max_vertices = 4LL << 20 };
+    optind = 1;
+    opterr = 0;
+    int c;
+    long long v;
+    while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
+        switch (c) {
+        case 'l': o->listen = optarg; break;
+        case 'd': o->data_dir = optarg; break;
+        case 'w': o->web_dir = optarg; break;
+        case 's': o->shm_prefix = optarg; break;
+        case 'k': o->token_file = optarg; break;
+        case 'L': o->log_level = optarg; break;
+        case 'I': o->insecure = 1; break;
+        case 'N': o->no_demo = 1; break;
+        case 't':
+            if (parse_ll(optarg, 1, 256, &v)) goto bad;
+            o->threads = (int)v;
+            break;
+        case 'q':
+            if (parse_ll(optarg, 1, 100000, &v)) goto bad;
+            o->max_queue = (int)v;
+            break;
+        case 'c':
+            if (parse_ll(optarg, 1, 1000, &v)) goto bad;
+            o->max_connections = (int)v;
+            break;
+        case 'T':
+            if (parse_ll(optarg, 1, 86400, &v)) goto bad;
+            o->timeout_s = (int)v;
+            break;
+        case 'b':
+            if (parse_ll(optarg, 1024, 1LL << 34, &o->max_body)) goto bad;
+            break;
+        case 'v':
+            if (parse_ll(optarg, 8, CVR_DEFAULT_MAX_VERTICES * 4, &o->max_vertices)) goto bad;
+            break;
+        case 'h': usage(stdout); return 1;
+        case '?':
+        default:
+            if (optopt)
+                fprintf(stderr, "cvrd serve: option '%s' needs a value or is unknown (try --help)\n",
+                        argv[optind - 1]);
+            else fprintf(stderr, "cvrd serve: unknown option '%s' (try --help)\n", argv[optind - 1]);
+            return 2;
+        }
+        continue;
+    bad:
+        for (const struct option *lo = longopts; lo->name; lo++)
+            if (lo->val == c) fprintf(stderr, "cvrd serve: bad value '%s' for --%s (try --help)\n", optarg, lo->name);
+        return 2;
+    }
+    if (optind < argc) {
+        fprintf(stderr, "cvrd serve: unexpected argument '%s' (try --help)\n", argv[optind]);
+        return 2;
+    }
+    return 0;
+}
+
+/* The token: the file's first line without surrounding white space. */
+static char *read_token(const char *path)
+{
+    FILE *f = fopen(path, "r");
+    if (!f) {
+        fprintf(stderr, "cvrd serve: --token-file %s: %s\n", path, strerror(errno));
+        return NULL;
+    }
+    char buf[1024];
+    if (!fgets(buf, sizeof buf, f)) buf[0] = '\0';
+    fclose(f);
+    char *s = buf;
+    while (*s == ' ' || *s == '\t') s++;
+    size_t n = strlen(s);
+    while (n && (s[n - 1] == '\n' || s[n - 1] == '\r' || s[n - 1] == ' ' || s[n - 1] == '\t')) s[--n] = '\0';
+    if (n < 8) {
+        fprintf(stderr, "cvrd serve: --token-file %s: the token must be at least 8 characters\n", path);
+        return NULL;
+    }
+    for (size_t i = 0; i < n; i++)
+        if ((unsigned char)s[i] < 0x21 || (unsigned char)s[i] > 0x7e) {
+            fprintf(stderr, "cvrd serve: --token-file %s: the token must be printable ASCII without spaces\n", path);
+            return NULL;
+        }
+    return strdup(s);
+}
+
+static char *real_dir(const char *opt, const char *path)
+{
+    char buf[PATH_MAX];
+    struct stat st;
+    if (!realpath(path, buf) || stat(buf, &st) != 0 || !S_ISDIR(st.st_mode)) {
+        fprintf(stderr, "cvrd serve: %s %s: not a directory\n", opt, path);
+        return NULL;
+    }
+    return strdup(buf);
+}
+
+/* Every generator under its own name, and "demo" (= blunt_fin, else the
+ * first generator); grids already in shared memory are kept as they are. */
+static int load_demo_grids(cvr_store_t *st, int64_t max_vertices)
+{
+    int count;
+    const cvr_gen_info_t *gens = cvr_gen_list(&count);
+    const char *demo = count > 0 ? gens[0].name : NULL;
+    for (int i = 0; i < count; i++)
+        if (!strcmp(gens[i].name, "blunt_fin")) demo = gens[i].name;
+    for (int i = 0; i <= count; i++) {
+        const char *id = i < count ? gens[i].name : "demo";
+        const char *gen = i < count ? gens[i].name : demo;
+        if (!gen || cvr_store_exists(st, id)) continue;
+        cvr_err_t e;
+        cvr_gen_opts_t go;
+        cvr_gen_opts_init(&go);
+        cvr_grid_t *g = NULL;
+        int rc = cvr_generate(gen, &go, &g, &e);
+        if (!rc && g->n_vertices > max_vertices)
+            rc = cvr_err_set(&e, CVR_ELIMIT, "", "%lld vertices exceeds the limit max_vertices=%lld",
+                             (long long)g->n_vertices, (long long)max_vertices);
+        if (!rc) rc = cvr_store_create(st, id, g, &e);
+        cvr_grid_destroy(g);
+        if (rc) {
+            cvr_log(CVR_LOG_WARN, "demo grid '%s' (generator %s) not created: %s", id, gen, e.msg);
+            continue;
+        }
+        cvr_log(CVR_LOG_INFO, "created demo grid '%s' (generator %s)", id, gen);
+    }
+    return 0;
+}
+
+static double now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+int cvrd_cmd_serve(int argc, char **argv)
+{
+    serve_opts_t o;
+    int rc = parse_args(argc, argv, &o);
+    if (rc) return rc == 1 ? 0 : rc;
+    int level = cvr_log_parse_level(o.log_level);
+    if (level < 0) {
+        fprintf(stderr, "cvrd serve: --log-level '%s': use error, warn, info or debug\n", o.log_level);
+        return 2;
+    }
+    cvr_log_set_level((cvr_log_level_t)level);
+
+    int status = 1, loopback = 0;
+    char *token = NULL, *data_dir = NULL, *web_dir = NULL;
+    cvr_store_t *store = NULL;
+    cvr_pool_t *pool = NULL;
+    cvr_metrics_t *metrics = NULL;
+    cvr_api_t *api = NULL;
+    cvr_http_t *http = NULL;
+    cvr_err_t e;
+    cvr_err_clear(&e);
+
+    if (cvr_http_parse_listen(o.listen, &loopback, &e)) {
+        fprintf(stderr, "cvrd serve: %s\n", e.msg);
+        return 2;
+    }
+    if (o.token_file && !(token = read_token(o.token_file))) return 2;
+    if (!loopback && !token && !o.insecure) {
+        fprintf(stderr, "cvrd serve: refusing to listen on non-loopback %s without --token-file "
+                        "(add --insecure to allow it)\n", o.listen);
+        return 2;
+    }
+    if (o.data_dir && !(data_dir = real_dir("--data-dir", o.data_dir))) goto out;
+    if (o.web_dir) {
+        if (!(web_dir = real_dir("--web-dir", o.web_dir))) goto out;
+    } else if (CVR_DEFAULT_WEB_DIR[0]) {
+        struct stat st;
+        char buf[PATH_MAX];
+        if (stat(CVR_DEFAULT_WEB_DIR, &st) == 0 && S_ISDIR(st.st_mode) && realpath(CVR_DEFAULT_WEB_DIR, buf))
+            web_dir = strdup(buf);
+    }
+
+    /* Signals: taken by sigwait below, never delivered to other threads. */
+    sigset_t sigs;
+    sigemptyset(&sigs);
+    sigaddset(&sigs, SIGINT);
+    sigaddset(&sigs, SIGTERM);
+    pthread_sigmask(SIG_BLOCK, &sigs, NULL);
+    signal(SIGPIPE, SIG_IGN);
+
+    if (cvr_store_open(o.shm_prefix, o.timeout_s * 1000, &store, &e)) {
+        fprintf(stderr, "cvrd serve: %s\n", e.msg);
+        goto out;
+    }
+    if (!o.no_demo) load_demo_grids(store, o.max_vertices);
+    if (cvr_pool_create(o.threads, &pool, &e)) {
+        fprintf(stderr, "cvrd serve: %s\n", e.msg);
+        goto out;
+    }
+    if (cvr_metrics_create(&metrics)) {
+        fprintf(stderr, "cvrd serve: out of memory\n");
+        goto out;
+    }
+    cvr_api_config_t ac = { .store = store, .pool = pool, .metrics = metrics, .data_dir = data_dir,
+                            .web_dir = web_dir, .token = token, .max_queue = o.max_queue,
+                            .max_body = (size_t)o.max_body, .max_vertices = o.max_vertices,
+                            .max_connections = o.max_connections };
+    if (cvr_api_create(&ac, &api, &e)) {
+        fprintf(stderr, "cvrd serve: %s\n", e.msg);
+        goto out;
+    }
+    cvr_http_config_t hc = { .listen = o.listen, .max_connections = (unsigned)o.max_connections,
+                             .timeout_s = (unsigned)o.timeout_s, .max_body = (size_t)o.max_body,
+                             .early = cvr_api_early, .handle = cvr_api_handle, .done = cvr_api_done,
+                             .ctx = api };
+    if (cvr_http_start(&hc, &http, &e)) {
+        fprintf(stderr, "cvrd serve: %s\n", e.msg);
+        goto out;
+    }
+    cvr_api_set_http(api, http);
+    cvr_log(CVR_LOG_INFO, "listening on http://%s (%d render threads, shm prefix %s, auth %s, data %s, web %s)",
+            cvr_http_address(http), cvr_pool_size(pool), o.shm_prefix, token ? "on" : "off",
+            data_dir ? data_dir : "-", web_dir ? web_dir : "-");
+
+    int sig = 0;
+    while (sigwait(&sigs, &sig) != 0) {
+    }
+    cvr_log(CVR_LOG_INFO, "%s: no new connections; finishing %d request(s) in progress",
+            sig == SIGINT ? "SIGINT" : "SIGTERM", cvr_http_inflight(http));
+    cvr_http_quiesce(http);
+    double deadline = now_ms() + o.timeout_s * 1000.0;
+    struct timespec tick = { 0, 10 * 1000 * 1000 };
+    while (cvr_http_inflight(http) > 0 && now_ms() < deadline) {
+        if (sigtimedwait(&sigs, NULL, &tick) > 0) {
+            cvr_log(CVR_LOG_WARN, "second signal: stopping without waiting");
+            break;
+        }
+    }
+    status = 0;
+out:
+    cvr_http_stop(http);
+    cvr_api_destroy(api);
+    cvr_pool_destroy(pool);
+    cvr_metrics_destroy(metrics);
+    cvr_store_close(store);
+    if (status == 0) cvr_log(CVR_LOG_INFO, "stopped; grids stay in shared memory");
+    free(token);
+    free(data_dir);
+    free(web_dir);
+    return status;
+}

@@ -1,0 +1,591 @@
+/* cvr_shm.c - the shared-memory grid protocol of cvr_shm.h, compiled into
+ * both the daemon and libcvrclient (plain C11 + POSIX, no cvr core).
+ *
+ * Segment = header | slot 0 arrays | slot 1 arrays | blank mask; each array
+ * page-aligned, each slot sized for CVR_SHM_MAX_FIELDS fields.  The file is
+ * sparse; only arrays in use get pages (fallocate), so a 16-field
+ * reservation costs nothing until a field is added.  Waits are polls with
+ * short sleeps (a writer waits for at most one render, tens of ms), bounded
+ * by the caller's timeout; nothing here ever blocks forever.
+ */
+#include "cvr_shm.h"
+
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <sched.h>
+#include <signal.h>
+#include <stdarg.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <time.h>
+#include <unistd.h>
+
+static int fail(int code, char *msg, size_t msgsz, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static int fail(int code, char *msg, size_t msgsz, const char *fmt, ...)
+{
+    if (msg && msgsz) {
+        va_list ap;
+        va_start(ap, fmt);
+        vsnprintf(msg, msgsz, fmt, ap);
+        va_end(ap);
+    }
+    return code;
+}
+
+static uint64_t round_up(uint64_t x) { return (x + CVR_SHM_ALIGN - 1) / CVR_SHM_ALIGN * CVR_SHM_ALIGN; }
+
+static uint64_t xyz_bytes(int64_t n) { return round_up((uint64_t)n * 12u); }
+static uint64_t field_bytes(int64_t n) { return round_up((uint64_t)n * 4u); }
+static uint64_t slot_bytes(int64_t n) { return xyz_bytes(n) + CVR_SHM_MAX_FIELDS * field_bytes(n); }
+
+uint64_t cvr_shm_segment_bytes(int64_t n, int with_blank)
+{
+    return CVR_SHM_HEADER_BYTES + 2 * slot_bytes(n) + (with_blank ? round_up((uint64_t)n) : 0);
+}
+
+static double now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+/* Sleep a little longer each round: 20 us .. 1 ms. */
+static void backoff(int *round)
+{
+    if (*round < 4) {
+        sched_yield();
+    } else {
+        long us = 20L << (*round - 4 < 6 ? *round - 4 : 6);
+        if (us > 1000) us = 1000;
+        struct timespec ts = { 0, us * 1000 };
+        nanosleep(&ts, NULL);
+    }
+    (*round)++;
+}
+
+static int pid_dead(uint32_t pid)
+{
+    return pid != 0 && kill((pid_t)pid, 0) != 0 && errno == ESRCH;
+}
+
+/* ---- validation and mapping ---------------------------------------------- */
+
+int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, size_t msgsz)
+{
+    if (file_bytes < CVR_SHM_HEADER_BYTES)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "%llu bytes is smaller than a cvr header",
+                    (unsigned long long)file_bytes);
+    if (h->magic != CVR_SHM_MAGIC)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "bad magic 0x%016llx (not a cvr grid segment, or incomplete)",
+                    (unsigned long long)h->magic);
+    if (h->version != CVR_SHM_VERSION)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "layout version %u, this build speaks %u", h->version,
+                    CVR_SHM_VERSION);
+    if (h->header_bytes != CVR_SHM_HEADER_BYTES || h->max_fields != CVR_SHM_MAX_FIELDS)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "header of %u bytes / %u fields, expected %u / %d",
+                    h->header_bytes, h->max_fields, CVR_SHM_HEADER_BYTES, CVR_SHM_MAX_FIELDS);
+    int64_t n = 1;
+    for (int a = 0; a < 3; a++) {
+        if (h->dims[a] < 2 || h->dims[a] > (1 << 20))
+            return fail(CVR_SHM_EFORMAT, msg, msgsz, "dimension %d = %d is implausible", a, h->dims[a]);
+        n *= h->dims[a];
+    }
+    if (n != h->n_vertices || n > (INT64_C(1) << 40))
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "vertex count %lld does not match the dims",
+                    (long long)h->n_vertices);
+    uint64_t want = cvr_shm_segment_bytes(n, h->blank_offset != 0);
+    if (h->segment_bytes != want || file_bytes != want)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "size %llu (header says %llu), expected %llu",
+                    (unsigned long long)file_bytes, (unsigned long long)h->segment_bytes,
+                    (unsigned long long)want);
+    for (int s = 0; s < 2; s++) {
+        const cvr_shm_slot_t *sl = &h->slot[s];
+        if (sl->nfields > CVR_SHM_MAX_FIELDS)
+            return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d has %u fields", s, sl->nfields);
+        if (sl->xyz_offset % CVR_SHM_ALIGN || sl->xyz_offset < CVR_SHM_HEADER_BYTES ||
+            sl->xyz_offset + (uint64_t)n * 12 > want)
+            return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d xyz offset out of range", s);
+        for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++)
+            if (sl->field_offset[f] % CVR_SHM_ALIGN || sl->field_offset[f] < CVR_SHM_HEADER_BYTES ||
+                sl->field_offset[f] + (uint64_t)n * 4 > want)
+                return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d field %d offset out of range", s, f);
+    }
+    if (h->blank_offset && (h->blank_offset % CVR_SHM_ALIGN || h->blank_offset + (uint64_t)n > want))
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "blank mask offset out of range");
+    uint64_t g = atomic_load(&((cvr_shm_header_t *)h)->generation);
+    if (g == 0 || h->slot[g & 1].generation != g)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "published generation %llu has no complete slot",
+                    (unsigned long long)g);
+    if (memchr(h->id, 0, sizeof h->id) == NULL)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "grid id is not terminated");
+    for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++)
+        if (memchr(h->field_names[f], 0, CVR_SHM_NAME_MAX) == NULL)
+            return fail(CVR_SHM_EFORMAT, msg, msgsz, "field name %d is not terminated", f);
+    return 0;
+}
+
+static cvr_shm_t *handle_new(const char *name, int fd, void *base, size_t size)
+{
+    cvr_shm_t *s = calloc(1, sizeof *s);
+    if (!s) return NULL;
+    s->hdr = base;
+    s->size = size;
+    s->fd = fd;
+    pthread_mutex_init(&s->write_mu, NULL);
+    snprintf(s->name, sizeof s->name, "%s", name);
+    return s;
+}
+
+int cvr_shm_map(const char *name, cvr_shm_t **out, char *msg, size_t msgsz)
+{
+    int fd = shm_open(name, O_RDWR, 0);
+    if (fd < 0)
+        return fail(errno == ENOENT ? CVR_SHM_ENOTFOUND : CVR_SHM_ESYS, msg, msgsz, "%s: %s", name,
+                    strerror(errno));
+    struct stat st;
+    if (fstat(fd, &st) != 0) {
+        int e = errno;
+        close(fd);
+        return fail(CVR_SHM_ESYS, msg, msgsz, "%s: fstat: %s", name, strerror(e));
+    }
+    /* Look at the header alone first: a foreign or truncated file is never
+     * mapped in full. */
+    cvr_shm_header_t probe;
+    ssize_t got = st.st_size >= (off_t)sizeof probe ? pread(fd, &probe, sizeof probe, 0) : 0;
+    char why[CVR_SHM_MSG_MAX];
+    int rc = got == (ssize_t)sizeof probe
+                 ? cvr_shm_validate(&probe, (uint64_t)st.st_size, why, sizeof why)
+                 : fail(CVR_SHM_EFORMAT, why, sizeof why, "%lld bytes is smaller than a cvr header",
+                        (long long)st.st_size);
+    if (rc) {
+        close(fd);
+        return fail(rc, msg, msgsz, "%s: %s", name, why);
+    }
+    void *base = mmap(NULL, (size_t)st.st_size, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+    if (base == MAP_FAILED) {
+        int e = errno;
+        close(fd);
+        return fail(CVR_SHM_ESYS, msg, msgsz, "%s: mmap: %s", name, strerror(e));
+    }
+    /* Validate again on the live mapping (the file may have changed). */
+    if ((rc = cvr_shm_validate(base, (uint64_t)st.st_size, why, sizeof why))) {
+        munmap(base, (size_t)st.st_size);
+        close(fd);
+        return fail(rc, msg, msgsz, "%s: %s", name, why);
+    }
+    cvr_shm_t *s = handle_new(name, fd, base, (size_t)st.st_size);
+    if (!s) {
+        munmap(base, (size_t)st.st_size);
+        close(fd);
+        return fail(CVR_SHM_ESYS, msg, msgsz, "%s: out of memory", name);
+    }
+    *out = s;
+    return 0;
+}
+
+void cvr_shm_unmap(cvr_shm_t *s)
+{
+    if (!s) return;
+    munmap(s->hdr, s->size);
+    close(s->fd);
+    pthread_mutex_destroy(&s->write_mu);
+    free(s);
+}
+
+/* Reserve real pages for [off, off+len): ENOSPC now instead of SIGBUS on
+ * first touch when /dev/shm is full. */
+static int reserve(int fd, uint64_t off, uint64_t len, char *msg, size_t msgsz)
+{
+    int e = posix_fallocate(fd, (off_t)off, (off_t)len);
+    if (e == 0) return 0;
+    if (e == ENOSPC || e == EFBIG)
+        return fail(CVR_SHM_ENOSPC, msg, msgsz, "shared memory full: cannot reserve %llu bytes",
+                    (unsigned long long)len);
+    if (e == EOPNOTSUPP || e == EINVAL) return 0; /* filesystem without fallocate: best effort */
+    return fail(CVR_SHM_ESYS, msg, msgsz, "fallocate: %s", strerror(e));
+}
+
+static void bounds_of(const float *xyz, int64_t n, float b[6])
+{
+    float lo[3] = { INFINITY, INFINITY, INFINITY }, hi[3] = { -INFINITY, -INFINITY, -INFINITY };
+    for (int64_t v = 0; v < n; v++, xyz += 3)
+        for (int a = 0; a < 3; a++) {
+            lo[a] = xyz[a] < lo[a] ? xyz[a] : lo[a];
+            hi[a] = xyz[a] > hi[a] ? xyz[a] : hi[a];
+        }
+    for (int a = 0; a < 3; a++) b[2 * a] = lo[a], b[2 * a + 1] = hi[a];
+}
+
+static void range_of(const float *v, int64_t n, float r[2])
+{
+    float lo = INFINITY, hi = -INFINITY;
+    for (int64_t i = 0; i < n; i++) {
+        lo = v[i] < lo ? v[i] : lo;
+        hi = v[i] > hi ? v[i] : hi;
+    }
+    if (lo > hi) lo = hi = 0;
+    r[0] = lo, r[1] = hi;
+}
+
+/* Index of the first non-finite value, or -1. */
+static int64_t first_nonfinite(const float *v, int64_t n)
+{
+    for (int64_t i = 0; i < n; i++)
+        if (!isfinite(v[i])) return i;
+    return -1;
+}
+
+int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int nfields,
+                   const char (*names)[CVR_SHM_NAME_MAX], const float *xyz,
+                   const float *const *fields, const uint8_t *blank, cvr_shm_t **out,
+                   char *msg, size_t msgsz)
+{
+    if (nfields < 0 || nfields > CVR_SHM_MAX_FIELDS)
+        return fail(CVR_SHM_ELIMIT, msg, msgsz, "%d fields exceeds the limit max_fields=%d", nfields,
+                    CVR_SHM_MAX_FIELDS);
+    if (strlen(id) == 0 || strlen(id) > CVR_SHM_ID_MAX)
+        return fail(CVR_SHM_EINVAL, msg, msgsz, "bad grid id");
+    int64_t n = 1;
+    for (int a = 0; a < 3; a++) {
+        if (dims[a] < 2 || dims[a] > (1 << 20)) return fail(CVR_SHM_EINVAL, msg, msgsz, "bad dims");
+        n *= dims[a];
+    }
+    if (n > (INT64_C(1) << 40)) return fail(CVR_SHM_EINVAL, msg, msgsz, "bad dims");
+    for (int f = 0; f < nfields; f++)
+        if (names[f][0] == '\0' || memchr(names[f], 0, CVR_SHM_NAME_MAX) == NULL)
+            return fail(CVR_SHM_EINVAL, msg, msgsz, "bad field name %d", f);
+
+    uint64_t size = cvr_shm_segment_bytes(n, blank != NULL);
+    int fd = shm_open(name, O_RDWR | O_CREAT | O_EXCL, 0600);
+    if (fd < 0)
+        return fail(errno == EEXIST ? CVR_SHM_EEXIST : CVR_SHM_ESYS, msg, msgsz, "%s: %s", name,
+                    strerror(errno));
+    int rc = CVR_SHM_ESYS;
+    void *base = MAP_FAILED;
+    if (ftruncate(fd, (off_t)size) != 0) {
+        rc = fail(errno == ENOSPC ? CVR_SHM_ENOSPC : CVR_SHM_ESYS, msg, msgsz, "%s: ftruncate: %s",
+                  name, strerror(errno));
+        goto fail;
+    }
+    /* Offsets: slot s at header + s * slot_bytes; blank after both slots. */
+    uint64_t off[2][1 + CVR_SHM_MAX_FIELDS];
+    for (int s = 0; s < 2; s++) {
+        uint64_t o = CVR_SHM_HEADER_BYTES + (uint64_t)s * slot_bytes(n);
+        off[s][0] = o;
+        o += xyz_bytes(n);
+        for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++, o += field_bytes(n)) off[s][1 + f] = o;
+        if ((rc = reserve(fd, off[s][0], xyz_bytes(n), msg, msgsz))) goto fail;
+        for (int f = 0; f < nfields; f++)
+            if ((rc = reserve(fd, off[s][1 + f], field_bytes(n), msg, msgsz))) goto fail;
+    }
+    uint64_t blank_off = blank ? CVR_SHM_HEADER_BYTES + 2 * slot_bytes(n) : 0;
+    if ((rc = reserve(fd, 0, CVR_SHM_HEADER_BYTES, msg, msgsz))) goto fail;
+    if (blank && (rc = reserve(fd, blank_off, round_up((uint64_t)n), msg, msgsz))) goto fail;
+    base = mmap(NULL, size, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+    if (base == MAP_FAILED) {
+        rc = fail(CVR_SHM_ESYS, msg, msgsz, "%s: mmap: %s", name, strerror(errno));
+        goto fail;
+    }
+    cvr_shm_header_t *h = base;
+    h->version = CVR_SHM_VERSION;
+    h->header_bytes = CVR_SHM_HEADER_BYTES;
+    h->segment_bytes = size;
+    memcpy(h->dims, dims, sizeof h->dims);
+    h->max_fields = CVR_SHM_MAX_FIELDS;
+    h->n_vertices = n;
+    h->blank_offset = blank_off;
+    struct timespec ts;
+    clock_gettime(CLOCK_REALTIME, &ts);
+    h->created_unix_ms = (uint64_t)ts.tv_sec * 1000u + (uint64_t)ts.tv_nsec / 1000000u;
+    snprintf(h->id, sizeof h->id, "%s", id);
+    for (int f = 0; f < nfields; f++) memcpy(h->field_names[f], names[f], CVR_SHM_NAME_MAX);
+    for (int s = 0; s < 2; s++) {
+        h->slot[s].xyz_offset = off[s][0];
+        for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++) h->slot[s].field_offset[f] = off[s][1 + f];
+    }
+    /* Generation 1 in slot 1; slot 0 is dirty (everything stale) so the
+     * first update copies what it does not replace. */
+    cvr_shm_slot_t *sl = &h->slot[1];
+    char *b = base;
+    if (xyz) memcpy(b + off[1][0], xyz, (size_t)n * 12);
+    bounds_of((const float *)(b + off[1][0]), n, sl->bounds);
+    for (int f = 0; f < nfields; f++) {
+        if (fields && fields[f]) memcpy(b + off[1][1 + f], fields[f], (size_t)n * 4);
+        range_of((const float *)(b + off[1][1 + f]), n, sl->ranges[f]);
+        sl->field_version[f] = 1;
+    }
+    if (blank) memcpy(b + blank_off, blank, (size_t)n);
+    sl->xyz_version = 1;
+    sl->nfields = (uint32_t)nfields;
+    sl->generation = 1;
+    h->slot[0].dirty = 1;
+    atomic_store(&h->generation, 1);
+    atomic_store(&h->reader_pid, (uint32_t)getpid());
+    /* The magic goes last: a segment caught half-made is refused, not used. */
+    __atomic_store_n(&h->magic, CVR_SHM_MAGIC, __ATOMIC_SEQ_CST);
+    cvr_shm_t *s = handle_new(name, fd, base, size);
+    if (!s) {
+        rc = fail(CVR_SHM_ESYS, msg, msgsz, "out of memory");
+        goto fail;
+    }
+    *out = s;
+    return 0;
+fail:
+    if (base != MAP_FAILED) munmap(base, size);
+    close(fd);
+    shm_unlink(name);
+    return rc;
+}
+
+/* ---- readers ------------------------------------------------------------- */
+
+int cvr_shm_read_begin(cvr_shm_t *s, uint64_t *generation)
+{
+    cvr_shm_header_t *h = s->hdr;
+    for (;;) {
+        uint64_t g = atomic_load(&h->generation);
+        int slot = (int)(g & 1);
+        atomic_fetch_add(&h->readers[slot], 1);
+        if (atomic_load(&h->generation) == g) {
+            *generation = g;
+            return slot;
+        }
+        atomic_fetch_sub(&h->readers[slot], 1); /* a publish slipped in: retry */
+    }
+}
+
+void cvr_shm_read_end(cvr_shm_t *s, int slot)
+{
+    /* Never below zero, even if a recovery reset the count meanwhile. */
+    uint32_t c = atomic_load(&s->hdr->readers[slot]);
+    while (c > 0 && !atomic_compare_exchange_weak(&s->hdr->readers[slot], &c, c - 1)) {
+    }
+}
+
+/* ---- writers ------------------------------------------------------------- */
+
+static int lock_word(cvr_shm_header_t *h, uint32_t me, double deadline, char *msg, size_t msgsz)
+{
+    int round = 0;
+    for (;;) {
+        uint32_t cur = 0;
+        if (atomic_compare_exchange_strong(&h->writer, &cur, me)) return 0;
+        /* Held by our own pid while we hold the process mutex: a stale lock
+         * from an earlier process that had our pid.  Held by a dead pid: the
+         * writer crashed.  Either way it is taken over. */
+        if ((cur == me || pid_dead(cur)) && atomic_compare_exchange_strong(&h->writer, &cur, me))
+            return 0;
+        if (now_ms() > deadline)
+            return fail(CVR_SHM_EBUSY, msg, msgsz, "write lock held by process %u", cur);
+        backoff(&round);
+    }
+}
+
+int cvr_shm_write_begin(cvr_shm_t *s, cvr_shm_write_t *w, int timeout_ms, char *msg, size_t msgsz)
+{
+    cvr_shm_header_t *h = s->hdr;
+    double deadline = now_ms() + (timeout_ms > 0 ? timeout_ms : 10000);
+    memset(w, 0, sizeof *w);
+    pthread_mutex_lock(&s->write_mu);
+    int rc = lock_word(h, (uint32_t)getpid(), deadline, msg, msgsz);
+    if (rc) {
+        pthread_mutex_unlock(&s->write_mu);
+        return rc;
+    }
+    uint64_t g = atomic_load(&h->generation);
+    int back = (int)((g + 1) & 1);
+    cvr_shm_slot_t *b = &h->slot[back];
+    if (b->dirty) {
+        /* A writer died (or aborted) here: nothing in the slot can be trusted. */
+        b->xyz_version = 0;
+        memset(b->field_version, 0, sizeof b->field_version);
+    }
+    b->dirty = 1;
+    int round = 0;
+    while (atomic_load(&h->readers[back]) != 0) {
+        if (round % 64 == 63 && pid_dead(atomic_load(&h->reader_pid))) {
+            atomic_store(&h->readers[0], 0); /* the daemon died; its renders are gone */
+            atomic_store(&h->readers[1], 0);
+            break;
+        }
+        if (now_ms() > deadline) {
+            atomic_store(&h->writer, 0);
+            pthread_mutex_unlock(&s->write_mu);
+            return fail(CVR_SHM_EBUSY, msg, msgsz,
+                        "a render of generation %llu still holds the back buffer",
+                        (unsigned long long)(g - 1));
+        }
+        backoff(&round);
+    }
+    w->shm = s;
+    w->back = back;
+    w->base_generation = g;
+    w->nfields = h->slot[g & 1].nfields;
+    return 0;
+}
+
+float *cvr_shm_write_xyz(cvr_shm_write_t *w)
+{
+    w->xyz_touched = 1;
+    return cvr_shm_slot_xyz(w->shm, w->back);
+}
+
+float *cvr_shm_write_field(cvr_shm_write_t *w, int f)
+{
+    if (f < 0 || (uint32_t)f >= w->nfields) return NULL;
+    w->fields_touched |= 1u << f;
+    return cvr_shm_slot_field(w->shm, w->back, f);
+}
+
+int cvr_shm_write_add_field(cvr_shm_write_t *w, const char *name, char *msg, size_t msgsz)
+{
+    cvr_shm_t *s = w->shm;
+    cvr_shm_header_t *h = s->hdr;
+    size_t len = strlen(name);
+    if (len == 0 || len >= CVR_SHM_NAME_MAX)
+        return fail(CVR_SHM_EINVAL, msg, msgsz, "field name must be 1..%d characters", CVR_SHM_NAME_MAX - 1);
+    for (uint32_t f = 0; f < w->nfields; f++)
+        if (!strcmp(h->field_names[f], name))
+            return fail(CVR_SHM_EINVAL, msg, msgsz, "field '%s' exists", name);
+    if (w->nfields >= CVR_SHM_MAX_FIELDS)
+        return fail(CVR_SHM_ELIMIT, msg, msgsz, "the grid has %d fields, the limit max_fields=%d",
+                    CVR_SHM_MAX_FIELDS, CVR_SHM_MAX_FIELDS);
+    int f = (int)w->nfields;
+    uint64_t len_bytes = field_bytes(h->n_vertices);
+    for (int sl = 0; sl < 2; sl++) {
+        int rc = reserve(s->fd, h->slot[sl].field_offset[f], len_bytes, msg, msgsz);
+        if (rc) return rc;
+    }
+    /* Name index f is read only by generations with nfields > f, none yet. */
+    memset(h->field_names[f], 0, CVR_SHM_NAME_MAX);
+    memcpy(h->field_names[f], name, len);
+    h->slot[w->back].field_version[f] = 0;
+    h->slot[w->back ^ 1].field_version[f] = 0;
+    w->nfields++;
+    return f;
+}
+
+static void write_end(cvr_shm_write_t *w)
+{
+    atomic_store(&w->shm->hdr->writer, 0);
+    pthread_mutex_unlock(&w->shm->write_mu);
+    w->shm = NULL;
+}
+
+void cvr_shm_write_abort(cvr_shm_write_t *w)
+{
+    if (!w->shm) return;
+    /* The slot stays dirty: the next writer treats it as stale. */
+    write_end(w);
+}
+
+static int publish(cvr_shm_write_t *w, uint64_t *generation, int *read_slot, char *msg, size_t msgsz)
+{
+    cvr_shm_t *s = w->shm;
+    cvr_shm_header_t *h = s->hdr;
+    int64_t n = h->n_vertices;
+    int back = w->back, front = back ^ 1;
+    cvr_shm_slot_t *B = &h->slot[back], *F = &h->slot[front];
+    /* 4a. validate what was written: a failed publish changes nothing. */
+    if (w->xyz_touched) {
+        int64_t bad = first_nonfinite(cvr_shm_slot_xyz(s, back), 3 * n);
+        if (bad >= 0) {
+            cvr_shm_write_abort(w);
+            return fail(CVR_SHM_ENONFINITE, msg, msgsz, "vertex coordinate %lld is not finite",
+                        (long long)bad);
+        }
+    }
+    for (uint32_t f = 0; f < w->nfields; f++) {
+        if (!(w->fields_touched >> f & 1)) continue;
+        int64_t bad = first_nonfinite(cvr_shm_slot_field(s, back, (int)f), n);
+        if (bad >= 0) {
+            cvr_shm_write_abort(w);
+            return fail(CVR_SHM_ENONFINITE, msg, msgsz, "field '%s' value %lld is not finite",
+                        h->field_names[f], (long long)bad);
+        }
+    }
+    /* 4b. bring untouched arrays up to date with the front, by version. */
+    uint64_t g = w->base_generation + 1;
+    if (w->xyz_touched) {
+        bounds_of(cvr_shm_slot_xyz(s, back), n, B->bounds);
+        B->xyz_version = g;
+    } else {
+        if (B->xyz_version != F->xyz_version) {
+            memcpy(cvr_shm_slot_xyz(s, back), cvr_shm_slot_xyz(s, front), (size_t)n * 12);
+            B->xyz_version = F->xyz_version;
+        }
+        memcpy(B->bounds, F->bounds, sizeof B->bounds);
+    }
+    for (uint32_t f = 0; f < w->nfields; f++) {
+        if (w->fields_touched >> f & 1) {
+            range_of(cvr_shm_slot_field(s, back, (int)f), n, B->ranges[f]);
+            B->field_version[f] = g;
+        } else {
+            if (B->field_version[f] != F->field_version[f]) {
+                memcpy(cvr_shm_slot_field(s, back, (int)f), cvr_shm_slot_field(s, front, (int)f),
+                       (size_t)n * 4);
+                B->field_version[f] = F->field_version[f];
+            }
+            memcpy(B->ranges[f], F->ranges[f], sizeof B->ranges[f]);
+        }
+    }
+    B->nfields = w->nfields;
+    B->generation = g;
+    B->dirty = 0;
+    /* A reader reference taken before the publication, while we hold the
+     * lock, pins exactly generation g for the caller. */
+    if (read_slot) {
+        atomic_fetch_add(&h->readers[back], 1);
+        *read_slot = back;
+    }
+    /* 4c. publish (seq_cst store: every write above happens before it). */
+    atomic_store(&h->generation, g);
+    write_end(w);
+    if (generation) *generation = g;
+    return 0;
+}
+
+int cvr_shm_write_publish(cvr_shm_write_t *w, uint64_t *generation, char *msg, size_t msgsz)
+{
+    return publish(w, generation, NULL, msg, msgsz);
+}
+
+int cvr_shm_write_publish_read(cvr_shm_write_t *w, uint64_t *generation, int *slot, char *msg,
+                               size_t msgsz)
+{
+    return publish(w, generation, slot, msg, msgsz);
+}
+
+int cvr_shm_publish_vertices(cvr_shm_t *s, const float *xyz, int64_t n_floats, int timeout_ms,
+                             uint64_t *generation, char *msg, size_t msgsz)
+{
+    int64_t n = s->hdr->n_vertices;
+    if (n_floats != 3 * n)
+        return fail(CVR_SHM_ESIZE, msg, msgsz, "%lld floats given, the grid needs 3 x %lld = %lld",
+                    (long long)n_floats, (long long)n, (long long)(3 * n));
+    int64_t bad = first_nonfinite(xyz, n_floats);
+    if (bad >= 0)
+        return fail(CVR_SHM_ENONFINITE, msg, msgsz, "vertex coordinate %lld is not finite", (long long)bad);
+    cvr_shm_write_t w;
+    int rc = cvr_shm_write_begin(s, &w, timeout_ms, msg, msgsz);
+    if (rc) return rc;
+    memcpy(cvr_shm_write_xyz(&w), xyz, (size_t)n_floats * 4);
+    return cvr_shm_write_publish(&w, generation, msg, msgsz);
+}
+
+void cvr_shm_recover(cvr_shm_t *s)
+{
+    cvr_shm_header_t *h = s->hdr;
+    atomic_store(&h->readers[0], 0);
+    atomic_store(&h->readers[1], 0);
+    uint32_t wpid = atomic_load(&h->writer);
+    if (wpid && (wpid == (uint32_t)getpid() || pid_dead(wpid)))
+        atomic_compare_exchange_strong(&h->writer, &wpid, 0);
+    atomic_store(&h->reader_pid, (uint32_t)getpid());
+}

@@ -1,0 +1,235 @@
+/* cvr_shm.h - layout and protocol of a grid's POSIX shared-memory segment,
+ * shared by the daemon (server/store.c) and libcvrclient; both compile
+ * proto/cvr_shm.c, so there is one implementation of the protocol.
+ *
+ * One segment per grid, named {prefix}{id} (default prefix "/cvrd-"): a
+ * 4096-byte header, then two slots ("double buffering"), each holding xyz
+ * and room for CVR_SHM_MAX_FIELDS fields, then an optional blank mask.
+ * Generation g lives in slot (g & 1); publishing g+1 is one atomic store.
+ * Little-endian, x86-64/aarch64 layout; every offset is fixed and checked
+ * by _Static_assert below.  Protocol: proto/SHM.md and the comments here.
+ */
+#ifndef CVR_SHM_H
+#define CVR_SHM_H
+
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stddef.h>
+#include <stdint.h>
+
+#define CVR_SHM_MAGIC        0x0064697267727663ull  /* "cvrgrid\0" as a little-endian u64 */
+#define CVR_SHM_VERSION      1u                     /* layout version; bump on any change */
+#define CVR_SHM_HEADER_BYTES 4096u                  /* sizeof(cvr_shm_header_t) */
+#define CVR_SHM_ALIGN        4096u                  /* every array starts on a page */
+#define CVR_SHM_MAX_FIELDS   16                     /* == CVR_MAX_FIELDS of the core */
+#define CVR_SHM_NAME_MAX     32                     /* field name bytes incl. NUL */
+#define CVR_SHM_ID_MAX       64                     /* grid id chars, [A-Za-z0-9_.-] */
+
+/* ---- layout ------------------------------------------------------------ */
+
+/* One buffer of a whole generation.  Written only by the writer holding the
+ * lock, and only while no reader holds the slot; read by renders after they
+ * took a reader reference on it. */
+typedef struct cvr_shm_slot {
+    uint64_t generation;                      /*   0 generation held; 0 = never written */
+    uint32_t nfields;                         /*   8 fields valid in this slot, <= 16 */
+    uint32_t dirty;                           /*  12 1 while a writer fills it (or died in it) */
+    float    bounds[6];                       /*  16 xmin xmax ymin ymax zmin zmax of xyz */
+    float    ranges[CVR_SHM_MAX_FIELDS][2];   /*  40 per field [min, max] of finite values */
+    uint64_t xyz_version;                     /* 168 generation that last wrote xyz here */
+    uint64_t field_version[CVR_SHM_MAX_FIELDS]; /* 176 same, per field; 0 = stale */
+    uint64_t xyz_offset;                      /* 304 bytes from segment start, 12 * n */
+    uint64_t field_offset[CVR_SHM_MAX_FIELDS];/* 312 bytes from segment start, 4 * n each */
+    uint8_t  reserved[72];                    /* 440 zero */
+} cvr_shm_slot_t;                             /* 512 bytes */
+
+typedef struct cvr_shm_header {
+    uint64_t magic;                           /*    0 CVR_SHM_MAGIC, stored last at creation */
+    uint32_t version;                         /*    8 CVR_SHM_VERSION */
+    uint32_t header_bytes;                    /*   12 CVR_SHM_HEADER_BYTES */
+    uint64_t segment_bytes;                   /*   16 total size == file size */
+    int32_t  dims[3];                         /*   24 ni nj nk, each 2..2^20 */
+    uint32_t max_fields;                      /*   36 CVR_SHM_MAX_FIELDS */
+    int64_t  n_vertices;                      /*   40 ni*nj*nk */
+    uint64_t blank_offset;                    /*   48 0 = no blank mask, else n bytes (1 live) */
+    uint64_t created_unix_ms;                 /*   56 CLOCK_REALTIME at creation */
+    char     id[72];                          /*   64 grid id, NUL-terminated */
+    char     field_names[CVR_SHM_MAX_FIELDS][CVR_SHM_NAME_MAX]; /* 136 index f valid if f < slot.nfields */
+    uint8_t  pad0[56];                        /*  648 zero; atomics start on a cache line */
+    _Atomic uint64_t generation;              /*  704 published generation; front slot = g & 1 */
+    _Atomic uint32_t writer;                  /*  712 pid holding the write lock; 0 = free */
+    _Atomic uint32_t readers[2];              /*  716 renders holding slot 0 / slot 1 */
+    _Atomic uint32_t reader_pid;              /*  724 pid of the daemon whose renders are readers */
+    uint8_t  pad1[40];                        /*  728 zero */
+    cvr_shm_slot_t slot[2];                   /*  768 */
+    uint8_t  reserved[CVR_SHM_HEADER_BYTES - 1792]; /* 1792 zero */
+} cvr_shm_header_t;                           /* 4096 bytes */
+
+_Static_assert(sizeof(cvr_shm_slot_t) == 512, "slot layout");
+_Static_assert(offsetof(cvr_shm_slot_t, xyz_version) == 168, "slot layout");
+_Static_assert(offsetof(cvr_shm_slot_t, xyz_offset) == 304, "slot layout");
+_Static_assert(offsetof(cvr_shm_slot_t, field_offset) == 312, "slot layout");
+_Static_assert(offsetof(cvr_shm_header_t, dims) == 24, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, id) == 64, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, field_names) == 136, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, generation) == 704, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, writer) == 712, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, readers) == 716, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, reader_pid) == 724, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, slot) == 768, "header layout");
+_Static_assert(sizeof(cvr_shm_header_t) == CVR_SHM_HEADER_BYTES, "header layout");
+_Static_assert(ATOMIC_LLONG_LOCK_FREE == 2 && ATOMIC_INT_LOCK_FREE == 2,
+               "the protocol needs lock-free 32- and 64-bit atomics in shared memory");
+
+/* ---- protocol ------------------------------------------------------------
+ * Readers (renders, in the daemon):
+ *   g = generation; s = g & 1; readers[s]++; if generation != g: readers[s]--,
+ *   retry.  Read slot s for as long as needed; readers[s]-- at the end.
+ * Writer (daemon upload, or a co-located simulator through libcvrclient):
+ *   1. lock: CAS writer 0 -> own pid.  A holder whose pid no longer exists
+ *      (kill(pid, 0) == ESRCH) is dead: its lock is taken over.  Threads of
+ *      one process are serialised by the process-local mutex in cvr_shm_t.
+ *   2. back = (generation + 1) & 1; set slot[back].dirty = 1 (a slot found
+ *      dirty is from a writer that died: all its versions are treated stale);
+ *      wait until readers[back] == 0 - at most one render, the last one
+ *      started on the previous generation.  If reader_pid is dead (daemon
+ *      crashed), its reader counts are void and are reset.
+ *   3. write the new arrays into slot[back] (xyz and/or fields).
+ *   4. publish: check the written arrays are finite (else abort: nothing is
+ *      published, the slot stays dirty, the lock is released); copy every
+ *      array that was not written and whose version differs from the front
+ *      slot's (so a vertex-only stream never copies fields); recompute bounds
+ *      (if xyz was written) and ranges (of written fields), else copy them;
+ *      set versions, nfields, generation; dirty = 0; store generation + 1
+ *      (seq_cst: this is the publication); release the lock.
+ * A publish therefore always updates bounds and field ranges: GET /v1/grids
+ * shows them for the new generation with no daemon involvement.
+ * Segments are created and deleted only by the daemon (POST/DELETE
+ * /v1/grids); clients map existing ones. */
+
+enum {
+    CVR_SHM_OK         = 0,
+    CVR_SHM_ESYS       = -1,  /* a system call failed (message has errno text) */
+    CVR_SHM_EFORMAT    = -2,  /* not a cvr segment, wrong version or size */
+    CVR_SHM_ESIZE      = -3,  /* array length does not match the grid */
+    CVR_SHM_ENONFINITE = -4,  /* NaN or Inf in an array being published */
+    CVR_SHM_EBUSY      = -5,  /* writer lock or back-slot readers not free in time */
+    CVR_SHM_ENOTFOUND  = -6,  /* no such segment */
+    CVR_SHM_EEXIST     = -7,  /* segment exists (create) */
+    CVR_SHM_ELIMIT     = -8,  /* too many fields */
+    CVR_SHM_ENOSPC     = -9,  /* shared memory (/dev/shm) full */
+    CVR_SHM_EINVAL     = -10, /* bad argument */
+};
+
+#define CVR_SHM_MSG_MAX 256
+
+/* A process-local handle on a mapped segment. */
+typedef struct cvr_shm {
+    cvr_shm_header_t *hdr;        /* the mapping (segment start) */
+    size_t            size;       /* mapped bytes == hdr->segment_bytes */
+    int               fd;         /* kept open for fallocate (new fields) */
+    pthread_mutex_t   write_mu;   /* serialises this process's writers */
+    char              name[128];  /* shm object name, "/cvrd-bluntfin" */
+} cvr_shm_t;
+
+/* A write in progress (between cvr_shm_write_begin and publish/abort). */
+typedef struct cvr_shm_write {
+    cvr_shm_t *shm;
+    int        back;              /* slot being written */
+    uint64_t   base_generation;   /* generation published when the write began */
+    uint32_t   nfields;           /* fields the new generation will have */
+    int        xyz_touched;
+    uint32_t   fields_touched;    /* bit f: field f written */
+} cvr_shm_write_t;
+
+/* ---- mapping ------------------------------------------------------------ */
+
+/* Bytes of a segment for n vertices (with/without blank mask). */
+uint64_t cvr_shm_segment_bytes(int64_t n_vertices, int with_blank);
+
+/* Check a header against the size of its file: magic, version, header size,
+ * dims, offsets inside the segment.  0 or CVR_SHM_EFORMAT with msg. */
+int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, size_t msgsz);
+
+/* Map an existing segment read-write after validating it (a wrong magic,
+ * version or size is refused before the full mapping is made).  Returns 0
+ * and *out (cvr_shm_unmap frees), or a negative CVR_SHM_E* with msg. */
+int cvr_shm_map(const char *name, cvr_shm_t **out, char *msg, size_t msgsz);
+void cvr_shm_unmap(cvr_shm_t *s);   /* NULL is a no-op; the segment stays */
+
+/* Create segment `name` (O_EXCL) for a grid and publish generation 1 from
+ * xyz (3n floats; NULL: zeros), fields[f] (n floats each; NULL or a NULL
+ * entry: zeros) and blank (n bytes; NULL: no mask).  The sparse file is
+ * sized for all fields; pages for the arrays in use are reserved with
+ * fallocate so a full /dev/shm is CVR_SHM_ENOSPC here, never SIGBUS later.
+ * On failure nothing is left behind. */
+int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int nfields,
+                   const char (*names)[CVR_SHM_NAME_MAX], const float *xyz,
+                   const float *const *fields, const uint8_t *blank, cvr_shm_t **out,
+                   char *msg, size_t msgsz);
+
+/* ---- reading (daemon renders) ------------------------------------------- */
+
+/* Take a reader reference on the front slot: returns the slot index and
+ * *generation.  Never blocks.  Pair with cvr_shm_read_end. */
+int  cvr_shm_read_begin(cvr_shm_t *s, uint64_t *generation);
+void cvr_shm_read_end(cvr_shm_t *s, int slot);
+
+static inline float *cvr_shm_slot_xyz(const cvr_shm_t *s, int slot)
+{
+    return (float *)((char *)s->hdr + s->hdr->slot[slot].xyz_offset);
+}
+static inline float *cvr_shm_slot_field(const cvr_shm_t *s, int slot, int f)
+{
+    return (float *)((char *)s->hdr + s->hdr->slot[slot].field_offset[f]);
+}
+static inline const uint8_t *cvr_shm_blank(const cvr_shm_t *s)
+{
+    return s->hdr->blank_offset ? (const uint8_t *)s->hdr + s->hdr->blank_offset : NULL;
+}
+static inline uint64_t cvr_shm_generation(const cvr_shm_t *s)
+{
+    return atomic_load(&s->hdr->generation);
+}
+
+/* ---- writing (daemon uploads, simulators) ------------------------------- */
+
+/* Steps 1-2 of the protocol: take the lock and wait for the back slot.
+ * timeout_ms bounds the whole wait (<= 0: 10 s).  Returns 0 with *w ready,
+ * or CVR_SHM_EBUSY (lock held by a live process / a render did not finish in
+ * time) with nothing changed. */
+int cvr_shm_write_begin(cvr_shm_t *s, cvr_shm_write_t *w, int timeout_ms, char *msg, size_t msgsz);
+
+/* The back slot's xyz (3n floats) / field f (n floats), to be filled; the
+ * array is marked written.  Contents on return are unspecified (stale). */
+float *cvr_shm_write_xyz(cvr_shm_write_t *w);
+float *cvr_shm_write_field(cvr_shm_write_t *w, int f);
+
+/* Add a field named `name` to the new generation (daemon: PUT fields/NEW);
+ * returns its index (to pass to cvr_shm_write_field), or CVR_SHM_ELIMIT /
+ * CVR_SHM_ENOSPC / CVR_SHM_EINVAL. */
+int cvr_shm_write_add_field(cvr_shm_write_t *w, const char *name, char *msg, size_t msgsz);
+
+/* Step 4: validate, publish, unlock.  Returns 0 and *generation (the new
+ * one), or CVR_SHM_ENONFINITE with nothing published (write aborted). */
+int cvr_shm_write_publish(cvr_shm_write_t *w, uint64_t *generation, char *msg, size_t msgsz);
+
+/* Same, and take a reader reference on the new generation before the lock
+ * is released (*slot; pair with cvr_shm_read_end): a render with inline
+ * vertices renders exactly the generation it created. */
+int cvr_shm_write_publish_read(cvr_shm_write_t *w, uint64_t *generation, int *slot, char *msg,
+                               size_t msgsz);
+
+/* Give up a write: nothing is published, the lock is released. */
+void cvr_shm_write_abort(cvr_shm_write_t *w);
+
+/* Convenience: the whole protocol for new vertex positions (3n floats),
+ * validated before anything is touched. */
+int cvr_shm_publish_vertices(cvr_shm_t *s, const float *xyz, int64_t n_floats, int timeout_ms,
+                             uint64_t *generation, char *msg, size_t msgsz);
+
+/* Daemon start-up: clear reader counts left by a crashed daemon and a lock
+ * held by a dead process; record this process as the reader owner. */
+void cvr_shm_recover(cvr_shm_t *s);
+
+#endif

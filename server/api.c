@@ -1,0 +1,1017 @@
+/* api.c - routes, errors and handlers of the HTTP API (PROTOCOL §6).
+ *
+ * One request: cvr_api_early (headers only: route, connection limit, auth,
+ * method, Content-Length) -> cvr_api_handle (dispatch on the route) ->
+ * cvr_api_done (log line + metrics).  Every error leaves through
+ * error_resp(), which is the only place a CVR_E* code becomes an HTTP
+ * status (cvr_api_http_status) and a JSON body
+ * {"error": {"code", "message", "field"?, "limit"?}}.
+ * Renders are admitted against a counter (in flight + waiting for the pool)
+ * and refused with 503 + Retry-After beyond --max-queue.
+ */
+#include "api.h"
+
+#include <ctype.h>
+#include <errno.h>
+#include <jansson.h>
+#include <math.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <strings.h>
+#include <time.h>
+
+#include "log.h"
+#include "png.h"
+#include "render.h"
+#include "request.h"
+#include "static.h"
+
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ != __ORDER_LITTLE_ENDIAN__
+#error "binary uploads are little-endian float32; a big-endian host needs byte swapping here"
+#endif
+
+struct cvr_api {
+    cvr_api_config_t cfg;
+    cvr_http_t      *http;
+    atomic_int       queue;     /* renders admitted */
+};
+
+/* ===================================================================== */
+/* Errors: the one code -> status table                                  */
+/* ===================================================================== */
+
+int cvr_api_http_status(int code)
+{
+    switch (code) {
+    case CVR_OK: return 200;
+    case CVR_EINVAL:
+    case CVR_EJSON:
+    case CVR_ETYPE:
+    case CVR_EMISSING:
+    case CVR_EUNKNOWN:
+    case CVR_ECAMERA:
+    case CVR_ETF:
+    case CVR_ESIZE:
+    case CVR_ELIMIT: return 400;
+    case CVR_EAUTH: return 401;
+    case CVR_EFORBIDDEN: return 403;
+    case CVR_ENOTFOUND: return 404;
+    case CVR_EMETHOD: return 405;
+    case CVR_EEXIST:
+    case CVR_EVERSION: return 409;
+    case CVR_ETOOLARGE: return 413;
+    case CVR_EMEDIA: return 415;
+    case CVR_ENONFINITE:
+    case CVR_EFORMAT: return 422;
+    case CVR_ECANCELED: return 499;   /* nginx's "client closed request"; never sent */
+    case CVR_EBUSY: return 503;
+    case CVR_ENOMEM: return 507;      /* shared memory (or RAM) exhausted */
+    case CVR_EIO:
+    case CVR_EINTERNAL:
+    default: return 500;
+    }
+}
+
+static double now_ms(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
+}
+
+/* Messages about limits say "limit NAME=VALUE"; the NAME also goes into
+ * the error object's "limit" member so clients need not parse prose. */
+static int limit_name(const char *msg, char *out, size_t outsz)
+{
+    const char *p = strstr(msg, "limit ");
+    while (p) {
+        const char *q = p + 6;
+        size_t n = 0;
+        while (q[n] && (islower((unsigned char)q[n]) || q[n] == '_')) n++;
+        if (n > 0 && q[n] == '=' && n < outsz) {
+            memcpy(out, q, n);
+            out[n] = '\0';
+            return 1;
+        }
+        p = strstr(q, "limit ");
+    }
+    return 0;
+}
+
+static char *dump(json_t *o, size_t *len)
+{
+    char *s = json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(15));
+    json_decref(o);
+    if (s && len) *len = strlen(s);
+    return s;
+}
+
+static void json_resp(cvr_http_resp_t *resp, int status, json_t *o)
+{
+    resp->status = status;
+    resp->content_type = "application/json";
+    resp->body = dump(o, &resp->len);
+    if (!resp->body) {
+        resp->status = 500;
+        resp->len = 0;
+    }
+    cvr_http_resp_header(resp, "Cache-Control", "no-store");
+}
+
+static void error_resp(cvr_http_resp_t *resp, const cvr_err_t *e)
+{
+    int code = e->code ? e->code : CVR_EINTERNAL;
+    int status = cvr_api_http_status(code);
+    json_t *err = json_object();
+    json_object_set_new(err, "code", json_string(cvr_errname(code)));
+    json_object_set_new(err, "message", json_string(e->msg[0] ? e->msg : cvr_strerror(code)));
+    if (e->field[0]) json_object_set_new(err, "field", json_string(e->field));
+    char lim[48];
+    if (limit_name(e->msg, lim, sizeof lim)) json_object_set_new(err, "limit", json_string(lim));
+    json_t *o = json_object();
+    json_object_set_new(o, "error", err);
+    /* A message may carry bytes from the request that are not UTF-8:
+     * jansson refuses those strings, so fall back to the default text. */
+    if (!json_object_get(err, "message")) json_object_set_new(err, "message", json_string(cvr_strerror(code)));
+    if (e->field[0] && !json_object_get(err, "field")) json_object_set_new(err, "field", json_string("?"));
+    resp->nheaders = 0;
+    json_resp(resp, status, o);
+    if (status == 503) cvr_http_resp_header(resp, "Retry-After", "1");
+    if (status == 401) cvr_http_resp_header(resp, "WWW-Authenticate", "Bearer realm=\"cvrd\"");
+}
+
+static void fail(cvr_http_resp_t *resp, int code, const char *field, const char *fmt, ...)
+    __attribute__((format(printf, 4, 5)));
+static void fail(cvr_http_resp_t *resp, int code, const char *field, const char *fmt, ...)
+{
+    cvr_err_t e;
+    cvr_err_clear(&e);
+    e.code = code;
+    snprintf(e.field, sizeof e.field, "%s", field ? field : "");
+    va_list ap;
+    va_start(ap, fmt);
+    vsnprintf(e.msg, sizeof e.msg, fmt, ap);
+    va_end(ap);
+    error_resp(resp, &e);
+}
+
+/* ===================================================================== */
+/* Routing                                                               */
+/* ===================================================================== */
+
+typedef enum {
+    R_STATIC = 0, R_HEALTHZ, R_METRICS, R_GRIDS, R_GRID, R_VERTICES, R_FIELD, R_HISTOGRAM,
+    R_GRID_RENDER, R_RENDER, R_UNKNOWN,
+} route_t;
+
+typedef struct route_info {
+    route_t route;
+    char    id[CVR_ID_MAX + 2];          /* one more than allowed: over-long ids are caught */
+    char    name[CVR_FIELD_NAME_MAX + 1];
+    int     id_too_long, name_too_long;
+} route_info_t;
+
+static const char *const ALLOWED[] = {
+    [R_STATIC] = "GET, HEAD",       [R_HEALTHZ] = "GET, HEAD",   [R_METRICS] = "GET, HEAD",
+    [R_GRIDS] = "GET, HEAD, POST",  [R_GRID] = "GET, HEAD, DELETE",
+    [R_VERTICES] = "GET, HEAD, PUT", [R_FIELD] = "GET, HEAD, PUT", [R_HISTOGRAM] = "GET, HEAD",
+    [R_GRID_RENDER] = "POST",       [R_RENDER] = "GET, HEAD, POST", [R_UNKNOWN] = "",
+};
+
+/* Copy segment [s, s+n) into out (size outsz), flagging truncation. */
+static void seg_copy(const char *s, size_t n, char *out, size_t outsz, int *too_long)
+{
+    if (n >= outsz) {
+        *too_long = 1;
+        n = outsz - 1;
+    }
+    memcpy(out, s, n);
+    out[n] = '\0';
+}
+
+static void parse_route(const char *path, route_info_t *ri)
+{
+    memset(ri, 0, sizeof *ri);
+    if (!strcmp(path, "/healthz")) {
+        ri->route = R_HEALTHZ;
+        return;
+    }
+    if (!strcmp(path, "/metrics")) {
+        ri->route = R_METRICS;
+        return;
+    }
+    if (strcmp(path, "/v1") != 0 && strncmp(path, "/v1/", 4) != 0) {
+        ri->route = R_STATIC;
+        return;
+    }
+    ri->route = R_UNKNOWN;
+    const char *segs[8];
+    size_t lens[8];
+    int n = 0;
+    for (const char *s = path + 1; *s && n < 8;) {
+        const char *e = strchr(s, '/');
+        size_t l = e ? (size_t)(e - s) : strlen(s);
+        segs[n] = s;
+        lens[n++] = l;
+        if (!e) break;
+        s = e + 1;
+        if (!*s) { /* trailing slash: an empty segment */
+            segs[n] = s;
+            lens[n++] = 0;
+            break;
+        }
+    }
+#define SEG_IS(i, str) (lens[i] == strlen(str) && !strncmp(segs[i], str, lens[i]))
+    if (n == 2 && SEG_IS(1, "render")) {
+        ri->route = R_RENDER;
+        return;
+    }
+    if (n < 2 || !SEG_IS(1, "grids")) return;
+    if (n == 2) {
+        ri->route = R_GRIDS;
+        return;
+    }
+    if (lens[2] == 0) return;
+    seg_copy(segs[2], lens[2], ri->id, sizeof ri->id, &ri->id_too_long);
+    if (n == 3) ri->route = R_GRID;
+    else if (n == 4 && SEG_IS(3, "vertices")) ri->route = R_VERTICES;
+    else if (n == 4 && SEG_IS(3, "render")) ri->route = R_GRID_RENDER;
+    else if ((n == 5 || n == 6) && SEG_IS(3, "fields") && lens[4] > 0) {
+        seg_copy(segs[4], lens[4], ri->name, sizeof ri->name, &ri->name_too_long);
+        if (n == 5) ri->route = R_FIELD;
+        else if (SEG_IS(5, "histogram")) ri->route = R_HISTOGRAM;
+    }
+#undef SEG_IS
+}
+
+static int method_is(const cvr_http_req_t *req, const char *m) { return !strcmp(req->method, m); }
+
+static int method_allowed(route_t r, const char *method)
+{
+    if (r == R_UNKNOWN) return 1;   /* 404 first */
+    const char *list = ALLOWED[r];
+    size_t n = strlen(method);
+    for (const char *p = list; (p = strstr(p, method)); p += n)
+        if ((p == list || p[-1] == ' ') && (p[n] == ',' || p[n] == '\0')) return 1;
+    return 0;
+}
+
+static const char *endpoint_name(route_t r, const char *method)
+{
+    int get = !strcmp(method, "GET") || !strcmp(method, "HEAD");
+    switch (r) {
+    case R_STATIC: return "static";
+    case R_HEALTHZ: return "healthz";
+    case R_METRICS: return "metrics";
+    case R_GRIDS: return get ? "grids_list" : !strcmp(method, "POST") ? "grids_create" : "grids";
+    case R_GRID: return get ? "grid_get" : !strcmp(method, "DELETE") ? "grid_delete" : "grid";
+    case R_VERTICES: return get ? "vertices_get" : !strcmp(method, "PUT") ? "vertices_put" : "vertices";
+    case R_FIELD: return get ? "field_get" : !strcmp(method, "PUT") ? "field_put" : "field";
+    case R_HISTOGRAM: return "histogram";
+    case R_GRID_RENDER: return "grid_render";
+    case R_RENDER: return get ? "render_get" : "render";
+    default: return "unknown";
+    }
+}
+
+/* ===================================================================== */
+/* Early checks (headers only)                                           */
+/* ===================================================================== */
+
+/* Constant-time comparison: the token never leaks through timing. */
+static int token_equal(const char *a, size_t alen, const char *b)
+{
+    size_t blen = strlen(b);
+    unsigned char d = (unsigned char)(alen != blen);
+    for (size_t i = 0; i < alen; i++) d |= (unsigned char)(a[i] ^ b[i % (blen ? blen : 1)]);
+    return d == 0;
+}
+
+static int auth_ok(const cvr_api_t *a, const cvr_http_req_t *req, cvr_http_resp_t *resp)
+{
+    const char *h = cvr_http_header(req, "Authorization");
+    if (!h) {
+        fail(resp, CVR_EAUTH, "", "authorization required: send 'Authorization: Bearer TOKEN'");
+        return 0;
+    }
+    while (*h == ' ') h++;
+    if (strncasecmp(h, "Bearer ", 7) != 0) {
+        fail(resp, CVR_EAUTH, "", "authorization must use the Bearer scheme");
+        return 0;
+    }
+    h += 7;
+    while (*h == ' ') h++;
+    size_t n = strlen(h);
+    while (n && h[n - 1] == ' ') n--;
+    if (!token_equal(h, n, a->cfg.token)) {
+        fail(resp, CVR_EAUTH, "", "invalid bearer token");
+        return 0;
+    }
+    return 1;
+}
+
+int cvr_api_early(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
+{
+    cvr_api_t *a = ctx;
+    route_info_t ri;
+    parse_route(req->path, &ri);
+    req->endpoint = endpoint_name(ri.route, req->method);
+    if (a->http && cvr_http_connections(a->http) > a->cfg.max_connections) {
+        fail(resp, CVR_EBUSY, "", "too many connections: the limit max_connections=%d is reached",
+             a->cfg.max_connections);
+        resp->close = 1;
+        return 1;
+    }
+    int exempt = ri.route == R_HEALTHZ || ri.route == R_STATIC;
+    if (a->cfg.token && !exempt && !auth_ok(a, req, resp)) return 1;
+    if (!method_allowed(ri.route, req->method)) {
+        fail(resp, CVR_EMETHOD, "", "%s is not allowed on %.200s (allowed: %s)", req->method,
+             req->path, ALLOWED[ri.route]);
+        cvr_http_resp_header(resp, "Allow", "%s", ALLOWED[ri.route]);
+        return 1;
+    }
+    if (req->content_length > 0 && (uint64_t)req->content_length > a->cfg.max_body) {
+        fail(resp, CVR_ETOOLARGE, "", "request body of %lld bytes exceeds the limit max_body=%zu",
+             (long long)req->content_length, a->cfg.max_body);
+        resp->close = 1;
+        return 1;
+    }
+    return 0;
+}
+
+/* ===================================================================== */
+/* JSON output                                                           */
+/* ===================================================================== */
+
+/* float32 as the shortest decimal that reads back to the same float, so
+ * 0.1926f is 0.1926 in JSON, not 0.19259999692440033. */
+static json_t *jfloat(float v)
+{
+    if (!isfinite(v)) return json_null();
+    char buf[32];
+    for (int p = 6; p <= 9; p++) {
+        snprintf(buf, sizeof buf, "%.*g", p, (double)v);
+        if (strtof(buf, NULL) == v) break;
+    }
+    return json_real(strtod(buf, NULL));
+}
+
+static json_t *grid_json(const cvr_store_info_t *g)
+{
+    json_t *o = json_object();
+    json_object_set_new(o, "id", json_string(g->id));
+    json_object_set_new(o, "dims", json_pack("[iii]", g->dims[0], g->dims[1], g->dims[2]));
+    json_t *names = json_array(), *ranges = json_object();
+    for (int f = 0; f < g->nfields; f++) {
+        json_array_append_new(names, json_string(g->names[f]));
+        json_t *r = json_array();
+        json_array_append_new(r, jfloat(g->ranges[f][0]));
+        json_array_append_new(r, jfloat(g->ranges[f][1]));
+        json_object_set_new(ranges, g->names[f], r);
+    }
+    json_object_set_new(o, "fields", names);
+    json_object_set_new(o, "field_ranges", ranges);
+    json_t *b = json_array();
+    for (int i = 0; i < 6; i++) json_array_append_new(b, jfloat(g->bounds[i]));
+    json_object_set_new(o, "bounds", b);
+    json_object_set_new(o, "generation", json_integer((json_int_t)g->generation));
+    json_object_set_new(o, "bytes", json_integer((json_int_t)g->bytes));
+    json_object_set_new(o, "vertices", json_integer((json_int_t)g->n_vertices));
+    json_object_set_new(o, "blanked", json_boolean(g->has_blank));
+    json_object_set_new(o, "shm", json_string(g->shm));
+    return o;
+}
+
+/* ===================================================================== */
+/* Handlers                                                              */
+/* ===================================================================== */
+
+static int check_id(const route_info_t *ri, cvr_http_resp_t *resp)
+{
+    cvr_err_t e;
+    if (ri->id_too_long || cvr_request_check_id(ri->id, "id", &e)) {
+        fail(resp, CVR_EINVAL, "id", "grid id must be 1..%d characters of [A-Za-z0-9_.-]", CVR_ID_MAX);
+        return 0;
+    }
+    return 1;
+}
+
+/* The media type without parameters, lower-case, or "" if absent. */
+static void media_type(const cvr_http_req_t *req, char *out, size_t outsz)
+{
+    const char *ct = cvr_http_header(req, "Content-Type");
+    size_t n = 0;
+    if (ct) {
+        while (*ct == ' ') ct++;
+        while (ct[n] && ct[n] != ';' && ct[n] != ' ' && n + 1 < outsz) {
+            out[n] = (char)tolower((unsigned char)ct[n]);
+            n++;
+        }
+    }
+    out[n] = '\0';
+}
+
+/* JSON bodies: application/json, or what curl -d and browsers' simple
+ * requests send (form-urlencoded, text/plain), or nothing. */
+static int json_body_ok(const cvr_http_req_t *req, cvr_http_resp_t *resp)
+{
+    char mt[80];
+    media_type(req, mt, sizeof mt);
+    if (!mt[0] || !strcmp(mt, "application/json") || !strcmp(mt, "text/plain") ||
+        !strcmp(mt, "application/x-www-form-urlencoded"))
+        return 1;
+    fail(resp, CVR_EMEDIA, "", "Content-Type %s is not accepted here: send application/json", mt);
+    return 0;
+}
+
+static void h_healthz(cvr_api_t *a, cvr_http_resp_t *resp)
+{
+    (void)a;
+    json_resp(resp, 200, json_pack("{ss}", "status", "ok"));
+}
+
+static void h_metrics(cvr_api_t *a, cvr_http_resp_t *resp)
+{
+    cvr_metrics_gauges_t g = { .queue_depth = atomic_load(&a->queue),
+                               .queue_capacity = a->cfg.max_queue,
+                               .connections = cvr_http_connections(a->http),
+                               .pool_threads = cvr_pool_size(a->cfg.pool) };
+    cvr_store_totals(a->cfg.store, &g.grids, &g.shm_bytes);
+    size_t len = 0;
+    char *text = cvr_metrics_text(a->cfg.metrics, &g, &len);
+    if (!text) {
+        fail(resp, CVR_ENOMEM, "", "out of memory building the metrics page");
+        return;
+    }
+    resp->status = 200;
+    resp->content_type = "text/plain; version=0.0.4; charset=utf-8";
+    resp->body = text;
+    resp->len = len;
+    cvr_http_resp_header(resp, "Cache-Control", "no-store");
+}
+
+static void h_grids_list(cvr_api_t *a, cvr_http_resp_t *resp)
+{
+    cvr_store_info_t *infos;
+    int n;
+    cvr_err_t e;
+    if (cvr_store_list(a->cfg.store, &infos, &n, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    json_t *arr = json_array();
+    for (int i = 0; i < n; i++) json_array_append_new(arr, grid_json(&infos[i]));
+    free(infos);
+    json_t *o = json_object();
+    json_object_set_new(o, "grids", arr);
+    json_resp(resp, 200, o);
+}
+
+static void h_grid_get(cvr_api_t *a, const route_info_t *ri, cvr_http_resp_t *resp)
+{
+    cvr_store_info_t info;
+    cvr_err_t e;
+    if (cvr_store_info(a->cfg.store, ri->id, &info, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    json_resp(resp, 200, grid_json(&info));
+}
+
+static void h_grids_create(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *resp)
+{
+    cvr_err_t e;
+    cvr_err_clear(&e);
+    cvr_grid_source_t src;
+    if (!json_body_ok(req, resp)) return;
+    if (cvr_grid_source_parse(req->body, req->body_len, &src, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    if (cvr_store_exists(a->cfg.store, src.id)) {
+        fail(resp, CVR_EEXIST, "id", "grid '%s' already exists", src.id);
+        return;
+    }
+    int rc;
+    if (src.kind == CVR_GRIDSRC_EMPTY) {
+        int64_t d[3] = { src.dims[0], src.dims[1], src.dims[2] };
+        rc = cvr_grid_check_dims(d, a->cfg.max_vertices, "dims", &e);
+        if (!rc) rc = cvr_store_create_empty(a->cfg.store, src.id, src.dims, src.nfields,
+                                             (const char (*)[CVR_FIELD_NAME_MAX])src.fields, &e);
+    } else {
+        if (src.kind == CVR_GRIDSRC_PLOT3D && !a->cfg.data_dir) {
+            fail(resp, CVR_EFORBIDDEN, "plot3d", "this cvrd has no --data-dir: PLOT3D files cannot be loaded");
+            return;
+        }
+        cvr_grid_t *g = NULL;
+        rc = cvr_grid_source_load(&src, a->cfg.data_dir, 1, a->cfg.max_vertices, &g, &e);
+        if (!rc) rc = cvr_store_create(a->cfg.store, src.id, g, &e);
+        cvr_grid_destroy(g);
+    }
+    if (rc) {
+        error_resp(resp, &e);
+        return;
+    }
+    cvr_store_info_t info;
+    if (cvr_store_info(a->cfg.store, src.id, &info, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    cvr_log(CVR_LOG_INFO, "created grid '%s' (%dx%dx%d, %d fields)", src.id, info.dims[0], info.dims[1],
+            info.dims[2], info.nfields);
+    json_resp(resp, 201, grid_json(&info));
+    cvr_http_resp_header(resp, "Location", "/v1/grids/%s", src.id);
+}
+
+static void h_grid_delete(cvr_api_t *a, const route_info_t *ri, cvr_http_resp_t *resp)
+{
+    cvr_err_t e;
+    if (cvr_store_delete(a->cfg.store, ri->id, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    cvr_log(CVR_LOG_INFO, "deleted grid '%s'", ri->id);
+    resp->status = 204;
+}
+
+/* The body of an array upload as float32: binary little-endian, or JSON
+ * {"KEY": [...]}.  *owned is set when the floats were allocated. */
+static int upload_floats(cvr_http_req_t *req, const char *key, float **out, int64_t *n, int *owned,
+                         cvr_http_resp_t *resp)
+{
+    char mt[80];
+    cvr_err_t e;
+    media_type(req, mt, sizeof mt);
+    *owned = 0;
+    if (!strcmp(mt, "application/octet-stream")) {
+        if (req->body_len % 4) {
+            fail(resp, CVR_ESIZE, key, "binary body of %zu bytes is not a whole number of float32",
+                 req->body_len);
+            return -1;
+        }
+        *out = (float *)(void *)req->body;   /* malloc'ed: aligned for float */
+        *n = (int64_t)(req->body_len / 4);
+        return 0;
+    }
+    if (!strcmp(mt, "application/json")) {
+        if (cvr_parse_array_body(req->body, req->body_len, key, out, n, &e)) {
+            error_resp(resp, &e);
+            return -1;
+        }
+        *owned = 1;
+        return 0;
+    }
+    fail(resp, CVR_EMEDIA, "", "Content-Type '%s': send application/octet-stream (little-endian float32) or application/json {\"%s\": [...]}",
+         mt[0] ? mt : "(none)", key);
+    return -1;
+}
+
+static void h_vertices_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
+                           cvr_http_resp_t *resp)
+{
+    float *v;
+    int64_t n;
+    int owned;
+    cvr_err_t e;
+    if (!cvr_store_exists(a->cfg.store, ri->id)) {
+        fail(resp, CVR_ENOTFOUND, "id", "no grid '%s'", ri->id);
+        return;
+    }
+    if (upload_floats(req, "vertices", &v, &n, &owned, resp)) return;
+    uint64_t gen;
+    int rc = cvr_store_put_vertices(a->cfg.store, ri->id, v, n, NULL, &gen, &e);
+    if (owned) free(v);
+    if (rc) {
+        error_resp(resp, &e);
+        return;
+    }
+    cvr_metrics_update(a->cfg.metrics);
+    json_resp(resp, 200, json_pack("{sI}", "generation", (json_int_t)gen));
+}
+
+static void h_field_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
+                        cvr_http_resp_t *resp)
+{
+    float *v;
+    int64_t n;
+    int owned;
+    cvr_err_t e;
+    if (ri->name_too_long || cvr_request_check_field_name(ri->name, "name", &e)) {
+        fail(resp, CVR_EINVAL, "name", "field name must be 1..%d characters of [A-Za-z0-9_.-]",
+             CVR_FIELD_NAME_MAX - 1);
+        return;
+    }
+    if (!cvr_store_exists(a->cfg.store, ri->id)) {
+        fail(resp, CVR_ENOTFOUND, "id", "no grid '%s'", ri->id);
+        return;
+    }
+    if (upload_floats(req, "values", &v, &n, &owned, resp)) return;
+    uint64_t gen;
+    int rc = cvr_store_put_field(a->cfg.store, ri->id, ri->name, v, n, &gen, &e);
+    if (owned) free(v);
+    if (rc) {
+        error_resp(resp, &e);
+        return;
+    }
+    cvr_metrics_update(a->cfg.metrics);
+    json_resp(resp, 200, json_pack("{sI}", "generation", (json_int_t)gen));
+}
+
+/* GET vertices / a field: the current generation's array, binary. */
+static void h_array_get(cvr_api_t *a, const route_info_t *ri, int field, cvr_http_resp_t *resp)
+{
+    cvr_store_ref_t ref;
+    cvr_err_t e;
+    if (cvr_store_acquire(a->cfg.store, ri->id, &ref, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    const float *src = ref.grid.xyz;
+    size_t n = (size_t)ref.grid.n_vertices * 3;
+    if (field) {
+        int f = cvr_grid_find_field(&ref.grid, ri->name);
+        if (f < 0) {
+            cvr_store_release(&ref);
+            fail(resp, CVR_ENOTFOUND, "name", "grid '%s' has no field '%s'", ri->id, ri->name);
+            return;
+        }
+        src = ref.grid.fields[f].values;
+        n = (size_t)ref.grid.n_vertices;
+    }
+    char *buf = malloc(n * sizeof(float));
+    if (!buf) {
+        cvr_store_release(&ref);
+        fail(resp, CVR_ENOMEM, "", "out of memory");
+        return;
+    }
+    memcpy(buf, src, n * sizeof(float));
+    uint64_t gen = ref.grid.generation;
+    cvr_store_release(&ref);
+    resp->status = 200;
+    resp->content_type = "application/octet-stream";
+    resp->body = buf;
+    resp->len = n * sizeof(float);
+    cvr_http_resp_header(resp, "X-Cvr-Generation", "%llu", (unsigned long long)gen);
+    cvr_http_resp_header(resp, "Cache-Control", "no-store");
+}
+
+typedef struct hist_args {
+    int  bins;
+    char bad[64];
+} hist_args_t;
+
+static int hist_param(void *arg, const char *k, const char *v)
+{
+    hist_args_t *h = arg;
+    if (strcmp(k, "bins") != 0) {
+        snprintf(h->bad, sizeof h->bad, "%.60s", k);
+        return 1;
+    }
+    char *end;
+    errno = 0;
+    long b = strtol(v, &end, 10);
+    if (errno || !*v || *end || b < 1 || b > 1024) {
+        snprintf(h->bad, sizeof h->bad, "bins");
+        return 2;
+    }
+    h->bins = (int)b;
+    return 0;
+}
+
+static void h_histogram(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
+                        cvr_http_resp_t *resp)
+{
+    hist_args_t ha = { .bins = 64 };
+    int q = cvr_http_query_each(req, hist_param, &ha);
+    if (q == 1) {
+        fail(resp, CVR_EUNKNOWN, ha.bad, "unknown query parameter '%s' (allowed: bins)", ha.bad);
+        return;
+    }
+    if (q == 2) {
+        fail(resp, CVR_EINVAL, "bins", "bins must be an integer in [1, 1024]");
+        return;
+    }
+    cvr_store_ref_t ref;
+    cvr_err_t e;
+    if (cvr_store_acquire(a->cfg.store, ri->id, &ref, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    int f = cvr_grid_find_field(&ref.grid, ri->name);
+    if (f < 0) {
+        cvr_store_release(&ref);
+        fail(resp, CVR_ENOTFOUND, "name", "grid '%s' has no field '%s'", ri->id, ri->name);
+        return;
+    }
+    uint64_t *counts = calloc((size_t)ha.bins, sizeof *counts);
+    if (!counts) {
+        cvr_store_release(&ref);
+        fail(resp, CVR_ENOMEM, "", "out of memory");
+        return;
+    }
+    float lo = ref.grid.fields[f].range[0], hi = ref.grid.fields[f].range[1];
+    double scale = hi > lo ? ha.bins / ((double)hi - lo) : 0;
+    const float *v = ref.grid.fields[f].values;
+    for (int64_t i = 0; i < ref.grid.n_vertices; i++) {
+        if (!isfinite(v[i])) continue;
+        long b = (long)(((double)v[i] - lo) * scale);
+        if (b < 0) b = 0;
+        if (b >= ha.bins) b = ha.bins - 1;
+        counts[b]++;
+    }
+    uint64_t gen = ref.grid.generation;
+    cvr_store_release(&ref);
+    json_t *arr = json_array();
+    for (int b = 0; b < ha.bins; b++) json_array_append_new(arr, json_integer((json_int_t)counts[b]));
+    free(counts);
+    json_t *o = json_object();
+    json_object_set_new(o, "field", json_string(ri->name));
+    json_object_set_new(o, "range", json_pack("[oo]", jfloat(lo), jfloat(hi)));
+    json_object_set_new(o, "bins", json_integer(ha.bins));
+    json_object_set_new(o, "counts", arr);
+    json_object_set_new(o, "generation", json_integer((json_int_t)gen));
+    json_resp(resp, 200, o);
+}
+
+/* ---- the render path --------------------------------------------------- */
+
+static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_render_request_t *r,
+                      cvr_http_resp_t *resp)
+{
+    cvr_err_t e;
+    cvr_err_clear(&e);
+    if (atomic_fetch_add(&a->queue, 1) >= a->cfg.max_queue) {
+        atomic_fetch_sub(&a->queue, 1);
+        cvr_metrics_rejected(a->cfg.metrics);
+        fail(resp, CVR_EBUSY, "", "render queue full: the limit max_queue=%d renders is reached; retry shortly",
+             a->cfg.max_queue);
+        return;
+    }
+    double t0 = now_ms();
+    cvr_store_ref_t ref;
+    cvr_render_opts_t opts;
+    int rc;
+    memset(&ref, 0, sizeof ref);
+    memset(&opts, 0, sizeof opts);
+    if (r->vertices) {
+        /* Check the whole request against the current generation first: a
+         * render that would fail must not leave its vertices applied. */
+        rc = cvr_store_acquire(a->cfg.store, id, &ref, &e);
+        if (!rc) {
+            rc = cvr_request_resolve(r, &ref.grid, &opts, &e);
+            cvr_store_release(&ref);
+        }
+        uint64_t gen;
+        if (!rc) rc = cvr_store_put_vertices(a->cfg.store, id, r->vertices, r->n_vertex_floats, &ref, &gen, &e);
+        if (!rc) cvr_metrics_update(a->cfg.metrics);
+    } else {
+        rc = cvr_store_acquire(a->cfg.store, id, &ref, &e);
+    }
+    if (!rc) rc = cvr_request_resolve(r, &ref.grid, &opts, &e);
+    cvr_image_t img;
+    cvr_render_stats_t st;
+    memset(&img, 0, sizeof img);
+    memset(&st, 0, sizeof st);
+    if (!rc) {
+        opts.cancel = &req->cancel;
+        rc = cvr_render(a->cfg.pool, &ref.grid, &opts, &img, &st, &e);
+        if (!rc && req->cancel) rc = CVR_ECANCELED;
+    }
+    uint64_t gen = ref.grid.generation;
+    int tile = opts.tile_size > 0 ? opts.tile_size : 32;
+    cvr_store_release(&ref);
+    if (rc) {
+        atomic_fetch_sub(&a->queue, 1);
+        cvr_image_free(&img);
+        if (rc == CVR_ECANCELED) {
+            cvr_metrics_render_failed(a->cfg.metrics, 1);
+            resp->abort = 1;
+            req->status = 499;
+            return;
+        }
+        if (cvr_api_http_status(rc) >= 500) cvr_metrics_render_failed(a->cfg.metrics, 0);
+        if (!e.code) e.code = rc;
+        error_resp(resp, &e);
+        return;
+    }
+    cvr_png_t png;
+    rc = cvr_png_encode(&img, r->png_compression, &png, &e);
+    cvr_image_free(&img);
+    atomic_fetch_sub(&a->queue, 1);
+    if (rc) {
+        cvr_metrics_render_failed(a->cfg.metrics, 0);
+        error_resp(resp, &e);
+        return;
+    }
+    uint64_t tiles = (uint64_t)((r->width + tile - 1) / tile) * (uint64_t)((r->height + tile - 1) / tile);
+    cvr_metrics_render(a->cfg.metrics, now_ms() - t0, st.entry_ms, st.traversal_ms, st.composite_ms,
+                       st.total_ms, png.encode_ms, tiles);
+    resp->status = 200;
+    resp->content_type = "image/png";
+    resp->body = (char *)png.data;
+    resp->len = png.len;
+    cvr_http_resp_header(resp, "X-Cvr-Generation", "%llu", (unsigned long long)gen);
+    cvr_http_resp_header(resp, "X-Cvr-Time-Entry", "%.3f", st.entry_ms);
+    cvr_http_resp_header(resp, "X-Cvr-Time-Traversal", "%.3f", st.traversal_ms);
+    cvr_http_resp_header(resp, "X-Cvr-Time-Composite", "%.3f", st.composite_ms);
+    cvr_http_resp_header(resp, "X-Cvr-Time-Render", "%.3f", st.total_ms);
+    cvr_http_resp_header(resp, "X-Cvr-Time-Encode", "%.3f", png.encode_ms);
+    cvr_http_resp_header(resp, "Cache-Control", "no-store");
+    cvr_http_resp_header(resp, "Access-Control-Expose-Headers",
+                         "X-Cvr-Generation, X-Cvr-Time-Entry, X-Cvr-Time-Traversal, X-Cvr-Time-Composite, X-Cvr-Time-Render, X-Cvr-Time-Encode");
+}
+
+static void h_render_post(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
+                          cvr_http_resp_t *resp)
+{
+    cvr_render_request_t r;
+    cvr_err_t e;
+    cvr_err_clear(&e);
+    if (!json_body_ok(req, resp)) return;
+    cvr_req_mode_t mode = ri->route == R_GRID_RENDER ? CVR_REQ_NO_GRID : CVR_REQ_BY_ID;
+    if (cvr_request_parse(req->body, req->body_len, mode, &r, &e)) {
+        error_resp(resp, &e);
+        return;
+    }
+    do_render(a, req, mode == CVR_REQ_NO_GRID ? ri->id : r.grid.id, &r, resp);
+    cvr_request_free(&r);
+}
+
+/* The GET form: query parameters -> the same JSON request object, so that
+ * one parser validates both.  Numbers must parse completely. */
+typedef struct get_args {
+    json_t *root, *camera, *tf;
+    char    bad[64];
+    int     code;
+    char    msg[200];
+} get_args_t;
+
+static int get_param(void *arg, const char *k, const char *v)
+{
+    get_args_t *g = arg;
+    static const char *const ints[] = { "width", "height", "png_compression", NULL };
+    static const char *const cams[] = { "azimuth", "elevation", "zoom", NULL };
+    snprintf(g->bad, sizeof g->bad, "%.60s", k);
+    json_t *target = g->root;
+    const char *key = k;
+    for (const char *const *c = cams; *c; c++)
+        if (!strcmp(k, *c)) target = g->camera;
+    if (!strcmp(k, "preset")) target = g->tf, key = "preset";
+    if (json_object_get(target, key)) {
+        g->code = CVR_EINVAL;
+        snprintf(g->msg, sizeof g->msg, "query parameter '%.60s' is given twice", k);
+        return 1;
+    }
+    int is_int = 0, is_num = target == g->camera;
+    for (const char *const *c = ints; *c; c++)
+        if (!strcmp(k, *c)) is_int = 1;
+    if (is_int) {
+        char *end;
+        errno = 0;
+        long long x = strtoll(v, &end, 10);
+        if (errno || !*v || *end) {
+            g->code = CVR_ETYPE;
+            snprintf(g->msg, sizeof g->msg, "%.60s must be an integer, not '%.60s'", k, v);
+            return 1;
+        }
+        json_object_set_new(target, key, json_integer(x));
+    } else if (is_num) {
+        char *end;
+        double d = strtod(v, &end);
+        if (!*v || *end || !isfinite(d)) {
+            g->code = CVR_ETYPE;
+            snprintf(g->msg, sizeof g->msg, "%.60s must be a finite number, not '%.60s'", k, v);
+            return 1;
+        }
+        json_object_set_new(target, key, json_real(d));
+    } else if (!strcmp(k, "grid") || !strcmp(k, "field") || !strcmp(k, "preset")) {
+        json_t *s = json_string(v);
+        if (!s) {
+            g->code = CVR_EINVAL;
+            snprintf(g->msg, sizeof g->msg, "%.60s is not valid UTF-8", k);
+            return 1;
+        }
+        json_object_set_new(target, key, s);
+    } else {
+        g->code = CVR_EUNKNOWN;
+        snprintf(g->msg, sizeof g->msg,
+                 "unknown query parameter '%.60s' (allowed: grid, width, height, field, azimuth, "
+                 "elevation, zoom, preset, png_compression)", k);
+        return 1;
+    }
+    return 0;
+}
+
+static void h_render_get(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *resp)
+{
+    get_args_t g = { json_object(), json_object(), json_object(), "", 0, "" };
+    if (cvr_http_query_each(req, get_param, &g)) {
+        fail(resp, g.code, g.bad, "%s", g.msg);
+        json_decref(g.root), json_decref(g.camera), json_decref(g.tf);
+        return;
+    }
+    if (json_object_size(g.camera)) json_object_set(g.root, "camera", g.camera);
+    if (json_object_size(g.tf)) json_object_set(g.root, "transfer_function", g.tf);
+    json_decref(g.camera);
+    json_decref(g.tf);
+    cvr_render_request_t r;
+    cvr_err_t e;
+    cvr_err_clear(&e);
+    int rc = cvr_request_parse_value(g.root, CVR_REQ_BY_ID, &r, &e);
+    json_decref(g.root);
+    if (rc) {
+        /* Name the query parameter, not the JSON path it became. */
+        const char *dot = strchr(e.field, '.');
+        if (dot && (!strncmp(e.field, "camera.", 7) || !strncmp(e.field, "transfer_function.", 18)))
+            memmove(e.field, dot + 1, strlen(dot + 1) + 1);
+        error_resp(resp, &e);
+        return;
+    }
+    do_render(a, req, r.grid.id, &r, resp);
+    cvr_request_free(&r);
+}
+
+static void h_static(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *resp)
+{
+    cvr_err_t e;
+    if (!a->cfg.web_dir) {
+        fail(resp, CVR_ENOTFOUND, "", "no web page: this cvrd runs without --web-dir");
+        return;
+    }
+    if (cvr_static_serve(a->cfg.web_dir, req->path, resp, &e)) error_resp(resp, &e);
+}
+
+void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
+{
+    cvr_api_t *a = ctx;
+    route_info_t ri;
+    parse_route(req->path, &ri);
+    if (req->body_overflow) {
+        fail(resp, CVR_ETOOLARGE, "", "request body exceeds the limit max_body=%zu", a->cfg.max_body);
+        resp->close = 1;
+        return;
+    }
+    int get = method_is(req, "GET") || method_is(req, "HEAD");
+    switch (ri.route) {
+    case R_HEALTHZ: h_healthz(a, resp); return;
+    case R_METRICS: h_metrics(a, resp); return;
+    case R_STATIC: h_static(a, req, resp); return;
+    case R_RENDER:
+        if (get) h_render_get(a, req, resp);
+        else h_render_post(a, req, &ri, resp);
+        return;
+    case R_GRIDS:
+        if (get) h_grids_list(a, resp);
+        else h_grids_create(a, req, resp);
+        return;
+    case R_UNKNOWN:
+        fail(resp, CVR_ENOTFOUND, "", "no such endpoint: %s %.200s", req->method, req->path);
+        return;
+    default: break;
+    }
+    if (!check_id(&ri, resp)) return;
+    switch (ri.route) {
+    case R_GRID:
+        if (get) h_grid_get(a, &ri, resp);
+        else h_grid_delete(a, &ri, resp);
+        return;
+    case R_VERTICES:
+        if (get) h_array_get(a, &ri, 0, resp);
+        else h_vertices_put(a, req, &ri, resp);
+        return;
+    case R_FIELD:
+        if (get) h_array_get(a, &ri, 1, resp);
+        else h_field_put(a, req, &ri, resp);
+        return;
+    case R_HISTOGRAM: h_histogram(a, req, &ri, resp); return;
+    case R_GRID_RENDER: h_render_post(a, req, &ri, resp); return;
+    default: fail(resp, CVR_EINTERNAL, "", "unrouted request"); return;
+    }
+}
+
+void cvr_api_done(void *ctx, cvr_http_req_t *req)
+{
+    cvr_api_t *a = ctx;
+    double ms = now_ms() - req->t0_ms;
+    int status = req->status ? req->status : 499;
+    cvr_log_request(req->method, req->path, status, (unsigned long long)req->bytes, ms);
+    cvr_metrics_request(a->cfg.metrics, req->endpoint ? req->endpoint : "unknown", status);
+}
+
+/* ===================================================================== */
+
+int cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err)
+{
+    cvr_api_t *a = calloc(1, sizeof *a);
+    if (!a) return cvr_err_set(err, CVR_ENOMEM, "", "out of memory");
+    a->cfg = *cfg;
+    atomic_init(&a->queue, 0);
+    *out = a;
+    return 0;
+}
+
+void cvr_api_destroy(cvr_api_t *a) { free(a); }
+void cvr_api_set_http(cvr_api_t *a, cvr_http_t *h) { a->http = h; }
+int cvr_api_queue_depth(cvr_api_t *a) { return atomic_load(&a->queue); }

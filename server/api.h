@@ -1,0 +1,50 @@
+/* api.h - the HTTP API of PROTOCOL §6: routing, auth, limits, JSON <->
+ * structs, the render path (queue admission -> grid reference -> resolve ->
+ * cvr_render on the shared pool -> PNG), and the single table that maps
+ * CVR_E* codes to HTTP statuses.
+ *
+ * The API plugs into the transport (http.h) through cvr_api_early /
+ * cvr_api_handle / cvr_api_done, with the cvr_api_t as context.
+ */
+#ifndef CVR_API_H
+#define CVR_API_H
+
+#include <stddef.h>
+#include <stdint.h>
+
+#include "http.h"
+#include "metrics.h"
+#include "pool.h"
+#include "store.h"
+
+typedef struct cvr_api cvr_api_t;
+
+typedef struct cvr_api_config {
+    cvr_store_t   *store;
+    cvr_pool_t    *pool;
+    cvr_metrics_t *metrics;
+    const char    *data_dir;        /* real path, or NULL: plot3d loading refused (403) */
+    const char    *web_dir;         /* real path, or NULL: no static files (404) */
+    const char    *token;           /* NULL: no auth */
+    int            max_queue;       /* renders admitted before 503 */
+    size_t         max_body;        /* bytes */
+    int64_t        max_vertices;    /* per grid */
+    int            max_connections;
+} cvr_api_config_t;
+
+int  cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err);
+void cvr_api_destroy(cvr_api_t *a);            /* NULL no-op */
+void cvr_api_set_http(cvr_api_t *a, cvr_http_t *h);   /* for the connection gauge/limit */
+
+/* The transport callbacks (ctx = the cvr_api_t). */
+int  cvr_api_early(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp);
+void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp);
+void cvr_api_done(void *ctx, cvr_http_req_t *req);
+
+/* The HTTP status for a CVR_E* code: the one place this mapping lives. */
+int  cvr_api_http_status(int code);
+
+/* Renders admitted right now (running + waiting). */
+int  cvr_api_queue_depth(cvr_api_t *a);
+
+#endif
