@@ -56,27 +56,28 @@ static double now_ms(void)
     return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
-/* Encoder settings, per level.  CHOICE (measured on a 500x500 RGBA frame
- * with smooth colour and a transparent surround, best of 5, 2-core dev box):
- *   level 1  UP + Z_RLE       2.9 ms  74 KB   <- default
- *   level 1  UP + default     3.2 ms  69 KB
- *   level 1  SUB + Z_RLE      2.8 ms  95 KB
- *   level 1  libpng adaptive  7.7 ms  71 KB   (per-row heuristic: slow)
- *   level 6  UP + default    14.0 ms  47 KB
- * A fixed UP filter is nearly as small as libpng's adaptive choice at a
- * third of the time, and Z_RLE beats the default matcher on such images.
- * Levels 2..3 keep the fixed filter with the default strategy; >= 4 let
- * libpng choose filters per row (smallest output, for archiving). */
+/* Encoder settings, per level.  CHOICE, measured (best of 5, 2-core dev box)
+ * on a real 500x500 Blunt Fin frame (smooth colour, transparent surround):
+ *   level 1  SUB + Z_RLE      2.9 ms  66 KB   <- default
+ *   level 1  UP + Z_RLE       3.2 ms  74 KB
+ *   level 1  none + default   3.6 ms  89 KB
+ *   level 1  libpng adaptive  7.7 ms  67 KB   (per-row filter heuristic: slow)
+ *   level 6  UP + default    14.2 ms  49 KB
+ *   level 6  adaptive        18.7 ms  45 KB
+ * A fixed SUB filter is as small as libpng's adaptive choice at 40% of the
+ * time, and Z_RLE beats the default matcher on such images.  Levels 2..3
+ * keep the fixed filter with the default strategy; >= 4 let libpng choose
+ * filters per row (smallest output, for archiving). */
 static void configure(png_structp png, int level)
 {
     png_set_compression_level(png, level);
     if (level == 0) {
         png_set_filter(png, 0, PNG_FILTER_NONE);
     } else if (level == 1) {
-        png_set_filter(png, 0, PNG_FILTER_UP);
+        png_set_filter(png, 0, PNG_FILTER_SUB);
         png_set_compression_strategy(png, Z_RLE);
     } else if (level <= 3) {
-        png_set_filter(png, 0, PNG_FILTER_UP);
+        png_set_filter(png, 0, PNG_FILTER_SUB);
         png_set_compression_strategy(png, Z_DEFAULT_STRATEGY);
     } else {
         png_set_filter(png, 0, PNG_ALL_FILTERS);

@@ -4,8 +4,8 @@
  * re-attach segments) -> demo grids (only those missing) -> worker pool ->
  * API -> HTTP (bind).  SIGINT/SIGTERM are blocked in every thread and taken
  * by sigwait here: on the first one the daemon stops accepting connections,
- * lets requests in progress finish (renders included, bounded by
- * --timeout), then stops; the shared-memory segments are kept for the next
+ * lets requests in progress finish (renders included, at most 60 s), then
+ * stops; the shared-memory segments are kept for the next
  * start.  A second signal skips the wait.
  */
 #include <errno.h>
@@ -313,7 +313,9 @@ int cvrd_cmd_serve(int argc, char **argv)
     cvr_log(CVR_LOG_INFO, "%s: no new connections; finishing %d request(s) in progress",
             sig == SIGINT ? "SIGINT" : "SIGTERM", cvr_http_inflight(http));
     cvr_http_quiesce(http);
-    double deadline = now_ms() + o.timeout_s * 1000.0;
+    /* CHOICE: up to 60 s for requests in progress (a large render); a
+     * second signal cuts it short. */
+    double deadline = now_ms() + 60000.0;
     struct timespec tick = { 0, 10 * 1000 * 1000 };
     while (cvr_http_inflight(http) > 0 && now_ms() < deadline) {
         if (sigtimedwait(&sigs, NULL, &tick) > 0) {

@@ -1,5 +1,22 @@
-# integration tests (suite 'integration'): the request parser and PNG codec
-# in C, then cvrd itself driven by curl and by C clients on 127.0.0.1.
+# integration tests (suite 'integration'): the request parser, PNG codec and
+# shared-memory protocol in C, then cvrd itself on 127.0.0.1 driven by curl
+# (smoke.sh, badinput.sh) and by C clients (concurrency).  Every daemon the
+# tests start uses a private --shm-prefix, removed at the end.
 test_request = executable('test_request', 'test_request.c',
   dependencies : [serve_dep], implicit_include_directories : false)
 test('request', test_request, suite : 'integration', env : test_env, timeout : 60)
+
+test_shm = executable('test_shm', 'test_shm.c',
+  dependencies : [serve_dep], include_directories : proto_inc,
+  implicit_include_directories : false)
+test('shm', test_shm, suite : 'integration', env : test_env, timeout : 120)
+
+cvrt = executable('cvrt', 'cvrt.c',
+  dependencies : [serve_dep], implicit_include_directories : false)
+
+bash = find_program('bash')
+curl_prog = find_program('curl')   # the scripts drive cvrd with curl: required
+test('smoke', bash,
+  args : [files('smoke.sh'), cvrd, cvrt, meson.current_build_dir() / 'smoke.work'],
+  depends : [cvrd, cvrt], suite : 'integration', env : test_env, timeout : 300,
+  is_parallel : false)

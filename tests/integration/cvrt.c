@@ -1,0 +1,188 @@
+/* cvrt.c - small test helper for the curl-driven integration scripts, so
+ * they need neither jq nor python: JSON member extraction (jansson), PNG
+ * pixel hashes and diffs (libpng), float32 array files (binary and JSON).
+ *
+ *   cvrt json FILE PATH        print the value at PATH ("error.code",
+ *                              "grids.0.id", "grids.#" = array length);
+ *                              exit 1 if absent or FILE is not JSON
+ *   cvrt pnghash FILE          "WxH HASH" of the decoded RGBA pixels
+ *   cvrt pngdiff A B           number of differing pixels (exit 1 if sizes differ)
+ *   cvrt pngalpha FILE         count of pixels with alpha > 0
+ *   cvrt floats N VALUE OUT    N float32 (little-endian) equal to VALUE ("nan", "inf" ok)
+ *   cvrt shift IN OUT DX DY DZ add (DX,DY,DZ) to every xyz triple of a float32 file
+ *   cvrt tojson IN KEY OUT     {"KEY": [floats of IN]}
+ */
+#include <errno.h>
+#include <jansson.h>
+#include <math.h>
+#include <stdint.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "../../server/png.h"
+
+static void *slurp(const char *path, size_t *len)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    size_t cap = 1 << 16, n = 0;
+    char *buf = malloc(cap);
+    for (;;) {
+        if (n == cap) buf = realloc(buf, cap *= 2);
+        size_t r = fread(buf + n, 1, cap - n, f);
+        if (r == 0) break;
+        n += r;
+    }
+    fclose(f);
+    *len = n;
+    return buf;
+}
+
+static int cmd_json(const char *file, const char *path)
+{
+    size_t len;
+    char *text = slurp(file, &len);
+    if (!text) return 1;
+    json_error_t je;
+    json_t *root = json_loadb(text, len, JSON_DECODE_ANY, &je), *v = root;
+    free(text);
+    if (!root) return 1;
+    char buf[512];
+    snprintf(buf, sizeof buf, "%s", path);
+    for (char *save = NULL, *seg = strtok_r(buf, ".", &save); seg && v; seg = strtok_r(NULL, ".", &save)) {
+        if (json_is_array(v) && !strcmp(seg, "#")) {
+            printf("%zu\n", json_array_size(v));
+            json_decref(root);
+            return 0;
+        }
+        if (json_is_array(v)) {
+            char *end;
+            long i = strtol(seg, &end, 10);
+            v = *end ? NULL : json_array_get(v, (size_t)i);
+        } else if (json_is_object(v)) {
+            v = json_object_get(v, seg);
+        } else {
+            v = NULL;
+        }
+    }
+    int rc = 1;
+    if (v) {
+        if (json_is_string(v)) printf("%s\n", json_string_value(v));
+        else {
+            char *s = json_dumps(v, JSON_COMPACT | JSON_ENCODE_ANY | JSON_REAL_PRECISION(15));
+            printf("%s\n", s);
+            free(s);
+        }
+        rc = 0;
+    }
+    json_decref(root);
+    return rc;
+}
+
+static int load_png(const char *file, cvr_image_t *im)
+{
+    size_t len;
+    void *data = slurp(file, &len);
+    if (!data) {
+        fprintf(stderr, "cvrt: cannot read %s\n", file);
+        return 1;
+    }
+    cvr_err_t e;
+    int rc = cvr_png_decode(data, len, im, &e);
+    free(data);
+    if (rc) fprintf(stderr, "cvrt: %s: %s\n", file, e.msg);
+    return rc ? 1 : 0;
+}
+
+static int cmd_pnghash(const char *file)
+{
+    cvr_image_t im;
+    if (load_png(file, &im)) return 1;
+    uint64_t h = 1469598103934665603ull;
+    size_t n = (size_t)im.width * im.height * 4;
+    for (size_t i = 0; i < n; i++) h = (h ^ im.rgba8[i]) * 1099511628211ull;
+    printf("%dx%d %016llx\n", im.width, im.height, (unsigned long long)h);
+    cvr_image_free(&im);
+    return 0;
+}
+
+static int cmd_pngdiff(const char *a, const char *b)
+{
+    cvr_image_t x, y;
+    if (load_png(a, &x)) return 2;
+    if (load_png(b, &y)) return 2;
+    if (x.width != y.width || x.height != y.height) {
+        printf("size %dx%d vs %dx%d\n", x.width, x.height, y.width, y.height);
+        return 1;
+    }
+    long d = 0;
+    for (long p = 0; p < (long)x.width * x.height; p++) d += memcmp(x.rgba8 + 4 * p, y.rgba8 + 4 * p, 4) != 0;
+    printf("%ld\n", d);
+    cvr_image_free(&x);
+    cvr_image_free(&y);
+    return 0;
+}
+
+static int cmd_pngalpha(const char *file)
+{
+    cvr_image_t im;
+    if (load_png(file, &im)) return 1;
+    long n = 0;
+    for (long p = 0; p < (long)im.width * im.height; p++) n += im.rgba8[4 * p + 3] > 0;
+    printf("%ld\n", n);
+    cvr_image_free(&im);
+    return 0;
+}
+
+static int cmd_floats(const char *count, const char *value, const char *out)
+{
+    long n = strtol(count, NULL, 10);
+    float v = strtof(value, NULL);
+    FILE *f = fopen(out, "wb");
+    if (!f || n < 0) return 1;
+    for (long i = 0; i < n; i++) fwrite(&v, 4, 1, f);
+    return fclose(f) ? 1 : 0;
+}
+
+static int cmd_shift(const char *in, const char *out, const char *dx, const char *dy, const char *dz)
+{
+    size_t len;
+    float *v = slurp(in, &len);
+    if (!v || len % 12) return 1;
+    float d[3] = { strtof(dx, NULL), strtof(dy, NULL), strtof(dz, NULL) };
+    for (size_t i = 0; i < len / 4; i++) v[i] += d[i % 3];
+    FILE *f = fopen(out, "wb");
+    if (!f) return 1;
+    fwrite(v, 1, len, f);
+    free(v);
+    return fclose(f) ? 1 : 0;
+}
+
+static int cmd_tojson(const char *in, const char *key, const char *out)
+{
+    size_t len;
+    float *v = slurp(in, &len);
+    if (!v) return 1;
+    FILE *f = fopen(out, "w");
+    if (!f) return 1;
+    fprintf(f, "{\"%s\":[", key);
+    for (size_t i = 0; i < len / 4; i++) fprintf(f, "%s%.9g", i ? "," : "", (double)v[i]);
+    fprintf(f, "]}");
+    free(v);
+    return fclose(f) ? 1 : 0;
+}
+
+int main(int argc, char **argv)
+{
+    if (argc == 4 && !strcmp(argv[1], "json")) return cmd_json(argv[2], argv[3]);
+    if (argc == 3 && !strcmp(argv[1], "pnghash")) return cmd_pnghash(argv[2]);
+    if (argc == 4 && !strcmp(argv[1], "pngdiff")) return cmd_pngdiff(argv[2], argv[3]);
+    if (argc == 3 && !strcmp(argv[1], "pngalpha")) return cmd_pngalpha(argv[2]);
+    if (argc == 5 && !strcmp(argv[1], "floats")) return cmd_floats(argv[2], argv[3], argv[4]);
+    if (argc == 7 && !strcmp(argv[1], "shift")) return cmd_shift(argv[2], argv[3], argv[4], argv[5], argv[6]);
+    if (argc == 5 && !strcmp(argv[1], "tojson")) return cmd_tojson(argv[2], argv[3], argv[4]);
+    fprintf(stderr, "usage: cvrt json FILE PATH | pnghash FILE | pngdiff A B | pngalpha FILE |\n"
+                    "       floats N VALUE OUT | shift IN OUT DX DY DZ | tojson IN KEY OUT\n");
+    return 2;
+}

@@ -1,0 +1,91 @@
+# lib.sh - shared by the integration scripts (sourced, bash).
+#
+# Needs: CVRD (the cvrd binary), CVRT (tests/integration/cvrt helper), WORK
+# (a scratch directory).  Every daemon listens on 127.0.0.1 port 0 (the
+# kernel picks a free port; the daemon logs it) with a private shared-memory
+# prefix that is removed on exit.  Checks print "ok ..." / "FAIL ..."; the
+# script ends with finish, which prints the totals and sets the exit code.
+set -u
+: "${CVRD:?}" "${CVRT:?}" "${WORK:?}"
+mkdir -p "$WORK"
+PREFIX="/cvrd-test-$$-"
+pass=0
+fail=0
+ALL_PIDS=()
+ok()  { pass=$((pass + 1)); echo "ok   $*"; }
+bad() { fail=$((fail + 1)); echo "FAIL $*"; }
+check() { local what=$1; shift; if "$@"; then ok "$what"; else bad "$what"; fi; }
+
+cleanup() {
+    for p in "${ALL_PIDS[@]}"; do kill -9 "$p" 2>/dev/null; done
+    wait 2>/dev/null
+    rm -f /dev/shm/"${PREFIX#/}"* 2>/dev/null
+}
+trap cleanup EXIT
+
+finish() {
+    echo "$pass passed, $fail failed"
+    [ "$fail" -eq 0 ] && [ "$pass" -gt 0 ]
+    exit $?
+}
+
+# start_daemon NAME [cvrd serve args...]: sets DPID, PORT, URL, LOG.
+start_daemon() {
+    local name=$1; shift
+    LOG="$WORK/$name.log"
+    "$CVRD" serve --listen 127.0.0.1:0 --shm-prefix "$PREFIX" "$@" >"$LOG" 2>&1 &
+    DPID=$!
+    ALL_PIDS+=("$DPID")
+    for _ in $(seq 400); do
+        PORT=$(sed -n 's|.*listening on http://127\.0\.0\.1:\([0-9]*\).*|\1|p' "$LOG" | head -1)
+        if [ -n "$PORT" ]; then URL="http://127.0.0.1:$PORT"; return 0; fi
+        kill -0 "$DPID" 2>/dev/null || break
+        sleep 0.05
+    done
+    echo "cvrd ($name) did not start:"; cat "$LOG"
+    return 1
+}
+
+# stop_daemon: SIGTERM, wait (bounded); returns cvrd's exit status.
+stop_daemon() {
+    kill -TERM "$DPID" 2>/dev/null
+    for _ in $(seq 300); do kill -0 "$DPID" 2>/dev/null || break; sleep 0.05; done
+    kill -0 "$DPID" 2>/dev/null && { echo "cvrd did not stop on SIGTERM"; kill -9 "$DPID"; }
+    wait "$DPID"
+}
+
+# http METHOD PATH [curl args...]: CODE = status, body in $WORK/body,
+# headers in $WORK/hdrs.  HEAD uses -I.  Bounded by 60 s.
+http() {
+    local m=$1 p=$2; shift 2
+    local mflag=(-X "$m")
+    [ "$m" = HEAD ] && mflag=(-I)
+    CODE=$(curl -s -m 60 -o "$WORK/body" -D "$WORK/hdrs" -w '%{http_code}' "${mflag[@]}" "$@" "$URL$p")
+}
+jget() { "$CVRT" json "$WORK/body" "$1" 2>/dev/null; }
+hdr()  { grep -i "^$1:" "$WORK/hdrs" | head -1 | cut -d' ' -f2- | tr -d '\r'; }
+save() { cp "$WORK/body" "$WORK/$1"; }
+
+# expect_status WHAT STATUS: CODE must equal STATUS.
+expect_status() {
+    if [ "$CODE" = "$2" ]; then ok "$1 -> $2"; else bad "$1 -> $CODE, want $2: $(head -c 300 "$WORK/body")"; fi
+}
+# expect_error WHAT STATUS CODE [FIELD]: status, JSON error code and field.
+expect_error() {
+    local what=$1 st=$2 code=$3 field=${4-}
+    local got_code got_field msg
+    got_code=$(jget error.code); got_field=$(jget error.field); msg=$(jget error.message)
+    if [ "$CODE" != "$st" ] || [ "$got_code" != "$code" ]; then
+        bad "$what -> $CODE $got_code, want $st $code: $(head -c 300 "$WORK/body")"
+    elif [ -n "$field" ] && [ "$got_field" != "$field" ]; then
+        bad "$what -> field '$got_field', want '$field'"
+    elif [ -z "$msg" ]; then
+        bad "$what -> no error message"
+    else
+        ok "$what -> $st $code${field:+ ($field)}"
+    fi
+}
+
+# A render request for grid $1 with an explicit camera (so moving the
+# vertices moves the picture: the default camera would follow the bounds).
+fixed_camera='"camera":{"position":[0.5,0.5,4],"focal_point":[0.5,0.5,0.5],"view_angle":40}'
