@@ -1,1 +1,351 @@
-int main(void) { return 1; }
+/* test_shm.c - the shared-memory protocol of proto/cvr_shm.h, without the
+ * daemon: creation and validation (refusing foreign, old and truncated
+ * segments), reader pinning, publication, failed publishes changing
+ * nothing, per-array versions (a vertex-only stream never copies fields),
+ * field addition, a dead writer's lock and a dead daemon's reader counts
+ * being taken over, and a torture run: one writer publishing thousands of
+ * generations while reader threads check that every snapshot is whole.
+ */
+#include <errno.h>
+#include <fcntl.h>
+#include <math.h>
+#include <pthread.h>
+#include <stdatomic.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <sys/mman.h>
+#include <sys/wait.h>
+#include <time.h>
+#include <unistd.h>
+
+#include "cvr_shm.h"
+
+static int failures, checks;
+#define CHECK(cond, ...)                                            \
+    do {                                                            \
+        checks++;                                                   \
+        if (!(cond)) {                                              \
+            failures++;                                             \
+            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__);    \
+            fprintf(stderr, __VA_ARGS__);                           \
+            fputc('\n', stderr);                                    \
+        }                                                           \
+    } while (0)
+
+static char g_prefix[64];
+static char *name_of(const char *id)
+{
+    static char buf[8][128];
+    static int k;
+    char *b = buf[k++ % 8];
+    snprintf(b, 128, "%s%s", g_prefix, id);
+    return b;
+}
+
+static const int32_t DIMS[3] = { 8, 6, 5 };
+#define NV (8 * 6 * 5)
+static char NAMES[2][CVR_SHM_NAME_MAX] = { "rho", "temp" };
+
+static cvr_shm_t *make(const char *id, float xyz_val, float f0, float f1)
+{
+    static float xyz[3 * NV], a[NV], b[NV];
+    for (int i = 0; i < 3 * NV; i++) xyz[i] = xyz_val + (float)(i % 3);
+    for (int i = 0; i < NV; i++) a[i] = f0 + (float)i, b[i] = f1;
+    const float *fields[2] = { a, b };
+    cvr_shm_t *s = NULL;
+    char msg[256];
+    int rc = cvr_shm_create(name_of(id), id, DIMS, 2, (const char (*)[CVR_SHM_NAME_MAX])NAMES, xyz,
+                            fields, NULL, &s, msg, sizeof msg);
+    CHECK(rc == 0, "create %s: %s", id, msg);
+    return s;
+}
+
+static void test_create_and_validate(void)
+{
+    cvr_shm_t *s = make("a", 0, 10, 7);
+    if (!s) return;
+    char msg[256];
+    cvr_shm_t *dup = NULL;
+    CHECK(cvr_shm_create(name_of("a"), "a", DIMS, 0, NULL, NULL, NULL, NULL, &dup, msg, sizeof msg) ==
+              CVR_SHM_EEXIST, "create twice -> EEXIST");
+    cvr_shm_t *m = NULL;
+    CHECK(cvr_shm_map(name_of("a"), &m, msg, sizeof msg) == 0, "map: %s", msg);
+    if (!m) return;
+    CHECK(m->hdr->n_vertices == NV && m->hdr->dims[2] == 5 && !strcmp(m->hdr->id, "a"), "header");
+    CHECK(m->size == cvr_shm_segment_bytes(NV, 0), "size");
+    uint64_t g;
+    int slot = cvr_shm_read_begin(m, &g);
+    CHECK(g == 1 && slot == 1, "generation 1 in slot 1 (got %llu, %d)", (unsigned long long)g, slot);
+    const cvr_shm_slot_t *sl = &m->hdr->slot[slot];
+    CHECK(sl->nfields == 2 && !strcmp(m->hdr->field_names[1], "temp"), "fields");
+    CHECK(sl->bounds[0] == 0 && sl->bounds[1] == 0 && sl->bounds[3] == 1 && sl->bounds[5] == 2, "bounds");
+    CHECK(sl->ranges[0][0] == 10 && sl->ranges[0][1] == 10 + NV - 1 && sl->ranges[1][0] == 7, "ranges");
+    CHECK(cvr_shm_slot_field(m, slot, 0)[5] == 15, "field data");
+    CHECK(atomic_load(&m->hdr->readers[1]) == 1, "reader counted");
+    cvr_shm_read_end(m, slot);
+    CHECK(atomic_load(&m->hdr->readers[1]) == 0, "reader released");
+    cvr_shm_read_end(m, slot);
+    CHECK(atomic_load(&m->hdr->readers[1]) == 0, "read_end never goes below 0");
+    cvr_shm_unmap(m);
+    cvr_shm_unmap(s);
+
+    /* Refusals: not ours, another version, wrong size, too small, half made. */
+    struct { const char *id; int what; } bad[] = { { "magic", 0 }, { "version", 1 }, { "size", 2 },
+                                                    { "tiny", 3 }, { "half", 4 } };
+    for (size_t i = 0; i < sizeof bad / sizeof bad[0]; i++) {
+        cvr_shm_t *t = make(bad[i].id, 0, 0, 0);
+        if (!t) continue;
+        if (bad[i].what == 0) t->hdr->magic ^= 1;
+        if (bad[i].what == 1) t->hdr->version = CVR_SHM_VERSION + 1;
+        if (bad[i].what == 2) CHECK(ftruncate(t->fd, (off_t)t->size + 4096) == 0, "grow");
+        if (bad[i].what == 3) CHECK(ftruncate(t->fd, 100) == 0, "shrink");
+        if (bad[i].what == 4) t->hdr->magic = 0;
+        cvr_shm_unmap(t);   /* munmap never touches the pages, even past EOF */
+        cvr_shm_t *r = NULL;
+        int rc = cvr_shm_map(name_of(bad[i].id), &r, msg, sizeof msg);
+        CHECK(rc == CVR_SHM_EFORMAT && r == NULL, "%s segment refused (rc %d: %s)", bad[i].id, rc, msg);
+        shm_unlink(name_of(bad[i].id));
+    }
+    cvr_shm_t *r = NULL;
+    CHECK(cvr_shm_map(name_of("none"), &r, msg, sizeof msg) == CVR_SHM_ENOTFOUND, "missing -> ENOTFOUND");
+}
+
+static void test_publish(void)
+{
+    cvr_shm_t *s = make("p", 0, 1, 2);
+    if (!s) return;
+    char msg[256];
+    float xyz[3 * NV];
+    for (int i = 0; i < 3 * NV; i++) xyz[i] = 5.0f + (float)(i % 3);
+    uint64_t g = 0;
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 2, "publish 2: %s", msg);
+    uint64_t rg;
+    int slot = cvr_shm_read_begin(s, &rg);
+    CHECK(rg == 2 && slot == 0, "generation 2 in slot 0");
+    CHECK(cvr_shm_slot_xyz(s, slot)[3] == 5 && s->hdr->slot[slot].bounds[0] == 5 && s->hdr->slot[slot].bounds[5] == 7,
+          "new xyz and bounds");
+    CHECK(cvr_shm_slot_field(s, slot, 0)[7] == 8 && cvr_shm_slot_field(s, slot, 1)[0] == 2, "fields copied into the new slot");
+    CHECK(s->hdr->slot[slot].ranges[0][0] == 1 && s->hdr->slot[slot].nfields == 2, "ranges copied");
+    cvr_shm_read_end(s, slot);
+
+    /* Wrong length, NaN: nothing changes. */
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV - 1, 1000, &g, msg, sizeof msg) == CVR_SHM_ESIZE, "ESIZE");
+    xyz[17] = NAN;
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == CVR_SHM_ENONFINITE, "ENONFINITE");
+    /* NaN written in place: the publish aborts, the slot stays dirty. */
+    cvr_shm_write_t w;
+    CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    float *bx = cvr_shm_write_xyz(&w);
+    memset(bx, 0xff, 3 * NV * sizeof(float)); /* NaNs, and the old content is gone */
+    memset(cvr_shm_slot_field(s, w.back, 1), 0, NV * sizeof(float)); /* a writer that died mid-way */
+    CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == CVR_SHM_ENONFINITE, "in-place NaN refused");
+    CHECK(cvr_shm_generation(s) == 2 && atomic_load(&s->hdr->writer) == 0, "nothing published, lock free");
+    /* The next publish repairs the dirty slot from the front. */
+    xyz[17] = 1;
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 3, "publish 3");
+    slot = cvr_shm_read_begin(s, &rg);
+    CHECK(slot == 1 && cvr_shm_slot_field(s, slot, 1)[3] == 2 && cvr_shm_slot_field(s, slot, 0)[3] == 4,
+          "stale fields copied into the dirty slot");
+    cvr_shm_read_end(s, slot);
+
+    /* Versions: with both slots in sync, a vertex-only publish copies no
+     * field.  A marker planted in the back slot's field proves it. */
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 4, "publish 4");
+    int back = (int)((g + 1) & 1);
+    CHECK(s->hdr->slot[back].field_version[0] == s->hdr->slot[back ^ 1].field_version[0], "versions in sync");
+    cvr_shm_slot_field(s, back, 0)[0] = 12345.0f;
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 5, "publish 5");
+    CHECK(cvr_shm_slot_field(s, back, 0)[0] == 12345.0f, "field not copied by a vertex-only publish");
+    cvr_shm_slot_field(s, back, 0)[0] = 1.0f;
+
+    /* Fields: replace one, add one, limits. */
+    CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    float *f1 = cvr_shm_write_field(&w, 1);
+    for (int i = 0; i < NV; i++) f1[i] = -3.0f;
+    int nf = cvr_shm_write_add_field(&w, "new", msg, sizeof msg);
+    CHECK(nf == 2, "add field -> index 2 (%d: %s)", nf, msg);
+    CHECK(cvr_shm_write_add_field(&w, "temp", msg, sizeof msg) == CVR_SHM_EINVAL, "duplicate name refused");
+    float *f2 = cvr_shm_write_field(&w, 2);
+    for (int i = 0; i < NV; i++) f2[i] = (float)i * 0.5f;
+    CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == 0 && g == 6, "publish 6: %s", msg);
+    slot = cvr_shm_read_begin(s, &rg);
+    const cvr_shm_slot_t *sl = &s->hdr->slot[slot];
+    CHECK(sl->nfields == 3 && !strcmp(s->hdr->field_names[2], "new") && sl->ranges[2][1] == (NV - 1) * 0.5f &&
+              sl->ranges[1][0] == -3 && cvr_shm_slot_xyz(s, slot)[17] == 1,
+          "replaced + added fields published with ranges, xyz kept");
+    cvr_shm_read_end(s, slot);
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0, "publish 7");
+    slot = cvr_shm_read_begin(s, &rg);
+    CHECK(s->hdr->slot[slot].nfields == 3 && cvr_shm_slot_field(s, slot, 2)[4] == 2.0f &&
+              cvr_shm_slot_field(s, slot, 1)[4] == -3.0f,
+          "the added field follows into the other slot");
+    cvr_shm_read_end(s, slot);
+    CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    int rc = 0;
+    for (int k = 0; k < 20 && rc >= 0; k++) {
+        char nm[16];
+        snprintf(nm, sizeof nm, "x%d", k);
+        rc = cvr_shm_write_add_field(&w, nm, msg, sizeof msg);
+    }
+    CHECK(rc == CVR_SHM_ELIMIT && strstr(msg, "max_fields"), "17th field -> ELIMIT naming max_fields");
+    cvr_shm_write_abort(&w);
+    CHECK(atomic_load(&s->hdr->writer) == 0, "abort frees the lock");
+    cvr_shm_unmap(s);
+}
+
+static void test_pinning(void)
+{
+    cvr_shm_t *s = make("pin", 0, 0, 0);
+    if (!s) return;
+    char msg[256];
+    float xyz[3 * NV];
+    for (int i = 0; i < 3 * NV; i++) xyz[i] = 1;
+    uint64_t g, pg;
+    int pinned = cvr_shm_read_begin(s, &pg);   /* a render on generation 1 */
+    float before = cvr_shm_slot_xyz(s, pinned)[0];
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg) == 0 && g == 2,
+          "publishing the other slot does not wait for the render");
+    struct timespec t0, t1;
+    clock_gettime(CLOCK_MONOTONIC, &t0);
+    int rc = cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg);
+    clock_gettime(CLOCK_MONOTONIC, &t1);
+    double ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) * 1e-6;
+    CHECK(rc == CVR_SHM_EBUSY && ms >= 150 && ms < 2000, "the pinned slot is not overwritten: EBUSY after %.0f ms", ms);
+    CHECK(cvr_shm_slot_xyz(s, pinned)[0] == before && cvr_shm_generation(s) == 2, "pinned generation intact");
+    cvr_shm_read_end(s, pinned);
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg) == 0 && g == 3, "released: publish 3");
+
+    /* publish_read pins exactly the generation it created. */
+    cvr_shm_write_t w;
+    CHECK(cvr_shm_write_begin(s, &w, 200, msg, sizeof msg) == 0, "begin");
+    memcpy(cvr_shm_write_xyz(&w), xyz, sizeof xyz);
+    int slot;
+    CHECK(cvr_shm_write_publish_read(&w, &g, &slot, msg, sizeof msg) == 0 && g == 4 && slot == 0 &&
+              atomic_load(&s->hdr->readers[0]) == 1,
+          "publish_read: generation 4 pinned");
+    cvr_shm_read_end(s, slot);
+
+    /* A dead writer's lock is taken over; a dead daemon's readers are void. */
+    pid_t child = fork();
+    if (child == 0) {
+        cvr_shm_write_t cw;
+        char m2[256];
+        if (cvr_shm_write_begin(s, &cw, 200, m2, sizeof m2) != 0) _exit(3);
+        memset(cvr_shm_write_xyz(&cw), 0, sizeof xyz); /* half-written, never published */
+        _exit(0);                                      /* dies holding the lock */
+    }
+    int st;
+    waitpid(child, &st, 0);
+    CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "child took the lock");
+    CHECK(atomic_load(&s->hdr->writer) == (uint32_t)child, "lock word holds the dead pid");
+    xyz[0] = 42;
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 2000, &g, msg, sizeof msg) == 0 && g == 5,
+          "dead writer's lock taken over: %s", msg);
+    slot = cvr_shm_read_begin(s, &pg);
+    CHECK(cvr_shm_slot_xyz(s, slot)[0] == 42 && cvr_shm_slot_xyz(s, slot)[1] == 1, "published data whole");
+    cvr_shm_read_end(s, slot);
+
+    child = fork();
+    if (child == 0) _exit(0);
+    waitpid(child, &st, 0);
+    atomic_store(&s->hdr->reader_pid, (uint32_t)child);
+    atomic_store(&s->hdr->readers[(g + 1) & 1], 3);   /* renders of a daemon that crashed */
+    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 3000, &g, msg, sizeof msg) == 0 && g == 6,
+          "a dead daemon's reader counts do not block the writer: %s", msg);
+    atomic_store(&s->hdr->readers[0], 7);
+    atomic_store(&s->hdr->writer, (uint32_t)child);
+    cvr_shm_recover(s);
+    CHECK(atomic_load(&s->hdr->readers[0]) == 0 && atomic_load(&s->hdr->writer) == 0 &&
+              atomic_load(&s->hdr->reader_pid) == (uint32_t)getpid(),
+          "recover resets readers and a dead writer");
+    cvr_shm_unmap(s);
+}
+
+/* ---- torture: whole snapshots only ------------------------------------- */
+
+typedef struct torture {
+    cvr_shm_t  *s;
+    atomic_int  stop;
+    atomic_long reads, torn, backwards;
+} torture_t;
+
+static void *reader(void *arg)
+{
+    torture_t *t = arg;
+    uint64_t last = 0;
+    while (!atomic_load(&t->stop)) {
+        uint64_t g;
+        int slot = cvr_shm_read_begin(t->s, &g);
+        const float *x = cvr_shm_slot_xyz(t->s, slot);
+        const float *f = cvr_shm_slot_field(t->s, slot, 0);
+        float want = (float)g;
+        long bad = 0;
+        for (int i = 0; i < 3 * NV; i++) bad += x[i] != want;
+        for (int i = 0; i < NV; i++) bad += f[i] != 1.0f;
+        bad += t->s->hdr->slot[slot].bounds[0] != want || t->s->hdr->slot[slot].generation != g;
+        cvr_shm_read_end(t->s, slot);
+        if (bad) atomic_fetch_add(&t->torn, 1);
+        if (g < last) atomic_fetch_add(&t->backwards, 1);
+        last = g;
+        atomic_fetch_add(&t->reads, 1);
+    }
+    return NULL;
+}
+
+static void test_torture(void)
+{
+    torture_t t = { .s = make("tort", 1, 1, 1) };
+    if (!t.s) return;
+    /* Generations 2 and 3 set the invariant the readers check: every xyz
+     * value equals the generation, field 0 is all ones. */
+    char msg[256];
+    static float xyz[3 * NV];
+    uint64_t g = 1;
+    for (int i = 0; i < 3 * NV; i++) xyz[i] = 2;
+    CHECK(cvr_shm_publish_vertices(t.s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 2, "start");
+    float *f = NULL;
+    cvr_shm_write_t w;
+    CHECK(cvr_shm_write_begin(t.s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    f = cvr_shm_write_field(&w, 0);
+    for (int i = 0; i < NV; i++) f[i] = 1;
+    for (int i = 0; i < 3 * NV; i++) cvr_shm_write_xyz(&w)[i] = 3;
+    CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == 0 && g == 3, "gen 3");
+    pthread_t th[3];
+    for (int i = 0; i < 3; i++) pthread_create(&th[i], NULL, reader, &t);
+    int busy = 0, n = 0;
+    for (n = 0; n < 3000; n++) {
+        cvr_shm_write_t ww;
+        if (cvr_shm_write_begin(t.s, &ww, 2000, msg, sizeof msg) != 0) {
+            busy++;
+            continue;
+        }
+        float v = (float)(ww.base_generation + 1);
+        float *x = cvr_shm_write_xyz(&ww);
+        for (int i = 0; i < 3 * NV; i++) x[i] = v;
+        if (cvr_shm_write_publish(&ww, &g, msg, sizeof msg) != 0) busy++;
+    }
+    atomic_store(&t.stop, 1);
+    for (int i = 0; i < 3; i++) pthread_join(th[i], NULL);
+    CHECK(busy == 0, "writer never timed out (%d)", busy);
+    CHECK(g == 3 + 3000, "3000 generations published (at %llu)", (unsigned long long)g);
+    CHECK(atomic_load(&t.reads) > 1000, "readers ran (%ld reads)", atomic_load(&t.reads));
+    CHECK(atomic_load(&t.torn) == 0, "no torn snapshot (%ld)", atomic_load(&t.torn));
+    CHECK(atomic_load(&t.backwards) == 0, "generations never go backwards (%ld)", atomic_load(&t.backwards));
+    CHECK(atomic_load(&t.s->hdr->readers[0]) == 0 && atomic_load(&t.s->hdr->readers[1]) == 0, "no reader left");
+    printf("torture: %d publishes, %ld whole reads\n", n, atomic_load(&t.reads));
+    cvr_shm_unmap(t.s);
+}
+
+int main(void)
+{
+    snprintf(g_prefix, sizeof g_prefix, "/cvrd-shmtest-%d-", (int)getpid());
+    test_create_and_validate();
+    test_publish();
+    test_pinning();
+    test_torture();
+    const char *ids[] = { "a", "p", "pin", "tort", "magic", "version", "size", "tiny", "half" };
+    for (size_t i = 0; i < sizeof ids / sizeof ids[0]; i++) shm_unlink(name_of(ids[i]));
+    printf("%d checks, %d failures\n", checks, failures);
+    return failures ? 1 : 0;
+}
