@@ -1,4 +1,200 @@
-/* cmd_render.c - placeholder while the subcommand is being built. */
+/* cmd_render.c - `cvrd render REQUEST.json -o OUT.png`: one render request
+ * (PROTOCOL §5, grid given inline: plot3d paths relative to the current
+ * directory, or a generator), rendered on a private pool and written as a
+ * PNG.  --stats prints one JSON line of per-phase times and counters;
+ * --trace X,Y prints the traversal of one pixel to stderr.
+ */
+#include <errno.h>
+#include <getopt.h>
+#include <jansson.h>
 #include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
 #include "commands.h"
-int cvrd_cmd_render(int argc, char **argv) { (void)argc; (void)argv; fputs("cvrd render: not built yet\n", stderr); return 2; }
+#include "png.h"
+#include "render.h"
+#include "request.h"
+
+#define MAX_REQUEST_BYTES (1LL << 30)
+
+static void usage(FILE *f)
+{
+    fputs("usage: cvrd render REQUEST.json -o OUT.png [--threads N] [--tile N] [--stats] [--trace X,Y]\n"
+          "  Renders one render request (PROTOCOL section 5) whose \"grid\" is an inline source:\n"
+          "  {\"plot3d\": {\"xyz\": PATH, \"q\": PATH}} (paths relative to the current directory)\n"
+          "  or {\"generator\": {\"name\": NAME, \"dims\": [ni, nj, nk]}}.\n"
+          "  -o, --output FILE   PNG to write (required)\n"
+          "  --threads N         worker threads (default: one per core)\n"
+          "  --tile N            tile size in pixels (default: the request's, else 32)\n"
+          "  --stats             print one JSON line: entry_ms traversal_ms composite_ms total_ms\n"
+          "                      encode_ms rays rays_hit cells_visited triangle_tests lost_rays\n"
+          "                      reentries bytes\n"
+          "  --trace X,Y         print the ray traversal of pixel (X, Y) to stderr\n", f);
+}
+
+static int fail(const char *what, const cvr_err_t *e)
+{
+    if (e->field[0] && !strstr(e->msg, e->field))
+        fprintf(stderr, "cvrd render: %s: %s (%s)\n", what, e->msg, e->field);
+    else fprintf(stderr, "cvrd render: %s: %s\n", what, e->msg);
+    return 1;
+}
+
+static char *read_file(const char *path, size_t *len, cvr_err_t *err)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) {
+        cvr_err_set(err, CVR_EIO, path, "cannot open %s: %s", path, strerror(errno));
+        return NULL;
+    }
+    if (fseek(f, 0, SEEK_END) != 0) goto io;
+    long n = ftell(f);
+    if (n < 0 || fseek(f, 0, SEEK_SET) != 0) goto io;
+    if (n > MAX_REQUEST_BYTES) {
+        fclose(f);
+        cvr_err_set(err, CVR_ELIMIT, path, "%s is %ld bytes, more than the limit of %lld", path, n,
+                    MAX_REQUEST_BYTES);
+        return NULL;
+    }
+    char *buf = malloc((size_t)n + 1);
+    if (!buf) {
+        fclose(f);
+        cvr_err_set(err, CVR_ENOMEM, path, "cannot allocate %ld bytes for %s", n, path);
+        return NULL;
+    }
+    if (fread(buf, 1, (size_t)n, f) != (size_t)n) {
+        free(buf);
+        goto io;
+    }
+    fclose(f);
+    buf[n] = '\0';
+    *len = (size_t)n;
+    return buf;
+io:
+    fclose(f);
+    cvr_err_set(err, CVR_EIO, path, "cannot read %s: %s", path, strerror(errno));
+    return NULL;
+}
+
+int cvrd_cmd_render(int argc, char **argv)
+{
+    static const struct option longopts[] = {
+        { "output", required_argument, NULL, 'o' }, { "threads", required_argument, NULL, 't' },
+        { "tile", required_argument, NULL, 'T' },   { "stats", no_argument, NULL, 's' },
+        { "trace", required_argument, NULL, 'x' },  { "help", no_argument, NULL, 'h' },
+        { NULL, 0, NULL, 0 },
+    };
+    const char *out = NULL;
+    int threads = 0, tile = 0, stats = 0, tx = -1, ty = -1, c;
+    optind = 1;
+    while ((c = getopt_long(argc, argv, "o:h", longopts, NULL)) != -1) {
+        char *end;
+        switch (c) {
+        case 'o': out = optarg; break;
+        case 't':
+            threads = (int)strtol(optarg, &end, 10);
+            if (*end || threads < 1 || threads > 256) {
+                fprintf(stderr, "cvrd render: --threads needs a number in 1..256, got '%s'\n", optarg);
+                return 2;
+            }
+            break;
+        case 'T':
+            tile = (int)strtol(optarg, &end, 10);
+            if (*end || tile < 4 || tile > 256) {
+                fprintf(stderr, "cvrd render: --tile needs a number in 4..256, got '%s'\n", optarg);
+                return 2;
+            }
+            break;
+        case 's': stats = 1; break;
+        case 'x':
+            if (sscanf(optarg, "%d,%d", &tx, &ty) != 2 || tx < 0 || ty < 0) {
+                fprintf(stderr, "cvrd render: --trace needs X,Y pixel coordinates, got '%s'\n", optarg);
+                return 2;
+            }
+            break;
+        case 'h': usage(stdout); return 0;
+        default: usage(stderr); return 2;
+        }
+    }
+    if (optind != argc - 1 || !out) {
+        fprintf(stderr, "cvrd render: %s (try 'cvrd render --help')\n",
+                !out ? "missing -o OUT.png" : "expected exactly one REQUEST.json");
+        return 2;
+    }
+    const char *req_path = argv[optind];
+    cvr_err_t err = { 0 };
+    int status = 1;
+    cvr_render_request_t req;
+    cvr_grid_t *g = NULL;
+    cvr_pool_t *pool = NULL;
+    cvr_image_t im = { 0 };
+    cvr_png_t png = { 0 };
+    size_t len = 0;
+    char *json = read_file(req_path, &len, &err);
+    if (!json) return fail("request", &err);
+    int rc = cvr_request_parse(json, len, CVR_REQ_INLINE, &req, &err);
+    free(json);
+    if (rc) return fail(req_path, &err);
+    if (cvr_grid_source_load(&req.grid, NULL, 0, CVR_DEFAULT_MAX_VERTICES, &g, &err)) {
+        fail("grid", &err);
+        goto done;
+    }
+    cvr_render_opts_t opts;
+    if (cvr_request_resolve(&req, g, &opts, &err)) {
+        fail(req_path, &err);
+        goto done;
+    }
+    if (req.vertices) { /* deformation: new positions for every vertex */
+        memcpy(g->xyz, req.vertices, sizeof(float) * (size_t)req.n_vertex_floats);
+        cvr_grid_update_bounds(g);
+        if (cvr_request_resolve(&req, g, &opts, &err)) { /* default camera from the new bounds */
+            fail(req_path, &err);
+            goto done;
+        }
+    }
+    if (tile) opts.tile_size = tile;
+    opts.trace_x = tx, opts.trace_y = ty;
+    if (cvr_pool_create(threads, &pool, &err)) {
+        fail("threads", &err);
+        goto done;
+    }
+    cvr_render_stats_t st;
+    if (cvr_render(pool, g, &opts, &im, &st, &err)) {
+        fail("render", &err);
+        goto done;
+    }
+    if (cvr_png_encode(&im, req.png_compression, &png, &err)) {
+        fail("png", &err);
+        goto done;
+    }
+    FILE *f = fopen(out, "wb");
+    if (!f || fwrite(png.data, 1, png.len, f) != png.len || fclose(f) != 0) {
+        fprintf(stderr, "cvrd render: cannot write %s: %s\n", out, strerror(errno));
+        if (f) fclose(f);
+        goto done;
+    }
+    if (stats) {
+        json_t *o = json_pack("{s:f,s:f,s:f,s:f,s:f,s:I,s:I,s:I,s:I,s:I,s:I,s:I,s:I,s:i,s:I}",
+                              "entry_ms", st.entry_ms, "traversal_ms", st.traversal_ms, "composite_ms",
+                              st.composite_ms, "total_ms", st.total_ms, "encode_ms", png.encode_ms, "rays",
+                              (json_int_t)st.rays, "rays_hit", (json_int_t)st.rays_hit, "cells_visited",
+                              (json_int_t)st.cells_visited, "triangle_tests", (json_int_t)st.triangle_tests,
+                              "lost_rays", (json_int_t)st.lost_rays, "reentries", (json_int_t)st.reentries,
+                              "bucket_entries", (json_int_t)st.bucket_entries, "exterior_triangles",
+                              (json_int_t)st.exterior_triangles, "threads", st.workers, "bytes",
+                              (json_int_t)st.bytes);
+        char *s = o ? json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(6)) : NULL;
+        if (s) puts(s);
+        free(s);
+        json_decref(o);
+    }
+    status = 0;
+done:
+    cvr_png_free(&png);
+    cvr_image_free(&im);
+    cvr_pool_destroy(pool);
+    cvr_grid_destroy(g);
+    cvr_request_free(&req);
+    return status;
+}

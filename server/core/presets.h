@@ -2,9 +2,12 @@
 #ifndef CVR_PRESETS_H
 #define CVR_PRESETS_H
 
+/* Colour interpolation spaces (ParaView ColorSpace). */
+enum { CVR_CS_RGB = 0, CVR_CS_DIVERGING = 1, CVR_CS_LAB = 2 };
+
 typedef struct cvr_preset {
     const char   *name;
-    int           diverging;   /* ParaView ColorSpace "Diverging" (Msh interpolation) */
+    int           space;       /* CVR_CS_* */
     int           npoints;     /* RGBPoints: s r g b per point */
     const double *rgb;
 } cvr_preset_t;

@@ -34,7 +34,8 @@ int cvr_tf_set_preset(cvr_tf_t *tf, const char *name, cvr_err_t *err)
         if (strcmp(p->name, name) != 0) continue;
         memcpy(tf->rgb, p->rgb, sizeof(double) * 4 * (size_t)p->npoints);
         tf->n_rgb = p->npoints;
-        tf->diverging = p->diverging;
+        tf->diverging = p->space == CVR_CS_DIVERGING;
+        tf->lab = p->space == CVR_CS_LAB;
         tf->preset_range = 1;
         return 0;
     }
@@ -67,6 +68,7 @@ int cvr_tf_set_rgb(cvr_tf_t *tf, const double *pts, int n, const char *field, cv
     memcpy(tf->rgb, pts, sizeof(double) * 4 * (size_t)n);
     tf->n_rgb = n;
     tf->diverging = 0;
+    tf->lab = 0;
     tf->preset_range = 0;
     return 0;
 }
@@ -87,23 +89,20 @@ static const double XN = 0.9505, YN = 1.0, ZN = 1.089;
 static double labf(double t) { return t > 0.008856 ? cbrt(t) : 7.787 * t + 16.0 / 116.0; }
 static double labfi(double t) { return t * t * t > 0.008856 ? t * t * t : (t - 16.0 / 116.0) / 7.787; }
 
-static void rgb_to_msh(const double rgb[3], double msh[3])
+static void rgb_to_lab(const double rgb[3], double lab[3])
 {
     double r = lin(rgb[0]), g = lin(rgb[1]), b = lin(rgb[2]);
     double x = r * 0.4124 + g * 0.3576 + b * 0.1805;
     double y = r * 0.2126 + g * 0.7152 + b * 0.0722;
     double z = r * 0.0193 + g * 0.1192 + b * 0.9505;
-    double L = 116 * labf(y / YN) - 16, A = 500 * (labf(x / XN) - labf(y / YN)),
-           B = 200 * (labf(y / YN) - labf(z / ZN));
-    msh[0] = sqrt(L * L + A * A + B * B);
-    msh[1] = msh[0] > 0.001 ? acos(L / msh[0]) : 0;
-    msh[2] = msh[1] > 0.001 ? atan2(B, A) : 0;
+    lab[0] = 116 * labf(y / YN) - 16;
+    lab[1] = 500 * (labf(x / XN) - labf(y / YN));
+    lab[2] = 200 * (labf(y / YN) - labf(z / ZN));
 }
 
-static void msh_to_rgb(const double msh[3], double rgb[3])
+static void lab_to_rgb(const double lab[3], double rgb[3])
 {
-    double L = msh[0] * cos(msh[1]), A = msh[0] * sin(msh[1]) * cos(msh[2]),
-           B = msh[0] * sin(msh[1]) * sin(msh[2]);
+    double L = lab[0], A = lab[1], B = lab[2];
     double fy = (L + 16) / 116, fx = fy + A / 500, fz = fy - B / 200;
     double x = XN * labfi(fx), y = YN * labfi(fy), z = ZN * labfi(fz);
     double r = x * 3.2406 + y * -1.5372 + z * -0.4986;
@@ -111,6 +110,23 @@ static void msh_to_rgb(const double msh[3], double rgb[3])
     double b = x * 0.0557 + y * -0.2040 + z * 1.0570;
     rgb[0] = gam(r), rgb[1] = gam(g), rgb[2] = gam(b);
     for (int i = 0; i < 3; i++) rgb[i] = rgb[i] < 0 ? 0 : rgb[i] > 1 ? 1 : rgb[i];
+}
+
+static void rgb_to_msh(const double rgb[3], double msh[3])
+{
+    double lab[3];
+    rgb_to_lab(rgb, lab);
+    double L = lab[0], A = lab[1], B = lab[2];
+    msh[0] = sqrt(L * L + A * A + B * B);
+    msh[1] = msh[0] > 0.001 ? acos(L / msh[0]) : 0;
+    msh[2] = msh[1] > 0.001 ? atan2(B, A) : 0;
+}
+
+static void msh_to_rgb(const double msh[3], double rgb[3])
+{
+    double lab[3] = { msh[0] * cos(msh[1]), msh[0] * sin(msh[1]) * cos(msh[2]),
+                      msh[0] * sin(msh[1]) * sin(msh[2]) };
+    lab_to_rgb(lab, rgb);
 }
 
 static double adjust_hue(const double msh[3], double m_unsat)
@@ -178,6 +194,14 @@ static void eval_rgb(const cvr_tf_t *tf, double s, double out[3])
     const double *p0 = &tf->rgb[i0 * 4 + 1], *p1 = &tf->rgb[i1 * 4 + 1];
     if (tf->diverging && i0 != i1) {
         diverging(p0, p1, f, out);
+        return;
+    }
+    if (tf->lab && i0 != i1) {
+        double l0[3], l1[3], l[3];
+        rgb_to_lab(p0, l0);
+        rgb_to_lab(p1, l1);
+        for (int c = 0; c < 3; c++) l[c] = (1 - f) * l0[c] + f * l1[c];
+        lab_to_rgb(l, out);
         return;
     }
     for (int c = 0; c < 3; c++) out[c] = (1 - f) * p0[c] + f * p1[c];

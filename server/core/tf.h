@@ -2,6 +2,8 @@
  * linear functions of the scalar, named ParaView presets, range rescaling,
  * and the sampled table the compositor reads.
  *
+ * Colours interpolate in RGB, or as ParaView's ColorSpace says for presets
+ * ("Diverging": Moreland's Msh; "Lab": CIELAB).
  * Build a cvr_tf_t with cvr_tf_init, set what the request gives, then
  * cvr_tf_compile with the field's data range.  The compiled table has
  * CVR_TF_SAMPLES entries over [lo, hi] (the span of the points after
@@ -20,7 +22,8 @@
 typedef struct cvr_tf {
     int    n_rgb;                          /* points: s r g b */
     double rgb[CVR_TF_MAX_POINTS * 4];
-    int    diverging;                      /* interpolate colour in Msh space */
+    int    diverging;                      /* ColorSpace "Diverging": Msh interpolation */
+    int    lab;                            /* ColorSpace "Lab"/"CIELAB": Lab interpolation */
     int    n_opacity;                      /* points: s a */
     double opacity[CVR_TF_MAX_POINTS * 2];
     int    has_range;
