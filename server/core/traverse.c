@@ -39,54 +39,94 @@ static inline void take_hit(int t, int o, double z, double s, double z_in, cell_
 
 /* Find the exit of cell `base` entered through triangle `entry` (-1: the ray
  * starts inside, at a near-plane cap) with orientation o_in (0: any) at
- * depth z_in.  Returns 1 and *ex, or 0 if the ray finds no way out. */
+ * depth z_in.  Returns 1 and *ex, or 0 if the ray finds no way out.
+ *
+ * Hot path, in three cheap steps: corner quadrant bits give the
+ * triangles whose bounding box holds the pixel centre (CVR_TRI_MIXED);
+ * the edges those use are evaluated once each (exact int64, tie rule);
+ * a candidate is hit when its edges' signs match its pattern. */
 static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o_in, double z_in,
                             int x, int y, cell_exit_t *ex, uint64_t *tests, int trace)
 {
     const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
-    const cvr_pvert_t *v[8];
-    int64_t dx[8], dy[8];
+    const cvr_pvert_t *p0 = rc->pv + base, *p2 = p0 + rc->sj, *p4 = p0 + rc->sk, *p6 = p4 + rc->sj;
+    const cvr_pvert_t *v[8] = { p0, p0 + 1, p2, p2 + 1, p4, p4 + 1, p6, p6 + 1 };
+    int32_t dx[8], dy[8];
     unsigned mx = 0, my = 0, invalid = 0;
+#pragma GCC unroll 8
     for (int c = 0; c < 8; c++) {
-        v[c] = &rc->pv[base + rc->off[c]];
-        dx[c] = (int64_t)v[c]->X - px;
-        dy[c] = (int64_t)v[c]->Y - py;
+        dx[c] = v[c]->X - px;   /* |X| < 2^30 and |px| < 2^27: no overflow */
+        dy[c] = v[c]->Y - py;
         mx |= (unsigned)(dx[c] > 0) << c;
         my |= (unsigned)(dy[c] > 0) << c;
-        invalid |= (unsigned)(v[c]->X == CVR_PV_INVALID) << c;
     }
-    const int parallel = rc->view.parallel;
     cell_exit_t best = { -1, 0, INFINITY, 0 }, back = { -1, 0, -INFINITY, 0 };
-    for (int t = 0; t < 12; t++) {
-        if (t == entry) continue;
-        const unsigned m = CVR_TRI_MASK[t];
-        const uint8_t *tc = CVR_TRI[t];
-        const int o_face = CVR_FACE_OUT[t >> 1];
-        if (CVR_UNLIKELY(invalid & m)) {
-            if ((invalid & m) == m) continue;  /* wholly behind the near plane */
-            int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
-            double z, s;
-            int o2d;
-            (*tests)++;
-            if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
-            int o = o2d * o_face;
-            if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
-            if (o_in != 0 && o != -o_in) continue;
-            take_hit(t, o, z, s, z_in, &best, &back);
+    unsigned cand = CVR_TRI_MIXED[mx] & CVR_TRI_MIXED[my] & ~(entry >= 0 ? 1u << entry : 0u);
+    if (CVR_UNLIKELY(rc->need_clip)) {
+        for (int c = 0; c < 8; c++) invalid |= (unsigned)(v[c]->X == CVR_PV_INVALID) << c;
+        if (invalid) {
+            /* triangles touching the near plane take the clipped test */
+            for (int t = 0; t < 12; t++) {
+                const unsigned m = CVR_TRI_MASK[t];
+                if (!(invalid & m)) continue;
+                cand &= ~(1u << t);
+                if (t == entry || (invalid & m) == m) continue;   /* wholly behind */
+                const uint8_t *tc = CVR_TRI[t];
+                int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
+                double z, s;
+                int o2d;
+                (*tests)++;
+                if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
+                int o = o2d * CVR_FACE_OUT[t >> 1];
+                if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
+                if (o_in != 0 && o != -o_in) continue;
+                take_hit(t, o, z, s, z_in, &best, &back);
+            }
+        }
+    }
+    /* Evaluate the edges the candidates need. */
+    uint32_t need = 0;
+    for (unsigned c = cand; c; c &= c - 1) need |= CVR_TRI_EMASK[__builtin_ctz(c)];
+    uint32_t epos = 0, edeg = 0;
+    int64_t ev[18];
+    for (uint32_t n = need; n; n &= n - 1) {
+        const int e = __builtin_ctz(n), a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
+        const int64_t E = (int64_t)dx[a] * dy[b] - (int64_t)dy[a] * dx[b];
+        ev[e] = E;
+        int pos = E > 0;
+        if (CVR_UNLIKELY(E == 0)) { /* tie: the centre moved by (eps, eps^2) decides */
+            int64_t dummy;
+            int s = cvr_edge_sign(dx[a], dy[a], dx[b], dy[b], &dummy);
+            pos = s > 0;
+            edeg |= (uint32_t)(s == 0) << e;
+        }
+        epos |= (uint32_t)pos << e;
+    }
+    *tests += (uint64_t)__builtin_popcount(cand);
+    const int parallel = rc->view.parallel;
+    while (cand) {
+        const int t = __builtin_ctz(cand);
+        cand &= cand - 1;
+        const uint32_t em = CVR_TRI_EMASK[t], pat = epos & em;
+        int o2d;
+        if (pat == CVR_TRI_EPOS[t]) o2d = 1;
+        else if (pat == (em ^ CVR_TRI_EPOS[t])) o2d = -1;
+        else continue;
+        if (CVR_UNLIKELY(edeg & em)) continue;   /* a zero-length edge: zero area */
+        const int o = o2d * CVR_FACE_OUT[t >> 1];
+        if (o_in != 0 && o != -o_in) { /* an entry-type hit: not a way out */
+            if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit o=%+d (entry side)\n", t, o);
             continue;
         }
-        const unsigned bx = mx & m, by = my & m;
-        if (bx == 0 || bx == m || by == 0 || by == m) continue;
-        (*tests)++;
-        const int a = tc[0], b = tc[1], c = tc[2];
-        const int64_t tdx[3] = { dx[a], dx[b], dx[c] }, tdy[3] = { dy[a], dy[b], dy[c] };
-        const int64_t id[3] = { a, b, c };
-        cvr_tri_hit_t h;
-        if (!cvr_tri_test3(tdx, tdy, id, &h)) continue;
-        int o = h.o2d * o_face;
-        double s, z = cvr_interp(parallel, h.l, v[a], v[b], v[c], &s);
+        /* weight of each corner: the edge function of the opposite edge */
+        const uint8_t *tc = CVR_TRI[t], *te = CVR_TRI_EDGE[t];
+        const int8_t *sg = CVR_TRI_ESIGN[t & 1];
+        double l[3];
+        l[2] = (double)(o2d * sg[0]) * (double)ev[te[0]];
+        l[0] = (double)(o2d * sg[1]) * (double)ev[te[1]];
+        l[1] = (double)(o2d * sg[2]) * (double)ev[te[2]];
+        double s, z = cvr_interp(parallel, l, v[tc[0]], v[tc[1]], v[tc[2]], &s);
         if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
-        if (o_in != 0 && o != -o_in) continue;
         take_hit(t, o, z, s, z_in, &best, &back);
     }
     if (best.local < 0) {
