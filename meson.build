@@ -16,6 +16,22 @@ add_project_arguments('-D_GNU_SOURCE', '-Wno-missing-field-initializers',
 if get_option('buildtype') == 'release'
   add_project_arguments('-O3', language : 'c')
 endif
+# Why: every phase must compute edge functions and depths bit for bit alike
+# (grid seams, watertightness), so no silent contraction into FMAs.
+add_project_arguments('-ffp-contract=off', language : 'c')
+# The traversal has an AVX2+FMA path; use it when this machine runs it.
+simd = get_option('simd')
+if simd != 'off'
+  simd_probe = '''int main(void) { __builtin_cpu_init();
+    return !(__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")
+             && __builtin_cpu_supports("bmi2")); }'''
+  simd_ok = cc.run(simd_probe, name : 'CPU runs x86-64-v3').returncode() == 0
+  if simd_ok and cc.has_argument('-march=x86-64-v3')
+    add_project_arguments('-march=x86-64-v3', language : 'c')
+  elif simd == 'on'
+    error('simd=on but this CPU or compiler lacks x86-64-v3 (AVX2, FMA)')
+  endif
+endif
 
 m_dep       = cc.find_library('m')
 rt_dep      = cc.find_library('rt', required : false)

@@ -269,8 +269,8 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
                 if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
             } else {
                 const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
-                const int64_t dx[3] = { (int64_t)a->X - px, (int64_t)b->X - px, (int64_t)c->X - px };
-                const int64_t dy[3] = { (int64_t)a->Y - py, (int64_t)b->Y - py, (int64_t)c->Y - py };
+                const int32_t dx[3] = { a->X - px, b->X - px, c->X - px };
+                const int32_t dy[3] = { a->Y - py, b->Y - py, c->Y - py };
                 cvr_tri_hit_t hit;
                 if (!cvr_tri_test3(dx, dy, id, &hit)) continue;
                 o2d = hit.o2d;

@@ -113,6 +113,39 @@ static const int8_t CVR_TRI_ESIGN[2][3] = { { 1, 1, -1 }, { 1, -1, -1 } };
 static const uint32_t CVR_TRI_EMASK[12] = { 0x01410, 0x01140, 0x02820, 0x02280, 0x04201, 0x04104, 0x08802, 0x08408, 0x10021, 0x10012, 0x20084, 0x20048 };
 static const uint32_t CVR_TRI_EPOS[12] = { 0x00410, 0x01000, 0x00820, 0x02000, 0x00201, 0x04000, 0x00802, 0x08000, 0x00021, 0x10000, 0x00084, 0x20000 };
 
+/* SIMD lane order of the corners: lane k holds corner 0 2 4 6 1 3 5 7.
+ * CVR_LANE2CORNER maps a lane-order bit mask to corner order; the edge
+ * tables give, per batch of 8 edges, the lanes of each edge's two ends. */
+static const uint8_t CVR_LANE2CORNER[256] = {
+    0x00, 0x01, 0x04, 0x05, 0x10, 0x11, 0x14, 0x15, 0x40, 0x41, 0x44, 0x45, 0x50, 0x51, 0x54, 0x55,
+    0x02, 0x03, 0x06, 0x07, 0x12, 0x13, 0x16, 0x17, 0x42, 0x43, 0x46, 0x47, 0x52, 0x53, 0x56, 0x57,
+    0x08, 0x09, 0x0c, 0x0d, 0x18, 0x19, 0x1c, 0x1d, 0x48, 0x49, 0x4c, 0x4d, 0x58, 0x59, 0x5c, 0x5d,
+    0x0a, 0x0b, 0x0e, 0x0f, 0x1a, 0x1b, 0x1e, 0x1f, 0x4a, 0x4b, 0x4e, 0x4f, 0x5a, 0x5b, 0x5e, 0x5f,
+    0x20, 0x21, 0x24, 0x25, 0x30, 0x31, 0x34, 0x35, 0x60, 0x61, 0x64, 0x65, 0x70, 0x71, 0x74, 0x75,
+    0x22, 0x23, 0x26, 0x27, 0x32, 0x33, 0x36, 0x37, 0x62, 0x63, 0x66, 0x67, 0x72, 0x73, 0x76, 0x77,
+    0x28, 0x29, 0x2c, 0x2d, 0x38, 0x39, 0x3c, 0x3d, 0x68, 0x69, 0x6c, 0x6d, 0x78, 0x79, 0x7c, 0x7d,
+    0x2a, 0x2b, 0x2e, 0x2f, 0x3a, 0x3b, 0x3e, 0x3f, 0x6a, 0x6b, 0x6e, 0x6f, 0x7a, 0x7b, 0x7e, 0x7f,
+    0x80, 0x81, 0x84, 0x85, 0x90, 0x91, 0x94, 0x95, 0xc0, 0xc1, 0xc4, 0xc5, 0xd0, 0xd1, 0xd4, 0xd5,
+    0x82, 0x83, 0x86, 0x87, 0x92, 0x93, 0x96, 0x97, 0xc2, 0xc3, 0xc6, 0xc7, 0xd2, 0xd3, 0xd6, 0xd7,
+    0x88, 0x89, 0x8c, 0x8d, 0x98, 0x99, 0x9c, 0x9d, 0xc8, 0xc9, 0xcc, 0xcd, 0xd8, 0xd9, 0xdc, 0xdd,
+    0x8a, 0x8b, 0x8e, 0x8f, 0x9a, 0x9b, 0x9e, 0x9f, 0xca, 0xcb, 0xce, 0xcf, 0xda, 0xdb, 0xde, 0xdf,
+    0xa0, 0xa1, 0xa4, 0xa5, 0xb0, 0xb1, 0xb4, 0xb5, 0xe0, 0xe1, 0xe4, 0xe5, 0xf0, 0xf1, 0xf4, 0xf5,
+    0xa2, 0xa3, 0xa6, 0xa7, 0xb2, 0xb3, 0xb6, 0xb7, 0xe2, 0xe3, 0xe6, 0xe7, 0xf2, 0xf3, 0xf6, 0xf7,
+    0xa8, 0xa9, 0xac, 0xad, 0xb8, 0xb9, 0xbc, 0xbd, 0xe8, 0xe9, 0xec, 0xed, 0xf8, 0xf9, 0xfc, 0xfd,
+    0xaa, 0xab, 0xae, 0xaf, 0xba, 0xbb, 0xbe, 0xbf, 0xea, 0xeb, 0xee, 0xef, 0xfa, 0xfb, 0xfe, 0xff,
+};
+static const int32_t CVR_CORNER2LANE_V[8] __attribute__((aligned(32))) = { 0, 4, 1, 5, 2, 6, 3, 7 };
+static const int32_t CVR_EDGE_LANE_A[3][8] __attribute__((aligned(32))) = { { 0, 1, 2, 3, 0, 4, 2, 6 }, { 0, 4, 1, 5, 0, 4, 0, 1 }, { 0, 2, 0, 0, 0, 0, 0, 0 } };
+static const int32_t CVR_EDGE_LANE_B[3][8] __attribute__((aligned(32))) = { { 4, 5, 6, 7, 1, 5, 3, 7 }, { 2, 6, 3, 7, 3, 7, 6, 7 }, { 5, 7, 0, 0, 0, 0, 0, 0 } };
+
+/* The same per-triangle edge patterns as 16-lane vectors (lanes 12..15
+ * never match), for testing all 12 triangles at once; and the triangles
+ * whose face winds outward in spec order (CVR_FACE_OUT = +1). */
+static const uint32_t CVR_TRI_EMASK_V[16] __attribute__((aligned(32))) = { 0x1410, 0x1140, 0x2820, 0x2280, 0x4201, 0x4104, 0x8802, 0x8408, 0x10021, 0x10012, 0x20084, 0x20048, 0x7fffffff, 0x7fffffff, 0x7fffffff, 0x7fffffff };
+static const uint32_t CVR_TRI_EPOS_V[16] __attribute__((aligned(32))) = { 0x410, 0x1000, 0x820, 0x2000, 0x201, 0x4000, 0x802, 0x8000, 0x21, 0x10000, 0x84, 0x20000, 0x7fffffff, 0x7fffffff, 0x7fffffff, 0x7fffffff };
+static const uint32_t CVR_TRI_ENEG_V[16] __attribute__((aligned(32))) = { 0x1000, 0x140, 0x2000, 0x280, 0x4000, 0x104, 0x8000, 0x408, 0x10000, 0x12, 0x20000, 0x48, 0x7fffffff, 0x7fffffff, 0x7fffffff, 0x7fffffff };
+#define CVR_TRI_OUTWARD 0xc3cu
+
 /* Sign of the edge function of the canonical edge a->b at the perturbed
  * pixel centre, from pixel-relative coordinates (dx = X - px, ...).
  * (a-p) x (b-p), ties broken by p + (eps, eps^2): first (ay - by), then
@@ -128,10 +161,32 @@ static inline int cvr_edge_sign(int64_t dxa, int64_t dya, int64_t dxb, int64_t d
     return (t > 0) - (t < 0);
 }
 
-/* The result of testing one triangle (a, b, c) in spec order at a pixel:
- * hit = 1 when the perturbed pixel centre is inside; then o2d is the
- * orientation (+1 / -1) and l[] the unnormalised screen barycentric weights
- * of a, b, c (all > 0 after sign correction, up to ties). */
+/* Evaluate the canonical edge a->b at the pixel centre: the exact sign
+ * (as cvr_edge_sign) and the edge function in float, fl(dxa*dyb - fl(dya*dxb))
+ * with one fused rounding, which is what interpolation uses.  The float
+ * value decides the sign when it is safely away from zero (the error of
+ * the float evaluation is below 2^-21 (|dxa|+|dya|)(|dxb|+|dyb|)); only
+ * near-ties go to the exact int64 path.  The SIMD traversal computes the
+ * same float, bit for bit, so every phase agrees on every edge. */
+static inline int cvr_edge_eval(int32_t dxa, int32_t dya, int32_t dxb, int32_t dyb, float *ef)
+{
+    const float fxa = (float)dxa, fya = (float)dya, fxb = (float)dxb, fyb = (float)dyb;
+    const float p = fya * fxb;
+    const float e = __builtin_fmaf(fxa, fyb, -p);
+    *ef = e;
+    const float bound = ((__builtin_fabsf(fxa) + __builtin_fabsf(fya)) *
+                         (__builtin_fabsf(fxb) + __builtin_fabsf(fyb))) * 0x1p-20f;
+    if (CVR_LIKELY(__builtin_fabsf(e) > bound)) return e > 0 ? 1 : -1;
+    int64_t v;
+    return cvr_edge_sign(dxa, dya, dxb, dyb, &v);
+}
+
+/* max(v, 0) without libm's NaN rules (v is never NaN here). */
+#define CVR_POS(v) ((v) > 0.0f ? (v) : 0.0f)
+
+/* The result of testing one triangle (a, b, c) at a pixel: hit = 1 when the
+ * perturbed pixel centre is inside; then o2d is the orientation (+1 / -1)
+ * and l[] the unnormalised screen barycentric weights of a, b, c (>= 0). */
 typedef struct cvr_tri_hit {
     int    hit, o2d;
     double l[3];
@@ -141,25 +196,25 @@ typedef struct cvr_tri_hit {
  * the corners' global vertex ids (only their order matters: each edge is
  * evaluated from its lower-id end, so both triangles sharing it, in this
  * cell or the neighbour, compute bitwise the same value). */
-static inline int cvr_tri_test3(const int64_t dx[3], const int64_t dy[3], const int64_t id[3],
+static inline int cvr_tri_test3(const int32_t dx[3], const int32_t dy[3], const int64_t id[3],
                                 cvr_tri_hit_t *h)
 {
     int s[3];
-    int64_t v[3];
+    float v[3];
     for (int e = 0; e < 3; e++) {
         int a = e, b = (e + 1) % 3;   /* edge a->b of the cycle, opposite corner (e+2)%3 */
         int flip = id[a] > id[b];
         if (flip) { int t = a; a = b; b = t; }
-        s[e] = cvr_edge_sign(dx[a], dy[a], dx[b], dy[b], &v[e]);
+        s[e] = cvr_edge_eval(dx[a], dy[a], dx[b], dy[b], &v[e]);
         if (flip) s[e] = -s[e], v[e] = -v[e];
     }
     h->hit = (s[0] == s[1]) & (s[1] == s[2]) & (s[0] != 0);
     h->o2d = s[0];
-    /* weight of corner c is the edge function of the opposite edge */
-    double sg = s[0];
-    h->l[2] = sg * (double)v[0];
-    h->l[0] = sg * (double)v[1];
-    h->l[1] = sg * (double)v[2];
+    /* weight of a corner: the edge function of the opposite edge */
+    float sg = (float)s[0];
+    h->l[2] = CVR_POS(sg * v[0]);
+    h->l[0] = CVR_POS(sg * v[1]);
+    h->l[1] = CVR_POS(sg * v[2]);
     return h->hit;
 }
 

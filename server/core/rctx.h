@@ -70,6 +70,7 @@ typedef struct cvr_rctx {
     int64_t                  off[8];       /* corner offsets */
     const uint8_t           *blank;        /* NULL: every cell is live */
     int                      need_clip;    /* some vertex is behind the near plane */
+    int                      scalar;       /* use the scalar cell test, not SIMD (tests) */
     int                      ts, tx, ty, ntiles;
     cvr_binitem_t           *items;
     int                      nitems;

@@ -233,6 +233,7 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
     rc.sj = rc.ni, rc.sk = (int64_t)rc.ni * rc.nj;
     for (int c = 0; c < 8; c++) rc.off[c] = (c & 1) + ((c >> 1) & 1) * rc.sj + ((c >> 2) & 1) * rc.sk;
     rc.blank = g->blank;
+    rc.scalar = o->scalar;
     rc.ts = o->tile_size;
     rc.tx = (o->width + rc.ts - 1) / rc.ts, rc.ty = (o->height + rc.ts - 1) / rc.ts;
     rc.ntiles = rc.tx * rc.ty;

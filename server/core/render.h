@@ -36,6 +36,7 @@ typedef struct cvr_render_opts {
     int          tile_size;           /* 4..512, default 32 */
     int          max_workers;         /* 0: the whole pool */
     int          keep_float;          /* also fill image->rgbaf */
+    int          scalar;              /* force the scalar cell test (tests compare it to SIMD) */
     const volatile int *cancel;       /* optional: non-zero cancels */
     int          trace_x, trace_y;    /* pixel to trace, or -1 */
     FILE        *trace;               /* trace output (stderr if NULL) */

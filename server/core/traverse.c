@@ -18,6 +18,13 @@
 
 #include "tfsample.h"
 
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#define CVR_SIMD 1
+#else
+#define CVR_SIMD 0
+#endif
+
 typedef struct cell_exit {
     int    local;   /* exit triangle */
     int    o;       /* its orientation o2d * face winding */
@@ -41,91 +48,144 @@ static inline void take_hit(int t, int o, double z, double s, double z_in, cell_
  * starts inside, at a near-plane cap) with orientation o_in (0: any) at
  * depth z_in.  Returns 1 and *ex, or 0 if the ray finds no way out.
  *
- * Hot path, in three cheap steps: corner quadrant bits give the
- * triangles whose bounding box holds the pixel centre (CVR_TRI_MIXED);
- * the edges those use are evaluated once each (exact int64, tie rule);
- * a candidate is hit when its edges' signs match its pattern. */
+ * SIMD path: all 18 edge functions of the cell in three 8-lane float
+ * batches (exact int64 only where the float is within its error bound of
+ * zero), then all 12 triangles' sign patterns at once; only the hits of
+ * exit orientation (usually one) are interpolated.  The scalar path gets
+ * the same hits from a bounding-box prefilter and per-edge evaluation. */
 static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o_in, double z_in,
                             int x, int y, cell_exit_t *ex, uint64_t *tests, int trace)
 {
     const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
-    const cvr_pvert_t *p0 = rc->pv + base, *p2 = p0 + rc->sj, *p4 = p0 + rc->sk, *p6 = p4 + rc->sj;
-    const cvr_pvert_t *v[8] = { p0, p0 + 1, p2, p2 + 1, p4, p4 + 1, p6, p6 + 1 };
+    const cvr_pvert_t *p0 = rc->pv + base;
     int32_t dx[8], dy[8];
-    unsigned mx = 0, my = 0, invalid = 0;
-#pragma GCC unroll 8
-    for (int c = 0; c < 8; c++) {
-        dx[c] = v[c]->X - px;   /* |X| < 2^30 and |px| < 2^27: no overflow */
-        dy[c] = v[c]->Y - py;
-        mx |= (unsigned)(dx[c] > 0) << c;
-        my |= (unsigned)(dy[c] > 0) << c;
-    }
+    float ef[24];          /* float edge functions (see cvr_edge_eval) */
+    uint32_t epos = 0;     /* bit e: edge e positive at the perturbed centre */
+    uint32_t edeg = 0;     /* bit e: edge e has zero length on screen */
+    unsigned excl = entry >= 0 ? 1u << entry : 0u, hpos = 0, hneg = 0, invalid = 0;
     cell_exit_t best = { -1, 0, INFINITY, 0 }, back = { -1, 0, -INFINITY, 0 };
-    unsigned cand = CVR_TRI_MIXED[mx] & CVR_TRI_MIXED[my] & ~(entry >= 0 ? 1u << entry : 0u);
     if (CVR_UNLIKELY(rc->need_clip)) {
-        for (int c = 0; c < 8; c++) invalid |= (unsigned)(v[c]->X == CVR_PV_INVALID) << c;
-        if (invalid) {
+        for (int c = 0; c < 8; c++) invalid |= (unsigned)(p0[rc->off[c]].X == CVR_PV_INVALID) << c;
+        for (int t = 0; invalid && t < 12; t++) {
             /* triangles touching the near plane take the clipped test */
-            for (int t = 0; t < 12; t++) {
-                const unsigned m = CVR_TRI_MASK[t];
-                if (!(invalid & m)) continue;
-                cand &= ~(1u << t);
-                if (t == entry || (invalid & m) == m) continue;   /* wholly behind */
-                const uint8_t *tc = CVR_TRI[t];
-                int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
-                double z, s;
-                int o2d;
-                (*tests)++;
-                if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
-                int o = o2d * CVR_FACE_OUT[t >> 1];
-                if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
-                if (o_in != 0 && o != -o_in) continue;
-                take_hit(t, o, z, s, z_in, &best, &back);
+            const unsigned m = CVR_TRI_MASK[t];
+            if (!(invalid & m)) continue;
+            excl |= 1u << t;
+            if (t == entry || (invalid & m) == m) continue;   /* wholly behind */
+            const uint8_t *tc = CVR_TRI[t];
+            int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
+            double z, s;
+            int o2d;
+            (*tests)++;
+            if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
+            int o = o2d * CVR_FACE_OUT[t >> 1];
+            if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
+            if (o_in != 0 && o != -o_in) continue;
+            take_hit(t, o, z, s, z_in, &best, &back);
+        }
+    }
+#if CVR_SIMD
+    if (CVR_LIKELY(!rc->scalar)) {
+        /* Corners in lane order 0 2 4 6 1 3 5 7 (two corners per load). */
+        const cvr_pvert_t *p2 = p0 + rc->sj, *p4 = p0 + rc->sk, *p6 = p4 + rc->sj;
+        const __m256i A = _mm256_loadu_si256((const __m256i *)p0), B = _mm256_loadu_si256((const __m256i *)p2);
+        const __m256i C = _mm256_loadu_si256((const __m256i *)p4), D = _mm256_loadu_si256((const __m256i *)p6);
+        const __m256i AB = _mm256_unpacklo_epi32(A, B), CD = _mm256_unpacklo_epi32(C, D);
+        const __m256i Xi = _mm256_sub_epi32(_mm256_unpacklo_epi64(AB, CD), _mm256_set1_epi32(px));
+        const __m256i Yi = _mm256_sub_epi32(_mm256_unpackhi_epi64(AB, CD), _mm256_set1_epi32(py));
+        const __m256 X = _mm256_cvtepi32_ps(Xi), Y = _mm256_cvtepi32_ps(Yi);
+        const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+        const __m256 N = _mm256_add_ps(_mm256_and_ps(X, absmask), _mm256_and_ps(Y, absmask));
+        const __m256 eps = _mm256_set1_ps(0x1p-20f), fz = _mm256_setzero_ps();
+        uint32_t eunc = 0;   /* bit e: the float is too close to zero to trust */
+        for (int q = 0; q < 3; q++) {
+            const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
+            const __m256i ib = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_B[q]);
+            const __m256 xa = _mm256_permutevar8x32_ps(X, ia), ya = _mm256_permutevar8x32_ps(Y, ia);
+            const __m256 xb = _mm256_permutevar8x32_ps(X, ib), yb = _mm256_permutevar8x32_ps(Y, ib);
+            const __m256 E = _mm256_fmsub_ps(xa, yb, _mm256_mul_ps(ya, xb));
+            const __m256 S = _mm256_mul_ps(_mm256_mul_ps(_mm256_permutevar8x32_ps(N, ia),
+                                                         _mm256_permutevar8x32_ps(N, ib)), eps);
+            _mm256_storeu_ps(ef + 8 * q, E);
+            epos |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(E, fz, _CMP_GT_OQ)) << (8 * q);
+            eunc |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_and_ps(E, absmask), S, _CMP_LE_OQ))
+                    << (8 * q);
+        }
+        eunc &= (1u << 18) - 1;
+        if (CVR_UNLIKELY(eunc)) {
+            _mm256_storeu_si256((__m256i *)dx, _mm256_permutevar8x32_epi32(
+                Xi, _mm256_load_si256((const __m256i *)CVR_CORNER2LANE_V)));
+            _mm256_storeu_si256((__m256i *)dy, _mm256_permutevar8x32_epi32(
+                Yi, _mm256_load_si256((const __m256i *)CVR_CORNER2LANE_V)));
+            for (uint32_t n = eunc; n; n &= n - 1) {
+                const int e = __builtin_ctz(n), a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
+                int64_t val;
+                const int sgn = cvr_edge_sign(dx[a], dy[a], dx[b], dy[b], &val);
+                epos = (epos & ~(1u << e)) | (uint32_t)(sgn > 0) << e;
+                edeg |= (uint32_t)(sgn == 0) << e;
             }
         }
-    }
-    /* Evaluate the edges the candidates need. */
-    uint32_t need = 0;
-    for (unsigned c = cand; c; c &= c - 1) need |= CVR_TRI_EMASK[__builtin_ctz(c)];
-    uint32_t epos = 0, edeg = 0;
-    int64_t ev[18];
-    for (uint32_t n = need; n; n &= n - 1) {
-        const int e = __builtin_ctz(n), a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
-        const int64_t E = (int64_t)dx[a] * dy[b] - (int64_t)dy[a] * dx[b];
-        ev[e] = E;
-        int pos = E > 0;
-        if (CVR_UNLIKELY(E == 0)) { /* tie: the centre moved by (eps, eps^2) decides */
-            int64_t dummy;
-            int s = cvr_edge_sign(dx[a], dy[a], dx[b], dy[b], &dummy);
-            pos = s > 0;
-            edeg |= (uint32_t)(s == 0) << e;
+        /* All 12 triangles' sign patterns at once. */
+        const __m256i bc = _mm256_set1_epi32((int)epos);
+        for (int q = 0; q < 2; q++) {
+            const __m256i pat = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)(CVR_TRI_EMASK_V + 8 * q)));
+            hpos |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                        pat, _mm256_load_si256((const __m256i *)(CVR_TRI_EPOS_V + 8 * q))))) << (8 * q);
+            hneg |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                        pat, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8 * q))))) << (8 * q);
         }
-        epos |= (uint32_t)pos << e;
+        *tests += 12 - (unsigned)__builtin_popcount(excl);
+    } else
+#endif
+    {
+        unsigned mx = 0, my = 0;
+        for (int c = 0; c < 8; c++) {
+            dx[c] = p0[rc->off[c]].X - px;   /* |X| < 2^30 and |px| < 2^27: no overflow */
+            dy[c] = p0[rc->off[c]].Y - py;
+            mx |= (unsigned)(dx[c] > 0) << c;
+            my |= (unsigned)(dy[c] > 0) << c;
+        }
+        /* Bounding-box prefilter: only triangles mixed in x and y can hold it. */
+        unsigned cand = CVR_TRI_MIXED[mx] & CVR_TRI_MIXED[my] & ~excl;
+        uint32_t need = 0;
+        for (unsigned c = cand; c; c &= c - 1) need |= CVR_TRI_EMASK[__builtin_ctz(c)];
+        for (uint32_t n = need; n; n &= n - 1) {
+            const int e = __builtin_ctz(n), a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
+            const int sgn = cvr_edge_eval(dx[a], dy[a], dx[b], dy[b], &ef[e]);
+            epos |= (uint32_t)(sgn > 0) << e;
+            edeg |= (uint32_t)(sgn == 0) << e;
+        }
+        for (; cand; cand &= cand - 1) {
+            const int t = __builtin_ctz(cand);
+            const uint32_t pat = epos & CVR_TRI_EMASK[t];
+            hpos |= (unsigned)(pat == CVR_TRI_EPOS[t]) << t;
+            hneg |= (unsigned)(pat == (CVR_TRI_EMASK[t] ^ CVR_TRI_EPOS[t])) << t;
+            (*tests)++;
+        }
     }
-    *tests += (uint64_t)__builtin_popcount(cand);
+    hpos &= ~excl, hneg &= ~excl;
+    if (CVR_UNLIKELY(edeg))   /* a zero-length edge: its triangles have zero area */
+        for (int t = 0; t < 12; t++)
+            if (edeg & CVR_TRI_EMASK[t]) hpos &= ~(1u << t), hneg &= ~(1u << t);
+    /* Exit orientation: o2d * winding == -o_in. */
+    unsigned hits = o_in > 0 ? (hneg & CVR_TRI_OUTWARD) | (hpos & ~CVR_TRI_OUTWARD)
+                  : o_in < 0 ? (hpos & CVR_TRI_OUTWARD) | (hneg & ~CVR_TRI_OUTWARD)
+                             : hpos | hneg;
+    if (CVR_UNLIKELY(trace))
+        for (unsigned h = (hpos | hneg) & ~hits; h; h &= h - 1)
+            fprintf(rc->trace, "    tri %2d hit on the entry side\n", __builtin_ctz(h));
     const int parallel = rc->view.parallel;
-    while (cand) {
-        const int t = __builtin_ctz(cand);
-        cand &= cand - 1;
-        const uint32_t em = CVR_TRI_EMASK[t], pat = epos & em;
-        int o2d;
-        if (pat == CVR_TRI_EPOS[t]) o2d = 1;
-        else if (pat == (em ^ CVR_TRI_EPOS[t])) o2d = -1;
-        else continue;
-        if (CVR_UNLIKELY(edeg & em)) continue;   /* a zero-length edge: zero area */
-        const int o = o2d * CVR_FACE_OUT[t >> 1];
-        if (o_in != 0 && o != -o_in) { /* an entry-type hit: not a way out */
-            if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit o=%+d (entry side)\n", t, o);
-            continue;
-        }
+    for (; hits; hits &= hits - 1) {
+        const int t = __builtin_ctz(hits);
+        const int o2d = (hpos >> t) & 1 ? 1 : -1, o = o2d * CVR_FACE_OUT[t >> 1];
         /* weight of each corner: the edge function of the opposite edge */
         const uint8_t *tc = CVR_TRI[t], *te = CVR_TRI_EDGE[t];
         const int8_t *sg = CVR_TRI_ESIGN[t & 1];
         double l[3];
-        l[2] = (double)(o2d * sg[0]) * (double)ev[te[0]];
-        l[0] = (double)(o2d * sg[1]) * (double)ev[te[1]];
-        l[1] = (double)(o2d * sg[2]) * (double)ev[te[2]];
-        double s, z = cvr_interp(parallel, l, v[tc[0]], v[tc[1]], v[tc[2]], &s);
+        l[2] = CVR_POS((float)(o2d * sg[0]) * ef[te[0]]);
+        l[0] = CVR_POS((float)(o2d * sg[1]) * ef[te[1]]);
+        l[1] = CVR_POS((float)(o2d * sg[2]) * ef[te[2]]);
+        double s, z = cvr_interp(parallel, l, p0 + rc->off[tc[0]], p0 + rc->off[tc[1]], p0 + rc->off[tc[2]], &s);
         if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
         take_hit(t, o, z, s, z_in, &best, &back);
     }
