@@ -274,7 +274,9 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
                 cvr_tri_hit_t hit;
                 if (!cvr_tri_test3(dx, dy, id, &hit)) continue;
                 o2d = hit.o2d;
-                z = cvr_interp(parallel, hit.l, a, b, c, &s);
+                float sf;
+                z = cvr_interp(parallel, hit.l, a, b, c, &sf);
+                s = sf;
             }
             if (push_entry(ws, (float)z, (float)s, base, t, o2d * o_face, (y - y0) * w + (x - x0)))
                 return CVR_ENOMEM;

@@ -181,15 +181,12 @@ static inline int cvr_edge_eval(int32_t dxa, int32_t dya, int32_t dxb, int32_t d
     return cvr_edge_sign(dxa, dya, dxb, dyb, &v);
 }
 
-/* max(v, 0) without libm's NaN rules (v is never NaN here). */
-#define CVR_POS(v) ((v) > 0.0f ? (v) : 0.0f)
-
 /* The result of testing one triangle (a, b, c) at a pixel: hit = 1 when the
  * perturbed pixel centre is inside; then o2d is the orientation (+1 / -1)
  * and l[] the unnormalised screen barycentric weights of a, b, c (>= 0). */
 typedef struct cvr_tri_hit {
-    int    hit, o2d;
-    double l[3];
+    int   hit, o2d;
+    float l[3];
 } cvr_tri_hit_t;
 
 /* Test triangle (a, b, c) from its pixel-relative corner coordinates and
@@ -210,11 +207,11 @@ static inline int cvr_tri_test3(const int32_t dx[3], const int32_t dy[3], const 
     }
     h->hit = (s[0] == s[1]) & (s[1] == s[2]) & (s[0] != 0);
     h->o2d = s[0];
-    /* weight of a corner: the edge function of the opposite edge */
-    float sg = (float)s[0];
-    h->l[2] = CVR_POS(sg * v[0]);
-    h->l[0] = CVR_POS(sg * v[1]);
-    h->l[1] = CVR_POS(sg * v[2]);
+    /* weight of a corner: |edge function of the opposite edge| (its sign
+     * is o2d, unless the float is a hair off zero, where it hardly counts) */
+    h->l[2] = __builtin_fabsf(v[0]);
+    h->l[0] = __builtin_fabsf(v[1]);
+    h->l[1] = __builtin_fabsf(v[2]);
     return h->hit;
 }
 
@@ -223,18 +220,18 @@ static inline int cvr_tri_test3(const int32_t dx[3], const int32_t dy[3], const 
  * and s = sum l w s / sum l w; parallel projection is plain linear.  Every
  * phase calls this one function, so coincident triangles (grid seams) get
  * bitwise equal depths in the buckets and in the traversal. */
-static inline double cvr_interp(int parallel, const double l[3], const cvr_pvert_t *a,
-                                const cvr_pvert_t *b, const cvr_pvert_t *c, double *s_out)
+static inline float cvr_interp(int parallel, const float l[3], const cvr_pvert_t *a,
+                               const cvr_pvert_t *b, const cvr_pvert_t *c, float *s_out)
 {
     if (parallel) {
-        double den = l[0] + l[1] + l[2];
-        *s_out = (l[0] * a->s + l[1] * b->s + l[2] * c->s) / den;
-        return (l[0] * a->q + l[1] * b->q + l[2] * c->q) / den;
+        const float inv = 1.0f / (l[0] + l[1] + l[2]);
+        *s_out = (l[0] * a->s + l[1] * b->s + l[2] * c->s) * inv;
+        return (l[0] * a->q + l[1] * b->q + l[2] * c->q) * inv;
     }
-    double w0 = l[0] * a->q, w1 = l[1] * b->q, w2 = l[2] * c->q;
-    double den = w0 + w1 + w2;
-    *s_out = (w0 * a->s + w1 * b->s + w2 * c->s) / den;
-    return (l[0] + l[1] + l[2]) / den;
+    const float w0 = l[0] * a->q, w1 = l[1] * b->q, w2 = l[2] * c->q;
+    const float inv = 1.0f / (w0 + w1 + w2);
+    *s_out = (w0 * a->s + w1 * b->s + w2 * c->s) * inv;
+    return (l[0] + l[1] + l[2]) * inv;
 }
 
 #endif

@@ -68,6 +68,7 @@ typedef struct cvr_rctx {
     int                      ni, nj, nk;
     int64_t                  sj, sk;       /* vertex strides of j and k */
     int64_t                  off[8];       /* corner offsets */
+    int64_t                  toff[12][3];  /* triangle corner offsets (CVR_TRI order) */
     const uint8_t           *blank;        /* NULL: every cell is live */
     int                      need_clip;    /* some vertex is behind the near plane */
     int                      scalar;       /* use the scalar cell test, not SIMD (tests) */

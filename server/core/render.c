@@ -232,6 +232,8 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
     rc.ni = g->dims[0], rc.nj = g->dims[1], rc.nk = g->dims[2];
     rc.sj = rc.ni, rc.sk = (int64_t)rc.ni * rc.nj;
     for (int c = 0; c < 8; c++) rc.off[c] = (c & 1) + ((c >> 1) & 1) * rc.sj + ((c >> 2) & 1) * rc.sk;
+    for (int t = 0; t < 12; t++)
+        for (int q = 0; q < 3; q++) rc.toff[t][q] = rc.off[CVR_TRI[t][q]];
     rc.blank = g->blank;
     rc.scalar = o->scalar;
     rc.ts = o->tile_size;

@@ -254,6 +254,8 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
     }
     tf->lo = lo, tf->hi = hi;
     tf->inv_step = (CVR_TF_SAMPLES - 1) / (hi - lo);
+    tf->flo = (float)lo;
+    tf->finv = (float)tf->inv_step;
     for (int i = 0; i < CVR_TF_SAMPLES; i++) {
         double s = lo + (hi - lo) * i / (CVR_TF_SAMPLES - 1), c[3];
         eval_rgb(tf, s, c);
@@ -263,6 +265,7 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
         double sigma = a >= 1 ? 1e30 : -log1p(-a) / tf->unit_distance;
         tf->table[i][0] = (float)c[0], tf->table[i][1] = (float)c[1], tf->table[i][2] = (float)c[2];
         tf->table[i][3] = (float)sigma;
+        tf->sigma[i] = (float)sigma;
     }
     return 0;
 }

@@ -32,7 +32,9 @@ typedef struct cvr_tf {
     double unit_distance;                  /* > 0, default 1 */
     /* compiled */
     double lo, hi, inv_step;               /* table maps s in [lo,hi] */
+    float  flo, finv;                      /* the same, in float, for the hot loops */
     float  table[CVR_TF_SAMPLES][4];       /* r g b (straight, 0..1), sigma */
+    float  sigma[CVR_TF_SAMPLES];          /* sigma alone: 16 KB, stays in L1 for the traversal */
 } cvr_tf_t;
 
 /* Defaults of PROTOCOL §3: "Cool to Warm", opacity ramp 0 -> 0.5, unit 1. */

@@ -33,11 +33,23 @@ typedef struct cell_exit {
 
 static inline double depth_tol(double z) { return 1e-6 * fabs(z); }
 
-/* Consider a hit at depth z for the exit of a cell entered at z_in. */
-static inline void take_hit(int t, int o, double z, double s, double z_in, cell_exit_t *best,
+/* What one ray's steps read, hoisted out of rc (stores to the segment
+ * buffer would otherwise force the compiler to reload them every step). */
+typedef struct ray {
+    const cvr_rctx_t  *rc;
+    const cvr_pvert_t *pv;
+    int64_t            sj, sk;
+    int32_t            px, py;     /* pixel centre, fixed point */
+    int                x, y;
+    int                need_clip, scalar, parallel;
+} ray_t;
+
+/* Consider a hit at depth z for the exit of a cell entered at z_in; zlo is
+ * z_in less the depth tolerance. */
+static inline void take_hit(int t, int o, double z, double s, double zlo, cell_exit_t *best,
                             cell_exit_t *back)
 {
-    if (z >= z_in - depth_tol(z_in)) {
+    if (z >= zlo) {
         if (z < best->z) best->local = t, best->o = o, best->z = z, best->s = s;
     } else if (z > back->z) {
         back->local = t, back->o = o, back->z = z, back->s = s;
@@ -53,18 +65,21 @@ static inline void take_hit(int t, int o, double z, double s, double z_in, cell_
  * zero), then all 12 triangles' sign patterns at once; only the hits of
  * exit orientation (usually one) are interpolated.  The scalar path gets
  * the same hits from a bounding-box prefilter and per-edge evaluation. */
-static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o_in, double z_in,
-                            int x, int y, cell_exit_t *ex, uint64_t *tests, int trace)
+static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int64_t base, int entry, int o_in,
+                                                          double z_in, cell_exit_t *ex, int trace)
 {
-    const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
-    const cvr_pvert_t *p0 = rc->pv + base;
+    const cvr_rctx_t *rc = ry->rc;
+    const int32_t px = ry->px, py = ry->py;
+    const int x = ry->x, y = ry->y;
+    const cvr_pvert_t *p0 = ry->pv + base;
+    const double zlo = z_in - depth_tol(z_in);
     int32_t dx[8], dy[8];
     float ef[24];          /* float edge functions (see cvr_edge_eval) */
     uint32_t epos = 0;     /* bit e: edge e positive at the perturbed centre */
     uint32_t edeg = 0;     /* bit e: edge e has zero length on screen */
     unsigned excl = entry >= 0 ? 1u << entry : 0u, hpos = 0, hneg = 0, invalid = 0;
     cell_exit_t best = { -1, 0, INFINITY, 0 }, back = { -1, 0, -INFINITY, 0 };
-    if (CVR_UNLIKELY(rc->need_clip)) {
+    if (CVR_UNLIKELY(ry->need_clip)) {
         for (int c = 0; c < 8; c++) invalid |= (unsigned)(p0[rc->off[c]].X == CVR_PV_INVALID) << c;
         for (int t = 0; invalid && t < 12; t++) {
             /* triangles touching the near plane take the clipped test */
@@ -76,18 +91,17 @@ static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o
             int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
             double z, s;
             int o2d;
-            (*tests)++;
             if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
             int o = o2d * CVR_FACE_OUT[t >> 1];
             if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
             if (o_in != 0 && o != -o_in) continue;
-            take_hit(t, o, z, s, z_in, &best, &back);
+            take_hit(t, o, z, s, zlo, &best, &back);
         }
     }
 #if CVR_SIMD
-    if (CVR_LIKELY(!rc->scalar)) {
+    if (CVR_LIKELY(!ry->scalar)) {
         /* Corners in lane order 0 2 4 6 1 3 5 7 (two corners per load). */
-        const cvr_pvert_t *p2 = p0 + rc->sj, *p4 = p0 + rc->sk, *p6 = p4 + rc->sj;
+        const cvr_pvert_t *p2 = p0 + ry->sj, *p4 = p0 + ry->sk, *p6 = p4 + ry->sj;
         const __m256i A = _mm256_loadu_si256((const __m256i *)p0), B = _mm256_loadu_si256((const __m256i *)p2);
         const __m256i C = _mm256_loadu_si256((const __m256i *)p4), D = _mm256_loadu_si256((const __m256i *)p6);
         const __m256i AB = _mm256_unpacklo_epi32(A, B), CD = _mm256_unpacklo_epi32(C, D);
@@ -95,8 +109,14 @@ static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o
         const __m256i Yi = _mm256_sub_epi32(_mm256_unpackhi_epi64(AB, CD), _mm256_set1_epi32(py));
         const __m256 X = _mm256_cvtepi32_ps(Xi), Y = _mm256_cvtepi32_ps(Yi);
         const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-        const __m256 N = _mm256_add_ps(_mm256_and_ps(X, absmask), _mm256_and_ps(Y, absmask));
-        const __m256 eps = _mm256_set1_ps(0x1p-20f), fz = _mm256_setzero_ps();
+        /* One error bound for the cell: 2^-20 max(|dx|+|dy|)^2 bounds every
+         * edge's 2^-21 (|dxa|+|dya|)(|dxb|+|dyb|). */
+        __m256 N = _mm256_add_ps(_mm256_and_ps(X, absmask), _mm256_and_ps(Y, absmask));
+        N = _mm256_max_ps(N, _mm256_permute2f128_ps(N, N, 1));
+        N = _mm256_max_ps(N, _mm256_permute_ps(N, 0x4e));
+        N = _mm256_max_ps(N, _mm256_permute_ps(N, 0xb1));
+        const __m256 S = _mm256_mul_ps(_mm256_mul_ps(N, N), _mm256_set1_ps(0x1p-20f));
+        const __m256 fz = _mm256_setzero_ps();
         uint32_t eunc = 0;   /* bit e: the float is too close to zero to trust */
         for (int q = 0; q < 3; q++) {
             const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
@@ -104,8 +124,6 @@ static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o
             const __m256 xa = _mm256_permutevar8x32_ps(X, ia), ya = _mm256_permutevar8x32_ps(Y, ia);
             const __m256 xb = _mm256_permutevar8x32_ps(X, ib), yb = _mm256_permutevar8x32_ps(Y, ib);
             const __m256 E = _mm256_fmsub_ps(xa, yb, _mm256_mul_ps(ya, xb));
-            const __m256 S = _mm256_mul_ps(_mm256_mul_ps(_mm256_permutevar8x32_ps(N, ia),
-                                                         _mm256_permutevar8x32_ps(N, ib)), eps);
             _mm256_storeu_ps(ef + 8 * q, E);
             epos |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(E, fz, _CMP_GT_OQ)) << (8 * q);
             eunc |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_and_ps(E, absmask), S, _CMP_LE_OQ))
@@ -134,7 +152,6 @@ static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o
             hneg |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
                         pat, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8 * q))))) << (8 * q);
         }
-        *tests += 12 - (unsigned)__builtin_popcount(excl);
     } else
 #endif
     {
@@ -160,7 +177,6 @@ static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o
             const uint32_t pat = epos & CVR_TRI_EMASK[t];
             hpos |= (unsigned)(pat == CVR_TRI_EPOS[t]) << t;
             hneg |= (unsigned)(pat == (CVR_TRI_EMASK[t] ^ CVR_TRI_EPOS[t])) << t;
-            (*tests)++;
         }
     }
     hpos &= ~excl, hneg &= ~excl;
@@ -174,20 +190,18 @@ static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o
     if (CVR_UNLIKELY(trace))
         for (unsigned h = (hpos | hneg) & ~hits; h; h &= h - 1)
             fprintf(rc->trace, "    tri %2d hit on the entry side\n", __builtin_ctz(h));
-    const int parallel = rc->view.parallel;
+    const int parallel = ry->parallel;
     for (; hits; hits &= hits - 1) {
         const int t = __builtin_ctz(hits);
         const int o2d = (hpos >> t) & 1 ? 1 : -1, o = o2d * CVR_FACE_OUT[t >> 1];
         /* weight of each corner: the edge function of the opposite edge */
-        const uint8_t *tc = CVR_TRI[t], *te = CVR_TRI_EDGE[t];
-        const int8_t *sg = CVR_TRI_ESIGN[t & 1];
-        double l[3];
-        l[2] = CVR_POS((float)(o2d * sg[0]) * ef[te[0]]);
-        l[0] = CVR_POS((float)(o2d * sg[1]) * ef[te[1]]);
-        l[1] = CVR_POS((float)(o2d * sg[2]) * ef[te[2]]);
-        double s, z = cvr_interp(parallel, l, p0 + rc->off[tc[0]], p0 + rc->off[tc[1]], p0 + rc->off[tc[2]], &s);
+        const uint8_t *te = CVR_TRI_EDGE[t];
+        const float l[3] = { __builtin_fabsf(ef[te[1]]), __builtin_fabsf(ef[te[2]]),
+                             __builtin_fabsf(ef[te[0]]) };
+        const int64_t *to = rc->toff[t];
+        float s, z = cvr_interp(parallel, l, p0 + to[0], p0 + to[1], p0 + to[2], &s);
         if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
-        take_hit(t, o, z, s, z_in, &best, &back);
+        take_hit(t, o, z, s, zlo, &best, &back);
     }
     if (best.local < 0) {
         if (back.local < 0) return 0;
@@ -200,27 +214,14 @@ static inline int cell_exit(const cvr_rctx_t *rc, int64_t base, int entry, int o
     return 1;
 }
 
-/* Append a segment; flush through the compositor when the buffer is full. */
-static inline void emit(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int pix, float s0,
-                        float s1, float len)
-{
-    if (CVR_UNLIKELY(ws->nseg == ws->seg_cap)) {
-        double t = cvr_now();
-        cvr_compose_flush(rc, ws);
-        st->t_comp += cvr_now() - t;
-    }
-    cvr_seg_t *sg = &ws->seg[ws->nseg++];
-    sg->s0 = s0, sg->s1 = s1, sg->len = len, sg->pix = (uint32_t)pix;
-}
-
 /* Optical depth of a segment, sampled as the compositor samples it. */
-static inline float seg_tau(const cvr_rctx_t *rc, float s0, float s1, float len)
+static inline float seg_tau(const cvr_tf_t *tf, float sdist, float s0, float s1, float len)
 {
-    if (rc->sdist <= 0) return cvr_tf_lookup(rc->tf, 0.5f * (s0 + s1))[3] * len;
-    int n = (int)ceilf(len / rc->sdist);
+    if (sdist <= 0) return cvr_tf_sigma(tf, 0.5f * (s0 + s1)) * len;
+    int n = (int)ceilf(len / sdist);
     if (n < 1) n = 1;
     float dl = len / n, tau = 0;
-    for (int m = 0; m < n; m++) tau += cvr_tf_lookup(rc->tf, s0 + (s1 - s0) * ((m + 0.5f) / n))[3] * dl;
+    for (int m = 0; m < n; m++) tau += cvr_tf_sigma(tf, s0 + (s1 - s0) * ((m + 0.5f) / n)) * dl;
     return tau;
 }
 
@@ -230,12 +231,21 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
     if (ne == 0) return;
     const int traced = CVR_UNLIKELY(x == rc->trace_x && y == rc->trace_y);
     const int trace = traced && rc->trace != NULL;   /* print the trace */
-    st->rays_hit++;
+    const ray_t ry = { rc, rc->pv, rc->sj, rc->sk, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y,
+                       rc->need_clip, rc->scalar, rc->view.parallel };
     const double kray = cvr_view_ray_scale(&rc->view, x, y);
-    const int ni1 = rc->ni - 1, nj1 = rc->nj - 1, nk1 = rc->nk - 1;
+    /* Face f is the min (even f) or max (odd f) side of axis f/2. */
+    const int64_t fstride[6] = { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk };
+    const unsigned lim[3] = { (unsigned)rc->ni - 2, (unsigned)rc->nj - 2, (unsigned)rc->nk - 2 };
+    const float tau_max = rc->tau_max, sdist = rc->sdist;
+    const cvr_tf_t *tf = rc->tf;
+    const uint8_t *blank = rc->blank;
+    cvr_seg_t *seg = ws->seg + ws->nseg, *seg_end = ws->seg + ws->seg_cap;
+    uint64_t cells = 0, lost = 0, reentries = 0;
     float tau = 0;
     double zcur = -INFINITY;
     int used = 0;
+    st->rays_hit++;
     if (trace) fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, ne, kray);
     for (int cur = 0; cur < ne; cur++) {
         const cvr_bentry_t *en = &e[cur];
@@ -243,76 +253,69 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
             if (trace) fprintf(rc->trace, "  skip entry z=%.9g (behind %.9g)\n", en->z, zcur);
             continue;
         }
-        if (used++) st->reentries++;
+        reentries += used++ > 0;
         int64_t base = en->base;
-        int i = (int)(base % rc->ni), j = (int)((base / rc->ni) % rc->nj), k = (int)(base / rc->sk);
+        int idx[3] = { (int)(base % rc->ni), (int)((base / rc->ni) % rc->nj), (int)(base / rc->sk) };
         int entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
         int o_in = en->o_in;
         double z_in = en->z, z0 = entry < 0 ? 0.0 : z_in;  /* a cap start integrates from the eye */
         float s_in = en->s;
         if (trace)
-            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", i, j, k,
-                    entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
-        int steps = 0;
-        for (;;) {
+            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", idx[0], idx[1],
+                    idx[2], entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
+        for (int steps = 1;; steps++) {
             cell_exit_t ex;
-            if (CVR_UNLIKELY(++steps > rc->max_steps) ||
-                CVR_UNLIKELY(!cell_exit(rc, base, entry, o_in, z_in, x, y, &ex, &st->tests, trace))) {
-                st->lost++;
-                if (trace) fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", i, j, k, steps);
+            if (CVR_UNLIKELY(steps > rc->max_steps) || CVR_UNLIKELY(!cell_exit(&ry, base, entry, o_in, z_in, &ex, trace))) {
+                lost++;
+                if (trace)
+                    fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", idx[0], idx[1], idx[2], steps);
                 zcur = z_in;
                 break;
             }
-            st->cells++;
-            if (o_in == 0) o_in = -ex.o;
-            float len = (float)((ex.z - z0) * kray);
-            if (len < 0) len = 0;
-            float s_out = (float)ex.s;
-            if (trace)
-                fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", i, j, k,
-                        ex.local, ex.z, s_out, len);
-            if (CVR_UNLIKELY(traced) && rc->o->on_segment)
-                rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, s_out);
+            cells++;
+            if (CVR_UNLIKELY(o_in == 0)) o_in = -ex.o;
+            const float len = (float)((ex.z - z0) * kray);
+            const float s_out = (float)ex.s;
+            if (CVR_UNLIKELY(traced)) {
+                if (trace)
+                    fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", idx[0], idx[1],
+                            idx[2], ex.local, ex.z, s_out, len);
+                if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, s_out);
+            }
             if (len > 0) {
-                emit(rc, ws, st, pix, s_in, s_out, len);
-                st->segs++;
-                tau += seg_tau(rc, s_in, s_out, len);
-                if (tau >= rc->tau_max) {
+                if (CVR_UNLIKELY(seg == seg_end)) {   /* buffer full: composite what is there */
+                    double t = cvr_now();
+                    ws->nseg = ws->seg_cap;
+                    cvr_compose_flush(rc, ws);
+                    st->t_comp += cvr_now() - t;
+                    seg = ws->seg;
+                }
+                seg->s0 = s_in, seg->s1 = s_out, seg->len = len, seg->pix = (uint32_t)pix;
+                seg++;
+                tau += seg_tau(tf, sdist, s_in, s_out, len);
+                if (tau >= tau_max) {
                     if (trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", tau);
-                    return;
+                    goto done;
                 }
             }
-            /* Cross the exit face. */
-            int f = ex.local >> 1, ok;
-            int64_t nb;
-            switch (f) {
-            case 0: ok = i > 0, nb = base - 1, i -= ok; break;
-            case 1: ok = i < ni1 - 1, nb = base + 1, i += ok; break;
-            case 2: ok = j > 0, nb = base - rc->sj, j -= ok; break;
-            case 3: ok = j < nj1 - 1, nb = base + rc->sj, j += ok; break;
-            case 4: ok = k > 0, nb = base - rc->sk, k -= ok; break;
-            default: ok = k < nk1 - 1, nb = base + rc->sk, k += ok; break;
-            }
-            if (ok && !cvr_cell_live(rc, nb)) {
-                /* undo the index step: the neighbour is a hole */
-                switch (f) {
-                case 0: i++; break;
-                case 1: i--; break;
-                case 2: j++; break;
-                case 3: j--; break;
-                case 4: k++; break;
-                default: k--; break;
-                }
-                ok = 0;
-            }
-            if (!ok) {
+            /* Cross the exit face to the neighbour, unless that leaves the
+             * grid or enters a hole. */
+            const int f = ex.local >> 1, ax = f >> 1;
+            const int64_t nb = base + fstride[f];
+            const int ni = idx[ax] + ((f & 1) ? 1 : -1);
+            if ((unsigned)ni > lim[ax] || (CVR_UNLIKELY(blank != NULL) && !cvr_cell_live(rc, nb))) {
                 zcur = ex.z;
                 if (trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", zcur);
                 break;
             }
+            idx[ax] = ni;
             base = nb;
             entry = ((f ^ 1) << 1) | (ex.local & 1);
             z_in = ex.z, z0 = ex.z, s_in = s_out;
         }
     }
+done:
+    ws->nseg = (size_t)(seg - ws->seg);
+    st->cells += cells, st->lost += lost, st->reentries += reentries;
+    st->tests += 11 * cells;   /* every step tests the cell's 11 other triangles */
 }
