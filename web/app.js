@@ -14,18 +14,7 @@
 "use strict";
 (function () {
   var LOW_DIV = 4, IDLE_MS = 200, POLL_MS = 250;
-  var PRESETS = {   /* PROTOCOL §3 names; the stops only draw the colour bar (approximate) */
-    "Cool to Warm": [[0, .230, .299, .754], [.5, .865, .865, .865], [1, .706, .016, .150]],
-    "Viridis (matplotlib)": [[0, .267, .005, .329], [.25, .229, .322, .546], [.5, .128, .567, .551],
-                             [.75, .369, .789, .383], [1, .993, .906, .144]],
-    "Inferno (matplotlib)": [[0, .001, 0, .014], [.25, .341, .062, .429], [.5, .735, .216, .330],
-                             [.75, .978, .557, .035], [1, .988, 1, .645]],
-    "Rainbow Uniform": [[0, .02, .38, .99], [.25, .05, .77, .68], [.5, .35, .90, .15],
-                        [.75, .96, .70, .03], [1, .90, .05, .05]],
-    "Grayscale": [[0, 0, 0, 0], [1, 1, 1, 1]],
-    "Blue Orange (divergent)": [[0, .09, 0, .30], [.3, .2, .5, .85], [.5, .9, .9, .9],
-                                [.7, .95, .6, .2], [1, .35, .05, 0]]
-  };
+  var PRESETS = CvrPresets;   /* presets.js: PROTOCOL §3 names, for the colour bar */
   var DEFAULT_POINTS = [{ x: 0, y: 0 }, { x: 1, y: 0.5 }];
 
   var $ = function (id) { return document.getElementById(id); };

@@ -146,6 +146,15 @@ test("the page loads and shows a rendered image of the grid", async () => {
   assert.match(await page.textContent("#s-traversal"), /ms/);
   assert.equal(await page.inputValue("#grid"), GRID);
   assert.equal(await page.inputValue("#field"), "scalar");
+  // The page's first camera is VTK's ResetCamera on the bounds, as the daemon's
+  // default: the same request without a camera must give the same image.
+  const body = await page.evaluate(() => window.cvr.state.lastBody);
+  delete body.camera;
+  const r = await fetch(`${base}/v1/grids/${GRID}/render`, {
+    method: "POST", headers: { "Content-Type": "application/json" }, body: JSON.stringify(body) });
+  assert.equal(r.status, 200);
+  const hash = createHash("sha256").update(Buffer.from(await r.arrayBuffer())).digest("hex");
+  assert.equal(hash, s.hash, "page camera == daemon default camera (same PNG)");
   await shot("01-loaded");
 });
 
