@@ -14,9 +14,43 @@
 
 #include "tfsample.h"
 
+/* Opacity of a segment of optical depth x >= 0: 1 - exp(-x).  Small x
+ * (most segments: one cell) by the series of -expm1(-x), which keeps its
+ * relative accuracy; larger x as 1 - 2^(-x log2 e) with the integer power
+ * built in the exponent bits and a degree-6 fit of 2^f on [0,1) (relative
+ * error 5e-9).  Why not expf: it runs once per segment and libm's call and
+ * range handling cost as much as the rest of the compositing. */
+static inline float seg_alpha(float x)
+{
+    if (x < 0.5f) {   /* x - x^2/2 + x^3/6 - ... to x^8: error < 2e-8 */
+        float p = 1.0f / 40320;
+        p = p * x - 1.0f / 5040;
+        p = p * x + 1.0f / 720;
+        p = p * x - 1.0f / 120;
+        p = p * x + 1.0f / 24;
+        p = p * x - 1.0f / 6;
+        p = p * x + 0.5f;
+        p = p * x - 1.0f;
+        return -p * x;
+    }
+    float t = -x * 1.44269504088896341f;
+    if (t < -126.0f) return 1.0f;
+    float n = __builtin_floorf(t), f = t - n;
+    float p = 0.000216834314f;
+    p = p * f + 0.00124379463f;
+    p = p * f + 0.00967998526f;
+    p = p * f + 0.0554821503f;
+    p = p * f + 0.240230308f;
+    p = p * f + 0.693146914f;
+    p = p * f + 1.0f;
+    union { float f; int32_t i; } u = { .f = p };
+    u.i += (int32_t)n << 23;
+    return 1.0f - u.f;
+}
+
 static inline void over(float *acc, const float *t, float dl)
 {
-    float alpha = 1.0f - expf(-t[3] * dl);
+    float alpha = seg_alpha(t[3] * dl);
     float w = (1.0f - acc[3]) * alpha;
     acc[0] += w * t[0];
     acc[1] += w * t[1];

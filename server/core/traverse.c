@@ -2,15 +2,16 @@
  *
  * A ray enters the grid at the nearest unused bucket entry, then steps: in
  * the current cell it tests the pixel against the cell's other 11
- * triangles in 2D (bounding-box reject by quadrant bits, exact edge
- * functions, then perspective-correct interpolation).  The exit is the
- * nearest hit beyond the entry depth whose orientation is opposite to the
- * entry's (o2d * face winding), which is exact for convex cells and handles
- * concave ones (a ray may re-enter the same cell later).  Crossing the exit
- * face gives the neighbour and its entry triangle; a face with no live
- * neighbour leaves the grid, and the ray continues at the next bucket
- * entry at or beyond that depth (re-entry).  Steps per entry are bounded; a
- * ray that finds no exit is "lost" and resumes at the next bucket entry.
+ * triangles in 2D (exact edge functions, then perspective-correct
+ * interpolation).  The exit is the nearest hit beyond the entry depth whose
+ * orientation is opposite to the entry's (o2d * face winding): exact for
+ * convex cells, and right for concave ones (a ray may re-enter the same
+ * cell later).  Crossing the exit face gives the neighbour and its entry
+ * triangle; a face with no live neighbour leaves the grid, and the ray goes
+ * on at the next bucket entry at or beyond that depth (re-entry).  Steps
+ * per entry are bounded; a ray that finds no exit is "lost" and resumes at
+ * the next bucket entry.  Depths are float: differences of neighbouring
+ * depths are exact (Sterbenz), so segment lengths telescope.
  */
 #include "traverse.h"
 
@@ -26,12 +27,12 @@
 #endif
 
 typedef struct cell_exit {
-    int    local;   /* exit triangle */
-    int    o;       /* its orientation o2d * face winding */
-    double z, s;
+    int   local;   /* exit triangle */
+    int   o;       /* its orientation o2d * face winding */
+    float z, s;
 } cell_exit_t;
 
-static inline double depth_tol(double z) { return 1e-6 * fabs(z); }
+static inline float depth_tol(float z) { return 1e-6f * __builtin_fabsf(z); }
 
 /* What one ray's steps read, hoisted out of rc (stores to the segment
  * buffer would otherwise force the compiler to reload them every step). */
@@ -44,15 +45,47 @@ typedef struct ray {
     int                need_clip, scalar, parallel;
 } ray_t;
 
-/* Consider a hit at depth z for the exit of a cell entered at z_in; zlo is
- * z_in less the depth tolerance. */
-static inline void take_hit(int t, int o, double z, double s, double zlo, cell_exit_t *best,
-                            cell_exit_t *back)
+/* Keep the best exit among several hits: the nearest at or beyond zlo (the
+ * entry depth less a tolerance), else the latest before it. */
+static inline void take_hit(int t, int o, float z, float s, float zlo, cell_exit_t *best, cell_exit_t *back)
 {
     if (z >= zlo) {
         if (z < best->z) best->local = t, best->o = o, best->z = z, best->s = s;
     } else if (z > back->z) {
         back->local = t, back->o = o, back->z = z, back->s = s;
+    }
+}
+
+/* Depth and scalar where the ray crosses triangle t of the cell at p0:
+ * screen weights are the |edge functions| of the opposite edges. */
+static inline float hit_interp(const ray_t *ry, const cvr_pvert_t *p0, int t, const float *ef, float *s)
+{
+    const uint8_t *te = CVR_TRI_EDGE[t];
+    const int64_t *to = ry->rc->toff[t];
+    const float l[3] = { __builtin_fabsf(ef[te[1]]), __builtin_fabsf(ef[te[2]]), __builtin_fabsf(ef[te[0]]) };
+    return cvr_interp(ry->parallel, l, p0 + to[0], p0 + to[1], p0 + to[2], s);
+}
+
+/* The slow cases of one cell: triangles touching the near plane (clipped
+ * test); they are removed from the fast test through *excl. */
+static void clipped_hits(const ray_t *ry, int64_t base, int entry, int o_in, float zlo, unsigned invalid,
+                         unsigned *excl, cell_exit_t *best, cell_exit_t *back, int trace)
+{
+    const cvr_rctx_t *rc = ry->rc;
+    for (int t = 0; t < 12; t++) {
+        const unsigned m = CVR_TRI_MASK[t];
+        if (!(invalid & m)) continue;
+        *excl |= 1u << t;
+        if (t == entry || (invalid & m) == m) continue;   /* wholly behind */
+        const uint8_t *tc = CVR_TRI[t];
+        int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
+        double z, s;
+        int o2d;
+        if (!cvr_clip_tri_test(rc, vid, ry->x, ry->y, &z, &s, &o2d)) continue;
+        int o = o2d * CVR_FACE_OUT[t >> 1];
+        if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
+        if (o_in != 0 && o != -o_in) continue;
+        take_hit(t, o, (float)z, (float)s, zlo, best, back);
     }
 }
 
@@ -66,36 +99,24 @@ static inline void take_hit(int t, int o, double z, double s, double zlo, cell_e
  * exit orientation (usually one) are interpolated.  The scalar path gets
  * the same hits from a bounding-box prefilter and per-edge evaluation. */
 static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int64_t base, int entry, int o_in,
-                                                          double z_in, cell_exit_t *ex, int trace)
+                                                          float z_in, cell_exit_t *ex, int trace)
 {
     const cvr_rctx_t *rc = ry->rc;
     const int32_t px = ry->px, py = ry->py;
-    const int x = ry->x, y = ry->y;
     const cvr_pvert_t *p0 = ry->pv + base;
-    const double zlo = z_in - depth_tol(z_in);
-    int32_t dx[8], dy[8];
+    const float zlo = z_in - depth_tol(z_in);
     float ef[24];          /* float edge functions (see cvr_edge_eval) */
     uint32_t epos = 0;     /* bit e: edge e positive at the perturbed centre */
     uint32_t edeg = 0;     /* bit e: edge e has zero length on screen */
-    unsigned excl = entry >= 0 ? 1u << entry : 0u, hpos = 0, hneg = 0, invalid = 0;
+    unsigned excl = entry >= 0 ? 1u << entry : 0u, hpos = 0, hneg = 0;
     cell_exit_t best = { -1, 0, INFINITY, 0 }, back = { -1, 0, -INFINITY, 0 };
+    int slow = 0;   /* clipped hits were found: take the general selection */
     if (CVR_UNLIKELY(ry->need_clip)) {
+        unsigned invalid = 0;
         for (int c = 0; c < 8; c++) invalid |= (unsigned)(p0[rc->off[c]].X == CVR_PV_INVALID) << c;
-        for (int t = 0; invalid && t < 12; t++) {
-            /* triangles touching the near plane take the clipped test */
-            const unsigned m = CVR_TRI_MASK[t];
-            if (!(invalid & m)) continue;
-            excl |= 1u << t;
-            if (t == entry || (invalid & m) == m) continue;   /* wholly behind */
-            const uint8_t *tc = CVR_TRI[t];
-            int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
-            double z, s;
-            int o2d;
-            if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
-            int o = o2d * CVR_FACE_OUT[t >> 1];
-            if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
-            if (o_in != 0 && o != -o_in) continue;
-            take_hit(t, o, z, s, zlo, &best, &back);
+        if (invalid) {
+            clipped_hits(ry, base, entry, o_in, zlo, invalid, &excl, &best, &back, trace);
+            slow = 1;
         }
     }
 #if CVR_SIMD
@@ -131,10 +152,10 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
         }
         eunc &= (1u << 18) - 1;
         if (CVR_UNLIKELY(eunc)) {
-            _mm256_storeu_si256((__m256i *)dx, _mm256_permutevar8x32_epi32(
-                Xi, _mm256_load_si256((const __m256i *)CVR_CORNER2LANE_V)));
-            _mm256_storeu_si256((__m256i *)dy, _mm256_permutevar8x32_epi32(
-                Yi, _mm256_load_si256((const __m256i *)CVR_CORNER2LANE_V)));
+            int32_t dx[8], dy[8];
+            const __m256i c2l = _mm256_load_si256((const __m256i *)CVR_CORNER2LANE_V);
+            _mm256_storeu_si256((__m256i *)dx, _mm256_permutevar8x32_epi32(Xi, c2l));
+            _mm256_storeu_si256((__m256i *)dy, _mm256_permutevar8x32_epi32(Yi, c2l));
             for (uint32_t n = eunc; n; n &= n - 1) {
                 const int e = __builtin_ctz(n), a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
                 int64_t val;
@@ -155,6 +176,7 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
     } else
 #endif
     {
+        int32_t dx[8], dy[8];
         unsigned mx = 0, my = 0;
         for (int c = 0; c < 8; c++) {
             dx[c] = p0[rc->off[c]].X - px;   /* |X| < 2^30 and |px| < 2^27: no overflow */
@@ -190,16 +212,21 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
     if (CVR_UNLIKELY(trace))
         for (unsigned h = (hpos | hneg) & ~hits; h; h &= h - 1)
             fprintf(rc->trace, "    tri %2d hit on the entry side\n", __builtin_ctz(h));
-    const int parallel = ry->parallel;
+    if (CVR_LIKELY(!slow && hits && !(hits & (hits - 1)))) {
+        /* the common case: one way out */
+        const int t = __builtin_ctz(hits);
+        float s, z = hit_interp(ry, p0, t, ef, &s);
+        if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit z=%.9g s=%.7g\n", t, z, s);
+        ex->local = t;
+        ex->o = ((hpos >> t) & 1 ? 1 : -1) * CVR_FACE_OUT[t >> 1];
+        ex->z = z >= zlo ? z : z_in;   /* a hair behind: a zero-length segment */
+        ex->s = s;
+        return 1;
+    }
     for (; hits; hits &= hits - 1) {
         const int t = __builtin_ctz(hits);
-        const int o2d = (hpos >> t) & 1 ? 1 : -1, o = o2d * CVR_FACE_OUT[t >> 1];
-        /* weight of each corner: the edge function of the opposite edge */
-        const uint8_t *te = CVR_TRI_EDGE[t];
-        const float l[3] = { __builtin_fabsf(ef[te[1]]), __builtin_fabsf(ef[te[2]]),
-                             __builtin_fabsf(ef[te[0]]) };
-        const int64_t *to = rc->toff[t];
-        float s, z = cvr_interp(parallel, l, p0 + to[0], p0 + to[1], p0 + to[2], &s);
+        const int o = ((hpos >> t) & 1 ? 1 : -1) * CVR_FACE_OUT[t >> 1];
+        float s, z = hit_interp(ry, p0, t, ef, &s);
         if (CVR_UNLIKELY(trace)) fprintf(rc->trace, "    tri %2d hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
         take_hit(t, o, z, s, zlo, &best, &back);
     }
@@ -233,7 +260,7 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
     const int trace = traced && rc->trace != NULL;   /* print the trace */
     const ray_t ry = { rc, rc->pv, rc->sj, rc->sk, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y,
                        rc->need_clip, rc->scalar, rc->view.parallel };
-    const double kray = cvr_view_ray_scale(&rc->view, x, y);
+    const float kray = (float)cvr_view_ray_scale(&rc->view, x, y);
     /* Face f is the min (even f) or max (odd f) side of axis f/2. */
     const int64_t fstride[6] = { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk };
     const unsigned lim[3] = { (unsigned)rc->ni - 2, (unsigned)rc->nj - 2, (unsigned)rc->nk - 2 };
@@ -242,8 +269,7 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
     const uint8_t *blank = rc->blank;
     cvr_seg_t *seg = ws->seg + ws->nseg, *seg_end = ws->seg + ws->seg_cap;
     uint64_t cells = 0, lost = 0, reentries = 0;
-    float tau = 0;
-    double zcur = -INFINITY;
+    float tau = 0, zcur = -INFINITY;
     int used = 0;
     st->rays_hit++;
     if (trace) fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, ne, kray);
@@ -258,7 +284,7 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
         int idx[3] = { (int)(base % rc->ni), (int)((base / rc->ni) % rc->nj), (int)(base / rc->sk) };
         int entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
         int o_in = en->o_in;
-        double z_in = en->z, z0 = entry < 0 ? 0.0 : z_in;  /* a cap start integrates from the eye */
+        float z_in = en->z, z0 = entry < 0 ? 0.0f : z_in;  /* a cap start integrates from the eye */
         float s_in = en->s;
         if (trace)
             fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", idx[0], idx[1],
@@ -274,13 +300,12 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
             }
             cells++;
             if (CVR_UNLIKELY(o_in == 0)) o_in = -ex.o;
-            const float len = (float)((ex.z - z0) * kray);
-            const float s_out = (float)ex.s;
+            const float len = (ex.z - z0) * kray;
             if (CVR_UNLIKELY(traced)) {
                 if (trace)
                     fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", idx[0], idx[1],
-                            idx[2], ex.local, ex.z, s_out, len);
-                if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, s_out);
+                            idx[2], ex.local, ex.z, ex.s, len);
+                if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, ex.s);
             }
             if (len > 0) {
                 if (CVR_UNLIKELY(seg == seg_end)) {   /* buffer full: composite what is there */
@@ -290,9 +315,9 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
                     st->t_comp += cvr_now() - t;
                     seg = ws->seg;
                 }
-                seg->s0 = s_in, seg->s1 = s_out, seg->len = len, seg->pix = (uint32_t)pix;
+                seg->s0 = s_in, seg->s1 = ex.s, seg->len = len, seg->pix = (uint32_t)pix;
                 seg++;
-                tau += seg_tau(tf, sdist, s_in, s_out, len);
+                tau += seg_tau(tf, sdist, s_in, ex.s, len);
                 if (tau >= tau_max) {
                     if (trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", tau);
                     goto done;
@@ -311,7 +336,7 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
             idx[ax] = ni;
             base = nb;
             entry = ((f ^ 1) << 1) | (ex.local & 1);
-            z_in = ex.z, z0 = ex.z, s_in = s_out;
+            z_in = ex.z, z0 = ex.z, s_in = ex.s;
         }
     }
 done:
