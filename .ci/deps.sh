@@ -6,7 +6,11 @@ set -euo pipefail
 pkgs=(gcc pkg-config meson ninja-build libmicrohttpd-dev libjansson-dev libpng-dev
       libcurl4-openssl-dev zlib1g-dev)
 if [ "${1:-}" = "--test" ]; then
-  pkgs+=(curl python3 procps psmisc nodejs npm chromium)
+  pkgs+=(curl python3 procps psmisc chromium)
+  # Node.js: any install will do (this machine's may not be Debian's, whose
+  # npm package conflicts with other nodejs builds).
+  command -v node >/dev/null 2>&1 || pkgs+=(nodejs)
+  command -v npm >/dev/null 2>&1 || pkgs+=(npm)
 fi
 missing=()
 for p in "${pkgs[@]}"; do
