@@ -1,6 +1,8 @@
 # Unit tests of the core: analytic oracles, determinism (lead), PLOT3D (p3d).
 test_render = executable('test_render', 'test_render.c', dependencies : core_dep)
 test('render_oracles', test_render, env : test_env, suite : 'unit', timeout : 300)
+test_realdata = executable('test_realdata', 'test_realdata.c', dependencies : core_dep)
+test('render_realdata', test_realdata, env : test_env, suite : 'unit', timeout : 600)
 
 # plot3d
 # (owner: p3d)

@@ -13,6 +13,7 @@
 #include "testutil.h"
 
 static cvr_pool_t *pool1, *pool2;
+static int force_scalar;   /* render with the scalar cell test instead of SIMD */
 
 typedef struct scene {
     const char    *tag, *gen;
@@ -47,7 +48,7 @@ static int render_scene(const scene_t *sc, cvr_grid_t *g, cvr_pool_t *pool, int 
     cvr_render_opts_t o;
     cvr_render_opts_init(&o);
     o.width = sc->W, o.height = sc->H, o.camera = sc->cam, o.tf = tf, o.field = 0;
-    o.early_termination = 1.0, o.keep_float = 1, o.tile_size = tile;
+    o.early_termination = 1.0, o.keep_float = 1, o.tile_size = tile, o.scalar = force_scalar;
     /* CVR_TEST_TRACE=tag:x,y traces one pixel of one scene */
     const char *tr = getenv("CVR_TEST_TRACE");
     size_t tl = strlen(sc->tag);
@@ -214,7 +215,19 @@ static void check_determinism(const scene_t *sc)
                      "%s: image differs with %d threads, tile %d", sc->tag, p + 1, tiles[t]);
             cvr_image_free(&im);
         }
-    printf("  determinism %-16s identical over 1-2 threads x tiles 4..256\n", sc->tag);
+    /* the scalar cell test must give the same bits as the SIMD one */
+    cvr_image_t sim;
+    force_scalar = 1;
+    if (render_scene(sc, g, pool2, 16, &sim, &st) == 0) {
+        size_t n = (size_t)sc->W * sc->H * 4;
+        TU_CHECK(memcmp(sim.rgba8, ref.rgba8, n) == 0 && memcmp(sim.rgbaf, ref.rgbaf, n * sizeof(float)) == 0,
+                 "%s: scalar cell test differs from SIMD", sc->tag);
+        cvr_image_free(&sim);
+    } else {
+        TU_CHECK(0, "determinism: scalar render failed");
+    }
+    force_scalar = 0;
+    printf("  determinism %-16s identical over 1-2 threads x tiles 4..256, SIMD and scalar\n", sc->tag);
     cvr_image_free(&ref);
     cvr_grid_destroy(g);
 }

@@ -1,0 +1,185 @@
+/* test_realdata.c - the renderer on NASA's Blunt Fin, LOX Post (IBLANK,
+ * an O-grid seam) and Combustor, and the Delta Wing stand-in (a seam, a
+ * collapsed apex region), read from $CVR_DATA_DIR (fails if missing):
+ *   - chord oracle: constant opacity, every pixel's alpha against
+ *     brute-force intersection with all exterior triangles (degenerate
+ *     cells, zero-length edges and seams included), several views;
+ *   - no lost rays over an orbit, with the paper's transfer function;
+ *   - bitwise identical images over thread counts, tile sizes, and the
+ *     SIMD and scalar cell tests.
+ */
+#include "plot3d.h"
+#include "testutil.h"
+
+static cvr_pool_t *pool1, *pool2;
+
+static cvr_grid_t *load(const char *dir, const char *xyz, const char *q)
+{
+    char a[4096], b[4096];
+    snprintf(a, sizeof a, "%s/%s", dir, xyz);
+    snprintf(b, sizeof b, "%s/%s", dir, q);
+    cvr_grid_t *g = NULL;
+    cvr_err_t err;
+    if (cvr_plot3d_load(a, b, NULL, &g, &err)) {
+        TU_CHECK(0, "load %s: %s", xyz, err.msg);
+        return NULL;
+    }
+    return g;
+}
+
+static void default_cam(const cvr_grid_t *g, double az, double el, double zoom, int W, int H, cvr_camera_t *c)
+{
+    cvr_camera_init(c);
+    cvr_camera_reset(c, g->bounds, (double)W / H);
+    cvr_camera_azimuth(c, az);
+    cvr_camera_elevation(c, el);
+    cvr_camera_zoom(c, zoom);
+}
+
+static int render(const cvr_grid_t *g, cvr_pool_t *pool, const cvr_camera_t *cam, const cvr_tf_t *tf, int field,
+                  int W, int H, int tile, int scalar, cvr_image_t *im, cvr_render_stats_t *st)
+{
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = W, o.height = H, o.camera = *cam, o.tf = tf, o.field = field, o.tile_size = tile;
+    o.early_termination = 1.0, o.keep_float = 1, o.scalar = scalar;
+    cvr_err_t err;
+    int rc = cvr_render(pool, g, &o, im, st, &err);
+    if (rc) fprintf(stderr, "render: %s\n", err.msg);
+    return rc;
+}
+
+static void chord_oracle(const char *name, const cvr_grid_t *g, double az, double el, double zoom)
+{
+    const int W = 56, H = 56;
+    const double a = 0.2, u = 2.0;
+    cvr_camera_t cam;
+    default_cam(g, az, el, zoom, W, H, &cam);
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, a, u);
+    cvr_image_t im;
+    cvr_render_stats_t st;
+    if (render(g, pool2, &cam, tf, 0, W, H, 16, 0, &im, &st)) {
+        TU_CHECK(0, "%s: render failed", name);
+        free(tf);
+        return;
+    }
+    int ntri;
+    tu_tri_t *tris = tu_exterior(g, &ntri);
+    int bad = 0, skipped = 0, hit = 0;
+    double worst = 0;
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            double o[3], d[3];
+            tu_ray(&cam, W, H, x, y, o, d);
+            double L = tu_chord(tris, ntri, o, d, 1e-7);
+            if (L < 0) {
+                skipped++;
+                continue;
+            }
+            hit += L > 0;
+            double want = 1 - pow(1 - a, L / u), got = im.rgbaf[4 * (y * W + x) + 3];
+            double e = fabs(got - want);
+            if (e > worst) worst = e;
+            if (e > 1.0 / 255 && bad++ < 3)
+                fprintf(stderr, "  %s az %g el %g zoom %g pixel %d,%d: alpha %.6f, chord %.6f gives %.6f\n", name,
+                        az, el, zoom, x, y, got, L, want);
+        }
+    printf("  oracle %-10s az %5.1f el %5.1f zoom %.1f: %4d hit, %3d undecidable, max error %.2e, lost %llu, "
+           "re-entries %llu\n", name, az, el, zoom, hit, skipped, worst, (unsigned long long)st.lost_rays,
+           (unsigned long long)st.reentries);
+    TU_CHECK(bad == 0, "%s: %d pixels off by more than 1/255", name, bad);
+    TU_CHECK(hit > 100, "%s: only %d pixels hit", name, hit);
+    TU_CHECK(skipped * 50 <= hit, "%s: oracle undecidable on %d pixels", name, skipped);
+    TU_CHECK(st.lost_rays == 0, "%s: %llu lost rays", name, (unsigned long long)st.lost_rays);
+    free(tris);
+    cvr_image_free(&im);
+    free(tf);
+}
+
+/* The paper's TF over an orbit: no lost rays; and all code paths agree. */
+static void orbit_and_paths(const char *name, const cvr_grid_t *g, const char *field_name)
+{
+    int field = cvr_grid_find_field(g, field_name);
+    TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
+    if (field < 0) return;
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_init(tf);
+    float lo = g->fields[field].range[0], hi = g->fields[field].range[1];
+    double rgb[8] = { lo, 0, 1, 0, hi, 1, 0, 0 }, op[4] = { lo, 0, hi, 0.5 };
+    cvr_tf_set_rgb(tf, rgb, 2, "rgb", NULL);
+    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
+    cvr_tf_compile(tf, g->fields[field].range, NULL);
+    const int W = 120, H = 100;
+    uint64_t lost = 0, hits = 0, cells = 0;
+    int views = 0, differ = 0;
+    for (int v = 0; v < 12; v++) {
+        cvr_camera_t cam;
+        default_cam(g, 30.0 * v, v % 3 == 0 ? 20 : v % 3 == 1 ? -35 : 70, v % 4 == 3 ? 2.5 : 1.0, W, H, &cam);
+        cvr_image_t ref;
+        cvr_render_stats_t st;
+        if (render(g, pool2, &cam, tf, field, W, H, 32, 0, &ref, &st)) {
+            TU_CHECK(0, "%s view %d: render failed", name, v);
+            continue;
+        }
+        views++;
+        lost += st.lost_rays, hits += st.rays_hit, cells += st.cells_visited;
+        if (v % 3 == 0) { /* other paths must give the same bits */
+            const struct { cvr_pool_t *p; int tile, scalar; } alt[] = { { pool1, 8, 0 }, { pool2, 64, 1 }, { pool1, 19, 1 } };
+            for (int k = 0; k < 3; k++) {
+                cvr_image_t im;
+                if (render(g, alt[k].p, &cam, tf, field, W, H, alt[k].tile, alt[k].scalar, &im, &st)) continue;
+                size_t n = (size_t)W * H * 4;
+                if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
+                    differ++;
+                    fprintf(stderr, "  %s view %d differs with tile %d, %s\n", name, v, alt[k].tile,
+                            alt[k].scalar ? "scalar" : "SIMD");
+                }
+                cvr_image_free(&im);
+            }
+        }
+        cvr_image_free(&ref);
+    }
+    printf("  orbit  %-10s %d views: %llu rays hit, %llu cells, %llu lost; paths agree: %s\n", name, views,
+           (unsigned long long)hits, (unsigned long long)cells, (unsigned long long)lost, differ ? "NO" : "yes");
+    TU_CHECK(views == 12, "%s: %d of 12 views rendered", name, views);
+    TU_CHECK(lost == 0, "%s: %llu lost rays over the orbit", name, (unsigned long long)lost);
+    TU_CHECK(hits > 1000, "%s: only %llu rays hit", name, (unsigned long long)hits);
+    TU_CHECK(differ == 0, "%s: %d renders differ between threads / tiles / SIMD and scalar", name, differ);
+    free(tf);
+}
+
+int main(void)
+{
+    const char *dir = getenv("CVR_DATA_DIR");
+    if (!dir) {
+        fprintf(stderr, "CVR_DATA_DIR is not set: the NASA data is required\n");
+        return 1;
+    }
+    if (cvr_pool_create(1, &pool1, NULL) || cvr_pool_create(2, &pool2, NULL)) return 2;
+    cvr_grid_t *bf = load(dir, "bluntfin/bluntfinxyz.bin", "bluntfin/bluntfinq.bin");
+    cvr_grid_t *lox = load(dir, "lox-post/postxyz.bin", "lox-post/postq.bin");
+    cvr_grid_t *comb = load(dir, "combustor/combxyz.bin", "combustor/combq.bin");
+    cvr_grid_t *delta = NULL;
+    TU_CHECK(cvr_generate("delta_wing", NULL, &delta, NULL) == 0, "delta_wing generator");
+    if (!bf || !lox || !comb || !delta) return tu_summary("test_realdata");
+    printf("chord oracle on the real grids (constant opacity):\n");
+    chord_oracle("bluntfin", bf, 30, 20, 1);
+    chord_oracle("bluntfin", bf, 200, -50, 1.8);
+    chord_oracle("loxpost", lox, 0, 20, 1);
+    chord_oracle("loxpost", lox, 120, 70, 1.5);
+    chord_oracle("combustor", comb, 60, 10, 1);
+    chord_oracle("delta", delta, 250, 25, 1.3);
+    printf("orbits with the paper's transfer function:\n");
+    orbit_and_paths("bluntfin", bf, "density");
+    orbit_and_paths("loxpost", lox, "velocity_magnitude");
+    orbit_and_paths("combustor", comb, "density");
+    orbit_and_paths("delta", delta, "scalar");
+    cvr_grid_destroy(bf);
+    cvr_grid_destroy(lox);
+    cvr_grid_destroy(comb);
+    cvr_grid_destroy(delta);
+    cvr_pool_destroy(pool1);
+    cvr_pool_destroy(pool2);
+    return tu_summary("test_realdata");
+}
