@@ -44,7 +44,7 @@ static inline float seg_alpha(float x)
     p = p * f + 0.693146914f;
     p = p * f + 1.0f;
     union { float f; int32_t i; } u = { .f = p };
-    u.i += (int32_t)n << 23;
+    u.i += (int32_t)((uint32_t)(int32_t)n << 23);   /* n < 0: shift as unsigned (no UB) */
     return 1.0f - u.f;
 }
 

@@ -179,8 +179,10 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
         int32_t dx[8], dy[8];
         unsigned mx = 0, my = 0;
         for (int c = 0; c < 8; c++) {
-            dx[c] = p0[rc->off[c]].X - px;   /* |X| < 2^30 and |px| < 2^27: no overflow */
-            dy[c] = p0[rc->off[c]].Y - py;
+            /* |X| < 2^30 and |px| < 2^27: exact; corners behind the near plane
+             * (X = CVR_PV_INVALID) wrap harmlessly, their triangles are excluded */
+            dx[c] = (int32_t)((uint32_t)p0[rc->off[c]].X - (uint32_t)px);
+            dy[c] = (int32_t)((uint32_t)p0[rc->off[c]].Y - (uint32_t)py);
             mx |= (unsigned)(dx[c] > 0) << c;
             my |= (unsigned)(dy[c] > 0) << c;
         }

@@ -103,9 +103,8 @@ static uint8_t *mutate(const uint8_t *p, size_t n, size_t *out_n)
             if (len < 4) break;
             size_t lim = len - 3 < 64 ? len - 3 : 64;
             size_t at = below(lim) & ~(size_t)(below(4) ? 3 : 0);
-            int32_t v = interesting[below(sizeof interesting / sizeof interesting[0])];
-            if (below(3) == 0) v += (int32_t)below(5) - 2;
-            uint32_t u = (uint32_t)v;
+            uint32_t u = (uint32_t)interesting[below(sizeof interesting / sizeof interesting[0])];
+            if (below(3) == 0) u += (uint32_t)below(5) - 2u;   /* wraps, no signed overflow */
             if (below(2)) u = __builtin_bswap32(u);
             memcpy(d + at, &u, 4);
             break;
