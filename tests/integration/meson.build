@@ -20,3 +20,14 @@ test('smoke', bash,
   args : [files('smoke.sh'), cvrd, cvrt, meson.current_build_dir() / 'smoke.work'],
   depends : [cvrd, cvrt], suite : 'integration', env : test_env, timeout : 300,
   is_parallel : false)
+test('badinput', bash,
+  args : [files('badinput.sh'), cvrd, cvrt, meson.current_build_dir() / 'badinput.work'],
+  depends : [cvrd, cvrt], suite : 'integration', env : test_env, timeout : 300,
+  is_parallel : false)
+concurrency = executable('concurrency', 'concurrency.c',
+  dependencies : [serve_dep, curl_dep], include_directories : proto_inc,
+  implicit_include_directories : false)
+test('concurrency', concurrency,
+  args : [cvrd, meson.current_build_dir() / 'concurrency.work'],
+  depends : [cvrd], suite : 'integration', env : test_env, timeout : 120,
+  is_parallel : false)
