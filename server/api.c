@@ -15,6 +15,7 @@
 #include <errno.h>
 #include <jansson.h>
 #include <math.h>
+#include <microhttpd.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -823,17 +824,127 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
                          "X-Cvr-Generation, X-Cvr-Time-Entry, X-Cvr-Time-Traversal, X-Cvr-Time-Composite, X-Cvr-Time-Render, X-Cvr-Time-Encode");
 }
 
+/* multipart/form-data render bodies: part "request" is the JSON render
+ * request, optional part "vertices" the new positions as little-endian
+ * float32 (3N) - deformation and render in one round trip without
+ * decimal numbers, which jansson needs ~25 ms to parse for Blunt Fin.
+ * The parts are split by libmicrohttpd's post processor. */
+typedef struct mp_part {
+    char  *p;
+    size_t n, cap;
+} mp_part_t;
+
+typedef struct mp_ctx {
+    mp_part_t request, vertices;
+    char      unknown[64];
+    int       oom;
+} mp_ctx_t;
+
+static enum MHD_Result mp_iter(void *cls, enum MHD_ValueKind kind, const char *key, const char *filename,
+                               const char *content_type, const char *transfer_encoding, const char *data,
+                               uint64_t off, size_t size)
+{
+    (void)kind, (void)filename, (void)content_type, (void)transfer_encoding, (void)off;
+    mp_ctx_t *c = cls;
+    mp_part_t *part = !strcmp(key, "request") ? &c->request : !strcmp(key, "vertices") ? &c->vertices : NULL;
+    if (!part) {
+        snprintf(c->unknown, sizeof c->unknown, "%.60s", key);
+        return MHD_NO;
+    }
+    if (part->n + size + 1 > part->cap) {
+        size_t cap = part->cap ? part->cap * 2 : 65536;
+        while (cap < part->n + size + 1) cap *= 2;
+        char *np = realloc(part->p, cap);
+        if (!np) {
+            c->oom = 1;
+            return MHD_NO;
+        }
+        part->p = np;
+        part->cap = cap;
+    }
+    memcpy(part->p + part->n, data, size);
+    part->n += size;
+    part->p[part->n] = '\0';
+    return MHD_YES;
+}
+
+static int parse_multipart(cvr_http_req_t *req, cvr_req_mode_t mode, cvr_render_request_t *r, cvr_err_t *e)
+{
+    mp_ctx_t c;
+    memset(&c, 0, sizeof c);
+    cvr_request_init(r);
+    struct MHD_PostProcessor *pp = MHD_create_post_processor(req->conn, 65536, mp_iter, &c);
+    int rc = 0;
+    if (!pp) {
+        rc = cvr_err_set(e, CVR_EINVAL, "", "multipart/form-data body without a usable boundary");
+        goto out;
+    }
+    int ok = MHD_post_process(pp, req->body, req->body_len) == MHD_YES;
+    ok &= MHD_destroy_post_processor(pp) == MHD_YES;
+    if (c.unknown[0]) {
+        rc = cvr_err_set(e, CVR_EUNKNOWN, c.unknown, "unknown part '%s' (allowed: request, vertices)", c.unknown);
+        goto out;
+    }
+    if (c.oom) {
+        rc = cvr_err_set(e, CVR_ENOMEM, "", "out of memory reading the multipart body");
+        goto out;
+    }
+    if (!ok) {
+        rc = cvr_err_set(e, CVR_EINVAL, "", "malformed multipart/form-data body");
+        goto out;
+    }
+    if (!c.request.p) {
+        rc = cvr_err_set(e, CVR_EMISSING, "request", "a multipart render needs a part named 'request' (the JSON)");
+        goto out;
+    }
+    if ((rc = cvr_request_parse(c.request.p, c.request.n, mode, r, e))) goto out;
+    if (c.vertices.p) {
+        if (r->vertices) {
+            rc = cvr_err_set(e, CVR_EINVAL, "vertices", "vertices given both in the JSON and as a part");
+        } else if (c.vertices.n == 0 || c.vertices.n % 12) {
+            rc = cvr_err_set(e, CVR_ESIZE, "vertices",
+                             "vertices part of %zu bytes is not a whole number of float32 xyz triples", c.vertices.n);
+        } else {
+            int64_t bad;
+            const float *v = (const float *)(void *)c.vertices.p;   /* malloc'ed: aligned */
+            if (!cvr_all_finite(v, (int64_t)(c.vertices.n / 4), &bad)) {
+                char f[48];
+                snprintf(f, sizeof f, "vertices[%lld]", (long long)bad);
+                rc = cvr_err_set(e, CVR_ENONFINITE, f, "%s is not finite (NaN or Inf)", f);
+            } else {
+                r->vertices = (float *)(void *)c.vertices.p;
+                r->n_vertex_floats = (int64_t)(c.vertices.n / 4);
+                c.vertices.p = NULL;   /* moved into the request */
+            }
+        }
+        if (rc) cvr_request_free(r);
+    }
+out:
+    free(c.request.p);
+    free(c.vertices.p);
+    return rc;
+}
+
 static void h_render_post(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
                           cvr_http_resp_t *resp)
 {
     cvr_render_request_t r;
     cvr_err_t e;
     cvr_err_clear(&e);
-    if (!json_body_ok(req, resp)) return;
     cvr_req_mode_t mode = ri->route == R_GRID_RENDER ? CVR_REQ_NO_GRID : CVR_REQ_BY_ID;
-    if (cvr_request_parse(req->body, req->body_len, mode, &r, &e)) {
-        error_resp(resp, &e);
-        return;
+    char mt[80];
+    media_type(req, mt, sizeof mt);
+    if (!strcmp(mt, "multipart/form-data")) {
+        if (parse_multipart(req, mode, &r, &e)) {
+            error_resp(resp, &e);
+            return;
+        }
+    } else {
+        if (!json_body_ok(req, resp)) return;
+        if (cvr_request_parse(req->body, req->body_len, mode, &r, &e)) {
+            error_resp(resp, &e);
+            return;
+        }
     }
     do_render(a, req, mode == CVR_REQ_NO_GRID ? ri->id : r.grid.id, &r, resp);
     cvr_request_free(&r);

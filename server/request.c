@@ -577,12 +577,68 @@ static int parse_tf(const json_t *o, cvr_tf_t *tf, cvr_err_t *err)
 /* The render request (PROTOCOL §5)                                      */
 /* ===================================================================== */
 
-/* A JSON array of finite numbers as float32 (malloc'ed into *out).  A value
- * that is finite as a double but overflows float32 is non-finite. */
+/* Base64 (RFC 4648, standard alphabet, '=' padding optional) of
+ * little-endian float32, the compact form of a float array: a 40k-vertex
+ * frame is 655 KB of base64 instead of 1.2 MB of decimal numbers, and it
+ * decodes in about a millisecond where jansson needs 20-40 ms to build
+ * 123k number nodes (measured; see proto/API.md).  Returns 0 and *out. */
+static int decode_base64_floats(const char *s, size_t len, const char *field, float **out,
+                                int64_t *count, cvr_err_t *err)
+{
+    static signed char map[256];
+    static const char *alpha = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    if (!map[0]) { /* benign race: every thread writes the same bytes */
+        memset(map, -1, sizeof map);
+        for (int i = 0; i < 64; i++) map[(unsigned char)alpha[i]] = (signed char)i;
+    }
+    while (len > 0 && s[len - 1] == '=') len--;
+    if (len % 4 == 1)
+        return cvr_err_set(err, CVR_EINVAL, field, "%s is not valid base64 (length)", field);
+    size_t nbytes = len / 4 * 3 + (len % 4 ? len % 4 - 1 : 0);
+    if (nbytes % 4)
+        return cvr_err_set(err, CVR_ESIZE, field, "%s: %zu bytes is not a whole number of float32",
+                           field, nbytes);
+    uint8_t *b = malloc(nbytes ? nbytes : 1);
+    if (!b) return cvr_err_set(err, CVR_ENOMEM, field, "out of memory");
+    size_t o = 0;
+    uint32_t acc = 0;
+    int bits = 0;
+    for (size_t i = 0; i < len; i++) {
+        int d = map[(unsigned char)s[i]];
+        if (CVR_UNLIKELY(d < 0)) {
+            free(b);
+            return cvr_err_set(err, CVR_EINVAL, field, "%s is not valid base64 (character %zu)", field, i);
+        }
+        acc = acc << 6 | (uint32_t)d;
+        bits += 6;
+        if (bits >= 8) {
+            bits -= 8;
+            b[o++] = (uint8_t)(acc >> bits);
+        }
+    }
+    float *a = (float *)(void *)b;   /* malloc'ed: aligned; the host is little-endian (api.c) */
+    int64_t n = (int64_t)(nbytes / 4);
+    for (int64_t i = 0; i < n; i++)
+        if (CVR_UNLIKELY(!isfinite(a[i]))) {
+            char f[80];
+            snprintf(f, sizeof f, "%s[%lld]", field, (long long)i);
+            free(b);
+            return cvr_err_set(err, CVR_ENONFINITE, f, "%s is not finite (NaN or Inf)", f);
+        }
+    *out = a;
+    *count = n;
+    return 0;
+}
+
+/* A JSON array of finite numbers as float32 (malloc'ed into *out), or a
+ * base64 string of float32 (above).  A value that is finite as a double
+ * but overflows float32 is non-finite. */
 static int parse_float_array(const json_t *v, const char *field, float **out, int64_t *count,
                              cvr_err_t *err)
 {
-    if (!json_is_array(v)) return wrong_type(field, v, "an array of numbers", err);
+    if (json_is_string(v))
+        return decode_base64_floats(json_string_value(v), json_string_length(v), field, out, count, err);
+    if (!json_is_array(v)) return wrong_type(field, v, "an array of numbers (or a base64 string of float32)", err);
     size_t n = json_array_size(v);
     float *a = malloc((n ? n : 1) * sizeof *a);
     if (!a) return cvr_err_set(err, CVR_ENOMEM, field, "cannot allocate %zu numbers", n);
@@ -617,7 +673,16 @@ static int parse_vertices(const json_t *v, cvr_render_request_t *r, cvr_err_t *e
         return cvr_err_set(err, CVR_ESIZE, "vertices",
                            "vertices must hold 3 numbers per vertex; %zu is not a multiple of 3",
                            json_array_size(v));
-    return parse_float_array(v, "vertices", &r->vertices, &r->n_vertex_floats, err);
+    int rc = parse_float_array(v, "vertices", &r->vertices, &r->n_vertex_floats, err);
+    if (!rc && (r->n_vertex_floats == 0 || r->n_vertex_floats % 3)) {
+        rc = cvr_err_set(err, CVR_ESIZE, "vertices",
+                         "vertices must hold 3 numbers per vertex; %lld is not a multiple of 3",
+                         (long long)r->n_vertex_floats);
+        free(r->vertices);
+        r->vertices = NULL;
+        r->n_vertex_floats = 0;
+    }
+    return rc;
 }
 
 int cvr_parse_array_body(const char *json, size_t len, const char *key, float **out,
@@ -845,9 +910,18 @@ int cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render
     if (c->has_zoom) cvr_camera_zoom(cam, c->zoom);
     if ((rc = cvr_camera_check(cam, err))) return rc;
 
-    if ((rc = cvr_tf_compile(r->tf, g->fields[field].range, err))) {
-        if (!err || !err->field[0]) cvr_err_set(err, rc, "transfer_function", "%s", err ? err->msg : "");
-        return rc;
+    /* The table depends only on the TF and the field range: a resolve
+     * after new vertices (same fields) reuses it. */
+    const float *fr = g->fields[field].range;
+    if (!(r->tf_compiled && r->tf_range[0] == fr[0] && r->tf_range[1] == fr[1])) {
+        r->tf_compiled = 0;
+        if ((rc = cvr_tf_compile(r->tf, fr, err))) {
+            if (err && !err->field[0]) snprintf(err->field, sizeof err->field, "transfer_function");
+            return rc;
+        }
+        r->tf_compiled = 1;
+        r->tf_range[0] = fr[0];
+        r->tf_range[1] = fr[1];
     }
     o.tf = r->tf;
     *opts = o;

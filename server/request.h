@@ -67,6 +67,8 @@ typedef struct cvr_render_request {
     int64_t          n_vertex_floats;             /* 3 * vertex count */
     int              png_compression;             /* 0..9, default 1 */
     int              tile_size;                   /* default 32 */
+    int              tf_compiled;                 /* resolve compiled r->tf for tf_range */
+    float            tf_range[2];                 /* (a second resolve on the same range skips it) */
 } cvr_render_request_t;
 
 /* Where the "grid" member may appear and what it must be. */

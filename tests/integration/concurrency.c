@@ -9,7 +9,8 @@
  * read from X-Cvr-Generation), one writer alternating PUT vertices over
  * HTTP and publishes through the shared-memory segment (proto/cvr_shm.c,
  * as a co-located simulator would), and one deform-and-render client
- * (inline vertices) whose image must show exactly the set it sent.
+ * (inline vertices, JSON and multipart in turn) whose image must show
+ * exactly the set it sent.
  */
 #include <curl/curl.h>
 #include <errno.h>
@@ -53,6 +54,8 @@ static pthread_mutex_t check_mu = PTHREAD_MUTEX_INITIALIZER;
         pthread_mutex_unlock(&check_mu);                            \
     } while (0)
 
+#define RENDER_JSON "{\"width\":64,\"height\":64," \
+    "\"camera\":{\"position\":[0.5,0.5,4],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}}"
 static char g_url[128], g_prefix[64];
 static float *g_sets[K];
 static char *g_sets_json[K];
@@ -142,6 +145,41 @@ static int request(CURL *c, const char *method, const char *path, const char *ct
         fprintf(stderr, "curl %s %s: %s\n", method, path, curl_easy_strerror(rc));
         return -1;
     }
+    curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r->status);
+    return 0;
+}
+
+/* POST .../render as multipart: the JSON request + binary vertices. */
+static int request_multipart(CURL *c, const char *path, const float *xyz, size_t nfloats, reply_t *r)
+{
+    char url[512];
+    snprintf(url, sizeof url, "%s%s", g_url, path);
+    r->body.n = 0;
+    r->generation = 0;
+    r->status = 0;
+    curl_mime *mime = curl_mime_init(c);
+    curl_mimepart *p = curl_mime_addpart(mime);
+    curl_mime_name(p, "request");
+    curl_mime_data(p, RENDER_JSON, CURL_ZERO_TERMINATED);
+    p = curl_mime_addpart(mime);
+    curl_mime_name(p, "vertices");
+    curl_mime_type(p, "application/octet-stream");
+    curl_mime_data(p, (const char *)xyz, nfloats * 4);
+    struct curl_slist *h = curl_slist_append(NULL, "Expect:");
+    curl_easy_setopt(c, CURLOPT_URL, url);
+    curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, NULL);
+    curl_easy_setopt(c, CURLOPT_POSTFIELDS, NULL);
+    curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
+    curl_easy_setopt(c, CURLOPT_MIMEPOST, mime);
+    curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, on_body);
+    curl_easy_setopt(c, CURLOPT_WRITEDATA, &r->body);
+    curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, on_header);
+    curl_easy_setopt(c, CURLOPT_HEADERDATA, r);
+    CURLcode rc = curl_easy_perform(c);
+    curl_easy_setopt(c, CURLOPT_MIMEPOST, NULL);
+    curl_slist_free_all(h);
+    curl_mime_free(mime);
+    if (rc != CURLE_OK) return -1;
     curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r->status);
     return 0;
 }
@@ -287,8 +325,11 @@ static void *inline_main(void *arg)
     uint64_t last = 0;
     for (int i = 0; !atomic_load(&g_stop); i++) {
         int k = (i * 3 + 1) % K;
-        if (request(c, "POST", "/v1/grids/cbox/render", "application/json", g_sets_json[k],
-                    strlen(g_sets_json[k]), &r) != 0 || r.status != 200) {
+        /* even frames: vertices in the JSON; odd frames: multipart binary */
+        int bad = i % 2 ? request_multipart(c, "/v1/grids/cbox/render", g_sets[k], (size_t)(3 * g_nv), &r)
+                        : request(c, "POST", "/v1/grids/cbox/render", "application/json", g_sets_json[k],
+                                  strlen(g_sets_json[k]), &r);
+        if (bad != 0 || r.status != 200) {
             a->errors++;
             continue;
         }
@@ -312,6 +353,7 @@ int main(int argc, char **argv)
         return 2;
     }
     for (int i = 0; i < MAXGEN; i++) atomic_init(&g_set_of[i], -1);
+    setenv("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1", 0);
     snprintf(g_prefix, sizeof g_prefix, "/cvrd-conc-%d-", (int)getpid());
     char log[1024];
     snprintf(log, sizeof log, "%s/concurrency-cvrd.log", argv[2]);
@@ -423,6 +465,9 @@ int main(int argc, char **argv)
     int st;
     waitpid(pid, &st, 0);
     CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "clean shutdown");
+    char grep[1200];
+    snprintf(grep, sizeof grep, "grep -q -E 'runtime error:|AddressSanitizer|LeakSanitizer' '%s'", log);
+    CHECK(system(grep) != 0, "no sanitizer report in %s", log);
     char rm[256];
     snprintf(rm, sizeof rm, "rm -f /dev/shm/%s*", g_prefix + 1);
     if (system(rm) != 0) fprintf(stderr, "cleanup failed\n");

@@ -23,7 +23,13 @@ cleanup() {
 }
 trap cleanup EXIT
 
+# Sanitizer builds: a report in any daemon log is a failure (UBSan would
+# otherwise only print and carry on).
+export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 finish() {
+    if grep -l -E "runtime error:|AddressSanitizer|LeakSanitizer" "$WORK"/*.log 2>/dev/null; then
+        bad "sanitizer report in a daemon log (above)"
+    fi
     echo "$pass passed, $fail failed"
     [ "$fail" -eq 0 ] && [ "$pass" -gt 0 ]
     exit $?

@@ -31,3 +31,9 @@ test('concurrency', concurrency,
   args : [cvrd, meson.current_build_dir() / 'concurrency.work'],
   depends : [cvrd], suite : 'integration', env : test_env, timeout : 120,
   is_parallel : false)
+
+# The HTTP benchmark (not a test): tests/bench/bench_http.c, built here
+# because tests/meson.build does not descend into tests/bench.
+#   build/tests/integration/bench_http --cvrd build/server/cvrd --data ../shared/data
+bench_http = executable('bench_http', '../bench/bench_http.c',
+  dependencies : [curl_dep, jansson_dep, m_dep], implicit_include_directories : false)

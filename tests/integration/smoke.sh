@@ -167,13 +167,27 @@ expect_error "inline vertices with a bad field" 404 not_found field
 http GET /v1/grids/box
 check "  ... applied nothing (still generation 5)" test "$(jget generation)" = 5
 
+# multipart: the JSON request + the vertices as a binary part (no decimals)
+printf '{"width":96,"height":96,%s}' "$fixed_camera" >"$WORK/mp_req.json"
+http POST /v1/grids/box/render -F "request=@$WORK/mp_req.json;type=application/json" \
+    -F "vertices=@$WORK/box_dx.bin;type=application/octet-stream"
+check "multipart deform-and-render: generation 6, pixels of the dx shape" \
+    test "$CODE" = 200 -a "$(hdr X-Cvr-Generation)" = 6 -a "$("$CVRT" pngdiff "$WORK/r_g2.png" "$WORK/body")" = 0
+"$CVRT" floats 12288 nan "$WORK/nan.bin"
+http POST /v1/grids/box/render -F "request=@$WORK/mp_req.json" -F "vertices=@$WORK/nan.bin"
+expect_error "multipart with NaN vertices" 422 non_finite vertices[0]
+http POST /v1/grids/box/render -F "request=@$WORK/mp_req.json" -F "colour=red"
+expect_error "multipart with an unknown part" 400 unknown_key colour
+http GET /v1/grids/box
+check "  ... changed nothing (generation 6)" test "$(jget generation)" = 6
+
 "$CVRT" floats 4096 2.5 "$WORK/f.bin"
 http PUT /v1/grids/box/fields/scalar -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/f.bin"
-check "PUT fields/scalar (replace) -> generation 6" test "$CODE" = 200 -a "$(jget generation)" = 6
+check "PUT fields/scalar (replace) -> generation 7" test "$CODE" = 200 -a "$(jget generation)" = 7
 http GET /v1/grids/box
 check "  range [2.5, 2.5]" test "$(jget field_ranges.scalar)" = "[2.5,2.5]"
 http PUT /v1/grids/box/fields/extra -H 'Content-Type: application/json' -d "{\"values\":[$(seq -s, 1 4096)]}"
-check "PUT fields/extra (add, JSON) -> generation 7" test "$CODE" = 200 -a "$(jget generation)" = 7
+check "PUT fields/extra (add, JSON) -> generation 8" test "$CODE" = 200 -a "$(jget generation)" = 8
 http GET /v1/grids/box
 check "  fields now scalar, linear, extra; range [1, 4096]" \
     test "$(jget fields)" = '["scalar","linear","extra"]' -a "$(jget field_ranges.extra)" = "[1.0,4096.0]"
@@ -189,13 +203,12 @@ http GET /v1/grids/box/fields/nope
 expect_error "GET unknown field" 404 not_found
 http PUT /v1/grids/box/vertices -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/f.bin"
 expect_error "PUT vertices: wrong length" 400 size_mismatch vertices
-"$CVRT" floats 12288 nan "$WORK/nan.bin"
 http PUT /v1/grids/box/vertices -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/nan.bin"
 expect_error "PUT vertices: NaN" 422 non_finite vertices
 http PUT /v1/grids/box/vertices -H 'Content-Type: text/csv' --data-binary @"$WORK/box.bin"
 expect_error "PUT vertices: text/csv" 415 unsupported_media_type
 http GET /v1/grids/box
-check "failed uploads changed nothing (generation 7)" test "$(jget generation)" = 7
+check "failed uploads changed nothing (generation 8)" test "$(jget generation)" = 8
 
 # ---- delete --------------------------------------------------------------------
 http DELETE /v1/grids/b2
@@ -297,7 +310,7 @@ start_daemon again --data-dir "$DATA" || { bad "restart"; finish; }
 check "restart: log re-attaches box" grep -q "re-attached grid 'box'" "$LOG"
 check "  demo grids not re-created" test -z "$(grep 'created demo grid' "$LOG")"
 http GET /v1/grids/box
-check "  box still at generation 7 with 3 fields" test "$(jget generation)" = 7 -a "$(jget fields.2)" = extra
+check "  box still at generation 8 with 3 fields" test "$(jget generation)" = 8 -a "$(jget fields.2)" = extra
 http GET /v1/grids/bluntfin
 check "  bluntfin (plot3d) still there" test "$CODE" = 200 -a "$(jget dims)" = "[40,32,32]"
 http POST /v1/grids/box/render -d "{\"width\":96,\"height\":96,\"field\":\"linear\",$fixed_camera}"
@@ -331,7 +344,7 @@ t1=$(date +%s%N)
 check "  second PUT (the slot of the killed render): generation 3 in $(((t1 - t0) / 1000000)) ms" \
     test "$CODE" = 200 -a "$(jget generation)" = 3 -a $(((t1 - t0) / 1000000)) -lt 2000
 http GET /v1/grids/box
-check "  box still generation 7" test "$(jget generation)" = 7
+check "  box still generation 8" test "$(jget generation)" = 8
 http DELETE /v1/grids/foreign
 check "  DELETE removes the refused segment" test "$CODE" = 204 -a ! -e "/dev/shm/${PREFIX#/}foreign"
 stop_daemon

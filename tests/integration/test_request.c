@@ -44,6 +44,12 @@ static const case_t CASES[] = {
     { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":[{\"RGBPoints\":[0,0,0,1,1,1,0,0]}]}}", 0, NULL },
     { CVR_REQ_NO_GRID, "{\"sample_distance\":null,\"background\":[1,1,1],\"png_compression\":9,\"tile_size\":16}", 0, NULL },
     { CVR_REQ_NO_GRID, "{\"vertices\":[0,0,0,1,1,1]}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"vertices\":\"AACAPwAAgD8AAIA/\"}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"vertices\":\"AACAPwAAgD8AAIA\"}", CVR_ESIZE, "vertices" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":\"AACAPwAAgD8=\"}", CVR_ESIZE, "vertices" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":\"AACAPwAA*D8AAIA/\"}", CVR_EINVAL, "vertices" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":\"AACAPwAAwH8AAIA/\"}", CVR_ENONFINITE, "vertices[1]" },
+    { CVR_REQ_NO_GRID, "{\"vertices\":\"\"}", CVR_ESIZE, "vertices" },
     { CVR_REQ_INLINE, "{\"grid\":{\"generator\":{\"name\":\"box\",\"dims\":[4,5,6],\"hole\":true}}}", 0, NULL },
     { CVR_REQ_INLINE, "{\"grid\":{\"plot3d\":{\"xyz\":\"a.bin\",\"q\":\"b.bin\",\"block\":0,\"iblank\":\"ignore\"}}}", 0, NULL },
     /* rejected */
@@ -246,6 +252,12 @@ static void test_resolve(void)
           "vertex count: %s", err.msg);
     cvr_request_free(&r);
     cvr_request_free(&r); /* idempotent */
+    /* base64 vertices decode to the same floats as the array form */
+    j = "{\"vertices\":\"AACAPwAAAEAAAEBA\"}";
+    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "base64: %s", err.msg);
+    CHECK(r.n_vertex_floats == 3 && r.vertices[0] == 1 && r.vertices[1] == 2 && r.vertices[2] == 3,
+          "base64 float32 little-endian");
+    cvr_request_free(&r);
     cvr_grid_destroy(g);
 }
 
