@@ -595,9 +595,6 @@ static int decode_base64_floats(const char *s, size_t len, const char *field, fl
     if (len % 4 == 1)
         return cvr_err_set(err, CVR_EINVAL, field, "%s is not valid base64 (length)", field);
     size_t nbytes = len / 4 * 3 + (len % 4 ? len % 4 - 1 : 0);
-    if (nbytes % 4)
-        return cvr_err_set(err, CVR_ESIZE, field, "%s: %zu bytes is not a whole number of float32",
-                           field, nbytes);
     uint8_t *b = malloc(nbytes ? nbytes : 1);
     if (!b) return cvr_err_set(err, CVR_ENOMEM, field, "out of memory");
     size_t o = 0;
@@ -615,6 +612,11 @@ static int decode_base64_floats(const char *s, size_t len, const char *field, fl
             bits -= 8;
             b[o++] = (uint8_t)(acc >> bits);
         }
+    }
+    if (nbytes % 4) {
+        free(b);
+        return cvr_err_set(err, CVR_ESIZE, field, "%s: %zu bytes is not a whole number of float32",
+                           field, nbytes);
     }
     float *a = (float *)(void *)b;   /* malloc'ed: aligned; the host is little-endian (api.c) */
     int64_t n = (int64_t)(nbytes / 4);

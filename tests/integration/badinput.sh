@@ -40,6 +40,7 @@ printf '{"grid":"\xff\xfe"}' >"$WORK/badutf8.json"
 printf '{"grid":"box","vertices":[%s]}' "$(seq -s, 1 12287)" >"$WORK/inline_short.json"
 fields17=$(for i in $(seq 17); do printf '"f%d",' "$i"; done); fields17="[${fields17%,}]"
 long_id=$(printf 'a%.0s' $(seq 65))
+printf -- '--XyZ\r\nContent-Disposition: form-data; name="vertices"\r\n\r\nabcd\r\n--XyZ--\r\n' >"$WORK/mp_noreq.txt"
 
 # ---- the table -------------------------------------------------------------------
 # STATUS|CODE|FIELD|METHOD|PATH|CONTENT-TYPE|BODY   (BODY "@file" = that file; CT "-" = none)
@@ -106,7 +107,14 @@ table=$(cat <<EOF
 400|size_mismatch|vertices|PUT|/v1/grids/box/vertices|$B|abc
 400|unknown_key|verts|PUT|/v1/grids/box/vertices|$T|{"verts":[1,2,3]}
 400|missing_field|vertices|PUT|/v1/grids/box/vertices|$T|{}
-400|wrong_type|vertices|PUT|/v1/grids/box/vertices|$T|{"vertices":"abc"}
+400|wrong_type|vertices|PUT|/v1/grids/box/vertices|$T|{"vertices":true}
+400|size_mismatch|vertices|PUT|/v1/grids/box/vertices|$T|{"vertices":"abc"}
+400|invalid_argument|vertices|PUT|/v1/grids/box/vertices|$T|{"vertices":"ab*c"}
+400|invalid_argument|vertices|POST|/v1/render|$T|{"grid":"box","vertices":"AAAA AAAA"}
+422|non_finite|vertices[1]|POST|/v1/render|$T|{"grid":"box","vertices":"AACAPwAAwH8AAIA/"}
+400|missing_field|request|POST|/v1/grids/box/render|multipart/form-data; boundary=XyZ|@$WORK/mp_noreq.txt
+
+400|invalid_argument||POST|/v1/grids/box/render|multipart/form-data|--nothing
 400|size_mismatch|vertices|PUT|/v1/grids/box/vertices|$T|{"vertices":[1,2,3]}
 400|bad_json||PUT|/v1/grids/box/vertices|$T|{"vertices":[1,2,
 415|unsupported_media_type||PUT|/v1/grids/box/vertices|text/plain|1 2 3
