@@ -29,6 +29,20 @@ check "non-loopback without token refused (exit 2, names --insecure)" \
 "$CVRD" serve --threads 0 >"$WORK/err" 2>&1
 check "--threads 0 refused" test $? -eq 2
 
+# ---- proto/: the schemas are JSON, and name every error code of the table --------
+SRC=${CVR_SOURCE_ROOT:-$(dirname "$0")/../..}
+for f in "$SRC"/proto/schema/*.schema.json; do
+    "$CVRT" json "$f" title >/dev/null || bad "$(basename "$f") is JSON with a title"
+done
+codes=$("$CVRT" json "$SRC/proto/schema/error.schema.json" properties.error.properties.code.enum)
+for c in bad_json wrong_type missing_field unknown_key invalid_argument bad_camera bad_transfer_function \
+         size_mismatch limit_exceeded unauthorized forbidden not_found method_not_allowed already_exists \
+         payload_too_large unsupported_media_type non_finite bad_format overloaded; do
+    case "$codes" in *"\"$c\""*) ;; *) bad "error.schema.json lists $c";; esac
+    grep -q "\`$c\`" "$SRC/proto/API.md" || bad "API.md documents $c"
+done
+ok "schemas parse; error codes in error.schema.json and API.md"
+
 # ---- a fresh daemon: demo grids ------------------------------------------------
 mkdir -p "$WORK/web/sub"
 echo '<!doctype html><title>t</title>' >"$WORK/web/index.html"
@@ -41,6 +55,8 @@ start_daemon main --data-dir "$DATA" --web-dir "$WORK/web" --threads 2 || { bad 
 
 http GET /healthz
 check "GET /healthz -> 200 {status: ok}" test "$CODE" = 200 -a "$(jget status)" = ok
+conns=$(curl -s -o /dev/null -o /dev/null -w '%{num_connects} ' "$URL/healthz" "$URL/v1/grids")
+check "keep-alive: two requests, one connection ($conns)" test "$conns" = "1 0 "
 http GET /v1/grids
 expect_status "GET /v1/grids" 200
 ids=$(for i in $(seq 0 $(($(jget grids.#) - 1))); do jget grids.$i.id; done | tr '\n' ' ')
