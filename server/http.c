@@ -167,8 +167,15 @@ static enum MHD_Result access_cb(void *cls, struct MHD_Connection *conn, const c
         req = calloc(1, sizeof *req);
         if (!req) return MHD_NO;
         req->conn = conn;
-        req->method = method;
-        req->path = url;
+        /* Own copies: the done callback logs them after MHD moved on. */
+        snprintf(req->method_buf, sizeof req->method_buf, "%s", method);
+        req->path_copy = strdup(url);
+        if (!req->path_copy) {
+            free(req);
+            return MHD_NO;
+        }
+        req->method = req->method_buf;
+        req->path = req->path_copy;
         req->t0_ms = now_ms();
         req->hangup_handle = -1;
         req->content_length = -1;
@@ -188,9 +195,13 @@ static enum MHD_Result access_cb(void *cls, struct MHD_Connection *conn, const c
              * body was announced and not read. */
             return send_resp(req, &resp);
         }
+        /* Pre-size from Content-Length, but only up to 4 MiB: a client that
+         * announces a big body and sends nothing should not pin memory. */
         if (req->content_length > 0 && (size_t)req->content_length <= h->cfg.max_body) {
-            req->body = malloc((size_t)req->content_length + 1);
-            if (req->body) req->body_cap = (size_t)req->content_length + 1;
+            size_t want = (size_t)req->content_length + 1;
+            if (want > (4u << 20)) want = 4u << 20;
+            req->body = malloc(want);
+            if (req->body) req->body_cap = want;
         }
         return MHD_YES;
     }
@@ -227,6 +238,7 @@ static void completed_cb(void *cls, struct MHD_Connection *conn, void **con_cls,
     if (toe != MHD_REQUEST_TERMINATED_COMPLETED_OK && req->status == 0) req->status = 499;
     if (h->cfg.done) h->cfg.done(h->cfg.ctx, req);
     free(req->body);
+    free(req->path_copy);
     free(req);
     *con_cls = NULL;
     atomic_fetch_sub(&h->inflight, 1);

@@ -32,6 +32,8 @@ typedef struct cvr_http_req {
     double       t0_ms;
     int          hangup_handle;
     void        *api_data;        /* free for the API */
+    char         method_buf[16];  /* (storage behind method / path) */
+    char        *path_copy;
 } cvr_http_req_t;
 
 #define CVR_HTTP_MAX_HEADERS 12
