@@ -1,14 +1,12 @@
 /* store.c - grids in POSIX shared memory: the id -> segment table, reader
- * references for renders, validated updates, re-attachment at start.
+ * references, validated updates, re-attachment at start.
  *
- * Layout: a singly linked list of entries under one mutex (tens of grids;
- * lookups are a few string compares).  Each entry owns one cvr_shm_t and a
- * reference count: the table holds one reference, every acquire one more;
- * the mapping is unmapped when the count reaches zero, so DELETE during a
- * render is safe.  Segments refused at start are remembered (name + why) so
- * that a POST of the same id explains the 409 and DELETE can remove them.
- * The prefix lock is an flock on the shm object "{prefix}@lock" ('@' is not
- * an id character, so it never collides with a grid).
+ * A linked list of entries under one mutex (tens of grids).  Each entry owns
+ * a cvr_shm_t and a reference count (the table holds one, each acquire one
+ * more): the mapping goes when the count does, so DELETE during a render is
+ * safe.  Segments refused at start are remembered so a POST of their id can
+ * explain the 409 and DELETE can remove them.  The prefix lock is an flock on
+ * "{prefix}@lock" ('@' is no id character, so it never collides with a grid).
  */
 #include "store.h"
 

@@ -1,14 +1,12 @@
-/* store.h - the daemon's grids, each in its own POSIX shared-memory
- * segment (layout and protocol: proto/cvr_shm.h).
+/* store.h - the daemon's grids, one POSIX shared-memory segment each
+ * (layout and protocol: proto/cvr_shm.h).
  *
- * The store maps id -> segment.  Renders take a reference (cvr_store_ref_t)
- * that pins one complete generation for as long as they need it and gives a
- * cvr_grid_t view pointing into shared memory (storage == NULL).  Updates
- * (vertices, fields) are validated first, then written into the back slot
- * and published as one new generation; a failed update changes nothing.
- * At open the store re-attaches every valid segment under its prefix and
- * refuses (with one log line) those that are not; DELETE unlinks, and
- * mappings stay valid until their last reference is released.
+ * Renders take a reference (cvr_store_ref_t) that pins one complete
+ * generation and gives a cvr_grid_t view into shared memory (storage ==
+ * NULL).  Updates are validated first, then written into the back slot and
+ * published as one new generation; a failed update changes nothing.  Open
+ * re-attaches the valid segments under the prefix and refuses the others
+ * (one log line each); DELETE unlinks, mappings live until their last ref.
  */
 #ifndef CVR_STORE_H
 #define CVR_STORE_H
