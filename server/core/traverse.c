@@ -25,12 +25,6 @@
 #else
 #define CVR_SIMD 0
 #endif
-/* AVX-512 (x86-64-v4 builds): 16 edges and all 12 triangles per instruction. */
-#if CVR_SIMD && defined(__AVX512F__) && defined(__AVX512DQ__) && defined(__AVX512VL__)
-#define CVR_SIMD512 1
-#else
-#define CVR_SIMD512 0
-#endif
 
 typedef struct cell_exit {
     int   local;   /* exit triangle */
@@ -145,21 +139,7 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
         const __m256 S = _mm256_mul_ps(_mm256_mul_ps(N, N), _mm256_set1_ps(0x1p-20f));
         const __m256 fz = _mm256_setzero_ps();
         uint32_t eunc = 0;   /* bit e: the float is too close to zero to trust */
-#if CVR_SIMD512
-        {   /* edges 0..15 in one 16-lane batch; 16, 17 below */
-            const __m512 X5 = _mm512_castps256_ps512(X), Y5 = _mm512_castps256_ps512(Y);
-            const __m512i ia = _mm512_loadu_si512(CVR_EDGE_LANE_A[0]), ib = _mm512_loadu_si512(CVR_EDGE_LANE_B[0]);
-            const __m512 xa = _mm512_permutexvar_ps(ia, X5), ya = _mm512_permutexvar_ps(ia, Y5);
-            const __m512 xb = _mm512_permutexvar_ps(ib, X5), yb = _mm512_permutexvar_ps(ib, Y5);
-            const __m512 E = _mm512_fmsub_ps(xa, yb, _mm512_mul_ps(ya, xb));
-            _mm512_storeu_ps(ef, E);
-            epos = _mm512_cmp_ps_mask(E, _mm512_setzero_ps(), _CMP_GT_OQ);
-            eunc = _mm512_cmp_ps_mask(_mm512_abs_ps(E), _mm512_castps256_ps512(S), _CMP_LE_OQ);
-        }
-        for (int q = 2; q < 3; q++) {
-#else
         for (int q = 0; q < 3; q++) {
-#endif
             const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
             const __m256i ib = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_B[q]);
             const __m256 xa = _mm256_permutevar8x32_ps(X, ia), ya = _mm256_permutevar8x32_ps(Y, ia);
@@ -185,14 +165,6 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
             }
         }
         /* All 12 triangles' sign patterns at once. */
-#if CVR_SIMD512
-        {
-            const __m512i bc = _mm512_set1_epi32((int)epos);
-            const __m512i pat = _mm512_and_si512(bc, _mm512_loadu_si512(CVR_TRI_EMASK_V));
-            hpos = _mm512_cmpeq_epi32_mask(pat, _mm512_loadu_si512(CVR_TRI_EPOS_V));
-            hneg = _mm512_cmpeq_epi32_mask(pat, _mm512_loadu_si512(CVR_TRI_ENEG_V));
-        }
-#else
         const __m256i bc = _mm256_set1_epi32((int)epos);
         for (int q = 0; q < 2; q++) {
             const __m256i pat = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)(CVR_TRI_EMASK_V + 8 * q)));
@@ -201,7 +173,6 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
             hneg |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
                         pat, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8 * q))))) << (8 * q);
         }
-#endif
     } else
 #endif
     {
