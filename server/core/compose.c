@@ -48,33 +48,41 @@ static inline float seg_alpha(float x)
     return 1.0f - u.f;
 }
 
-static inline void over(float *acc, const float *t, float dl)
-{
-    float alpha = seg_alpha(t[3] * dl);
-    float w = (1.0f - acc[3]) * alpha;
-    acc[0] += w * t[0];
-    acc[1] += w * t[1];
-    acc[2] += w * t[2];
-    acc[3] += w;
-}
-
+/* Composite the buffered segments into the pixel accumulators.  Segments
+ * of one ray are consecutive, so each run of one pixel keeps its colour and
+ * transmittance T = 1 - A in registers: the only serial dependency per
+ * segment is T -= T alpha. */
 void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
 {
     const cvr_tf_t *tf = rc->tf;
-    const float et = rc->et, sd = rc->sdist;
-    for (size_t i = 0; i < ws->nseg; i++) {
-        const cvr_seg_t *sg = &ws->seg[i];
-        float *acc = &ws->acc[4 * sg->pix];
-        if (acc[3] >= et) continue;
-        if (sd <= 0) {
-            over(acc, cvr_tf_lookup(tf, 0.5f * (sg->s0 + sg->s1)), sg->len);
-            continue;
+    const float tmin = 1.0f - rc->et, sd = rc->sdist;
+    const cvr_seg_t *sg = ws->seg, *end = ws->seg + ws->nseg;
+    while (sg < end) {
+        const uint32_t pix = sg->pix;
+        float *acc = &ws->acc[4 * pix];
+        float r = acc[0], g = acc[1], b = acc[2], T = acc[3];
+        for (; sg < end && sg->pix == pix; sg++) {
+            if (T <= tmin) continue;   /* terminated: the rest of this ray is hidden */
+            if (sd <= 0) {
+                float t[4];
+                _mm_storeu_ps(t, cvr_tf_sample(tf, 0.5f * (sg->s0 + sg->s1)));
+                const float w = T * seg_alpha(t[3] * sg->len);
+                r += w * t[0], g += w * t[1], b += w * t[2];
+                T -= w;
+                continue;
+            }
+            int n = (int)ceilf(sg->len / sd);
+            if (n < 1) n = 1;
+            const float dl = sg->len / n;
+            for (int m = 0; m < n && T > tmin; m++) {
+                float t[4];
+                _mm_storeu_ps(t, cvr_tf_sample(tf, sg->s0 + (sg->s1 - sg->s0) * ((m + 0.5f) / n)));
+                const float w = T * seg_alpha(t[3] * dl);
+                r += w * t[0], g += w * t[1], b += w * t[2];
+                T -= w;
+            }
         }
-        int n = (int)ceilf(sg->len / sd);
-        if (n < 1) n = 1;
-        float dl = sg->len / n;
-        for (int m = 0; m < n && acc[3] < et; m++)
-            over(acc, cvr_tf_lookup(tf, sg->s0 + (sg->s1 - sg->s0) * ((m + 0.5f) / n)), dl);
+        acc[0] = r, acc[1] = g, acc[2] = b, acc[3] = T;   /* T kept as is: flushes change nothing */
     }
     ws->nseg = 0;
 }
@@ -93,7 +101,7 @@ void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, 
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
             const float *acc = &ws->acc[4 * (y * w + x)];
-            float A = acc[3], T = 1.0f - A;
+            float T = acc[3], A = 1.0f - T;
             float pr = acc[0] + T * bg[0], pg = acc[1] + T * bg[1], pb = acc[2] + T * bg[2];
             float pa = A + T * bg[3];
             size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)(x0 + x));

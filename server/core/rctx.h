@@ -98,7 +98,7 @@ typedef struct cvr_wscratch {
     uint32_t     *pix_start;               /* pix_cap + 1 */
     cvr_seg_t    *seg;
     size_t        seg_cap, nseg;
-    float        *acc;                     /* pix_cap * 4: premultiplied rgb, alpha */
+    float        *acc;                     /* pix_cap * 4: premultiplied rgb, transmittance */
     size_t        bytes;
 } cvr_wscratch_t;
 

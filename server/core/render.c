@@ -112,7 +112,9 @@ static void tile_job(void *ctx, int tile, int worker)
     double t1 = cvr_now();
     st->t_entry += t1 - t0;
     st->entries += ws->nent;
-    memset(ws->acc, 0, (size_t)w * h * 4 * sizeof *ws->acc);
+    /* accumulators: premultiplied colour 0, transmittance 1 */
+    for (int p = 0; p < w * h; p++)
+        ws->acc[4 * p] = ws->acc[4 * p + 1] = ws->acc[4 * p + 2] = 0.0f, ws->acc[4 * p + 3] = 1.0f;
     ws->nseg = 0;
     double comp0 = st->t_comp;
     for (int y = 0; y < h; y++)

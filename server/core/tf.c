@@ -267,13 +267,18 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
         tf->table[i][3] = (float)sigma;
         tf->sigma[i] = (float)sigma;
     }
+    for (int c = 0; c < 4; c++) tf->table[CVR_TF_SAMPLES][c] = tf->table[CVR_TF_SAMPLES - 1][c];
+    tf->sigma[CVR_TF_SAMPLES] = tf->sigma[CVR_TF_SAMPLES - 1];
     return 0;
 }
 
 void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4])
 {
     double u = (s - tf->lo) * tf->inv_step;
-    int i = !(u > 0) ? 0 : u >= CVR_TF_SAMPLES - 1 ? CVR_TF_SAMPLES - 1 : (int)(u + 0.5);
-    for (int c = 0; c < 3; c++) out[c] = tf->table[i][c];
-    out[3] = -expm1(-(double)tf->table[i][3] * tf->unit_distance);
+    u = !(u > 0) ? 0 : u > CVR_TF_SAMPLES - 1 ? CVR_TF_SAMPLES - 1 : u;
+    int i = (int)u;
+    double f = u - i, v[4];
+    for (int c = 0; c < 4; c++) v[c] = tf->table[i][c] + f * (tf->table[i + 1][c] - tf->table[i][c]);
+    for (int c = 0; c < 3; c++) out[c] = v[c];
+    out[3] = -expm1(-v[3] * tf->unit_distance);
 }

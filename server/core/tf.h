@@ -7,7 +7,9 @@
  * Build a cvr_tf_t with cvr_tf_init, set what the request gives, then
  * cvr_tf_compile with the field's data range.  The compiled table has
  * CVR_TF_SAMPLES entries over [lo, hi] (the span of the points after
- * rescaling); scalars outside clamp to the end entries.  Opacity is stored
+ * rescaling), read with linear interpolation (exact for piecewise-linear
+ * functions between breakpoints; 16 KB, so it stays in L1); scalars
+ * outside clamp to the end entries.  Opacity is stored
  * as an extinction per world unit, sigma = -ln(1 - a) / unit_distance, so a
  * segment of length d has alpha = 1 - exp(-sigma d) = 1 - (1-a)^(d/u).
  */
@@ -17,7 +19,7 @@
 #include "error.h"
 
 #define CVR_TF_MAX_POINTS 1024
-#define CVR_TF_SAMPLES    4096
+#define CVR_TF_SAMPLES    1024   /* table entries; lookups interpolate linearly */
 
 typedef struct cvr_tf {
     int    n_rgb;                          /* points: s r g b */
@@ -33,8 +35,9 @@ typedef struct cvr_tf {
     /* compiled */
     double lo, hi, inv_step;               /* table maps s in [lo,hi] */
     float  flo, finv;                      /* the same, in float, for the hot loops */
-    float  table[CVR_TF_SAMPLES][4];       /* r g b (straight, 0..1), sigma */
-    float  sigma[CVR_TF_SAMPLES];          /* sigma alone: 16 KB, stays in L1 for the traversal */
+    /* +1: a copy of the last entry, so interpolation may read index i+1 */
+    float  table[CVR_TF_SAMPLES + 1][4] __attribute__((aligned(16)));  /* r g b, sigma: 16 KB */
+    float  sigma[CVR_TF_SAMPLES + 1];      /* sigma alone, 4 KB, for the traversal */
 } cvr_tf_t;
 
 /* Defaults of PROTOCOL §3: "Cool to Warm", opacity ramp 0 -> 0.5, unit 1. */

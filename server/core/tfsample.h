@@ -8,17 +8,33 @@
 
 #include "tf.h"
 
-static inline int cvr_tf_index(const cvr_tf_t *tf, float s)
+/* Table position of s: index i and fraction f, clamped to the table. */
+static inline int cvr_tf_pos(const cvr_tf_t *tf, float s, float *f)
 {
-    /* maxss/minss: branch-free clamp; maxss(NaN, 0) gives 0 */
-    __m128 u = _mm_set_ss((s - tf->flo) * tf->finv + 0.5f);
+    /* maxss/minss: a branch-free clamp; maxss(NaN, 0) gives 0 */
+    __m128 u = _mm_set_ss((s - tf->flo) * tf->finv);
     u = _mm_min_ss(_mm_max_ss(u, _mm_setzero_ps()), _mm_set_ss((float)(CVR_TF_SAMPLES - 1)));
-    return _mm_cvttss_si32(u);
+    const float uf = _mm_cvtss_f32(u);
+    const int i = (int)uf;
+    *f = uf - (float)i;
+    return i;
 }
 
-static inline const float *cvr_tf_lookup(const cvr_tf_t *tf, float s) { return tf->table[cvr_tf_index(tf, s)]; }
+/* Colour (straight r, g, b) and extinction sigma at s, interpolated. */
+static inline __m128 cvr_tf_sample(const cvr_tf_t *tf, float s)
+{
+    float f;
+    const int i = cvr_tf_pos(tf, s, &f);
+    const __m128 a = _mm_load_ps(tf->table[i]), b = _mm_load_ps(tf->table[i + 1]);
+    return _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(f), _mm_sub_ps(b, a)));
+}
 
-/* Extinction per world unit at s. */
-static inline float cvr_tf_sigma(const cvr_tf_t *tf, float s) { return tf->sigma[cvr_tf_index(tf, s)]; }
+/* Extinction per world unit at s, interpolated. */
+static inline float cvr_tf_sigma(const cvr_tf_t *tf, float s)
+{
+    float f;
+    const int i = cvr_tf_pos(tf, s, &f);
+    return tf->sigma[i] + f * (tf->sigma[i + 1] - tf->sigma[i]);
+}
 
 #endif
