@@ -10,79 +10,112 @@
  */
 #include "compose.h"
 
+/* Compositing is per pixel and never compared across phases, so FMAs are
+ * welcome here (the rest of the core compiles with -ffp-contract=off). */
+#pragma GCC optimize("fp-contract=fast")
+
+#include <immintrin.h>
 #include <math.h>
 
 #include "tfsample.h"
 
-/* Opacity of a segment of optical depth x >= 0: 1 - exp(-x).  Small x
- * (most segments: one cell) by the series of -expm1(-x), which keeps its
- * relative accuracy; larger x as 1 - 2^(-x log2 e) with the integer power
- * built in the exponent bits and a degree-6 fit of 2^f on [0,1) (relative
- * error 5e-9).  Why not expf: it runs once per segment and libm's call and
- * range handling cost as much as the rest of the compositing. */
+/* Opacity of a segment of optical depth x >= 0: 1 - exp(-x) = 1 - 2^t,
+ * t = -x log2(e), with the integer part of t built in the exponent bits
+ * and 2^f on [0,1) by a degree-6 fit (relative error 5e-9), evaluated in
+ * Estrin's scheme.  Branch-free (segments mix short and long ones);
+ * absolute error ~1e-7.  The 8-lane form below is the same arithmetic. */
 static inline float seg_alpha(float x)
 {
-    if (x < 0.5f) {   /* x - x^2/2 + x^3/6 - ... to x^8: error < 2e-8 */
-        float p = 1.0f / 40320;
-        p = p * x - 1.0f / 5040;
-        p = p * x + 1.0f / 720;
-        p = p * x - 1.0f / 120;
-        p = p * x + 1.0f / 24;
-        p = p * x - 1.0f / 6;
-        p = p * x + 0.5f;
-        p = p * x - 1.0f;
-        return -p * x;
-    }
     float t = -x * 1.44269504088896341f;
-    if (t < -126.0f) return 1.0f;
-    float n = __builtin_floorf(t), f = t - n;
-    float p = 0.000216834314f;
-    p = p * f + 0.00124379463f;
-    p = p * f + 0.00967998526f;
-    p = p * f + 0.0554821503f;
-    p = p * f + 0.240230308f;
-    p = p * f + 0.693146914f;
-    p = p * f + 1.0f;
+    t = t > -126.0f ? t : -126.0f;
+    const float n = __builtin_floorf(t), f = t - n, f2 = f * f;
+    const float p01 = 1.0f + 0.693146914f * f, p23 = 0.240230308f + 0.0554821503f * f;
+    const float p45 = 0.00967998526f + 0.00124379463f * f, p6 = 0.000216834314f;
+    const float p = p01 + f2 * (p23 + f2 * (p45 + f2 * p6));
     union { float f; int32_t i; } u = { .f = p };
     u.i += (int32_t)((uint32_t)(int32_t)n << 23);   /* n < 0: shift as unsigned (no UB) */
     return 1.0f - u.f;
 }
 
-/* Composite the buffered segments into the pixel accumulators.  Segments
- * of one ray are consecutive, so each run of one pixel keeps its colour and
- * transmittance T = 1 - A in registers: the only serial dependency per
- * segment is T -= T alpha. */
-void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
+#if defined(__AVX2__) && defined(__FMA__)
+static inline __m256 seg_alpha8(__m256 x)
+{
+    __m256 t = _mm256_max_ps(_mm256_mul_ps(x, _mm256_set1_ps(-1.44269504088896341f)), _mm256_set1_ps(-126.0f));
+    const __m256 n = _mm256_floor_ps(t), f = _mm256_sub_ps(t, n), f2 = _mm256_mul_ps(f, f);
+    const __m256 p01 = _mm256_fmadd_ps(_mm256_set1_ps(0.693146914f), f, _mm256_set1_ps(1.0f));
+    const __m256 p23 = _mm256_fmadd_ps(_mm256_set1_ps(0.0554821503f), f, _mm256_set1_ps(0.240230308f));
+    const __m256 p45 = _mm256_fmadd_ps(_mm256_set1_ps(0.00124379463f), f, _mm256_set1_ps(0.00967998526f));
+    __m256 p = _mm256_fmadd_ps(f2, _mm256_set1_ps(0.000216834314f), p45);
+    p = _mm256_fmadd_ps(f2, p, p23);
+    p = _mm256_fmadd_ps(f2, p, p01);
+    const __m256i e = _mm256_slli_epi32(_mm256_cvtps_epi32(n), 23);
+    return _mm256_sub_ps(_mm256_set1_ps(1.0f), _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), e)));
+}
+#endif
+
+/* Sub-steps no longer than sample_distance: one segment at a time. */
+static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
 {
     const cvr_tf_t *tf = rc->tf;
     const float tmin = 1.0f - rc->et, sd = rc->sdist;
-    const cvr_seg_t *sg = ws->seg, *end = ws->seg + ws->nseg;
-    while (sg < end) {
-        const uint32_t pix = sg->pix;
-        float *acc = &ws->acc[4 * pix];
-        float r = acc[0], g = acc[1], b = acc[2], T = acc[3];
-        for (; sg < end && sg->pix == pix; sg++) {
-            if (T <= tmin) continue;   /* terminated: the rest of this ray is hidden */
-            if (sd <= 0) {
-                float t[4];
-                _mm_storeu_ps(t, cvr_tf_sample(tf, 0.5f * (sg->s0 + sg->s1)));
-                const float w = T * seg_alpha(t[3] * sg->len);
-                r += w * t[0], g += w * t[1], b += w * t[2];
-                T -= w;
-                continue;
-            }
-            int n = (int)ceilf(sg->len / sd);
-            if (n < 1) n = 1;
-            const float dl = sg->len / n;
-            for (int m = 0; m < n && T > tmin; m++) {
-                float t[4];
-                _mm_storeu_ps(t, cvr_tf_sample(tf, sg->s0 + (sg->s1 - sg->s0) * ((m + 0.5f) / n)));
-                const float w = T * seg_alpha(t[3] * dl);
-                r += w * t[0], g += w * t[1], b += w * t[2];
-                T -= w;
-            }
+    for (const cvr_seg_t *sg = ws->seg, *end = ws->seg + ws->nseg; sg < end; sg++) {
+        float *acc = &ws->acc[4 * sg->pix];
+        int n = (int)ceilf(sg->len / sd);
+        if (n < 1) n = 1;
+        const float dl = sg->len / n;
+        for (int m = 0; m < n && acc[3] > tmin; m++) {
+            float t[4];
+            _mm_storeu_ps(t, cvr_tf_sample(tf, sg->s0 + (sg->s1 - sg->s0) * ((m + 0.5f) / n)));
+            const float w = acc[3] * seg_alpha(t[3] * dl);
+            acc[0] += w * t[0], acc[1] += w * t[1], acc[2] += w * t[2];
+            acc[3] -= w;
         }
-        acc[0] = r, acc[1] = g, acc[2] = b, acc[3] = T;   /* T kept as is: flushes change nothing */
+    }
+    ws->nseg = 0;
+}
+
+/* Composite the buffered segments into the pixel accumulators (colour,
+ * and transmittance T = 1 - A, kept as is so a flush changes nothing).
+ * In chunks: first what each segment contributes on its own (transfer
+ * function sample, opacity, 8 at a time), then the serial part per pixel:
+ * C += T alpha c, T -= T alpha, until T falls to 1 - early_termination. */
+void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
+{
+    if (rc->sdist > 0) {
+        flush_substeps(rc, ws);
+        return;
+    }
+    enum { CHUNK = 64 };
+    const cvr_tf_t *tf = rc->tf;
+    const float tmin = 1.0f - rc->et;
+    __m128 col[CHUNK];
+    float x[CHUNK] __attribute__((aligned(32))), alpha[CHUNK] __attribute__((aligned(32)));
+    for (size_t c0 = 0; c0 < ws->nseg; c0 += CHUNK) {
+        const cvr_seg_t *sg = ws->seg + c0;
+        const int n = ws->nseg - c0 < CHUNK ? (int)(ws->nseg - c0) : CHUNK;
+        for (int i = 0; i < n; i++) {
+            col[i] = cvr_tf_sample(tf, 0.5f * (sg[i].s0 + sg[i].s1));
+            x[i] = _mm_cvtss_f32(_mm_shuffle_ps(col[i], col[i], 0xff)) * sg[i].len;
+        }
+#if defined(__AVX2__) && defined(__FMA__)
+        for (int i = 0; i < n; i += 8) _mm256_store_ps(alpha + i, seg_alpha8(_mm256_load_ps(x + i)));
+#else
+        for (int i = 0; i < n; i++) alpha[i] = seg_alpha(x[i]);
+#endif
+        for (int i = 0; i < n;) {
+            const uint32_t pix = sg[i].pix;
+            float *acc = &ws->acc[4 * pix];
+            __m128 C = _mm_loadu_ps(acc);   /* lane 3 (T) is recomputed below */
+            float T = acc[3];
+            for (; i < n && sg[i].pix == pix; i++) {
+                if (T <= tmin) continue;   /* terminated: the rest of this ray is hidden */
+                const float w = T * alpha[i];
+                C = _mm_add_ps(C, _mm_mul_ps(_mm_set1_ps(w), col[i]));
+                T -= w;
+            }
+            _mm_storeu_ps(acc, C);
+            acc[3] = T;
+        }
     }
     ws->nseg = 0;
 }
