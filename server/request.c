@@ -207,7 +207,7 @@ static int parse_plot3d(const json_t *o, const char *prefix, cvr_grid_source_t *
         if ((rc = get_string(v, f, sizeof src->q - 1, src->q, sizeof src->q, err))) return rc;
     }
     if ((v = json_object_get(o, "block"))) {
-        long long b;
+        long long b = 0;
         snprintf(f, sizeof f, "%s.block", prefix);
         if ((rc = get_int(v, f, 0, CVR_PLOT3D_MAX_BLOCKS - 1, &b, err))) return rc;
         src->p3d.block = (int)b;
@@ -264,7 +264,7 @@ static int parse_generator(const json_t *o, const char *prefix, cvr_grid_source_
         if ((rc = get_number(v, f, &src->gen.amplitude, err))) return rc;
     }
     if ((v = json_object_get(o, "seed"))) {
-        long long s;
+        long long s = 0;
         snprintf(f, sizeof f, "%s.seed", prefix);
         if ((rc = get_int(v, f, 0, UINT32_MAX, &s, err))) return rc;
         src->gen.seed = (uint32_t)s;
@@ -496,10 +496,13 @@ static int parse_preset_object(const json_t *v, cvr_tf_t *tf, cvr_err_t *err)
     if (rc) return rc;
     tf->preset_range = 1;
     tf->diverging = 0;
+    tf->lab = 0;
     const json_t *cs = json_object_get(v, "ColorSpace");
     if (cs) {
         if (!json_is_string(cs)) return wrong_type("transfer_function.preset.ColorSpace", cs, "a string", err);
-        tf->diverging = !strcmp(json_string_value(cs), "Diverging");
+        const char *name = json_string_value(cs);
+        tf->diverging = !strcmp(name, "Diverging");
+        tf->lab = !strcmp(name, "Lab") || !strcmp(name, "CIELAB");
     }
     return 0;
 }
@@ -543,6 +546,7 @@ static int parse_tf(const json_t *o, cvr_tf_t *tf, cvr_err_t *err)
         if (rc) return rc;
         tf->preset_range = 0;   /* explicit points: their s values are data values */
         tf->diverging = 0;
+        tf->lab = 0;
     }
     if (op) {
         double *p;
@@ -717,9 +721,11 @@ void cvr_request_init(cvr_render_request_t *r)
 /* Image side: 1..8192; above is the protocol's limit, named as such. */
 static int get_side(const json_t *v, const char *field, int *out, cvr_err_t *err)
 {
-    long long x = 0;
-    int rc = get_int(v, field, 1, LLONG_MAX, &x, err);
-    if (rc) return rc;
+    if (!json_is_integer(v)) return wrong_type(field, v, "an integer", err);
+    long long x = json_integer_value(v);
+    if (x < 1)
+        return cvr_err_set(err, CVR_EINVAL, field, "%s = %lld is outside [1, %d] (and width x height <= %d)",
+                           field, x, CVR_MAX_IMAGE_SIDE, CVR_MAX_IMAGE_PIXELS);
     if (x > CVR_MAX_IMAGE_SIDE)
         return cvr_err_set(err, CVR_ELIMIT, field, "%s = %lld exceeds the limit max_image_side=%d",
                            field, x, CVR_MAX_IMAGE_SIDE);
@@ -763,7 +769,7 @@ static int parse_request_obj(const json_t *root, cvr_req_mode_t mode, cvr_render
         if ((rc = get_string(v, "field", CVR_FIELD_NAME_MAX - 1, r->field, sizeof r->field, err)))
             return rc;
     }
-    long long x;
+    long long x = 0;
     if ((v = json_object_get(root, "width"))) {
         if ((rc = get_side(v, "width", &r->width, err))) return rc;
     }
