@@ -252,6 +252,19 @@ static void test_resolve(void)
           "vertex count: %s", err.msg);
     cvr_request_free(&r);
     cvr_request_free(&r); /* idempotent */
+    /* ParaView ColorSpace selects the interpolation space */
+    j = "{\"transfer_function\":{\"preset\":{\"ColorSpace\":\"Lab\",\"RGBPoints\":[0,0,0,0,1,1,1,1]}}}";
+    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0 && r.tf->lab == 1 &&
+              r.tf->diverging == 0 && r.tf->preset_range == 1,
+          "ColorSpace Lab -> tf->lab");
+    cvr_request_free(&r);
+    j = "{\"transfer_function\":{\"preset\":{\"ColorSpace\":\"Diverging\",\"RGBPoints\":[0,0,0,0,1,1,1,1]}}}";
+    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0 && r.tf->diverging == 1 && r.tf->lab == 0,
+          "ColorSpace Diverging -> tf->diverging");
+    cvr_request_free(&r);
+    j = "{\"width\":0}";
+    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == CVR_EINVAL && strstr(err.msg, "[1, 8192]"),
+          "width 0 names [1, 8192]: %s", err.msg);
     /* base64 vertices decode to the same floats as the array form */
     j = "{\"vertices\":\"AACAPwAAAEAAAEBA\"}";
     CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "base64: %s", err.msg);
