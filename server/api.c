@@ -37,6 +37,7 @@ struct cvr_api {
     cvr_api_config_t cfg;
     cvr_http_t      *http;
     atomic_int       queue;     /* renders admitted */
+    atomic_int       stopping;  /* shutdown: refuse new requests on open connections */
 };
 
 /* ===================================================================== */
@@ -322,6 +323,11 @@ int cvr_api_early(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
     if (a->http && cvr_http_connections(a->http) > a->cfg.max_connections) {
         fail(resp, CVR_EBUSY, "", "too many connections: the limit max_connections=%d is reached",
              a->cfg.max_connections);
+        resp->close = 1;
+        return 1;
+    }
+    if (atomic_load(&a->stopping)) {
+        fail(resp, CVR_EBUSY, "", "the daemon is shutting down");
         resp->close = 1;
         return 1;
     }
@@ -1125,4 +1131,5 @@ int cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err)
 
 void cvr_api_destroy(cvr_api_t *a) { free(a); }
 void cvr_api_set_http(cvr_api_t *a, cvr_http_t *h) { a->http = h; }
+void cvr_api_stop(cvr_api_t *a) { atomic_store(&a->stopping, 1); }
 int cvr_api_queue_depth(cvr_api_t *a) { return atomic_load(&a->queue); }

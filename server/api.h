@@ -35,6 +35,9 @@ typedef struct cvr_api_config {
 int  cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err);
 void cvr_api_destroy(cvr_api_t *a);            /* NULL no-op */
 void cvr_api_set_http(cvr_api_t *a, cvr_http_t *h);   /* for the connection gauge/limit */
+/* Shutdown: from now on new requests (on connections still open) get 503
+ * and Connection: close; requests in progress finish. */
+void cvr_api_stop(cvr_api_t *a);
 
 /* The transport callbacks (ctx = the cvr_api_t). */
 int  cvr_api_early(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp);

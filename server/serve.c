@@ -313,6 +313,7 @@ int cvrd_cmd_serve(int argc, char **argv)
     cvr_log(CVR_LOG_INFO, "%s: no new connections; finishing %d request(s) in progress",
             sig == SIGINT ? "SIGINT" : "SIGTERM", cvr_http_inflight(http));
     cvr_http_quiesce(http);
+    cvr_api_stop(api);
     /* CHOICE: up to 60 s for requests in progress (a large render); a
      * second signal cuts it short. */
     double deadline = now_ms() + 60000.0;

@@ -55,7 +55,11 @@ start_daemon() {
 # stop_daemon: SIGTERM, wait (bounded); returns cvrd's exit status.
 stop_daemon() {
     kill -TERM "$DPID" 2>/dev/null
-    for _ in $(seq 300); do kill -0 "$DPID" 2>/dev/null || break; sleep 0.05; done
+    wait_daemon
+}
+# wait_daemon: wait (bounded, 30 s) for cvrd to exit; its exit status.
+wait_daemon() {
+    for _ in $(seq 600); do kill -0 "$DPID" 2>/dev/null || break; sleep 0.05; done
     kill -0 "$DPID" 2>/dev/null && { echo "cvrd did not stop on SIGTERM"; kill -9 "$DPID"; }
     wait "$DPID"
 }

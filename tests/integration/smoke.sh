@@ -316,7 +316,11 @@ expect_status "connections free again" 200
 curl -s -m 60 -o "$WORK/slow.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/slow.code" &
 cpid=$!
 for _ in $(seq 200); do curl -s "$URL/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
-stop_daemon; rc=$?
+kill -TERM "$DPID"
+sleep 0.3
+code=$(curl -s -m 5 -o /dev/null -w '%{http_code}' "$URL/healthz")
+check "during shutdown new connections are refused (got '$code')" test "$code" = 000
+wait_daemon; rc=$?
 wait "$cpid"
 check "SIGTERM during a render: exit 0" test $rc -eq 0
 check "  the render in flight still got its 200 PNG" test "$(cat "$WORK/slow.code")" = 200 -a "$("$CVRT" pnghash "$WORK/slow.png" | cut -d' ' -f1)" = 1000x1000
