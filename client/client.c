@@ -354,6 +354,8 @@ static int parse_grid(json_t *g, cvr_grid_info_t *o, cvr_client_error_t *err)
     for (int a = 0; a < 6 && json_is_array(b); a++) o->bounds[a] = json_number_value(json_array_get(b, a));
     o->generation = (uint64_t)json_integer_value(json_object_get(g, "generation"));
     o->bytes = (int64_t)json_integer_value(json_object_get(g, "bytes"));
+    const char *shm = json_string_value(json_object_get(g, "shm"));
+    if (shm) snprintf(o->shm, sizeof o->shm, "%s", shm);
     return 0;
 }
 

@@ -536,8 +536,8 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
                    "  --frames N           number of frames (required)\n"
                    "  --fps F              pace the frames at F per second (default: flat out)\n"
                    "  --shm                publish through the grid's shared-memory segment\n"
-                   "  --shm-prefix P       the daemon's --shm-prefix (default $CVR_SHM_PREFIX\n"
-                   "                       or /cvrd-)\n"
+                   "  --shm-prefix P       the daemon's --shm-prefix (default: the segment the\n"
+                   "                       daemon names for the grid, else $CVR_SHM_PREFIX or /cvrd-)\n"
                    "  --out DIR            write frame-NNNN.png into DIR (created if missing)\n"
                    "  --period N           frames per deformation cycle (default 48)\n"
                    "  --keep               leave the last frame's shape on the grid\n"
@@ -576,7 +576,10 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         goto out;
     }
     if (use_shm) {
-        if (cvr_shm_writer_attach(shm_prefix, id, &w, &e)) { rc = fail(what, &e); goto out; }
+        /* The daemon names the segment in GRID "shm"; --shm-prefix overrides. */
+        int arc = !shm_prefix && info.shm[0] ? cvr_shm_writer_attach_name(info.shm, &w, &e)
+                                             : cvr_shm_writer_attach(shm_prefix, id, &w, &e);
+        if (arc) { rc = fail(what, &e); goto out; }
         if (cvr_shm_writer_n_vertices(w) != n) {
             fprintf(stderr, "%s: %s: shared memory holds %lld vertices, the daemon says %lld\n",
                     prog_cmd, what, (long long)cvr_shm_writer_n_vertices(w), (long long)n);

@@ -69,6 +69,7 @@ typedef struct cvr_grid_info {
     double   bounds[6];                            /* xmin xmax ymin ymax zmin zmax */
     uint64_t generation;
     int64_t  bytes;
+    char     shm[128];                             /* shared-memory object name, or "" if not sent */
 } cvr_grid_info_t;
 
 /* GET /v1/grids.  *out is a malloc'd array of *n (caller frees with free()). */
@@ -167,6 +168,8 @@ typedef struct cvr_shm_writer cvr_shm_writer_t;
  * there is no such segment, CVR_EVERSION for another layout version. */
 int  cvr_shm_writer_attach(const char *shm_prefix, const char *id, cvr_shm_writer_t **out,
                            cvr_client_error_t *err);
+/* Same, by the object's full name (GRID "shm", e.g. "/cvrd-bluntfin"). */
+int  cvr_shm_writer_attach_name(const char *name, cvr_shm_writer_t **out, cvr_client_error_t *err);
 void cvr_shm_writer_detach(cvr_shm_writer_t *w);       /* NULL is a no-op */
 void cvr_shm_writer_dims(const cvr_shm_writer_t *w, int32_t dims[3]);
 int64_t  cvr_shm_writer_n_vertices(const cvr_shm_writer_t *w);

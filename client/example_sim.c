@@ -74,8 +74,12 @@ int main(int argc, char **argv)
         die("upload", &e);
         goto out;
     }
-    /* 3. Co-located? Map the grid's shared memory once, then publish without HTTP. */
-    if (use_shm && cvr_shm_writer_attach(NULL, id, &w, &e)) {
+    /* 3. Co-located? Map the grid's shared memory once (the daemon names the
+     *    segment in the grid's "shm"), then publish without HTTP. */
+    cvr_grid_info_t info;
+    if (use_shm && (cvr_client_get_grid(c, id, &info, &e) ||
+                    (info.shm[0] ? cvr_shm_writer_attach_name(info.shm, &w, &e)
+                                 : cvr_shm_writer_attach(NULL, id, &w, &e)))) {
         die("attach shared memory", &e);
         goto out;
     }

@@ -4,7 +4,8 @@
 client_inc = include_directories('.', '../server/core')
 libcvrclient = static_library('cvrclient',
   files('client.c',                # HTTP: grids, uploads, render (libcurl, jansson)
-        'shm.c',                   # shared-memory writer (proto/cvr_shm.h)
+        'shm.c',                   # shared-memory writer: adapter over proto/cvr_shm.c
+        '../proto/cvr_shm.c',      # the shm protocol, the same code the daemon runs
         '../server/core/error.c'), # CVR_E* table, cvr_strerror()
   dependencies : [curl_dep, jansson_dep, rt_dep, thread_dep, m_dep],
   include_directories : [client_inc, proto_inc])

@@ -1,52 +1,158 @@
 /* shm.c - the co-located shared-memory writer of cvr_client.h.
  *
- * Placeholder until proto/cvr_shm.h (layout + writer protocol, owned by the
- * daemon) lands: every call fails with CVR_EINVAL and says why.
+ * A thin adapter: the segment layout and the whole reader/writer protocol
+ * (writer lock, waiting for back-slot readers, publish) are proto/cvr_shm.c,
+ * the same code the daemon runs, so client and daemon cannot disagree.  This
+ * file maps names ({prefix}{id}), turns CVR_SHM_E* into CVR_E* codes with a
+ * message, and keeps the write in progress between begin and commit.
  */
 #include "cvr_client.h"
 
+#include <stdarg.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
 
-static int unavailable(cvr_client_error_t *e)
+#include "cvr_shm.h"
+
+#define WRITE_TIMEOUT_MS 10000   /* a writer waits at most one render; 10 s is "daemon stuck" */
+
+struct cvr_shm_writer {
+    cvr_shm_t      *shm;
+    cvr_shm_write_t w;
+    int             writing;     /* between begin and commit/abort */
+};
+
+static int set_err(cvr_client_error_t *e, int code, const char *fmt, ...)
+    __attribute__((format(printf, 3, 4)));
+static int set_err(cvr_client_error_t *e, int code, const char *fmt, ...)
 {
     if (e) {
         memset(e, 0, sizeof *e);
-        e->code = CVR_EINVAL;
-        snprintf(e->name, sizeof e->name, "%s", cvr_errname(CVR_EINVAL));
-        snprintf(e->message, sizeof e->message,
-                 "shared-memory writer not built: proto/cvr_shm.h has not landed yet");
+        e->code = code;
+        snprintf(e->name, sizeof e->name, "%s", cvr_errname(code));
+        va_list ap;
+        va_start(ap, fmt);
+        vsnprintf(e->message, sizeof e->message, fmt, ap);
+        va_end(ap);
     }
-    return CVR_EINVAL;
+    return code;
 }
 
-int cvr_shm_writer_attach(const char *p, const char *id, cvr_shm_writer_t **out, cvr_client_error_t *e)
+static int code_of(int shm_rc)
 {
-    (void)p, (void)id, (void)out;
-    return unavailable(e);
+    switch (shm_rc) {
+    case CVR_SHM_ENOTFOUND:  return CVR_ENOTFOUND;
+    case CVR_SHM_EFORMAT:    return CVR_EVERSION;
+    case CVR_SHM_ESIZE:      return CVR_ESIZE;
+    case CVR_SHM_ENONFINITE: return CVR_ENONFINITE;
+    case CVR_SHM_EBUSY:      return CVR_EBUSY;
+    case CVR_SHM_EEXIST:     return CVR_EEXIST;
+    case CVR_SHM_ELIMIT:     return CVR_ELIMIT;
+    case CVR_SHM_EINVAL:     return CVR_EINVAL;
+    case CVR_SHM_ENOSPC:     return CVR_ENOMEM;
+    default:                 return CVR_EIO;
+    }
 }
-void cvr_shm_writer_detach(cvr_shm_writer_t *w) { (void)w; }
-void cvr_shm_writer_dims(const cvr_shm_writer_t *w, int32_t d[3]) { (void)w; d[0] = d[1] = d[2] = 0; }
-int64_t cvr_shm_writer_n_vertices(const cvr_shm_writer_t *w) { (void)w; return 0; }
-uint64_t cvr_shm_writer_generation(const cvr_shm_writer_t *w) { (void)w; return 0; }
-int cvr_shm_writer_read_vertices(cvr_shm_writer_t *w, float *xyz, cvr_client_error_t *e)
+
+int cvr_shm_writer_attach(const char *prefix, const char *id, cvr_shm_writer_t **out,
+                          cvr_client_error_t *err)
 {
-    (void)w, (void)xyz;
-    return unavailable(e);
+    if (!prefix || !*prefix) prefix = getenv("CVR_SHM_PREFIX");
+    if (!prefix || !*prefix) prefix = CVR_CLIENT_DEFAULT_SHM_PREFIX;
+    if (!id || !*id || strchr(id, '/')) return set_err(err, CVR_EINVAL, "bad grid id '%s'", id ? id : "");
+    char name[256];
+    if ((size_t)snprintf(name, sizeof name, "%s%s", prefix, id) >= sizeof name)
+        return set_err(err, CVR_EINVAL, "shared-memory name too long");
+    return cvr_shm_writer_attach_name(name, out, err);
 }
-int cvr_shm_writer_begin(cvr_shm_writer_t *w, float **xyz, cvr_client_error_t *e)
+
+int cvr_shm_writer_attach_name(const char *name, cvr_shm_writer_t **out, cvr_client_error_t *err)
 {
-    (void)w, (void)xyz;
-    return unavailable(e);
+    char msg[CVR_SHM_MSG_MAX] = "";
+    if (!name || name[0] != '/' || strchr(name + 1, '/'))
+        return set_err(err, CVR_EINVAL, "bad shared-memory name '%s' (want /NAME)", name ? name : "");
+    cvr_shm_writer_t *w = calloc(1, sizeof *w);
+    if (!w) return set_err(err, CVR_ENOMEM, "out of memory");
+    int rc = cvr_shm_map(name, &w->shm, msg, sizeof msg);
+    if (rc) {
+        free(w);
+        if (rc == CVR_SHM_ENOTFOUND)
+            return set_err(err, CVR_ENOTFOUND, "no shared-memory segment %s (is the daemon on this "
+                           "machine, with that --shm-prefix?)", name);
+        int code = code_of(rc);
+        if (rc == CVR_SHM_EFORMAT && !strstr(msg, "version")) code = CVR_EFORMAT;
+        return set_err(err, code, "shared memory %s: %s", name, msg);
+    }
+    *out = w;
+    return 0;
 }
-int cvr_shm_writer_commit(cvr_shm_writer_t *w, uint64_t *g, cvr_client_error_t *e)
+
+void cvr_shm_writer_detach(cvr_shm_writer_t *w)
 {
-    (void)w, (void)g;
-    return unavailable(e);
+    if (!w) return;
+    if (w->writing) cvr_shm_write_abort(&w->w);
+    cvr_shm_unmap(w->shm);
+    free(w);
 }
-void cvr_shm_writer_abort(cvr_shm_writer_t *w) { (void)w; }
-int cvr_shm_writer_publish(cvr_shm_writer_t *w, const float *xyz, uint64_t *g, cvr_client_error_t *e)
+
+void cvr_shm_writer_dims(const cvr_shm_writer_t *w, int32_t dims[3])
 {
-    (void)w, (void)xyz, (void)g;
-    return unavailable(e);
+    for (int a = 0; a < 3; a++) dims[a] = w->shm->hdr->dims[a];
+}
+
+int64_t cvr_shm_writer_n_vertices(const cvr_shm_writer_t *w) { return w->shm->hdr->n_vertices; }
+uint64_t cvr_shm_writer_generation(const cvr_shm_writer_t *w) { return cvr_shm_generation(w->shm); }
+
+int cvr_shm_writer_read_vertices(cvr_shm_writer_t *w, float *xyz, cvr_client_error_t *err)
+{
+    (void)err;
+    uint64_t g;
+    int slot = cvr_shm_read_begin(w->shm, &g);   /* a reader reference: the slot cannot change under us */
+    memcpy(xyz, cvr_shm_slot_xyz(w->shm, slot), (size_t)w->shm->hdr->n_vertices * 12);
+    cvr_shm_read_end(w->shm, slot);
+    return 0;
+}
+
+int cvr_shm_writer_begin(cvr_shm_writer_t *w, float **xyz, cvr_client_error_t *err)
+{
+    if (w->writing) return set_err(err, CVR_EINVAL, "a write is already in progress");
+    char msg[CVR_SHM_MSG_MAX] = "";
+    int rc = cvr_shm_write_begin(w->shm, &w->w, WRITE_TIMEOUT_MS, msg, sizeof msg);
+    if (rc) return set_err(err, code_of(rc), "shared memory %s: %s", w->shm->name, msg);
+    w->writing = 1;
+    *xyz = cvr_shm_write_xyz(&w->w);
+    return 0;
+}
+
+int cvr_shm_writer_commit(cvr_shm_writer_t *w, uint64_t *generation, cvr_client_error_t *err)
+{
+    if (!w->writing) return set_err(err, CVR_EINVAL, "no write in progress");
+    char msg[CVR_SHM_MSG_MAX] = "";
+    uint64_t g = 0;
+    int rc = cvr_shm_write_publish(&w->w, &g, msg, sizeof msg);   /* releases the lock either way */
+    w->writing = 0;
+    if (rc) return set_err(err, code_of(rc), "shared memory %s: %s", w->shm->name, msg);
+    if (generation) *generation = g;
+    return 0;
+}
+
+void cvr_shm_writer_abort(cvr_shm_writer_t *w)
+{
+    if (!w || !w->writing) return;
+    cvr_shm_write_abort(&w->w);
+    w->writing = 0;
+}
+
+int cvr_shm_writer_publish(cvr_shm_writer_t *w, const float *xyz, uint64_t *generation,
+                           cvr_client_error_t *err)
+{
+    if (w->writing) return set_err(err, CVR_EINVAL, "a write is already in progress");
+    char msg[CVR_SHM_MSG_MAX] = "";
+    uint64_t g = 0;
+    int rc = cvr_shm_publish_vertices(w->shm, xyz, 3 * w->shm->hdr->n_vertices, WRITE_TIMEOUT_MS, &g,
+                                      msg, sizeof msg);
+    if (rc) return set_err(err, code_of(rc), "shared memory %s: %s", w->shm->name, msg);
+    if (generation) *generation = g;
+    return 0;
 }

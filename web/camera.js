@@ -31,8 +31,10 @@ var CvrCamera = (function () {
   }
 
   /* ResetCamera(bounds) for an image of aspect = width / height. */
-  function reset(cam, b, aspect) {
-    var centre = [], r2 = 0;
+  function reset(cam, bounds, aspect) {
+    /* The daemon holds bounds as float32 and prints them shortest-round-trip:
+     * fround recovers the exact floats, so this camera equals the daemon's. */
+    var b = bounds.map(Math.fround), centre = [], r2 = 0;
     for (var a = 0; a < 3; a++) {
       centre.push(0.5 * (b[2 * a] + b[2 * a + 1]));
       var w = b[2 * a + 1] - b[2 * a];

@@ -184,8 +184,8 @@ if start_daemon auth --token-file "$WORK/token"; then
     check "with --token-file: load works" test $RC -eq 0
     run "$CVR" render bf -o "$WORK/auth.png" --size 50x50 --server "$URL_auth" --token-file "$WORK/token"
     check "global options after the command, with token: render works" eval '[ $RC -eq 0 ] && is_png "$WORK/auth.png"'
-    run "$CVR" --server "$URL_auth" --token-file "$WORK/token" stream bf --frames 3 --size 50x50 --shm --shm-prefix "${PREFIX}auth-"
-    check "with token: stream over shm works" test $RC -eq 0
+    run "$CVR" --server "$URL_auth" --token-file "$WORK/token" stream bf --frames 3 --size 50x50 --shm
+    check "with token: stream over shm (segment named by the daemon) works" eval '[ $RC -eq 0 ] && grep -q "(shm): 3 frames" <<<"$OUT"'
 else
     bad "start cvrd with --token-file"
 fi
@@ -196,7 +196,7 @@ echo "$OUT" | sed 's/^/  lib: /'
 check "libcvrclient test ($(grep -c '^ok' <<<"$OUT") checks)" eval '[ $RC -eq 0 ] && grep -q "^[0-9]* passed, 0 failed" <<<"$OUT"'
 for mode in http shm; do
     mkdir -p "$WORK/sim-$mode"
-    if [ $mode = shm ]; then run env CVR_SHM_PREFIX="${PREFIX}main-" "$SIM" --shm "$URL_main" "$WORK/sim-$mode" 5
+    if [ $mode = shm ]; then run "$SIM" --shm "$URL_main" "$WORK/sim-$mode" 5
     else run "$SIM" "$URL_main" "$WORK/sim-$mode" 5; fi
     check "example_sim ($mode) exits 0" test $RC -eq 0
     [ $RC -eq 0 ] || echo "  $ERR"

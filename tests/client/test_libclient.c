@@ -144,6 +144,8 @@ int main(int argc, char **argv)
     CHECK(rc < 0 && e.http_status == 400 && e.message[0] && !r.png, "malformed JSON: 400 \"%s\"", e.message);
     rc = cvr_client_render_json(c, id, "{\"widht\": 32}", 13, &r, &e);
     CHECK(rc < 0 && e.http_status == 400, "unknown key: 400 %s \"%s\"", e.name, e.message);
+    cvr_render_params_init(&p);   /* from here on, only the input at fault differs */
+    p.width = p.height = 32;
     p.field = "no_such_field";
     rc = cvr_client_render(c, id, &p, &r, &e);
     CHECK(rc == CVR_ENOTFOUND && e.http_status == 404, "unknown field: 404 \"%s\" field=%s", e.message, e.field);
@@ -180,6 +182,12 @@ int main(int argc, char **argv)
     rc = cvr_shm_writer_attach(prefix, id, &w, &e);
     CHECK(rc == 0 && cvr_shm_writer_n_vertices(w) == N, "attach %s%s: %lld vertices (%s)", prefix, id,
           (long long)(w ? cvr_shm_writer_n_vertices(w) : -1), rc ? e.message : "");
+    if (info.shm[0]) {   /* the daemon names the segment in GRID "shm" */
+        cvr_shm_writer_t *w2 = NULL;
+        rc = cvr_shm_writer_attach_name(info.shm, &w2, &e);
+        CHECK(rc == 0 && cvr_shm_writer_n_vertices(w2) == N, "attach by GRID shm name %s", info.shm);
+        cvr_shm_writer_detach(w2);
+    }
     if (w) {
         rc = cvr_shm_writer_read_vertices(w, back, &e);
         CHECK(rc == 0 && !memcmp(back, xyz, sizeof xyz), "shm holds the published vertices");
