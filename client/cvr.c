@@ -187,7 +187,7 @@ typedef struct render_opts {
 
 enum { OPT_FIELD = 2000, OPT_SIZE, OPT_AZ, OPT_EL, OPT_ZOOM, OPT_PRESET, OPT_TF, OPT_RANGE,
        OPT_UNIT, OPT_REQUEST, OPT_FRAMES, OPT_FPS, OPT_SHM, OPT_SHM_PREFIX, OPT_OUT, OPT_PLOT3D,
-       OPT_Q, OPT_KEEP, OPT_VERBOSE, OPT_PERIOD, OPT_VIA_RENDER };
+       OPT_Q, OPT_KEEP, OPT_VERBOSE, OPT_PERIOD, OPT_INLINE };
 
 #define RENDER_LONGOPTS                                                 \
     { "field", required_argument, NULL, OPT_FIELD },                    \
@@ -502,12 +502,13 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
                                         { "out", required_argument, NULL, OPT_OUT },
                                         { "period", required_argument, NULL, OPT_PERIOD },
                                         { "keep", no_argument, NULL, OPT_KEEP },
+                                        { "inline", no_argument, NULL, OPT_INLINE },
                                         { "verbose", no_argument, NULL, 'v' }, { 0 } };
     render_opts_t r = { 0 };
     cvr_render_params_init(&r.p);
     long frames = -1, period = 48;
     double fps = 0;
-    int use_shm = 0, keep = 0, verbose = 0, c, rc = 0;
+    int use_shm = 0, use_inline = 0, keep = 0, verbose = 0, c, rc = 0;
     const char *shm_prefix = NULL, *outdir = NULL;
     while ((c = getopt_long(argc, argv, ":hv", lo, NULL)) != -1) {
         if (global_opt(g, c)) continue;
@@ -525,6 +526,7 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         case OPT_SHM_PREFIX: shm_prefix = optarg; break;
         case OPT_OUT: outdir = optarg; break;
         case OPT_KEEP: keep = 1; break;
+        case OPT_INLINE: use_inline = 1; break;
         case 'v': verbose = 1; break;
         case 'h':
             printf("usage: cvr stream ID --frames N [--fps F] [--shm] [--out DIR] [options]\n"
@@ -536,6 +538,8 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
                    "  --frames N           number of frames (required)\n"
                    "  --fps F              pace the frames at F per second (default: flat out)\n"
                    "  --shm                publish through the grid's shared-memory segment\n"
+                   "  --inline             send the vertices inside the render request (one round\n"
+                   "                       trip per frame, JSON) instead of a binary PUT\n"
                    "  --shm-prefix P       the daemon's --shm-prefix (default: the segment the\n"
                    "                       daemon names for the grid, else $CVR_SHM_PREFIX or /cvrd-)\n"
                    "  --out DIR            write frame-NNNN.png into DIR (created if missing)\n"
@@ -549,6 +553,7 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
     }
     if (argc - optind != 1) { rc = usage_error("expected one grid id"); goto done; }
     if (frames < 0) { rc = usage_error("--frames N is required"); goto done; }
+    if (use_shm && use_inline) { rc = usage_error("--shm and --inline exclude each other"); goto done; }
     render_opts_finish(&r);
     if (outdir && mkdir(outdir, 0777) && errno != EEXIST) {
         fprintf(stderr, "%s: cannot create %s: %s\n", prog_cmd, outdir, strerror(errno));
@@ -608,6 +613,11 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
                 cvr_sim_frame(&sim, (int)f, back);   /* straight into the back buffer */
                 err_rc = cvr_shm_writer_commit(w, &gen, &e);
             }
+        } else if (use_inline) {   /* deformation travels with the render request */
+            cvr_sim_frame(&sim, (int)f, cur);
+            r.p.vertices = cur;
+            r.p.n_vertices = n;
+            err_rc = 0;
         } else {
             cvr_sim_frame(&sim, (int)f, cur);
             err_rc = cvr_client_put_vertices(cl, id, cur, n, &gen, &e);
@@ -617,6 +627,14 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         cvr_render_result_t res = { 0 };
         if (cvr_client_render(cl, id, &r.p, &res, &e)) { rc = fail(what, &e); goto out; }
         double t2 = now_ms();
+        r.p.vertices = NULL;
+        if (use_inline && res.generation <= last_gen && f > 0) {
+            fprintf(stderr, "%s: %s: frame %ld with inline vertices did not create a new generation\n",
+                    prog_cmd, what, f);
+            cvr_render_result_free(&res);
+            rc = 1;
+            goto out;
+        }
         lat[f] = t2 - t0;
         if (res.generation < gen) {
             fprintf(stderr, "%s: %s: frame %ld rendered generation %llu, older than the pushed %llu\n",
@@ -645,7 +663,7 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
     qsort(lat, (size_t)frames, sizeof *lat, cmp_double);
     printf("stream %s (%s): %ld frames in %.3f s: %.2f frames/s; latency p50 %.2f ms p90 %.2f ms "
            "p99 %.2f ms; generations %llu..%llu\n",
-           id, w ? "shm" : "http", frames, wall / 1000, frames * 1000.0 / wall, percentile(lat, (int)frames, 50),
+           id, w ? "shm" : use_inline ? "inline" : "http", frames, wall / 1000, frames * 1000.0 / wall, percentile(lat, (int)frames, 50),
            percentile(lat, (int)frames, 90), percentile(lat, (int)frames, 99),
            (unsigned long long)first_gen, (unsigned long long)last_gen);
     if (!keep) {   /* put the rest shape back, the same way it was streamed */

@@ -67,6 +67,7 @@ run "$CVR" render x -o a.png --zoom -1;     check "render --zoom -1: exit 2" eva
 run "$CVR" render x -o a.png --bogus;       check "unknown option: exit 2, names it" eval '[ $RC -eq 2 ] && one_line && grep -q -- --bogus <<<"$ERR"'
 run "$CVR" stream x;                check "stream without --frames: exit 2" eval '[ $RC -eq 2 ] && one_line'
 run "$CVR" stream x --frames 0;     check "stream --frames 0: exit 2" eval '[ $RC -eq 2 ] && one_line'
+run "$CVR" stream x --frames 2 --shm --inline; check "stream --shm --inline: exit 2" eval '[ $RC -eq 2 ] && one_line'
 run "$CVR" load x;                  check "load without --plot3d: exit 2" eval '[ $RC -eq 2 ] && one_line'
 run "$CVR" delete;                  check "delete without id: exit 2" eval '[ $RC -eq 2 ] && one_line'
 run "$CVR" --server ftp://x grids;  check "bad --server URL: exit 1, one line" eval '[ $RC -eq 1 ] && one_line'
@@ -141,8 +142,8 @@ check "unwritable output: exit 1, one line" eval '[ $RC -eq 1 ] && one_line'
 # ---- stream over HTTP and shared memory -------------------------------------
 gen_of() { "$CVR" grids "$1" | awk '{for(i=1;i<NF;i++) if ($i=="gen") print $(i+1)}'; }
 "$CVR" render bluntfin -o "$WORK/before-stream.png" --size 120x120 >/dev/null
-for mode in http shm; do
-    flag=""; [ $mode = shm ] && flag="--shm --shm-prefix ${PREFIX}main-"
+for mode in http shm inline; do
+    flag=""; [ $mode = shm ] && flag="--shm --shm-prefix ${PREFIX}main-"; [ $mode = inline ] && flag="--inline"
     g0=$(gen_of bluntfin)
     run "$CVR" stream bluntfin --frames 6 --size 120x120 --out "$WORK/frames-$mode" -v $flag
     check "cvr stream ($mode) exits 0" test $RC -eq 0
