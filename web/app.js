@@ -140,14 +140,25 @@
     var r = state.grid && state.grid.field_ranges && state.grid.field_ranges[state.field];
     return r && isFinite(r[0]) && isFinite(r[1]) ? r : [0, 1];
   }
+  /* The inputs show 6 digits; the exact data range is kept beside them and
+   * used for as long as the user has not typed another value. */
+  function setRangeInput(input, v) {
+    input.value = String(+v.toPrecision(6));
+    input.dataset.exact = v;
+    input.dataset.shown = input.value;
+  }
+  function rangeValue(input) {
+    if (input.dataset.shown === input.value) return +input.dataset.exact;
+    return parseFloat(input.value);
+  }
   function resetRange() {
     var r = fieldRange();
-    el.lo.value = r[0];
-    el.hi.value = r[1];
+    setRangeInput(el.lo, r[0]);
+    setRangeInput(el.hi, r[1]);
     editor.setRange(r[0], r[1]);
   }
   function tfRange() {
-    var lo = parseFloat(el.lo.value), hi = parseFloat(el.hi.value);
+    var lo = rangeValue(el.lo), hi = rangeValue(el.hi);
     return isFinite(lo) && isFinite(hi) ? [lo, hi] : fieldRange();
   }
 
