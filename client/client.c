@@ -479,6 +479,29 @@ static const void *le_floats(const float *v, size_t n, void **tmp)
 #endif
 }
 
+/* RFC 4648 base64 with '=' padding; malloc'd, NUL-terminated, or NULL. */
+static char *base64(const void *data, size_t len)
+{
+    static const char A[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+    const unsigned char *p = data;
+    char *out = malloc((len + 2) / 3 * 4 + 1), *o = out;
+    if (!out) return NULL;
+    size_t i = 0;
+    for (; i + 3 <= len; i += 3) {
+        uint32_t v = (uint32_t)p[i] << 16 | (uint32_t)p[i + 1] << 8 | p[i + 2];
+        *o++ = A[v >> 18], *o++ = A[v >> 12 & 63], *o++ = A[v >> 6 & 63], *o++ = A[v & 63];
+    }
+    if (len - i == 1) {
+        uint32_t v = (uint32_t)p[i] << 16;
+        *o++ = A[v >> 18], *o++ = A[v >> 12 & 63], *o++ = '=', *o++ = '=';
+    } else if (len - i == 2) {
+        uint32_t v = (uint32_t)p[i] << 16 | (uint32_t)p[i + 1] << 8;
+        *o++ = A[v >> 18], *o++ = A[v >> 12 & 63], *o++ = A[v >> 6 & 63], *o++ = '=';
+    }
+    *o = 0;
+    return out;
+}
+
 static int generation_reply(cvr_client_t *c, uint64_t *generation, cvr_client_error_t *err)
 {
     json_t *root = body_json(c, err);
@@ -619,12 +642,23 @@ char *cvr_render_params_to_json(const cvr_render_params_t *p, cvr_client_error_t
         json_object_set_new(o, "sample_distance", json_real(p->sample_distance));
     if (p->png_compression >= 0)
         json_object_set_new(o, "png_compression", json_integer(p->png_compression));
-    if (p->vertices) {
+    if (p->vertices && p->vertices_as_numbers) {
         json_t *v = json_array();
         if (!v) goto nomem;
         for (int64_t i = 0; i < 3 * p->n_vertices; i++)
             json_array_append_new(v, json_real(p->vertices[i]));
         json_object_set_new(o, "vertices", v);
+    } else if (p->vertices) {
+        /* base64 of little-endian float32 (proto/API.md): 655 kB for Blunt Fin
+         * instead of 1.2 MB of decimals, and ~1 ms to decode instead of ~30. */
+        size_t n = (size_t)p->n_vertices * 3;
+        void *tmp;
+        const void *le = le_floats(p->vertices, n, &tmp);
+        char *b64 = le ? base64(le, n * 4) : NULL;
+        free(tmp);
+        if (!b64) goto nomem;
+        json_object_set_new(o, "vertices", json_stringn_nocheck(b64, strlen(b64)));
+        free(b64);
     }
     /* 9 significant digits round-trip a float32 exactly. */
     char *s = json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(9));

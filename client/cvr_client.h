@@ -132,8 +132,9 @@ typedef struct cvr_render_params {
     double      early_termination; /* 0 = not sent */
     double      sample_distance;   /* 0 = not sent */
     int         png_compression;   /* -1 = not sent */
-    const float *vertices;         /* inline deformation (3*n_vertices floats) or NULL */
-    int64_t     n_vertices;
+    const float *vertices;         /* inline deformation (3*n_vertices floats) or NULL; sent as */
+    int64_t     n_vertices;        /* a base64 string of LE float32 (cvrd's compact form), or */
+    int         vertices_as_numbers;  /* as a JSON array of numbers (PROTOCOL §5) when set */
 } cvr_render_params_t;
 
 void cvr_render_params_init(cvr_render_params_t *p);

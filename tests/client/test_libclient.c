@@ -164,9 +164,21 @@ int main(int argc, char **argv)
     p.vertices = xyz;
     p.n_vertices = N;
     rc = cvr_client_render(c, id, &p, &r, &e);
-    CHECK(rc == 0 && r.generation > info.generation, "inline vertices in the render: new generation %llu",
+    CHECK(rc == 0 && r.generation > info.generation, "inline vertices (base64) in the render: new generation %llu",
           (unsigned long long)r.generation);
+    uint64_t g_b64 = r.generation;
     cvr_render_result_free(&r);
+    p.vertices_as_numbers = 1;
+    rc = cvr_client_render(c, id, &p, &r, &e);
+    CHECK(rc == 0 && r.generation > g_b64, "inline vertices (JSON numbers): new generation %llu (%s)",
+          (unsigned long long)r.generation, rc ? e.message : "");
+    cvr_render_result_free(&r);
+    rc = cvr_client_get_vertices(c, id, back, N, NULL, &e);
+    CHECK(rc == 0 && !memcmp(back, xyz, sizeof xyz), "inline vertices arrive bitwise");
+    p.n_vertices = N - 1;
+    rc = cvr_client_render(c, id, &p, &r, &e);
+    CHECK(rc < 0 && e.http_status == 400 && !r.png, "inline vertices of the wrong length: 400 %s \"%s\"",
+          e.name, e.message);
 
     cvr_grid_info_t *list = NULL;
     int nl = 0, found = 0;
