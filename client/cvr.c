@@ -305,6 +305,7 @@ static void print_grid(const cvr_grid_info_t *g, int verbose)
     if (!verbose) return;
     printf("  bounds x [%g, %g] y [%g, %g] z [%g, %g]\n", g->bounds[0], g->bounds[1], g->bounds[2],
            g->bounds[3], g->bounds[4], g->bounds[5]);
+    if (g->shm[0]) printf("  shared memory %s\n", g->shm);
     for (int f = 0; f < g->nfields; f++)
         printf("  %-20s [%g, %g]\n", g->fields[f], g->field_ranges[f][0], g->field_ranges[f][1]);
 }
