@@ -31,6 +31,9 @@ struct cvr_hangup {
     int             stop;
     uint64_t        next_seq;
     slot_t          slots[CAP];
+    struct pollfd   pfd[CAP + 1];   /* the watcher's own poll set (not shared) */
+    int             idx[CAP + 1];
+    uint64_t        seq[CAP + 1];
 };
 
 static void wake(cvr_hangup_t *h)
@@ -43,9 +46,9 @@ static void wake(cvr_hangup_t *h)
 static void *watcher(void *arg)
 {
     cvr_hangup_t *h = arg;
-    static __thread struct pollfd pfd[CAP + 1];
-    static __thread int idx[CAP + 1];
-    static __thread uint64_t seq[CAP + 1];
+    struct pollfd *pfd = h->pfd;
+    int *idx = h->idx;
+    uint64_t *seq = h->seq;
     for (;;) {
         int n = 1;
         pfd[0] = (struct pollfd){ .fd = h->pipe[0], .events = POLLIN };
