@@ -54,11 +54,11 @@ static inline __m256 seg_alpha8(__m256 x)
 #endif
 
 /* Sub-steps no longer than sample_distance: one segment at a time. */
-static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg)
+static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
 {
     const cvr_tf_t *tf = rc->tf;
     const float tmin = 1.0f - rc->et, sd = rc->sdist;
-    for (const cvr_seg_t *sg = segs, *end = segs + nseg; sg < end; sg++) {
+    for (const cvr_seg_t *sg = ws->seg, *end = ws->seg + ws->nseg; sg < end; sg++) {
         float *acc = &ws->acc[4 * sg->pix];
         int n = (int)ceilf(sg->len / sd);
         if (n < 1) n = 1;
@@ -71,6 +71,7 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_s
             acc[3] -= w;
         }
     }
+    ws->nseg = 0;
 }
 
 /* Composite the buffered segments into the pixel accumulators (colour,
@@ -78,10 +79,10 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_s
  * In chunks: first what each segment contributes on its own (transfer
  * function sample, opacity, 8 at a time), then the serial part per pixel:
  * C += T alpha c, T -= T alpha, until T falls to 1 - early_termination. */
-void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg)
+void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
 {
     if (rc->sdist > 0) {
-        flush_substeps(rc, ws, segs, nseg);
+        flush_substeps(rc, ws);
         return;
     }
     enum { CHUNK = 64 };
@@ -89,9 +90,9 @@ void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t 
     const float tmin = 1.0f - rc->et;
     __m128 col[CHUNK];
     float x[CHUNK] __attribute__((aligned(32))), alpha[CHUNK] __attribute__((aligned(32)));
-    for (size_t c0 = 0; c0 < nseg; c0 += CHUNK) {
-        const cvr_seg_t *sg = segs + c0;
-        const int n = nseg - c0 < CHUNK ? (int)(nseg - c0) : CHUNK;
+    for (size_t c0 = 0; c0 < ws->nseg; c0 += CHUNK) {
+        const cvr_seg_t *sg = ws->seg + c0;
+        const int n = ws->nseg - c0 < CHUNK ? (int)(ws->nseg - c0) : CHUNK;
         for (int i = 0; i < n; i++) {
             col[i] = cvr_tf_sample(tf, 0.5f * (sg[i].s0 + sg[i].s1));
             x[i] = _mm_cvtss_f32(_mm_shuffle_ps(col[i], col[i], 0xff)) * sg[i].len;
@@ -116,6 +117,7 @@ void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t 
             acc[3] = T;
         }
     }
+    ws->nseg = 0;
 }
 
 static inline uint8_t to8(float v)
@@ -126,6 +128,7 @@ static inline uint8_t to8(float v)
 
 void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h)
 {
+    cvr_compose_flush(rc, ws);
     const float *bg = rc->bg;
     cvr_image_t *im = rc->img;
     for (int y = 0; y < h; y++)

@@ -254,171 +254,95 @@ static inline float seg_tau(const cvr_tf_t *tf, float sdist, float s0, float s1,
     return tau;
 }
 
-/* One ray in flight: its pixel, its bucket entries, where its walk is. */
-typedef struct lane {
-    ray_t               ry;
-    float               kray;                /* world length per unit depth */
-    int                 pix, traced, trace;
-    const cvr_bentry_t *e;
-    int                 ne, cur, used;
-    int64_t             base;                /* current cell */
-    int                 idx[3], entry, o_in, steps;
-    float               z_in, z0, s_in, tau, zcur;
-    cvr_seg_t          *seg, *seg0, *seg_end; /* this lane's segment buffer */
-} lane_t;
-
-typedef struct tile_ctx {
-    const cvr_rctx_t *rc;
-    cvr_wscratch_t   *ws;
-    cvr_wstats_t     *st;
-    int64_t           fstride[6];            /* face f: min (even) or max (odd) side of axis f/2 */
-    unsigned          lim[3];                /* last cell index per axis */
-    uint64_t          cells, lost, reentries;
-} tile_ctx_t;
-
-/* Composite a full lane buffer; its time counts as compositing. */
-static void lane_flush(tile_ctx_t *tc, lane_t *l)
+void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x, int y, int pix,
+                  const cvr_bentry_t *e, int ne)
 {
-    double t = cvr_now();
-    cvr_compose_segs(tc->rc, tc->ws, l->seg0, (size_t)(l->seg - l->seg0));
-    tc->st->t_comp += cvr_now() - t;
-    l->seg = l->seg0;
-}
-
-/* Start the walk at the lane's next bucket entry at or beyond where it
- * left the grid.  Returns 0 when the ray has no entry left. */
-static int lane_enter(tile_ctx_t *tc, lane_t *l)
-{
-    const cvr_rctx_t *rc = tc->rc;
-    for (; l->cur < l->ne; l->cur++) {
-        const cvr_bentry_t *en = &l->e[l->cur];
-        if (en->z < l->zcur - depth_tol(l->zcur)) {
-            if (l->trace) fprintf(rc->trace, "  skip entry z=%.9g (behind %.9g)\n", en->z, l->zcur);
+    if (ne == 0) return;
+    const int traced = CVR_UNLIKELY(x == rc->trace_x && y == rc->trace_y);
+    const int trace = traced && rc->trace != NULL;   /* print the trace */
+    const ray_t ry = { rc, rc->pv, rc->sj, rc->sk, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y,
+                       rc->need_clip, rc->scalar, rc->view.parallel };
+    const float kray = (float)cvr_view_ray_scale(&rc->view, x, y);
+    /* Face f is the min (even f) or max (odd f) side of axis f/2. */
+    const int64_t fstride[6] = { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk };
+    const unsigned lim[3] = { (unsigned)rc->ni - 2, (unsigned)rc->nj - 2, (unsigned)rc->nk - 2 };
+    const float tau_max = rc->tau_max, sdist = rc->sdist;
+    const cvr_tf_t *tf = rc->tf;
+    const uint8_t *blank = rc->blank;
+    cvr_seg_t *seg = ws->seg + ws->nseg, *seg_end = ws->seg + ws->seg_cap;
+    uint64_t cells = 0, lost = 0, reentries = 0;
+    float tau = 0, zcur = -INFINITY;
+    int used = 0;
+    st->rays_hit++;
+    if (trace) fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, ne, kray);
+    for (int cur = 0; cur < ne; cur++) {
+        const cvr_bentry_t *en = &e[cur];
+        if (en->z < zcur - depth_tol(zcur)) {
+            if (trace) fprintf(rc->trace, "  skip entry z=%.9g (behind %.9g)\n", en->z, zcur);
             continue;
         }
-        l->cur++;
-        tc->reentries += l->used++ > 0;
-        l->base = en->base;
-        l->idx[0] = (int)(l->base % rc->ni);
-        l->idx[1] = (int)((l->base / rc->ni) % rc->nj);
-        l->idx[2] = (int)(l->base / rc->sk);
-        l->entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
-        l->o_in = en->o_in;
-        l->z_in = en->z;
-        l->z0 = l->entry < 0 ? 0.0f : l->z_in;   /* a cap start integrates from the eye */
-        l->s_in = en->s;
-        l->steps = 0;
-        if (l->trace)
-            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", l->idx[0], l->idx[1],
-                    l->idx[2], l->entry < 0 ? "cap" : "tri ", l->entry < 0 ? 0 : l->entry, l->z_in, l->s_in,
-                    l->o_in);
-        return 1;
-    }
-    return 0;
-}
-
-/* Begin the ray of tile pixel pix.  Returns 0 if it misses the grid. */
-static int lane_begin(tile_ctx_t *tc, lane_t *l, int x, int y, int pix)
-{
-    const cvr_rctx_t *rc = tc->rc;
-    const cvr_wscratch_t *ws = tc->ws;
-    const uint32_t a = ws->pix_start[pix], b = ws->pix_start[pix + 1];
-    if (a == b) return 0;
-    l->ry = (ray_t){ rc, rc->pv, rc->sj, rc->sk, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y,
-                     rc->need_clip, rc->scalar, rc->view.parallel };
-    l->kray = (float)cvr_view_ray_scale(&rc->view, x, y);
-    l->pix = pix;
-    l->traced = CVR_UNLIKELY(x == rc->trace_x && y == rc->trace_y);
-    l->trace = l->traced && rc->trace != NULL;
-    l->e = ws->sorted + a, l->ne = (int)(b - a), l->cur = 0, l->used = 0;
-    l->tau = 0, l->zcur = -INFINITY;
-    tc->st->rays_hit++;
-    if (l->trace)
-        fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, l->ne, l->kray);
-    return lane_enter(tc, l);
-}
-
-/* One cell step of the lane.  Returns 1 while the ray goes on, 0 when it is
- * finished (no entries left, or opaque). */
-static inline __attribute__((always_inline)) int lane_step(tile_ctx_t *tc, lane_t *l)
-{
-    const cvr_rctx_t *rc = tc->rc;
-    cell_exit_t ex;
-    if (CVR_UNLIKELY(++l->steps > rc->max_steps) ||
-        CVR_UNLIKELY(!cell_exit(&l->ry, l->base, l->entry, l->o_in, l->z_in, &ex, l->trace))) {
-        tc->lost++;
-        if (l->trace)
-            fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", l->idx[0], l->idx[1], l->idx[2], l->steps);
-        l->zcur = l->z_in;
-        return lane_enter(tc, l);
-    }
-    tc->cells++;
-    if (CVR_UNLIKELY(l->o_in == 0)) l->o_in = -ex.o;
-    const float len = (ex.z - l->z0) * l->kray;
-    if (CVR_UNLIKELY(l->traced)) {
-        if (l->trace)
-            fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", l->idx[0], l->idx[1],
-                    l->idx[2], ex.local, ex.z, ex.s, len);
-        if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, l->z0, ex.z, l->s_in, ex.s);
-    }
-    if (len > 0) {
-        if (CVR_UNLIKELY(l->seg == l->seg_end)) lane_flush(tc, l);   /* buffer full */
-        cvr_seg_t *sg = l->seg++;
-        sg->s0 = l->s_in, sg->s1 = ex.s, sg->len = len, sg->pix = (uint32_t)l->pix;
-        l->tau += seg_tau(rc->tf, rc->sdist, l->s_in, ex.s, len);
-        if (l->tau >= rc->tau_max) {
-            if (l->trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", l->tau);
-            return 0;
-        }
-    }
-    /* Cross the exit face to the neighbour, unless that leaves the grid or
-     * enters a hole. */
-    const int f = ex.local >> 1, ax = f >> 1;
-    const int64_t nb = l->base + tc->fstride[f];
-    const int ni = l->idx[ax] + ((f & 1) ? 1 : -1);
-    if ((unsigned)ni > tc->lim[ax] || (CVR_UNLIKELY(rc->blank != NULL) && !cvr_cell_live(rc, nb))) {
-        l->zcur = ex.z;
-        if (l->trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", l->zcur);
-        return lane_enter(tc, l);
-    }
-    l->idx[ax] = ni;
-    l->base = nb;
-    l->entry = ((f ^ 1) << 1) | (ex.local & 1);
-    l->z_in = ex.z, l->z0 = ex.z, l->s_in = ex.s;
-    return 1;
-}
-
-void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x0, int y0, int w, int h)
-{
-    tile_ctx_t tc = { rc, ws, st, { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk },
-                      { (unsigned)rc->ni - 2, (unsigned)rc->nj - 2, (unsigned)rc->nk - 2 }, 0, 0, 0 };
-    lane_t lanes[CVR_LANES];
-    int active[CVR_LANES], next = 0, npix = w * h;
-    for (int k = 0; k < CVR_LANES; k++) {
-        lanes[k].seg = lanes[k].seg0 = ws->seg + (size_t)k * ws->seg_cap;
-        lanes[k].seg_end = lanes[k].seg0 + ws->seg_cap;
-        active[k] = 0;
-        while (!active[k] && next < npix) {
-            active[k] = lane_begin(&tc, &lanes[k], x0 + next % w, y0 + next / w, next);
-            next++;
-        }
-    }
-    /* Step every lane in turn; a finished lane takes the tile's next pixel. */
-    for (int busy = 1; busy;) {
-        busy = 0;
-        for (int k = 0; k < CVR_LANES; k++) {
-            if (!active[k]) continue;
-            busy = 1;
-            if (CVR_LIKELY(lane_step(&tc, &lanes[k]))) continue;
-            active[k] = 0;
-            while (!active[k] && next < npix) {
-                active[k] = lane_begin(&tc, &lanes[k], x0 + next % w, y0 + next / w, next);
-                next++;
+        reentries += used++ > 0;
+        int64_t base = en->base;
+        int idx[3] = { (int)(base % rc->ni), (int)((base / rc->ni) % rc->nj), (int)(base / rc->sk) };
+        int entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
+        int o_in = en->o_in;
+        float z_in = en->z, z0 = entry < 0 ? 0.0f : z_in;  /* a cap start integrates from the eye */
+        float s_in = en->s;
+        if (trace)
+            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", idx[0], idx[1],
+                    idx[2], entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
+        for (int steps = 1;; steps++) {
+            cell_exit_t ex;
+            if (CVR_UNLIKELY(steps > rc->max_steps) || CVR_UNLIKELY(!cell_exit(&ry, base, entry, o_in, z_in, &ex, trace))) {
+                lost++;
+                if (trace)
+                    fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", idx[0], idx[1], idx[2], steps);
+                zcur = z_in;
+                break;
             }
+            cells++;
+            if (CVR_UNLIKELY(o_in == 0)) o_in = -ex.o;
+            const float len = (ex.z - z0) * kray;
+            if (CVR_UNLIKELY(traced)) {
+                if (trace)
+                    fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", idx[0], idx[1],
+                            idx[2], ex.local, ex.z, ex.s, len);
+                if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, ex.s);
+            }
+            if (len > 0) {
+                if (CVR_UNLIKELY(seg == seg_end)) {   /* buffer full: composite what is there */
+                    double t = cvr_now();
+                    ws->nseg = ws->seg_cap;
+                    cvr_compose_flush(rc, ws);
+                    st->t_comp += cvr_now() - t;
+                    seg = ws->seg;
+                }
+                seg->s0 = s_in, seg->s1 = ex.s, seg->len = len, seg->pix = (uint32_t)pix;
+                seg++;
+                tau += seg_tau(tf, sdist, s_in, ex.s, len);
+                if (tau >= tau_max) {
+                    if (trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", tau);
+                    goto done;
+                }
+            }
+            /* Cross the exit face to the neighbour, unless that leaves the
+             * grid or enters a hole. */
+            const int f = ex.local >> 1, ax = f >> 1;
+            const int64_t nb = base + fstride[f];
+            const int ni = idx[ax] + ((f & 1) ? 1 : -1);
+            if ((unsigned)ni > lim[ax] || (CVR_UNLIKELY(blank != NULL) && !cvr_cell_live(rc, nb))) {
+                zcur = ex.z;
+                if (trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", zcur);
+                break;
+            }
+            idx[ax] = ni;
+            base = nb;
+            entry = ((f ^ 1) << 1) | (ex.local & 1);
+            z_in = ex.z, z0 = ex.z, s_in = ex.s;
         }
     }
-    for (int k = 0; k < CVR_LANES; k++)
-        if (lanes[k].seg > lanes[k].seg0) lane_flush(&tc, &lanes[k]);
-    st->cells += tc.cells, st->lost += tc.lost, st->reentries += tc.reentries;
-    st->tests += 11 * tc.cells;   /* every step tests the cell's 11 other triangles */
+done:
+    ws->nseg = (size_t)(seg - ws->seg);
+    st->cells += cells, st->lost += lost, st->reentries += reentries;
+    st->tests += 11 * cells;   /* every step tests the cell's 11 other triangles */
 }
