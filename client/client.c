@@ -171,8 +171,8 @@ static double now_ms(void)
 /* Perform one request.  method "GET"/"POST"/"PUT"/"DELETE"; path starts with
  * '/'; body may be NULL.  Returns 0 for a 2xx response (body in c->body),
  * the server's error for any other status, CVR_EIO when no response came. */
-static int http_do(cvr_client_t *c, const char *method, const char *path, const char *ctype,
-                   const void *body, size_t body_len, cvr_client_error_t *err)
+static int http_do_mime(cvr_client_t *c, const char *method, const char *path, const char *ctype,
+                        const void *body, size_t body_len, curl_mime *mime, cvr_client_error_t *err)
 {
     CURL *h = c->curl;
     char url[2048];
@@ -207,7 +207,9 @@ static int http_do(cvr_client_t *c, const char *method, const char *path, const 
     curl_easy_setopt(h, CURLOPT_CONNECTTIMEOUT_MS, 5000L);
     curl_easy_setopt(h, CURLOPT_TIMEOUT_MS, c->timeout_ms);
     curl_easy_setopt(h, CURLOPT_USERAGENT, "libcvrclient/1");
-    if (!strcmp(method, "POST") || !strcmp(method, "PUT")) {
+    if (mime) {   /* multipart/form-data: curl sets the Content-Type with its boundary */
+        curl_easy_setopt(h, CURLOPT_MIMEPOST, mime);
+    } else if (!strcmp(method, "POST") || !strcmp(method, "PUT")) {
         curl_easy_setopt(h, CURLOPT_POST, 1L);
         curl_easy_setopt(h, CURLOPT_POSTFIELDS, body ? body : "");
         curl_easy_setopt(h, CURLOPT_POSTFIELDSIZE_LARGE, (curl_off_t)(body ? body_len : 0));
@@ -228,6 +230,12 @@ static int http_do(cvr_client_t *c, const char *method, const char *path, const 
     curl_easy_getinfo(h, CURLINFO_RESPONSE_CODE, &c->status);
     if (c->status < 200 || c->status > 299) return server_err(c, err);
     return 0;
+}
+
+static int http_do(cvr_client_t *c, const char *method, const char *path, const char *ctype,
+                   const void *body, size_t body_len, cvr_client_error_t *err)
+{
+    return http_do_mime(c, method, path, ctype, body, body_len, NULL, err);
 }
 
 /* Percent-encode one path segment into out. */
@@ -588,9 +596,16 @@ void cvr_render_result_free(cvr_render_result_t *r)
     r->png_size = 0;
 }
 
+static char *params_json(const cvr_render_params_t *p, int with_vertices, cvr_client_error_t *err);
+
 static json_t *vec3(const double v[3]) { return json_pack("[f,f,f]", v[0], v[1], v[2]); }
 
 char *cvr_render_params_to_json(const cvr_render_params_t *p, cvr_client_error_t *err)
+{
+    return params_json(p, p->vertices_encoding != CVR_VERTICES_MULTIPART, err);
+}
+
+static char *params_json(const cvr_render_params_t *p, int with_vertices, cvr_client_error_t *err)
 {
     json_t *o = json_object(), *cam = NULL, *tf = NULL;
     if (!o) goto nomem;
@@ -642,7 +657,9 @@ char *cvr_render_params_to_json(const cvr_render_params_t *p, cvr_client_error_t
         json_object_set_new(o, "sample_distance", json_real(p->sample_distance));
     if (p->png_compression >= 0)
         json_object_set_new(o, "png_compression", json_integer(p->png_compression));
-    if (p->vertices && p->vertices_as_numbers) {
+    if (!with_vertices) {
+        /* multipart: the vertices travel in their own part */
+    } else if (p->vertices && p->vertices_encoding == CVR_VERTICES_JSON) {
         json_t *v = json_array();
         if (!v) goto nomem;
         for (int64_t i = 0; i < 3 * p->n_vertices; i++)
@@ -671,8 +688,21 @@ nomem:
     return NULL;
 }
 
+static int render_body(cvr_client_t *c, const char *id, const char *json, size_t len,
+                       const float *vertices, int64_t n_vertices, cvr_render_result_t *out,
+                       cvr_client_error_t *err);
+
 int cvr_client_render_json(cvr_client_t *c, const char *id, const char *json, size_t len,
                            cvr_render_result_t *out, cvr_client_error_t *err)
+{
+    return render_body(c, id, json, len, NULL, 0, out, err);
+}
+
+/* POST a render; with vertices, as multipart/form-data (parts "request" and
+ * "vertices", proto/API.md §3.5): the floats go up raw, no encoding at all. */
+static int render_body(cvr_client_t *c, const char *id, const char *json, size_t len,
+                       const float *vertices, int64_t n_vertices, cvr_render_result_t *out,
+                       cvr_client_error_t *err)
 {
     char sid[256], path[320];
     if (id) {
@@ -682,8 +712,30 @@ int cvr_client_render_json(cvr_client_t *c, const char *id, const char *json, si
     } else {
         snprintf(path, sizeof path, "/v1/render");
     }
+    curl_mime *mime = NULL;
+    void *tmp = NULL;
+    if (vertices) {
+        size_t n = (size_t)n_vertices * 3;
+        const void *le = le_floats(vertices, n, &tmp);
+        curl_mimepart *part;
+        mime = le ? curl_mime_init(c->curl) : NULL;
+        if (!mime) {
+            free(tmp);
+            return set_err(err, CVR_ENOMEM, 0, "out of memory");
+        }
+        part = curl_mime_addpart(mime);
+        curl_mime_name(part, "request");
+        curl_mime_data(part, json, len);
+        curl_mime_type(part, "application/json");
+        part = curl_mime_addpart(mime);
+        curl_mime_name(part, "vertices");
+        curl_mime_data(part, le, n * 4);   /* copied by curl */
+        curl_mime_type(part, "application/octet-stream");
+    }
     double t0 = now_ms();
-    int rc = http_do(c, "POST", path, "application/json", json, len, err);
+    int rc = http_do_mime(c, "POST", path, mime ? NULL : "application/json", json, len, mime, err);
+    curl_mime_free(mime);
+    free(tmp);
     if (rc) return rc;
     double t1 = now_ms();
     static const unsigned char sig[8] = { 0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n' };
@@ -714,9 +766,10 @@ int cvr_client_render(cvr_client_t *c, const char *id, const cvr_render_params_t
         cvr_render_params_init(&def);
         p = &def;
     }
-    char *json = cvr_render_params_to_json(p, err);
+    int mp = p->vertices && p->vertices_encoding == CVR_VERTICES_MULTIPART;
+    char *json = params_json(p, !mp, err);
     if (!json) return err ? err->code : CVR_ENOMEM;
-    int rc = cvr_client_render_json(c, id, json, strlen(json), out, err);
+    int rc = render_body(c, id, json, strlen(json), mp ? p->vertices : NULL, p->n_vertices, out, err);
     free(json);
     return rc;
 }

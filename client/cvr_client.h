@@ -112,6 +112,13 @@ typedef enum {
     CVR_CAMERA_EXPLICIT,     /* position / focal_point / view_up / view_angle */
 } cvr_camera_mode_t;
 
+/* How inline vertices travel with a render request (all cvrd forms, proto/API.md §3.5). */
+typedef enum {
+    CVR_VERTICES_MULTIPART = 0,  /* multipart/form-data: JSON part + raw float32 part (fastest) */
+    CVR_VERTICES_BASE64,         /* "vertices": "<base64 of LE float32>" inside the JSON */
+    CVR_VERTICES_JSON,           /* "vertices": [x0, y0, ...] (PROTOCOL §5 as written) */
+} cvr_vertices_encoding_t;
+
 /* Zero-initialise, or call cvr_render_params_init; unset members are not sent. */
 typedef struct cvr_render_params {
     const char *field;             /* NULL: the grid's first field */
@@ -132,9 +139,9 @@ typedef struct cvr_render_params {
     double      early_termination; /* 0 = not sent */
     double      sample_distance;   /* 0 = not sent */
     int         png_compression;   /* -1 = not sent */
-    const float *vertices;         /* inline deformation (3*n_vertices floats) or NULL; sent as */
-    int64_t     n_vertices;        /* a base64 string of LE float32 (cvrd's compact form), or */
-    int         vertices_as_numbers;  /* as a JSON array of numbers (PROTOCOL §5) when set */
+    const float *vertices;         /* inline deformation (3*n_vertices floats) or NULL */
+    int64_t     n_vertices;
+    cvr_vertices_encoding_t vertices_encoding;
 } cvr_render_params_t;
 
 void cvr_render_params_init(cvr_render_params_t *p);
@@ -157,7 +164,8 @@ int cvr_client_render(cvr_client_t *c, const char *id, const cvr_render_params_t
  * id == NULL posts it to /v1/render (with "grid"). */
 int cvr_client_render_json(cvr_client_t *c, const char *id, const char *json, size_t len,
                            cvr_render_result_t *out, cvr_client_error_t *err);
-/* The JSON body cvr_client_render would send (malloc'd, caller frees). */
+/* The JSON body cvr_client_render would send (malloc'd, caller frees); with
+ * multipart vertices, the "request" part (vertices go in their own part). */
 char *cvr_render_params_to_json(const cvr_render_params_t *p, cvr_client_error_t *err);
 
 /* ---- shared memory (co-located writer) -------------------------------- */

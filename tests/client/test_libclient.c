@@ -164,17 +164,23 @@ int main(int argc, char **argv)
     p.vertices = xyz;
     p.n_vertices = N;
     rc = cvr_client_render(c, id, &p, &r, &e);
-    CHECK(rc == 0 && r.generation > info.generation, "inline vertices (base64) in the render: new generation %llu",
-          (unsigned long long)r.generation);
-    uint64_t g_b64 = r.generation;
-    cvr_render_result_free(&r);
-    p.vertices_as_numbers = 1;
-    rc = cvr_client_render(c, id, &p, &r, &e);
-    CHECK(rc == 0 && r.generation > g_b64, "inline vertices (JSON numbers): new generation %llu (%s)",
+    CHECK(rc == 0 && r.generation > info.generation, "inline vertices (multipart) in the render: new generation %llu (%s)",
           (unsigned long long)r.generation, rc ? e.message : "");
+    uint64_t g_prev = r.generation;
     cvr_render_result_free(&r);
-    rc = cvr_client_get_vertices(c, id, back, N, NULL, &e);
-    CHECK(rc == 0 && !memcmp(back, xyz, sizeof xyz), "inline vertices arrive bitwise");
+    static const char *enc_name[] = { "multipart", "base64", "JSON numbers" };
+    for (int enc = CVR_VERTICES_MULTIPART; enc <= CVR_VERTICES_JSON; enc++) {
+        box(xyz, 1.0f + 0.25f * enc);
+        p.vertices_encoding = (cvr_vertices_encoding_t)enc;
+        rc = cvr_client_render(c, id, &p, &r, &e);
+        CHECK(rc == 0 && r.generation > g_prev, "inline vertices (%s): new generation %llu (%s)", enc_name[enc],
+              (unsigned long long)r.generation, rc ? e.message : "");
+        if (!rc) g_prev = r.generation;
+        cvr_render_result_free(&r);
+        rc = cvr_client_get_vertices(c, id, back, N, NULL, &e);
+        CHECK(rc == 0 && !memcmp(back, xyz, sizeof xyz), "inline vertices (%s) arrive bitwise", enc_name[enc]);
+    }
+    p.vertices_encoding = CVR_VERTICES_MULTIPART;
     p.n_vertices = N - 1;
     rc = cvr_client_render(c, id, &p, &r, &e);
     CHECK(rc < 0 && e.http_status == 400 && !r.png, "inline vertices of the wrong length: 400 %s \"%s\"",
