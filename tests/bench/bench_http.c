@@ -394,8 +394,11 @@ int main(int argc, char **argv)
         }
 
     /* 2. deform and render, base64 float32 (the fast form) and a JSON array */
-    deform_result_t dm = { 0 }, db = { 0 }, da = { 0 };
+    deform_result_t dm = { 0 }, d0 = { 0 }, db = { 0 }, da = { 0 };
     if (deform(c, id, tf, base, nf, frames, 2, &dm)) goto out;
+    char tf0[600];   /* the same with an uncompressed PNG: loopback clients may prefer it */
+    snprintf(tf0, sizeof tf0, "%s,\"png_compression\":0", tf);
+    if (deform(c, id, tf0, base, nf, frames, 2, &d0)) goto out;
     if (deform(c, id, tf, base, nf, frames, 1, &db)) goto out;
     if (deform(c, id, tf, base, nf, frames, 0, &da)) goto out;
 
@@ -414,6 +417,7 @@ int main(int argc, char **argv)
     printf("  overhead (round trip - core)  %8.1f %8.1f   target <= 10 ms: %s\n", m[3][0], m[3][1],
            m[3][0] <= 10 ? "met" : "MISSED");
     print_deform("multipart binary float32", &dm, frames);
+    print_deform("multipart, png_compression 0", &d0, frames);
     print_deform("base64 float32 in JSON", &db, frames);
     print_deform("a JSON array", &da, frames);
     if (json_out)
