@@ -338,7 +338,8 @@
       if (!state.grid || g.id !== state.grid.id) return;
       state.grid.generation = g.generation;
       state.grid.bounds = g.bounds;
-      if (g.generation !== state.shownGeneration && !state.inflight && !state.want) requestRender("full");
+      /* not while the user drags: the drag's own renders pick up the new generation */
+      if (g.generation !== state.shownGeneration && !state.inflight && !state.want && !drag) requestRender("full");
     }).catch(function (e) { showError(e, "follow " + id); }).then(function () {
       state.polling = false;
       if (el.follow.checked) setTimeout(poll, POLL_MS);
