@@ -31,6 +31,7 @@ typedef struct resp_headers {
     uint64_t generation;
     double   t_entry, t_traversal, t_composite, t_render, t_encode;
     char     content_type[128];
+    int      retry_after;           /* seconds, 0 if absent */
 } resp_headers_t;
 
 struct cvr_client {
@@ -42,6 +43,7 @@ struct cvr_client {
     resp_headers_t hdr;           /* last response's X-Cvr-* headers */
     long           status;        /* last HTTP status */
     long           n_connects;    /* TCP connections opened so far */
+    int            retries;       /* 503 retries per request */
     char           curl_err[CURL_ERROR_SIZE];
 };
 
@@ -153,6 +155,7 @@ static size_t on_header(char *p, size_t size, size_t n, void *ud)
     else if (header_is(line, l, "X-Cvr-Time-Composite", &v)) h->t_composite = strtod(v, NULL);
     else if (header_is(line, l, "X-Cvr-Time-Render", &v)) h->t_render = strtod(v, NULL);
     else if (header_is(line, l, "X-Cvr-Time-Encode", &v)) h->t_encode = strtod(v, NULL);
+    else if (header_is(line, l, "Retry-After", &v)) h->retry_after = atoi(v);
     else if (header_is(line, l, "Content-Type", &v)) {
         while (*v == ' ') v++;
         snprintf(h->content_type, sizeof h->content_type, "%.127s", v);
@@ -171,8 +174,8 @@ static double now_ms(void)
 /* Perform one request.  method "GET"/"POST"/"PUT"/"DELETE"; path starts with
  * '/'; body may be NULL.  Returns 0 for a 2xx response (body in c->body),
  * the server's error for any other status, CVR_EIO when no response came. */
-static int http_do_mime(cvr_client_t *c, const char *method, const char *path, const char *ctype,
-                        const void *body, size_t body_len, curl_mime *mime, cvr_client_error_t *err)
+static int http_once(cvr_client_t *c, const char *method, const char *path, const char *ctype,
+                     const void *body, size_t body_len, curl_mime *mime, cvr_client_error_t *err)
 {
     CURL *h = c->curl;
     char url[2048];
@@ -230,6 +233,20 @@ static int http_do_mime(cvr_client_t *c, const char *method, const char *path, c
     curl_easy_getinfo(h, CURLINFO_RESPONSE_CODE, &c->status);
     if (c->status < 200 || c->status > 299) return server_err(c, err);
     return 0;
+}
+
+/* http_once, retried after Retry-After while the daemon answers 503
+ * (overloaded: the request was not executed, so any method may be resent). */
+static int http_do_mime(cvr_client_t *c, const char *method, const char *path, const char *ctype,
+                        const void *body, size_t body_len, curl_mime *mime, cvr_client_error_t *err)
+{
+    for (int attempt = 0;; attempt++) {
+        int rc = http_once(c, method, path, ctype, body, body_len, mime, err);
+        if (c->status != 503 || attempt >= c->retries) return rc;
+        int secs = c->hdr.retry_after < 1 ? 1 : c->hdr.retry_after > 5 ? 5 : c->hdr.retry_after;
+        struct timespec ts = { secs, 0 };
+        nanosleep(&ts, NULL);
+    }
 }
 
 static int http_do(cvr_client_t *c, const char *method, const char *path, const char *ctype,
@@ -314,6 +331,7 @@ void cvr_client_destroy(cvr_client_t *c)
 
 const char *cvr_client_base_url(const cvr_client_t *c) { return c->base; }
 void cvr_client_set_timeout(cvr_client_t *c, long ms) { c->timeout_ms = ms; }
+void cvr_client_set_retries(cvr_client_t *c, int n) { c->retries = n < 0 ? 0 : n; }
 
 long cvr_client_connections(const cvr_client_t *c) { return c->n_connects; }
 

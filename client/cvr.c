@@ -99,6 +99,7 @@ static int connect_client(const globals_t *g, cvr_client_t **c)
     if (g->token_file && read_token(g->token_file, token, sizeof token)) return 1;
     cvr_client_error_t e;
     if (cvr_client_create(g->server, token[0] ? token : NULL, c, &e)) return fail("connect", &e);
+    cvr_client_set_retries(*c, 3);   /* ride out a briefly full render queue */
     return 0;
 }
 

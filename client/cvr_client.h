@@ -51,6 +51,9 @@ void cvr_client_destroy(cvr_client_t *c);            /* NULL is a no-op */
 const char *cvr_client_base_url(const cvr_client_t *c);
 /* Whole-request timeout in ms (default 120000; 0 = none). */
 void cvr_client_set_timeout(cvr_client_t *c, long ms);
+/* Resend a request the daemon refused with 503 (overloaded) up to n times,
+ * each after its Retry-After (1..5 s).  Default 0: the 503 is returned. */
+void cvr_client_set_retries(cvr_client_t *c, int n);
 /* Number of TCP connections curl opened so far (1 when keep-alive works). */
 long cvr_client_connections(const cvr_client_t *c);
 

@@ -191,6 +191,20 @@ else
     bad "start cvrd with --token-file"
 fi
 
+# ---- overload: 503 is retried after Retry-After, then reported ---------------
+if start_daemon busy --max-queue 1 --threads 1; then
+    curl -s -o /dev/null -X POST "$URL_busy/v1/grids/delta_wing/render" -d '{"width":4000,"height":4000}' &
+    BIG=$!
+    sleep 0.5
+    run "$CVR" --server "$URL_busy" render box -o "$WORK/busy.png" --size 30x30
+    check "queue full: exit 1, one line naming the overload" eval '[ $RC -eq 1 ] && one_line && grep -q "overloaded (HTTP 503)" <<<"$ERR"'
+    n503=$(grep -c "POST /v1/grids/box/render 503" "$WORK/cvrd-busy.log")
+    check "cvr retried the 503 three times after Retry-After ($n503 attempts)" test "$n503" -eq 4
+    kill $BIG 2>/dev/null; wait $BIG 2>/dev/null
+else
+    bad "start cvrd with --max-queue 1"
+fi
+
 # ---- libcvrclient and the example simulator ---------------------------------
 run "$LIBTEST" "$URL_main" "${PREFIX}main-" "$DEAD"
 echo "$OUT" | sed 's/^/  lib: /'
