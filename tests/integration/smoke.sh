@@ -122,6 +122,21 @@ expect_status "POST /v1/grids plot3d Blunt Fin (--data-dir)" 201
 check "  40x32x32 with density..velocity_magnitude" \
     test "$(jget dims)" = "[40,32,32]" -a -n "$(jget field_ranges.density)" -a -n "$(jget field_ranges.velocity_magnitude)"
 check "  density range [0.1926, 4.9775]" test "$(jget field_ranges.density)" = "[0.1926,4.9775]"
+if [ -f "$DATA/lox-post/postxyz.bin" ]; then
+    http POST /v1/grids -d '{"id":"lox","plot3d":{"xyz":"lox-post/postxyz.bin","q":"lox-post/postq.bin"}}'
+    check "POST plot3d LOX Post (IBLANK): 38x76x38, blanked" test "$CODE" = 201 -a "$(jget dims)" = "[38,76,38]" -a "$(jget blanked)" = true
+    http GET "/v1/render?grid=lox&field=velocity_magnitude&width=128&height=128"
+    check "  renders velocity_magnitude with its holes" test "$CODE" = 200 -a "$("$CVRT" pngalpha "$WORK/body")" -gt 100
+    http DELETE /v1/grids/lox
+else
+    bad "CVR_DATA_DIR has lox-post/postxyz.bin"
+fi
+http POST /v1/grids -d '{"id":"holey","generator":{"name":"box","dims":[10,10,10],"hole":true}}'
+check "generator with hole: blanked" test "$CODE" = 201 -a "$(jget blanked)" = true
+http POST /v1/grids/holey/render -d '{"width":48,"height":48}'; save holey.png
+http POST /v1/grids -d '{"id":"solid","generator":{"name":"box","dims":[10,10,10]}}'
+http POST /v1/grids/solid/render -d '{"width":48,"height":48}'
+check "  the hole shows in the image (vs the solid box)" test "$("$CVRT" pngdiff "$WORK/holey.png" "$WORK/body")" -gt 10
 http POST /v1/grids -d '{"id":"bf_noq","plot3d":{"xyz":"./bluntfin/../bluntfin/bluntfinxyz.bin","iblank":"ignore"}}'
 expect_status "POST plot3d without q (dot segments inside the data dir)" 201
 http GET "/v1/render?grid=bf_noq"
