@@ -313,13 +313,15 @@ head -c 5000 /dev/zero >"$WORK/big"
 http POST /v1/render --data-binary @"$WORK/big"
 expect_error "body over --max-body 4096" 413 payload_too_large
 check "  names the limit max_body" test "$(jget error.limit)" = max_body
+t0=$(date +%s%N)
 exec 3<>/dev/tcp/127.0.0.1/"$PORT"; exec 4<>/dev/tcp/127.0.0.1/"$PORT"; exec 5<>/dev/tcp/127.0.0.1/"$PORT"
+# fd 3 never finishes its headers (a subshell: a write to a socket the
+# daemon already closed must not SIGPIPE this script)
+( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n' >&3 ) 2>/dev/null
 sleep 0.2
 http GET /v1/grids
 expect_error "4th connection over --max-connections 3" 503 overloaded
 check "  names the limit max_connections" test "$(jget error.limit)" = max_connections
-printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n' >&3     # never finishes its headers
-t0=$(date +%s%N)
 timeout 10 cat <&3 >/dev/null
 t1=$(date +%s%N)
 check "a stalled client is dropped by --timeout 1 (took $(((t1 - t0) / 1000000)) ms)" test $(((t1 - t0) / 1000000)) -lt 5000
