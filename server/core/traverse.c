@@ -98,8 +98,8 @@ static void clipped_hits(const ray_t *ry, int64_t base, int entry, int o_in, flo
  * zero), then all 12 triangles' sign patterns at once; only the hits of
  * exit orientation (usually one) are interpolated.  The scalar path gets
  * the same hits from a bounding-box prefilter and per-edge evaluation. */
-static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int64_t base, int entry, int o_in,
-                                                          float z_in, cell_exit_t *ex, int trace)
+static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, int entry, int o_in, float z_in,
+                                              cell_exit_t *ex, int trace)
 {
     const cvr_rctx_t *rc = ry->rc;
     const int32_t px = ry->px, py = ry->py;
@@ -243,6 +243,69 @@ static inline __attribute__((always_inline)) int cell_exit(const ray_t *ry, int6
     return 1;
 }
 
+#if CVR_SIMD
+/* The common cell step, kept small enough to stay in registers: the SIMD
+ * test with no near-plane clipping, no uncertain edge and exactly one hit
+ * of exit orientation.  Returns the exit triangle (and its depth and
+ * scalar), or -1 to let cell_exit decide the cell in full. */
+static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0, int64_t sj, int64_t sk,
+                                                          const __m256i pxy_x, const __m256i pxy_y,
+                                                          int entry, int o_in, float z_in,
+                                                          const int64_t (*toff)[3], int parallel,
+                                                          float *z_out, float *s_out)
+{
+    const cvr_pvert_t *p2 = p0 + sj, *p4 = p0 + sk, *p6 = p4 + sj;
+    const __m256i A = _mm256_loadu_si256((const __m256i *)p0), B = _mm256_loadu_si256((const __m256i *)p2);
+    const __m256i C = _mm256_loadu_si256((const __m256i *)p4), D = _mm256_loadu_si256((const __m256i *)p6);
+    const __m256i AB = _mm256_unpacklo_epi32(A, B), CD = _mm256_unpacklo_epi32(C, D);
+    const __m256 X = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_unpacklo_epi64(AB, CD), pxy_x));
+    const __m256 Y = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_unpackhi_epi64(AB, CD), pxy_y));
+    const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+    __m256 N = _mm256_add_ps(_mm256_and_ps(X, absmask), _mm256_and_ps(Y, absmask));
+    N = _mm256_max_ps(N, _mm256_permute2f128_ps(N, N, 1));
+    N = _mm256_max_ps(N, _mm256_permute_ps(N, 0x4e));
+    N = _mm256_max_ps(N, _mm256_permute_ps(N, 0xb1));
+    const __m256 S = _mm256_mul_ps(_mm256_mul_ps(N, N), _mm256_set1_ps(0x1p-20f));
+    const __m256 fz = _mm256_setzero_ps();
+    float ef[24];
+    uint32_t epos = 0, eunc = 0;
+    for (int q = 0; q < 3; q++) {
+        const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
+        const __m256i ib = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_B[q]);
+        const __m256 E = _mm256_fmsub_ps(_mm256_permutevar8x32_ps(X, ia), _mm256_permutevar8x32_ps(Y, ib),
+                                         _mm256_mul_ps(_mm256_permutevar8x32_ps(Y, ia), _mm256_permutevar8x32_ps(X, ib)));
+        _mm256_storeu_ps(ef + 8 * q, E);
+        epos |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(E, fz, _CMP_GT_OQ)) << (8 * q);
+        eunc |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_and_ps(E, absmask), S, _CMP_LE_OQ)) << (8 * q);
+    }
+    if (CVR_UNLIKELY(eunc & ((1u << 18) - 1))) return -1;
+    const __m256i bc = _mm256_set1_epi32((int)epos);
+    const __m256i pat0 = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)CVR_TRI_EMASK_V));
+    const __m256i pat1 = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)(CVR_TRI_EMASK_V + 8)));
+    const unsigned hpos = ((unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                              pat0, _mm256_load_si256((const __m256i *)CVR_TRI_EPOS_V)))) |
+                           (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                              pat1, _mm256_load_si256((const __m256i *)(CVR_TRI_EPOS_V + 8))))) << 8);
+    const unsigned hneg = ((unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                              pat0, _mm256_load_si256((const __m256i *)CVR_TRI_ENEG_V)))) |
+                           (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                              pat1, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8))))) << 8);
+    /* exit orientation o2d * winding == -o_in (o_in is +1 or -1 here) */
+    unsigned hits = o_in > 0 ? (hneg & CVR_TRI_OUTWARD) | (hpos & ~CVR_TRI_OUTWARD)
+                             : (hpos & CVR_TRI_OUTWARD) | (hneg & ~CVR_TRI_OUTWARD);
+    hits &= ~(1u << entry);
+    if (CVR_UNLIKELY(hits == 0 || (hits & (hits - 1)))) return -1;
+    const int t = __builtin_ctz(hits);
+    const uint8_t *te = CVR_TRI_EDGE[t];
+    const int64_t *to = toff[t];
+    const float l[3] = { __builtin_fabsf(ef[te[1]]), __builtin_fabsf(ef[te[2]]), __builtin_fabsf(ef[te[0]]) };
+    const float z = cvr_interp(parallel, l, p0 + to[0], p0 + to[1], p0 + to[2], s_out);
+    const float zlo = z_in - depth_tol(z_in);
+    *z_out = z >= zlo ? z : z_in;   /* a hair behind: a zero-length segment */
+    return t;
+}
+#endif
+
 /* Optical depth of a segment, sampled as the compositor samples it. */
 static inline float seg_tau(const cvr_tf_t *tf, float sdist, float s0, float s1, float len)
 {
@@ -272,6 +335,12 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
     cvr_seg_t *seg = ws->seg + ws->nseg, *seg_end = ws->seg + ws->seg_cap;
     uint64_t cells = 0, lost = 0, reentries = 0;
     float tau = 0, zcur = -INFINITY;
+    const int max_steps = rc->max_steps;
+    /* the fast step needs: SIMD, nothing clipped, not traced */
+    const int fast = CVR_SIMD && !rc->scalar && !rc->need_clip && !traced;
+#if CVR_SIMD
+    const __m256i pxv = _mm256_set1_epi32(ry.px), pyv = _mm256_set1_epi32(ry.py);
+#endif
     int used = 0;
     st->rays_hit++;
     if (trace) fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, ne, kray);
@@ -293,15 +362,25 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
                     idx[2], entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
         for (int steps = 1;; steps++) {
             cell_exit_t ex;
-            if (CVR_UNLIKELY(steps > rc->max_steps) || CVR_UNLIKELY(!cell_exit(&ry, base, entry, o_in, z_in, &ex, trace))) {
+            if (CVR_UNLIKELY(steps > max_steps)) goto lost;
+#if CVR_SIMD
+            if (CVR_LIKELY(fast) && CVR_LIKELY(o_in != 0)) {
+                ex.local = fast_exit(rc->pv + base, rc->sj, rc->sk, pxv, pyv, entry, o_in, z_in, rc->toff,
+                                     ry.parallel, &ex.z, &ex.s);
+                if (CVR_LIKELY(ex.local >= 0)) goto found;
+            }
+#endif
+            if (CVR_UNLIKELY(!cell_exit(&ry, base, entry, o_in, z_in, &ex, trace))) {
+            lost:
                 lost++;
                 if (trace)
                     fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", idx[0], idx[1], idx[2], steps);
                 zcur = z_in;
                 break;
             }
-            cells++;
             if (CVR_UNLIKELY(o_in == 0)) o_in = -ex.o;
+        found:
+            cells++;
             const float len = (ex.z - z0) * kray;
             if (CVR_UNLIKELY(traced)) {
                 if (trace)
