@@ -26,7 +26,13 @@ if simd != 'off'
     return !(__builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")
              && __builtin_cpu_supports("bmi2")); }'''
   simd_ok = cc.run(simd_probe, name : 'CPU runs x86-64-v3').returncode() == 0
-  if simd_ok and cc.has_argument('-march=x86-64-v3')
+  v4_probe = '''int main(void) { __builtin_cpu_init();
+    return !(__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq")
+             && __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw")); }'''
+  v4_ok = simd != 'avx2' and simd_ok and cc.run(v4_probe, name : 'CPU runs x86-64-v4').returncode() == 0
+  if v4_ok and cc.has_argument('-march=x86-64-v4')
+    add_project_arguments('-march=x86-64-v4', language : 'c')
+  elif simd_ok and cc.has_argument('-march=x86-64-v3')
     add_project_arguments('-march=x86-64-v3', language : 'c')
   elif simd == 'on'
     error('simd=on but this CPU or compiler lacks x86-64-v3 (AVX2, FMA)')

@@ -25,6 +25,13 @@
 #else
 #define CVR_SIMD 0
 #endif
+/* x86-64-v4 builds: the fast step does 16 edges and all 12 triangles per
+ * instruction. */
+#if CVR_SIMD && defined(__AVX512F__) && defined(__AVX512DQ__) && defined(__AVX512VL__)
+#define CVR_SIMD512 1
+#else
+#define CVR_SIMD512 0
+#endif
 
 typedef struct cell_exit {
     int   local;   /* exit triangle */
@@ -269,7 +276,20 @@ static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0
     const __m256 fz = _mm256_setzero_ps();
     float ef[24];
     uint32_t epos = 0, eunc = 0;
+#if CVR_SIMD512
+    {   /* edges 0..15 in one batch, 16 and 17 in the 8-lane batch below */
+        const __m512 X5 = _mm512_castps256_ps512(X), Y5 = _mm512_castps256_ps512(Y);
+        const __m512i ia = _mm512_loadu_si512(CVR_EDGE_LANE_A[0]), ib = _mm512_loadu_si512(CVR_EDGE_LANE_B[0]);
+        const __m512 E = _mm512_fmsub_ps(_mm512_permutexvar_ps(ia, X5), _mm512_permutexvar_ps(ib, Y5),
+                                         _mm512_mul_ps(_mm512_permutexvar_ps(ia, Y5), _mm512_permutexvar_ps(ib, X5)));
+        _mm512_storeu_ps(ef, E);
+        epos = _mm512_cmp_ps_mask(E, _mm512_setzero_ps(), _CMP_GT_OQ);
+        eunc = _mm512_cmp_ps_mask(_mm512_abs_ps(E), _mm512_castps256_ps512(S), _CMP_LE_OQ);
+    }
+    for (int q = 2; q < 3; q++) {
+#else
     for (int q = 0; q < 3; q++) {
+#endif
         const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
         const __m256i ib = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_B[q]);
         const __m256 E = _mm256_fmsub_ps(_mm256_permutevar8x32_ps(X, ia), _mm256_permutevar8x32_ps(Y, ib),
@@ -279,6 +299,12 @@ static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0
         eunc |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_and_ps(E, absmask), S, _CMP_LE_OQ)) << (8 * q);
     }
     if (CVR_UNLIKELY(eunc & ((1u << 18) - 1))) return -1;
+#if CVR_SIMD512
+    const __m512i bc5 = _mm512_set1_epi32((int)epos);
+    const __m512i pat5 = _mm512_and_si512(bc5, _mm512_loadu_si512(CVR_TRI_EMASK_V));
+    const unsigned hpos = _mm512_cmpeq_epi32_mask(pat5, _mm512_loadu_si512(CVR_TRI_EPOS_V));
+    const unsigned hneg = _mm512_cmpeq_epi32_mask(pat5, _mm512_loadu_si512(CVR_TRI_ENEG_V));
+#else
     const __m256i bc = _mm256_set1_epi32((int)epos);
     const __m256i pat0 = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)CVR_TRI_EMASK_V));
     const __m256i pat1 = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)(CVR_TRI_EMASK_V + 8)));
@@ -290,6 +316,7 @@ static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0
                               pat0, _mm256_load_si256((const __m256i *)CVR_TRI_ENEG_V)))) |
                            (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
                               pat1, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8))))) << 8);
+#endif
     /* exit orientation o2d * winding == -o_in (o_in is +1 or -1 here) */
     unsigned hits = o_in > 0 ? (hneg & CVR_TRI_OUTWARD) | (hpos & ~CVR_TRI_OUTWARD)
                              : (hpos & CVR_TRI_OUTWARD) | (hneg & ~CVR_TRI_OUTWARD);
