@@ -333,6 +333,12 @@ static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0
 }
 #endif
 
+/* Packed cell positions (CVR_MAX_DIM = 2^20 fits 21 bits). */
+#define POS_MASK 0x1fffffull
+#define POS_I(p) ((int)((p) & POS_MASK))
+#define POS_J(p) ((int)(((p) >> 21) & POS_MASK))
+#define POS_K(p) ((int)(((p) >> 42) & POS_MASK))
+
 /* Optical depth of a segment, sampled as the compositor samples it. */
 static inline float seg_tau(const cvr_tf_t *tf, float sdist, float s0, float s1, float len)
 {
@@ -355,7 +361,10 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
     const float kray = (float)cvr_view_ray_scale(&rc->view, x, y);
     /* Face f is the min (even f) or max (odd f) side of axis f/2. */
     const int64_t fstride[6] = { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk };
-    const unsigned lim[3] = { (unsigned)rc->ni - 2, (unsigned)rc->nj - 2, (unsigned)rc->nk - 2 };
+    const uint64_t fdelta[6] = { (uint64_t)-1, 1, (uint64_t)-1 << 21, 1ull << 21, (uint64_t)-1 << 42, 1ull << 42 };
+    static const uint8_t fshift[6] = { 0, 0, 21, 21, 42, 42 };
+    const uint64_t flim[6] = { (uint64_t)rc->ni - 2, (uint64_t)rc->ni - 2, (uint64_t)rc->nj - 2,
+                               (uint64_t)rc->nj - 2, (uint64_t)rc->nk - 2, (uint64_t)rc->nk - 2 };
     const float tau_max = rc->tau_max, sdist = rc->sdist;
     const cvr_tf_t *tf = rc->tf;
     const uint8_t *blank = rc->blank;
@@ -379,14 +388,16 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
         }
         reentries += used++ > 0;
         int64_t base = en->base;
-        int idx[3] = { (int)(base % rc->ni), (int)((base / rc->ni) % rc->nj), (int)(base / rc->sk) };
+        /* the cell's (i, j, k), packed 21 bits each: a face crossing is one add */
+        uint64_t pos = (uint64_t)(base % rc->ni) | (uint64_t)((base / rc->ni) % rc->nj) << 21 |
+                       (uint64_t)(base / rc->sk) << 42;
         int entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
         int o_in = en->o_in;
         float z_in = en->z, z0 = entry < 0 ? 0.0f : z_in;  /* a cap start integrates from the eye */
         float s_in = en->s;
         if (trace)
-            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", idx[0], idx[1],
-                    idx[2], entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
+            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", POS_I(pos), POS_J(pos),
+                    POS_K(pos), entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
         for (int steps = 1;; steps++) {
             cell_exit_t ex;
             if (CVR_UNLIKELY(steps > max_steps)) goto lost;
@@ -401,7 +412,8 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
             lost:
                 lost++;
                 if (trace)
-                    fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", idx[0], idx[1], idx[2], steps);
+                    fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", POS_I(pos), POS_J(pos),
+                            POS_K(pos), steps);
                 zcur = z_in;
                 break;
             }
@@ -411,8 +423,8 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
             const float len = (ex.z - z0) * kray;
             if (CVR_UNLIKELY(traced)) {
                 if (trace)
-                    fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", idx[0], idx[1],
-                            idx[2], ex.local, ex.z, ex.s, len);
+                    fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", POS_I(pos),
+                            POS_J(pos), POS_K(pos), ex.local, ex.z, ex.s, len);
                 if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, ex.s);
             }
             if (len > 0) {
@@ -433,15 +445,16 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
             }
             /* Cross the exit face to the neighbour, unless that leaves the
              * grid or enters a hole. */
-            const int f = ex.local >> 1, ax = f >> 1;
+            const int f = ex.local >> 1;
             const int64_t nb = base + fstride[f];
-            const int ni = idx[ax] + ((f & 1) ? 1 : -1);
-            if ((unsigned)ni > lim[ax] || (CVR_UNLIKELY(blank != NULL) && !cvr_cell_live(rc, nb))) {
+            const uint64_t npos = pos + fdelta[f];   /* below 0 borrows: the field reads as 2^21-1 */
+            if (((npos >> fshift[f]) & POS_MASK) > flim[f] ||
+                (CVR_UNLIKELY(blank != NULL) && !cvr_cell_live(rc, nb))) {
                 zcur = ex.z;
                 if (trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", zcur);
                 break;
             }
-            idx[ax] = ni;
+            pos = npos;
             base = nb;
             entry = ((f ^ 1) << 1) | (ex.local & 1);
             z_in = ex.z, z0 = ex.z, s_in = ex.s;
