@@ -123,21 +123,23 @@ static double field_bluntfin(const gen_ctx_t *c, const double p[3])
     return 1.0 + 2.2 * behind * (p[0] < 0 ? 1.0 : exp(-p[0] / 4)) + 1.5 * nose - 0.6 * wall;
 }
 
-/* ---- delta_wing: O-grid around a thin elliptic section whose half span
- *      grows along the chord (delta planform, 70 deg sweep).  i goes around
- *      the section (i = 0 and i = ni-1 coincide: a seam), j leaves the wing,
- *      k runs along the chord.  amp = angle of attack (radians). */
+/* ---- delta_wing: half-span C-grid around a thin elliptic section whose
+ *      half span grows along the chord (delta planform, 70 deg sweep), with
+ *      a symmetry plane at y = 0, as delta-wing flows at zero sideslip are
+ *      computed.  i goes around the half section from below (y = 0) over the
+ *      leading edge to above (y = 0), j leaves the wing, k runs along the
+ *      chord.  amp = angle of attack (radians). */
 static void map_delta(const gen_ctx_t *c, int i, int j, int k, double p[3])
 {
     double u = uvw(c, 0, i), v = uvw(c, 1, j), w = uvw(c, 2, k);
     double x = 0.05 + 0.95 * w;                       /* chord station */
     double span = x * tan(20.0 * PI / 180.0) + 0.02;  /* half span */
     double thick = 0.04 * span + 0.005;
-    double th = 2 * PI * u;
-    if (i == c->dims[0] - 1) th = 0;                  /* exact seam */
+    double th = PI * (u - 0.5);                       /* -90 .. 90 degrees */
     double g = stretch(v, 3.5);
     double ax = span + (1.2 - span) * g, ay = thick + (1.0 - thick) * g;
     double yy = ax * cos(th), zz = ay * sin(th);
+    if (i == 0 || i == c->dims[0] - 1) yy = 0;        /* exactly on the symmetry plane */
     double ca = cos(c->amp), sa = sin(c->amp);
     p[0] = x * ca + zz * sa * 0.2, p[1] = yy, p[2] = zz - x * sa * 0.2;
 }
@@ -165,7 +167,7 @@ static const gen_def_t GENS[] = {
     { { "blunt_fin", { 40, 32, 32 }, 1.0, "body-fitted half C-grid around a blunt fin" },
       map_bluntfin, field_bluntfin },
     { { "delta_wing", { 56, 54, 70 }, 0.35,
-        "Delta Wing stand-in 56x54x70: O-grid (with a seam) around a delta planform" },
+        "Delta Wing stand-in 56x54x70: half-span grid around a delta planform, symmetry plane y = 0" },
       map_delta, field_delta },
 };
 #define NGENS ((int)(sizeof GENS / sizeof GENS[0]))
