@@ -60,6 +60,8 @@ static double median(double *v, int n)
 }
 
 /* Render the orbit; medians into *m.  Returns 0 or a negative code. */
+static int bench_tile = 32;
+
 static int run_orbit(cvr_pool_t *pool, int workers, const cvr_grid_t *g, int field, const cvr_tf_t *tf,
                      int W, int H, int views, phase_med_t *m, cvr_err_t *err)
 {
@@ -70,6 +72,7 @@ static int run_orbit(cvr_pool_t *pool, int workers, const cvr_grid_t *g, int fie
         cvr_render_opts_t o;
         cvr_render_opts_init(&o);
         o.width = W, o.height = H, o.tf = tf, o.field = field, o.max_workers = workers;
+        o.tile_size = bench_tile;
         cvr_camera_init(&o.camera);
         cvr_camera_reset(&o.camera, g->bounds, (double)W / H);
         cvr_camera_azimuth(&o.camera, v < 0 ? 0 : 360.0 * v / views);
@@ -103,7 +106,7 @@ static int run_orbit(cvr_pool_t *pool, int workers, const cvr_grid_t *g, int fie
 
 static void usage(FILE *f)
 {
-    fputs("usage: cvrd bench [--data DIR] [--size WxH] [--threads N] [--views N] [--only NAME]\n"
+    fputs("usage: cvrd bench [--data DIR] [--size WxH] [--threads N] [--views N] [--only NAME] [--tile N]\n"
           "  Renders Blunt Fin, LOX Post, the Delta Wing stand-in and Combustor over an orbit of\n"
           "  36 views (azimuth step 10 deg, elevation 20) at 500x500 and 300x300 and prints the\n"
           "  paper's tables: per-phase median times, memory, and 1 thread vs all threads.\n"
@@ -111,7 +114,8 @@ static void usage(FILE *f)
           "  --size WxH     only this image size\n"
           "  --threads N    threads for the 'all threads' runs (default: one per core)\n"
           "  --views N      views in the orbit (default 36)\n"
-          "  --only NAME    one data set: bluntfin, loxpost, delta, combustor\n", f);
+          "  --only NAME    one data set: bluntfin, loxpost, delta, combustor\n"
+          "  --tile N       tile size in pixels (default 32)\n", f);
 }
 
 int cvrd_cmd_bench(int argc, char **argv)
@@ -119,7 +123,8 @@ int cvrd_cmd_bench(int argc, char **argv)
     static const struct option longopts[] = {
         { "data", required_argument, NULL, 'd' },    { "size", required_argument, NULL, 's' },
         { "threads", required_argument, NULL, 't' }, { "views", required_argument, NULL, 'v' },
-        { "only", required_argument, NULL, 'o' },    { "help", no_argument, NULL, 'h' },
+        { "only", required_argument, NULL, 'o' },    { "tile", required_argument, NULL, 'T' },
+        { "help", no_argument, NULL, 'h' },
         { NULL, 0, NULL, 0 },
     };
     const char *data = "../shared/data", *only = NULL;
@@ -151,6 +156,13 @@ int cvrd_cmd_bench(int argc, char **argv)
             }
             break;
         case 'o': only = optarg; break;
+        case 'T':
+            bench_tile = atoi(optarg);
+            if (bench_tile < 4 || bench_tile > 256) {
+                fprintf(stderr, "cvrd bench: --tile needs 4..256, got '%s'\n", optarg);
+                return 2;
+            }
+            break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return 2;
         }
