@@ -93,9 +93,10 @@ void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
     for (size_t c0 = 0; c0 < ws->nseg; c0 += CHUNK) {
         const cvr_seg_t *sg = ws->seg + c0;
         const int n = ws->nseg - c0 < CHUNK ? (int)(ws->nseg - c0) : CHUNK;
-        for (int i = 0; i < n; i++) {
-            col[i] = cvr_tf_sample(tf, 0.5f * (sg[i].s0 + sg[i].s1));
-            x[i] = _mm_cvtss_f32(_mm_shuffle_ps(col[i], col[i], 0xff)) * sg[i].len;
+        for (int i = 0; i < n; i++) {   /* colour at the table position the traversal found */
+            const __m128 a = _mm_load_ps(tf->table[sg[i].idx]), b = _mm_load_ps(tf->table[sg[i].idx + 1]);
+            col[i] = _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(sg[i].frac), _mm_sub_ps(b, a)));
+            x[i] = sg[i].x;
         }
 #if defined(__AVX2__) && defined(__FMA__)
         for (int i = 0; i < n; i += 8) _mm256_store_ps(alpha + i, seg_alpha8(_mm256_load_ps(x + i)));

@@ -29,9 +29,16 @@ typedef struct cvr_bentry {
 } cvr_bentry_t;
 #define CVR_ENTRY_CAP 12
 
-/* A segment of a ray inside one cell: scalar at both ends, world length. */
+/* A segment of a ray inside one cell.  Without sample_distance the
+ * traversal has already sampled the transfer function at the midpoint (it
+ * needs the opacity for early termination), so the segment carries the
+ * table position and the optical depth; with sample_distance it carries
+ * the scalar at both ends and the world length, for the sub-steps. */
 typedef struct cvr_seg {
-    float    s0, s1, len;
+    union {
+        struct { float x, frac; int32_t idx; };   /* optical depth, table position */
+        struct { float s0, s1, len; };            /* sub-stepped form */
+    };
     uint32_t pix;
 } cvr_seg_t;
 

@@ -435,9 +435,18 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
                     st->t_comp += cvr_now() - t;
                     seg = ws->seg;
                 }
-                seg->s0 = s_in, seg->s1 = ex.s, seg->len = len, seg->pix = (uint32_t)pix;
+                if (CVR_LIKELY(sdist <= 0)) {   /* one sample, at the midpoint scalar */
+                    float frac;
+                    const int i = cvr_tf_pos(tf, 0.5f * (s_in + ex.s), &frac);
+                    const float x = (tf->sigma[i] + frac * (tf->sigma[i + 1] - tf->sigma[i])) * len;
+                    seg->x = x, seg->frac = frac, seg->idx = i;
+                    tau += x;
+                } else {
+                    seg->s0 = s_in, seg->s1 = ex.s, seg->len = len;
+                    tau += seg_tau(tf, sdist, s_in, ex.s, len);
+                }
+                seg->pix = (uint32_t)pix;
                 seg++;
-                tau += seg_tau(tf, sdist, s_in, ex.s, len);
                 if (tau >= tau_max) {
                     if (trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", tau);
                     goto done;

@@ -14,6 +14,7 @@
 
 static cvr_pool_t *pool1, *pool2;
 static int force_scalar;   /* render with the scalar cell test instead of SIMD */
+static double sample_dist; /* 0: one sample per segment */
 
 typedef struct scene {
     const char    *tag, *gen;
@@ -49,6 +50,7 @@ static int render_scene(const scene_t *sc, cvr_grid_t *g, cvr_pool_t *pool, int 
     cvr_render_opts_init(&o);
     o.width = sc->W, o.height = sc->H, o.camera = sc->cam, o.tf = tf, o.field = 0;
     o.early_termination = 1.0, o.keep_float = 1, o.tile_size = tile, o.scalar = force_scalar;
+    o.sample_distance = sample_dist;
     /* CVR_TEST_TRACE=tag:x,y traces one pixel of one scene */
     const char *tr = getenv("CVR_TEST_TRACE");
     size_t tl = strlen(sc->tag);
@@ -283,6 +285,13 @@ int main(void)
     tu_cam(&c, 0.45, 0.5, 0.5, 0.45, 0.5, -1, 0, 1, 0, 30, 1, 0.7);
     sc[n++] = mk("eye-inside-parallel", "concave_box", 8, 8, 8, 0.3, 0, c, 40, 40, 0.3, 0.3, 0);
     for (int i = 0; i < n; i++) check_chords(&sc[i]);
+    /* sub-steps no longer than sample_distance: the same answers */
+    printf("chord-length oracle with sample_distance 0.03:\n");
+    sample_dist = 0.03;
+    check_chords(&sc[5]);
+    check_chords(&sc[7]);
+    check_chords(&sc[11]);
+    sample_dist = 0;
 
     printf("linear field at the faces:\n");
     check_linear_field(0);
