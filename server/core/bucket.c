@@ -14,6 +14,9 @@
 #include "bucket.h"
 
 #include <math.h>
+#if defined(__AVX2__) && defined(__FMA__)
+#include <immintrin.h>
+#endif
 #include <stdlib.h>
 #include <string.h>
 
@@ -262,6 +265,75 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
     if (yb > y0 + h - 1) yb = y0 + h - 1;
     const int parallel = rc->view.parallel;
     const int64_t id[3] = { tc[0], tc[1], tc[2] };
+#if defined(__AVX2__) && defined(__FMA__)
+    if (!clipped && !rc->scalar) {   /* (rc->scalar: the per-pixel code below, for the tests) */
+        /* Eight pixels of a row at once, with exactly the arithmetic of
+         * cvr_tri_test3 (same canonical edges, same float formula, exact
+         * int64 where the float is unsure), so every decision and every
+         * depth equals the traversal's. */
+        const cvr_pvert_t *P[3] = { a, b, c };
+        int eu[3], ev[3];
+        float efl[3];   /* -1 where the cyclic edge runs against its canonical direction */
+        for (int e = 0; e < 3; e++) {
+            int u = e, v = (e + 1) % 3;
+            efl[e] = 1.0f;
+            if (id[u] > id[v]) { int tmp = u; u = v; v = tmp; efl[e] = -1.0f; }
+            eu[e] = u, ev[e] = v;
+        }
+        const int sb = rc->view.sub_bits;
+        const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        const __m256 absm = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+        for (int y = ya; y <= yb; y++) {
+            const int32_t py = y << sb;
+            for (int xs = xa; xs <= xb; xs += 8) {
+                const __m256i pxv = _mm256_slli_epi32(_mm256_add_epi32(_mm256_set1_epi32(xs), lane), sb);
+                __m256 E[3];
+                int pos[3], neg[3];
+                for (int e = 0; e < 3; e++) {
+                    const cvr_pvert_t *U = P[eu[e]], *V = P[ev[e]];
+                    const __m256 xu = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_set1_epi32(U->X), pxv));
+                    const __m256 xv = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_set1_epi32(V->X), pxv));
+                    const __m256 yu = _mm256_set1_ps((float)(U->Y - py)), yv = _mm256_set1_ps((float)(V->Y - py));
+                    const __m256 Ee = _mm256_fmsub_ps(xu, yv, _mm256_mul_ps(yu, xv));
+                    const __m256 bound = _mm256_mul_ps(
+                        _mm256_mul_ps(_mm256_add_ps(_mm256_and_ps(xu, absm), _mm256_and_ps(yu, absm)),
+                                      _mm256_add_ps(_mm256_and_ps(xv, absm), _mm256_and_ps(yv, absm))),
+                        _mm256_set1_ps(0x1p-20f));
+                    E[e] = _mm256_mul_ps(Ee, _mm256_set1_ps(efl[e]));
+                    int p = _mm256_movemask_ps(_mm256_cmp_ps(Ee, bound, _CMP_GT_OQ));
+                    int n = _mm256_movemask_ps(_mm256_cmp_ps(Ee, _mm256_sub_ps(_mm256_setzero_ps(), bound), _CMP_LT_OQ));
+                    int unsure = ~(p | n) & 0xff;
+                    for (; unsure; unsure &= unsure - 1) {   /* near a tie: exact */
+                        const int k = __builtin_ctz(unsure);
+                        const int32_t px = (xs + k) << sb;
+                        int64_t val;
+                        const int sg = cvr_edge_sign(U->X - px, U->Y - py, V->X - px, V->Y - py, &val);
+                        p |= (sg > 0) << k, n |= (sg < 0) << k;
+                    }
+                    if (efl[e] < 0) { const int tmp = p; p = n; n = tmp; }
+                    pos[e] = p, neg[e] = n;
+                }
+                int hitp = pos[0] & pos[1] & pos[2], hitn = neg[0] & neg[1] & neg[2];
+                const int valid = xb - xs >= 7 ? 0xff : (1 << (xb - xs + 1)) - 1;
+                int hits = (hitp | hitn) & valid;
+                if (!hits) continue;
+                float ev0[8], ev1[8], ev2[8];
+                _mm256_storeu_ps(ev0, E[0]);
+                _mm256_storeu_ps(ev1, E[1]);
+                _mm256_storeu_ps(ev2, E[2]);
+                for (; hits; hits &= hits - 1) {
+                    const int k = __builtin_ctz(hits), x = xs + k;
+                    const float l[3] = { __builtin_fabsf(ev1[k]), __builtin_fabsf(ev2[k]), __builtin_fabsf(ev0[k]) };
+                    float sf;
+                    const float z = cvr_interp(parallel, l, a, b, c, &sf);
+                    o2d = (hitp >> k) & 1 ? 1 : -1;
+                    if (push_entry(ws, z, sf, base, t, o2d * o_face, (y - y0) * w + (x - x0))) return CVR_ENOMEM;
+                }
+            }
+        }
+        return 0;
+    }
+#endif
     for (int y = ya; y <= yb; y++)
         for (int x = xa; x <= xb; x++) {
             double z, s;
