@@ -16,6 +16,7 @@
 
 #include <immintrin.h>
 #include <math.h>
+#include <string.h>
 
 #include "tfsample.h"
 
@@ -121,31 +122,28 @@ void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
     ws->nseg = 0;
 }
 
-static inline uint8_t to8(float v)
-{
-    v = v < 0 ? 0 : v > 1 ? 1 : v;
-    return (uint8_t)(v * 255.0f + 0.5f);
-}
-
 void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h)
 {
     cvr_compose_flush(rc, ws);
-    const float *bg = rc->bg;
     cvr_image_t *im = rc->img;
+    const __m128 bg = _mm_loadu_ps(rc->bg), one = _mm_set1_ps(1.0f), zero = _mm_setzero_ps();
+    const __m128 k255 = _mm_set1_ps(255.0f), half = _mm_set1_ps(0.5f);
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
-            const float *acc = &ws->acc[4 * (y * w + x)];
-            float T = acc[3], A = 1.0f - T;
-            float pr = acc[0] + T * bg[0], pg = acc[1] + T * bg[1], pb = acc[2] + T * bg[2];
-            float pa = A + T * bg[3];
-            size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)(x0 + x));
-            if (im->rgbaf) {
-                im->rgbaf[o] = pr, im->rgbaf[o + 1] = pg, im->rgbaf[o + 2] = pb, im->rgbaf[o + 3] = pa;
-            }
-            float inv = pa > 0 ? 1.0f / pa : 0.0f;
-            im->rgba8[o] = to8(pr * inv);
-            im->rgba8[o + 1] = to8(pg * inv);
-            im->rgba8[o + 2] = to8(pb * inv);
-            im->rgba8[o + 3] = to8(pa);
+            /* premultiplied: C + T bg.rgb, A + T bg.a; then straight 8-bit */
+            const __m128 acc = _mm_loadu_ps(&ws->acc[4 * (y * w + x)]);
+            const __m128 T = _mm_shuffle_ps(acc, acc, 0xff);
+            const __m128 base = _mm_blend_ps(acc, _mm_sub_ps(one, T), 0x8);   /* r g b A */
+            const __m128 pre = _mm_add_ps(base, _mm_mul_ps(T, bg));
+            const size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)(x0 + x));
+            if (im->rgbaf) _mm_storeu_ps(&im->rgbaf[o], pre);
+            const float pa = _mm_cvtss_f32(_mm_shuffle_ps(pre, pre, 0xff));
+            const __m128 inv = _mm_set1_ps(pa > 0 ? 1.0f / pa : 0.0f);
+            __m128 v = _mm_blend_ps(_mm_mul_ps(pre, inv), pre, 0x8);          /* straight r g b, alpha */
+            v = _mm_min_ps(_mm_max_ps(v, zero), one);
+            const __m128i q = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(v, k255), half));
+            const __m128i b8 = _mm_packus_epi16(_mm_packus_epi32(q, q), _mm_setzero_si128());
+            const uint32_t px = (uint32_t)_mm_cvtsi128_si32(b8);
+            memcpy(&im->rgba8[o], &px, 4);
         }
 }
