@@ -184,6 +184,8 @@ int cvrd_cmd_render(int argc, char **argv)
                               "bucket_entries", (json_int_t)st.bucket_entries, "exterior_triangles",
                               (json_int_t)st.exterior_triangles, "threads", st.workers, "bytes",
                               (json_int_t)st.bytes);
+        if (o && st.lost_rays > 0) /* where to look: cvrd render ... --trace X,Y */
+            json_object_set_new(o, "lost_pixel", json_pack("[i,i]", st.lost_x, st.lost_y));
         char *s = o ? json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(6)) : NULL;
         if (s) puts(s);
         free(s);

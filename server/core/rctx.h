@@ -63,6 +63,7 @@ typedef struct cvr_binitem {
 typedef struct cvr_wstats {
     double   t_entry, t_trav, t_comp;   /* seconds */
     uint64_t rays_hit, cells, tests, lost, reentries, entries, segs;
+    int      lost_x, lost_y;   /* the last lost pixel of this worker, -1 if none */
     char     pad[64];
 } cvr_wstats_t;
 

@@ -257,6 +257,7 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
     nproj = (int)((rc.n + pc.chunk - 1) / pc.chunk);
     rc.pv = malloc((size_t)rc.n * sizeof *rc.pv);
     rc.wst = calloc((size_t)cvr_pool_size(pool), sizeof *rc.wst);
+    for (int w = 0; rc.wst && w < cvr_pool_size(pool); w++) rc.wst[w].lost_x = rc.wst[w].lost_y = -1;
     pc.behind = calloc((size_t)nproj, sizeof *pc.behind);
     if (!rc.pv || !rc.wst || !pc.behind) {
         rcode = cvr_err_set(err, CVR_ENOMEM, "", "cannot allocate %lld projected vertices", (long long)rc.n);
@@ -299,6 +300,7 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
 
     if (stats) {
         memset(stats, 0, sizeof *stats);
+        stats->lost_x = stats->lost_y = -1;
         uint64_t bins = 0;
         for (int j = 0; j < rc.nbj; j++) {
             const cvr_binjob_t *bj = &rc.bj[j];
@@ -314,6 +316,7 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
             stats->cells_visited += s->cells;
             stats->triangle_tests += s->tests;
             stats->lost_rays += s->lost;
+            if (s->lost_x >= 0) stats->lost_x = s->lost_x, stats->lost_y = s->lost_y;
             stats->reentries += s->reentries;
             stats->bucket_entries += s->entries;
         }

@@ -53,6 +53,7 @@ typedef struct cvr_render_stats {
     double   total_ms;        /* wall clock, whole render */
     uint64_t rays, rays_hit, cells_visited, triangle_tests, lost_rays, reentries;
     uint64_t exterior_triangles;  /* front-facing exterior triangles binned */
+    int      lost_x, lost_y;      /* a pixel whose ray was lost (re-render it with a trace), or -1 */
     uint64_t bucket_entries;
     uint64_t bytes;           /* memory used by this render (see above) */
     int      workers;         /* workers the render ran on */

@@ -9,6 +9,7 @@
 #include <string.h>
 
 #include "presets.h"
+#include "tfsample.h"
 
 static const double PI = 3.14159265358979323846;
 
@@ -274,11 +275,9 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
 
 void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4])
 {
-    double u = (s - tf->lo) * tf->inv_step;
-    u = !(u > 0) ? 0 : u > CVR_TF_SAMPLES - 1 ? CVR_TF_SAMPLES - 1 : u;
-    int i = (int)u;
-    double f = u - i, v[4];
-    for (int c = 0; c < 4; c++) v[c] = tf->table[i][c] + f * (tf->table[i + 1][c] - tf->table[i][c]);
-    for (int c = 0; c < 3; c++) out[c] = v[c];
-    out[3] = -expm1(-v[3] * tf->unit_distance);
+    /* exactly the renderer's lookup (tfsample.h) */
+    float f;
+    const int i = cvr_tf_pos(tf, (float)s, &f);
+    for (int c = 0; c < 3; c++) out[c] = tf->table[i][c] + f * (tf->table[i + 1][c] - tf->table[i][c]);
+    out[3] = -expm1(-(double)cvr_tf_sigma_at(tf, i, f) * tf->unit_distance);
 }

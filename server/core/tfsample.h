@@ -6,6 +6,7 @@
 
 #include <immintrin.h>
 
+#include "error.h"
 #include "tf.h"
 
 /* Table position of s: index i and fraction f, clamped to the table. */
@@ -20,21 +21,35 @@ static inline int cvr_tf_pos(const cvr_tf_t *tf, float s, float *f)
     return i;
 }
 
-/* Colour (straight r, g, b) and extinction sigma at s, interpolated. */
+/* Extinction at table position (i, f).  Linear between entries, except
+ * next to an opaque entry (opacity 1: sigma 1e30), where the nearest entry
+ * is taken: interpolating towards "infinite" would make a whole interval
+ * all but opaque (speckles where the transfer function reaches 1). */
+#define CVR_SIGMA_OPAQUE 1e29f
+static inline float cvr_tf_sigma_at(const cvr_tf_t *tf, int i, float f)
+{
+    const float a = tf->sigma[i], b = tf->sigma[i + 1];
+    if (CVR_UNLIKELY(a > CVR_SIGMA_OPAQUE || b > CVR_SIGMA_OPAQUE)) return f < 0.5f ? a : b;
+    return a + f * (b - a);
+}
+
+/* Colour (straight r, g, b) and extinction sigma at s, interpolated (sigma
+ * as cvr_tf_sigma_at). */
 static inline __m128 cvr_tf_sample(const cvr_tf_t *tf, float s)
 {
     float f;
     const int i = cvr_tf_pos(tf, s, &f);
     const __m128 a = _mm_load_ps(tf->table[i]), b = _mm_load_ps(tf->table[i + 1]);
-    return _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(f), _mm_sub_ps(b, a)));
+    const __m128 v = _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(f), _mm_sub_ps(b, a)));
+    return _mm_insert_ps(v, _mm_set_ss(cvr_tf_sigma_at(tf, i, f)), 0x30);
 }
 
-/* Extinction per world unit at s, interpolated. */
+/* Extinction per world unit at s. */
 static inline float cvr_tf_sigma(const cvr_tf_t *tf, float s)
 {
     float f;
     const int i = cvr_tf_pos(tf, s, &f);
-    return tf->sigma[i] + f * (tf->sigma[i + 1] - tf->sigma[i]);
+    return cvr_tf_sigma_at(tf, i, f);
 }
 
 #endif

@@ -105,8 +105,8 @@ static void clipped_hits(const ray_t *ry, int64_t base, int entry, int o_in, flo
  * zero), then all 12 triangles' sign patterns at once; only the hits of
  * exit orientation (usually one) are interpolated.  The scalar path gets
  * the same hits from a bounding-box prefilter and per-edge evaluation. */
-static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, int entry, int o_in, float z_in,
-                                              cell_exit_t *ex, int trace)
+static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, int entry, unsigned back_tri,
+                                              int o_in, float z_in, cell_exit_t *ex, int trace)
 {
     const cvr_rctx_t *rc = ry->rc;
     const int32_t px = ry->px, py = ry->py;
@@ -115,7 +115,7 @@ static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, in
     float ef[24];          /* float edge functions (see cvr_edge_eval) */
     uint32_t epos = 0;     /* bit e: edge e positive at the perturbed centre */
     uint32_t edeg = 0;     /* bit e: edge e has zero length on screen */
-    unsigned excl = entry >= 0 ? 1u << entry : 0u, hpos = 0, hneg = 0;
+    unsigned excl = (entry >= 0 ? 1u << entry : 0u) | back_tri, hpos = 0, hneg = 0;
     cell_exit_t best = { -1, 0, INFINITY, 0 }, back = { -1, 0, -INFINITY, 0 };
     int slow = 0;   /* clipped hits were found: take the general selection */
     if (CVR_UNLIKELY(ry->need_clip)) {
@@ -257,7 +257,7 @@ static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, in
  * scalar), or -1 to let cell_exit decide the cell in full. */
 static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0, int64_t sj, int64_t sk,
                                                           const __m256i pxy_x, const __m256i pxy_y,
-                                                          int entry, int o_in, float z_in,
+                                                          int entry, unsigned back_tri, int o_in, float z_in,
                                                           const int64_t (*toff)[3], int parallel,
                                                           float *z_out, float *s_out)
 {
@@ -320,7 +320,7 @@ static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0
     /* exit orientation o2d * winding == -o_in (o_in is +1 or -1 here) */
     unsigned hits = o_in > 0 ? (hneg & CVR_TRI_OUTWARD) | (hpos & ~CVR_TRI_OUTWARD)
                              : (hpos & CVR_TRI_OUTWARD) | (hneg & ~CVR_TRI_OUTWARD);
-    hits &= ~(1u << entry);
+    hits &= ~((1u << entry) | back_tri);
     if (CVR_UNLIKELY(hits == 0 || (hits & (hits - 1)))) return -1;
     const int t = __builtin_ctz(hits);
     const uint8_t *te = CVR_TRI_EDGE[t];
@@ -398,19 +398,29 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
         if (trace)
             fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", POS_I(pos), POS_J(pos),
                     POS_K(pos), entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
+        /* The last two cells and the triangles the ray left them by: a line
+         * crosses a triangle once, so back in the cell of two steps ago its
+         * old exit is no way out.  Why: where a non-planar face folds, the
+         * float depths of the ray's two crossings of it can come out in the
+         * wrong order, and the ray would otherwise bounce between the two
+         * cells sharing the fold. */
+        int64_t prev_base = -1, prev2_base = -1;
+        int prev_exit = 0, prev2_exit = 0;
         for (int steps = 1;; steps++) {
             cell_exit_t ex;
+            const unsigned back_tri = base == prev2_base ? 1u << prev2_exit : 0u;
             if (CVR_UNLIKELY(steps > max_steps)) goto lost;
 #if CVR_SIMD
             if (CVR_LIKELY(fast) && CVR_LIKELY(o_in != 0)) {
-                ex.local = fast_exit(rc->pv + base, rc->sj, rc->sk, pxv, pyv, entry, o_in, z_in, rc->toff,
+                ex.local = fast_exit(rc->pv + base, rc->sj, rc->sk, pxv, pyv, entry, back_tri, o_in, z_in, rc->toff,
                                      ry.parallel, &ex.z, &ex.s);
                 if (CVR_LIKELY(ex.local >= 0)) goto found;
             }
 #endif
-            if (CVR_UNLIKELY(!cell_exit(&ry, base, entry, o_in, z_in, &ex, trace))) {
+            if (CVR_UNLIKELY(!cell_exit(&ry, base, entry, back_tri, o_in, z_in, &ex, trace))) {
             lost:
                 lost++;
+                st->lost_x = x, st->lost_y = y;
                 if (trace)
                     fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", POS_I(pos), POS_J(pos),
                             POS_K(pos), steps);
@@ -438,7 +448,7 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
                 if (CVR_LIKELY(sdist <= 0)) {   /* one sample, at the midpoint scalar */
                     float frac;
                     const int i = cvr_tf_pos(tf, 0.5f * (s_in + ex.s), &frac);
-                    const float x = (tf->sigma[i] + frac * (tf->sigma[i + 1] - tf->sigma[i])) * len;
+                    const float x = cvr_tf_sigma_at(tf, i, frac) * len;
                     seg->x = x, seg->frac = frac, seg->idx = i;
                     tau += x;
                 } else {
@@ -464,6 +474,8 @@ void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, in
                 break;
             }
             pos = npos;
+            prev2_base = prev_base, prev2_exit = prev_exit;
+            prev_base = base, prev_exit = ex.local;
             base = nb;
             entry = ((f ^ 1) << 1) | (ex.local & 1);
             z_in = ex.z, z0 = ex.z, s_in = ex.s;

@@ -192,6 +192,103 @@ static void check_linear_field(int parallel)
     cvr_grid_destroy(g);
 }
 
+/* ---- opacity reaching 1: no speckles ------------------------------------------
+ * Linear field s = x + 2y + 3z on the unit cube, opacity ramp 0 -> 1 over
+ * [0, 6]: where the ray nears the corner (1,1,1) the extinction -ln(1-a)
+ * diverges.  Every pixel's alpha must follow a fine numerical integration
+ * of the same transfer function along its ray (the renderer samples each
+ * segment once, hence the tolerance); an interval next to the opaque end
+ * must not turn a pixel opaque. */
+static void check_ramp_to_one(void)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = go.dims[1] = go.dims[2] = 13;
+    cvr_grid_t *g;
+    cvr_generate("box", &go, &g, NULL);
+    cvr_camera_t cam;
+    tu_cam(&cam, 2.3, 2.1, 2.6, 0.55, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_init(tf);
+    double rgb[4] = { 0, 1, 1, 1 }, op[4] = { 0, 0, 6, 1 };
+    cvr_tf_set_rgb(tf, rgb, 1, "rgb", NULL);
+    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
+    tf->unit_distance = 1;
+    float r[2] = { 0, 6 };
+    cvr_tf_compile(tf, r, NULL);
+    const int W = 64, H = 64;
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = W, o.height = H, o.camera = cam, o.tf = tf, o.field = 1, o.early_termination = 1, o.keep_float = 1;
+    cvr_image_t im;
+    cvr_render_stats_t st;
+    if (cvr_render(pool2, g, &o, &im, &st, NULL)) {
+        TU_CHECK(0, "ramp: render failed");
+        free(tf), cvr_grid_destroy(g);
+        return;
+    }
+    double worst = 0;
+    int bad = 0, hit = 0;
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            double org[3], d[3];
+            tu_rayf(&cam, W, H, x + 1e-7, y + 1e-11, org, d);
+            double t0 = 0, t1 = INFINITY;
+            for (int a = 0; a < 3; a++) {
+                double ta = (0 - org[a]) / d[a], tb = (1 - org[a]) / d[a];
+                if (ta > tb) { double t = ta; ta = tb; tb = t; }
+                if (ta > t0) t0 = ta;
+                if (tb < t1) t1 = tb;
+            }
+            double tau = 0;
+            if (t1 > t0) {
+                hit++;
+                const int n = 4000;
+                for (int k = 0; k < n; k++) {
+                    double t = t0 + (t1 - t0) * (k + 0.5) / n, P[3];
+                    for (int a = 0; a < 3; a++) P[a] = org[a] + t * d[a];
+                    double aa = cvr_gen_linear(P[0], P[1], P[2]) / 6;
+                    aa = aa > 1 - 1e-12 ? 1 - 1e-12 : aa;
+                    tau += -log1p(-aa) * (t1 - t0) / n;
+                }
+            }
+            double want = 1 - exp(-tau), got = im.rgbaf[4 * (y * W + x) + 3], e = fabs(got - want);
+            if (e > worst) worst = e;
+            if (e > 0.04 && bad++ < 3)
+                fprintf(stderr, "  ramp pixel %d,%d: alpha %.4f, integral gives %.4f\n", x, y, got, want);
+        }
+    printf("  opacity ramp to 1: %d hit pixels, max |alpha error| %.3f\n", hit, worst);
+    TU_CHECK(hit > 500, "ramp: only %d pixels hit", hit);
+    TU_CHECK(bad == 0, "ramp: %d pixels off by more than 0.04 (speckles?)", bad);
+    cvr_image_free(&im);
+    free(tf);
+    cvr_grid_destroy(g);
+}
+
+/* Just below the end where the opacity reaches 1, the table must not blend
+ * towards "infinite" extinction: a short segment there is not opaque. */
+static void check_opaque_end(void)
+{
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_init(tf);
+    double rgb[4] = { 0, 1, 1, 1 }, op[4] = { 0, 0, 1, 1 };
+    cvr_tf_set_rgb(tf, rgb, 1, "rgb", NULL);
+    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
+    float r[2] = { 0, 1 };
+    cvr_tf_compile(tf, r, NULL);
+    const double step = 1.0 / (CVR_TF_SAMPLES - 1);
+    int bad = 0;
+    for (int k = 1; k <= 4; k++) {
+        double s = 1.0 - step + 0.1 * k * step, v[4];   /* in the last table interval, nearer its start */
+        cvr_tf_eval(tf, s, v);
+        double sigma = -log1p(-fmin(v[3], 1 - 1e-300));
+        if (!(sigma < 50)) bad++, fprintf(stderr, "  opacity at s=%.6f: extinction %.3g per unit\n", s, sigma);
+    }
+    TU_CHECK(bad == 0, "opaque end: %d samples before the opaque entry are all but opaque", bad);
+    printf("  extinction just below the opaque end stays finite\n");
+    free(tf);
+}
+
 /* ---- determinism -------------------------------------------------------------- */
 static void check_determinism(const scene_t *sc)
 {
@@ -284,6 +381,23 @@ int main(void)
     sc[n++] = mk("eye-inside-box", "box", 6, 6, 6, 0, 0, c, 32, 32, 0.3, 0.3, 1);
     tu_cam(&c, 0.45, 0.5, 0.5, 0.45, 0.5, -1, 0, 1, 0, 30, 1, 0.7);
     sc[n++] = mk("eye-inside-parallel", "concave_box", 8, 8, 8, 0.3, 0, c, 40, 40, 0.3, 0.3, 0);
+    /* A ray grazing the fold of a non-planar face: the float depths of its
+     * two crossings came out in the wrong order and the ray bounced between
+     * the two cells until it was lost (found through the web page). */
+    {
+        cvr_gen_opts_t go;
+        cvr_gen_opts_init(&go);
+        go.dims[0] = 24, go.dims[1] = 20, go.dims[2] = 16;
+        cvr_grid_t *wg;
+        cvr_generate("warped_box", &go, &wg, NULL);
+        cvr_camera_init(&c);
+        cvr_camera_reset(&c, wg->bounds, 350.0 / 320);
+        cvr_camera_azimuth(&c, -34);
+        cvr_camera_elevation(&c, 12);
+        cvr_camera_zoom(&c, 3);
+        cvr_grid_destroy(wg);
+        sc[n++] = mk("warped-fold-graze", "warped_box", 24, 20, 16, 0.06, 0, c, 350, 320, 0.3, 0.3, 0);
+    }
     for (int i = 0; i < n; i++) check_chords(&sc[i]);
     /* sub-steps no longer than sample_distance: the same answers */
     printf("chord-length oracle with sample_distance 0.03:\n");
@@ -296,6 +410,10 @@ int main(void)
     printf("linear field at the faces:\n");
     check_linear_field(0);
     check_linear_field(1);
+
+    printf("transfer function reaching opacity 1:\n");
+    check_ramp_to_one();
+    check_opaque_end();
 
     printf("determinism:\n");
     check_determinism(&sc[5]);
