@@ -19,7 +19,7 @@
 #include "rctx.h"
 
 #define SEG_CAP (1 << 16)          /* segments per worker before a flush: 1 MB */
-#define FACES_PER_ITEM 4096
+#define FACES_PER_ITEM 1024
 
 void cvr_render_opts_init(cvr_render_opts_t *o)
 {
