@@ -55,11 +55,11 @@ static inline __m256 seg_alpha8(__m256 x)
 #endif
 
 /* Sub-steps no longer than sample_distance: one segment at a time. */
-static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
+static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg)
 {
     const cvr_tf_t *tf = rc->tf;
     const float tmin = 1.0f - rc->et, sd = rc->sdist;
-    for (const cvr_seg_t *sg = ws->seg, *end = ws->seg + ws->nseg; sg < end; sg++) {
+    for (const cvr_seg_t *sg = segs, *end = segs + nseg; sg < end; sg++) {
         float *acc = &ws->acc[4 * sg->pix];
         int n = (int)ceilf(sg->len / sd);
         if (n < 1) n = 1;
@@ -72,7 +72,6 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
             acc[3] -= w;
         }
     }
-    ws->nseg = 0;
 }
 
 /* Composite the buffered segments into the pixel accumulators (colour,
@@ -80,10 +79,10 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
  * In chunks: first what each segment contributes on its own (transfer
  * function sample, opacity, 8 at a time), then the serial part per pixel:
  * C += T alpha c, T -= T alpha, until T falls to 1 - early_termination. */
-void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
+void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg)
 {
     if (rc->sdist > 0) {
-        flush_substeps(rc, ws);
+        flush_substeps(rc, ws, segs, nseg);
         return;
     }
     enum { CHUNK = 64 };
@@ -91,9 +90,9 @@ void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
     const float tmin = 1.0f - rc->et;
     __m128 col[CHUNK];
     float x[CHUNK] __attribute__((aligned(32))), alpha[CHUNK] __attribute__((aligned(32)));
-    for (size_t c0 = 0; c0 < ws->nseg; c0 += CHUNK) {
-        const cvr_seg_t *sg = ws->seg + c0;
-        const int n = ws->nseg - c0 < CHUNK ? (int)(ws->nseg - c0) : CHUNK;
+    for (size_t c0 = 0; c0 < nseg; c0 += CHUNK) {
+        const cvr_seg_t *sg = segs + c0;
+        const int n = nseg - c0 < CHUNK ? (int)(nseg - c0) : CHUNK;
         for (int i = 0; i < n; i++) {   /* colour at the table position the traversal found */
             const __m128 a = _mm_load_ps(tf->table[sg[i].idx]), b = _mm_load_ps(tf->table[sg[i].idx + 1]);
             col[i] = _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(sg[i].frac), _mm_sub_ps(b, a)));
@@ -119,12 +118,10 @@ void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws)
             acc[3] = T;
         }
     }
-    ws->nseg = 0;
 }
 
 void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h)
 {
-    cvr_compose_flush(rc, ws);
     cvr_image_t *im = rc->img;
     const __m128 bg = _mm_loadu_ps(rc->bg), one = _mm_set1_ps(1.0f), zero = _mm_setzero_ps();
     const __m128 k255 = _mm_set1_ps(255.0f), half = _mm_set1_ps(0.5f);

@@ -29,6 +29,12 @@ typedef struct cvr_bentry {
 } cvr_bentry_t;
 #define CVR_ENTRY_CAP 12
 
+/* Rays a tile job walks side by side: independent dependency chains the
+ * CPU can overlap. */
+#ifndef CVR_LANES
+#define CVR_LANES 2
+#endif
+
 /* A segment of a ray inside one cell.  Without sample_distance the
  * traversal has already sampled the transfer function at the midpoint (it
  * needs the opacity for early termination), so the segment carries the
@@ -104,8 +110,8 @@ typedef struct cvr_wscratch {
     cvr_bentry_t *ent, *sorted;
     size_t        ent_cap, nent;
     uint32_t     *pix_start;               /* pix_cap + 1 */
-    cvr_seg_t    *seg;
-    size_t        seg_cap, nseg;
+    cvr_seg_t    *seg;                     /* CVR_LANES buffers of seg_cap segments */
+    size_t        seg_cap;
     float        *acc;                     /* pix_cap * 4: premultiplied rgb, transmittance */
     size_t        bytes;
 } cvr_wscratch_t;
@@ -129,13 +135,12 @@ static inline double cvr_now(void)
 /* bucket.c */
 void cvr_bin_job(void *ctx, int job, int worker);
 int  cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0, int y0, int w, int h);
-/* traverse.c: cast the ray of pixel (x, y), local index pix, from its
- * sorted bucket entries; appends segments to ws (flushing through
- * cvr_compose_flush when full). */
-void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x, int y, int pix,
-                  const cvr_bentry_t *e, int ne);
-/* compose.c */
-void cvr_compose_flush(const cvr_rctx_t *rc, cvr_wscratch_t *ws);
+/* traverse.c: cast the rays of the tile's pixels from their sorted bucket
+ * entries (ws->sorted, ws->pix_start), CVR_LANES at a time, compositing
+ * their segments through cvr_compose_segs as buffers fill and at the end. */
+void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x0, int y0, int w, int h);
+/* compose.c: composite segments into ws->acc; write the tile's pixels. */
+void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg);
 void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h);
 /* clip.c: the near-plane slow path */
 int  cvr_clip_tri_test(const cvr_rctx_t *rc, const int64_t vid[3], int x, int y, double *z,

@@ -51,13 +51,13 @@ static cvr_wscratch_t *scratch_get(cvr_pool_t *pool, int worker, int npix)
     if (!ws) {
         ws = calloc(1, sizeof *ws);
         if (!ws) return NULL;
-        ws->seg = malloc(SEG_CAP * sizeof *ws->seg);
+        ws->seg = malloc((size_t)CVR_LANES * SEG_CAP * sizeof *ws->seg);
         if (!ws->seg) {
             free(ws);
             return NULL;
         }
         ws->seg_cap = SEG_CAP;
-        ws->bytes = sizeof *ws + SEG_CAP * sizeof *ws->seg;
+        ws->bytes = sizeof *ws + (size_t)CVR_LANES * SEG_CAP * sizeof *ws->seg;
         sl->ptr = ws;
         sl->free_fn = scratch_free;
     }
@@ -115,14 +115,8 @@ static void tile_job(void *ctx, int tile, int worker)
     /* accumulators: premultiplied colour 0, transmittance 1 */
     for (int p = 0; p < w * h; p++)
         ws->acc[4 * p] = ws->acc[4 * p + 1] = ws->acc[4 * p + 2] = 0.0f, ws->acc[4 * p + 3] = 1.0f;
-    ws->nseg = 0;
     double comp0 = st->t_comp;
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++) {
-            int pix = y * w + x;
-            uint32_t a = ws->pix_start[pix], b = ws->pix_start[pix + 1];
-            cvr_cast_ray(rc, ws, st, x0 + x, y0 + y, pix, ws->sorted + a, (int)(b - a));
-        }
+    cvr_trace_tile(rc, ws, st, x0, y0, w, h);
     double t2 = cvr_now();
     st->t_trav += (t2 - t1) - (st->t_comp - comp0);
     cvr_compose_tile(rc, ws, x0, y0, w, h);

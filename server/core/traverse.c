@@ -350,139 +350,241 @@ static inline float seg_tau(const cvr_tf_t *tf, float sdist, float s0, float s1,
     return tau;
 }
 
-void cvr_cast_ray(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x, int y, int pix,
-                  const cvr_bentry_t *e, int ne)
-{
-    if (ne == 0) return;
-    const int traced = CVR_UNLIKELY(x == rc->trace_x && y == rc->trace_y);
-    const int trace = traced && rc->trace != NULL;   /* print the trace */
-    const ray_t ry = { rc, rc->pv, rc->sj, rc->sk, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y,
-                       rc->need_clip, rc->scalar, rc->view.parallel };
-    const float kray = (float)cvr_view_ray_scale(&rc->view, x, y);
-    /* Face f is the min (even f) or max (odd f) side of axis f/2. */
-    const int64_t fstride[6] = { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk };
-    const uint64_t fdelta[6] = { (uint64_t)-1, 1, (uint64_t)-1 << 21, 1ull << 21, (uint64_t)-1 << 42, 1ull << 42 };
-    static const uint8_t fshift[6] = { 0, 0, 21, 21, 42, 42 };
-    const uint64_t flim[6] = { (uint64_t)rc->ni - 2, (uint64_t)rc->ni - 2, (uint64_t)rc->nj - 2,
-                               (uint64_t)rc->nj - 2, (uint64_t)rc->nk - 2, (uint64_t)rc->nk - 2 };
-    const float tau_max = rc->tau_max, sdist = rc->sdist;
-    const cvr_tf_t *tf = rc->tf;
-    const uint8_t *blank = rc->blank;
-    cvr_seg_t *seg = ws->seg + ws->nseg, *seg_end = ws->seg + ws->seg_cap;
-    uint64_t cells = 0, lost = 0, reentries = 0;
-    float tau = 0, zcur = -INFINITY;
-    const int max_steps = rc->max_steps;
-    /* the fast step needs: SIMD, nothing clipped, not traced */
-    const int fast = CVR_SIMD && !rc->scalar && !rc->need_clip && !traced;
+/* One ray's walk: its pixel, its bucket entries, where it is. */
+typedef struct walk {
+    ray_t               ry;
+    float               kray;
+    int                 pix, traced, trace, fast, used, cur, ne, steps, entry, o_in;
+    const cvr_bentry_t *e;
+    int64_t             base, prev_base, prev2_base;
+    uint64_t            pos;
+    int                 prev_exit, prev2_exit;
+    float               z_in, z0, s_in, tau, zcur;
+    cvr_seg_t          *seg, *seg0, *seg_end;   /* this walk's segment buffer */
 #if CVR_SIMD
-    const __m256i pxv = _mm256_set1_epi32(ry.px), pyv = _mm256_set1_epi32(ry.py);
+    __m256i             pxv, pyv;
 #endif
-    int used = 0;
-    st->rays_hit++;
-    if (trace) fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, ne, kray);
-    for (int cur = 0; cur < ne; cur++) {
-        const cvr_bentry_t *en = &e[cur];
-        if (en->z < zcur - depth_tol(zcur)) {
-            if (trace) fprintf(rc->trace, "  skip entry z=%.9g (behind %.9g)\n", en->z, zcur);
+} walk_t;
+
+typedef struct tile_ctx {
+    const cvr_rctx_t *rc;
+    cvr_wscratch_t   *ws;
+    cvr_wstats_t     *st;
+    int64_t           fstride[6];
+    uint64_t          fdelta[6], flim[6];
+    uint64_t          cells, lost, reentries;
+} tile_ctx_t;
+
+static const uint8_t FSHIFT[6] = { 0, 0, 21, 21, 42, 42 };
+
+static void tile_ctx_init(tile_ctx_t *tc, const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st)
+{
+    *tc = (tile_ctx_t){ rc, ws, st, { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk },
+                        { (uint64_t)-1, 1, (uint64_t)-1 << 21, 1ull << 21, (uint64_t)-1 << 42, 1ull << 42 },
+                        { (uint64_t)rc->ni - 2, (uint64_t)rc->ni - 2, (uint64_t)rc->nj - 2, (uint64_t)rc->nj - 2,
+                          (uint64_t)rc->nk - 2, (uint64_t)rc->nk - 2 }, 0, 0, 0 };
+}
+
+/* Composite a full segment buffer; its time counts as compositing. */
+static void walk_flush(tile_ctx_t *tc, walk_t *w)
+{
+    double t = cvr_now();
+    cvr_compose_segs(tc->rc, tc->ws, w->seg0, (size_t)(w->seg - w->seg0));
+    tc->st->t_comp += cvr_now() - t;
+    w->seg = w->seg0;
+}
+
+/* Start at the next bucket entry at or beyond where the ray left the grid.
+ * Returns 0 when the ray has no entry left. */
+static int walk_enter(tile_ctx_t *tc, walk_t *w)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    for (; w->cur < w->ne; w->cur++) {
+        const cvr_bentry_t *en = &w->e[w->cur];
+        if (en->z < w->zcur - depth_tol(w->zcur)) {
+            if (w->trace) fprintf(rc->trace, "  skip entry z=%.9g (behind %.9g)\n", en->z, w->zcur);
             continue;
         }
-        reentries += used++ > 0;
-        int64_t base = en->base;
+        w->cur++;
+        tc->reentries += w->used++ > 0;
+        w->base = en->base;
         /* the cell's (i, j, k), packed 21 bits each: a face crossing is one add */
-        uint64_t pos = (uint64_t)(base % rc->ni) | (uint64_t)((base / rc->ni) % rc->nj) << 21 |
-                       (uint64_t)(base / rc->sk) << 42;
-        int entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
-        int o_in = en->o_in;
-        float z_in = en->z, z0 = entry < 0 ? 0.0f : z_in;  /* a cap start integrates from the eye */
-        float s_in = en->s;
-        if (trace)
-            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", POS_I(pos), POS_J(pos),
-                    POS_K(pos), entry < 0 ? "cap" : "tri ", entry < 0 ? 0 : entry, z_in, s_in, o_in);
-        /* The last two cells and the triangles the ray left them by: a line
-         * crosses a triangle once, so back in the cell of two steps ago its
-         * old exit is no way out.  Why: where a non-planar face folds, the
-         * float depths of the ray's two crossings of it can come out in the
-         * wrong order, and the ray would otherwise bounce between the two
-         * cells sharing the fold. */
-        int64_t prev_base = -1, prev2_base = -1;
-        int prev_exit = 0, prev2_exit = 0;
-        for (int steps = 1;; steps++) {
-            cell_exit_t ex;
-            const unsigned back_tri = base == prev2_base ? 1u << prev2_exit : 0u;
-            if (CVR_UNLIKELY(steps > max_steps)) goto lost;
+        w->pos = (uint64_t)(w->base % rc->ni) | (uint64_t)((w->base / rc->ni) % rc->nj) << 21 |
+                 (uint64_t)(w->base / rc->sk) << 42;
+        w->entry = en->local == CVR_ENTRY_CAP ? -1 : en->local;
+        w->o_in = en->o_in;
+        w->z_in = en->z;
+        w->z0 = w->entry < 0 ? 0.0f : w->z_in;   /* a cap start integrates from the eye */
+        w->s_in = en->s;
+        w->steps = 0;
+        w->prev_base = w->prev2_base = -1;
+        if (w->trace)
+            fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", POS_I(w->pos),
+                    POS_J(w->pos), POS_K(w->pos), w->entry < 0 ? "cap" : "tri ", w->entry < 0 ? 0 : w->entry,
+                    w->z_in, w->s_in, w->o_in);
+        return 1;
+    }
+    return 0;
+}
+
+/* Set up the ray of pixel (x, y), tile index pix.  Returns 0 if it misses. */
+static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, cvr_seg_t *seg0, size_t nseg)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    const uint32_t a = tc->ws->pix_start[pix], b = tc->ws->pix_start[pix + 1];
+    if (a == b) return 0;
+    w->ry = (ray_t){ rc, rc->pv, rc->sj, rc->sk, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y,
+                     rc->need_clip, rc->scalar, rc->view.parallel };
+    w->kray = (float)cvr_view_ray_scale(&rc->view, x, y);
+    w->pix = pix;
+    w->traced = CVR_UNLIKELY(x == rc->trace_x && y == rc->trace_y);
+    w->trace = w->traced && rc->trace != NULL;
+    w->fast = CVR_SIMD && !rc->scalar && !rc->need_clip && !w->traced;
+    w->e = tc->ws->sorted + a, w->ne = (int)(b - a), w->cur = 0, w->used = 0;
+    w->tau = 0, w->zcur = -INFINITY;
+    w->seg0 = seg0, w->seg = seg0 + nseg, w->seg_end = seg0 + tc->ws->seg_cap;
 #if CVR_SIMD
-            if (CVR_LIKELY(fast) && CVR_LIKELY(o_in != 0)) {
-                ex.local = fast_exit(rc->pv + base, rc->sj, rc->sk, pxv, pyv, entry, back_tri, o_in, z_in, rc->toff,
-                                     ry.parallel, &ex.z, &ex.s);
-                if (CVR_LIKELY(ex.local >= 0)) goto found;
-            }
+    w->pxv = _mm256_set1_epi32(w->ry.px), w->pyv = _mm256_set1_epi32(w->ry.py);
 #endif
-            if (CVR_UNLIKELY(!cell_exit(&ry, base, entry, back_tri, o_in, z_in, &ex, trace))) {
-            lost:
-                lost++;
-                st->lost_x = x, st->lost_y = y;
-                if (trace)
-                    fprintf(rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", POS_I(pos), POS_J(pos),
-                            POS_K(pos), steps);
-                zcur = z_in;
-                break;
-            }
-            if (CVR_UNLIKELY(o_in == 0)) o_in = -ex.o;
-        found:
-            cells++;
-            const float len = (ex.z - z0) * kray;
-            if (CVR_UNLIKELY(traced)) {
-                if (trace)
-                    fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", POS_I(pos),
-                            POS_J(pos), POS_K(pos), ex.local, ex.z, ex.s, len);
-                if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, z0, ex.z, s_in, ex.s);
-            }
-            if (len > 0) {
-                if (CVR_UNLIKELY(seg == seg_end)) {   /* buffer full: composite what is there */
-                    double t = cvr_now();
-                    ws->nseg = ws->seg_cap;
-                    cvr_compose_flush(rc, ws);
-                    st->t_comp += cvr_now() - t;
-                    seg = ws->seg;
-                }
-                if (CVR_LIKELY(sdist <= 0)) {   /* one sample, at the midpoint scalar */
-                    float frac;
-                    const int i = cvr_tf_pos(tf, 0.5f * (s_in + ex.s), &frac);
-                    const float x = cvr_tf_sigma_at(tf, i, frac) * len;
-                    seg->x = x, seg->frac = frac, seg->idx = i;
-                    tau += x;
-                } else {
-                    seg->s0 = s_in, seg->s1 = ex.s, seg->len = len;
-                    tau += seg_tau(tf, sdist, s_in, ex.s, len);
-                }
-                seg->pix = (uint32_t)pix;
-                seg++;
-                if (tau >= tau_max) {
-                    if (trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", tau);
-                    goto done;
-                }
-            }
-            /* Cross the exit face to the neighbour, unless that leaves the
-             * grid or enters a hole. */
-            const int f = ex.local >> 1;
-            const int64_t nb = base + fstride[f];
-            const uint64_t npos = pos + fdelta[f];   /* below 0 borrows: the field reads as 2^21-1 */
-            if (((npos >> fshift[f]) & POS_MASK) > flim[f] ||
-                (CVR_UNLIKELY(blank != NULL) && !cvr_cell_live(rc, nb))) {
-                zcur = ex.z;
-                if (trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", zcur);
-                break;
-            }
-            pos = npos;
-            prev2_base = prev_base, prev2_exit = prev_exit;
-            prev_base = base, prev_exit = ex.local;
-            base = nb;
-            entry = ((f ^ 1) << 1) | (ex.local & 1);
-            z_in = ex.z, z0 = ex.z, s_in = ex.s;
+    tc->st->rays_hit++;
+    if (w->trace)
+        fprintf(rc->trace, "pixel %d,%d: %d bucket entries, length per depth %.9g\n", x, y, w->ne, w->kray);
+    return walk_enter(tc, w);
+}
+
+/* After the exit ex of the current cell: the segment, the optical depth,
+ * the crossing.  Returns 1 while the ray goes on, 0 when it is finished. */
+static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, walk_t *w, const cell_exit_t *ex)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    const cvr_tf_t *tf = rc->tf;
+    tc->cells++;
+    const float len = (ex->z - w->z0) * w->kray;
+    if (CVR_UNLIKELY(w->traced)) {
+        if (w->trace)
+            fprintf(rc->trace, "  cell (%d,%d,%d) exit tri %d z=%.9g s=%.7g len=%.7g\n", POS_I(w->pos), POS_J(w->pos),
+                    POS_K(w->pos), ex->local, ex->z, ex->s, len);
+        if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, w->z0, ex->z, w->s_in, ex->s);
+    }
+    if (len > 0) {
+        if (CVR_UNLIKELY(w->seg == w->seg_end)) walk_flush(tc, w);   /* buffer full */
+        cvr_seg_t *sg = w->seg++;
+        if (CVR_LIKELY(rc->sdist <= 0)) {   /* one sample, at the midpoint scalar */
+            float frac;
+            const int i = cvr_tf_pos(tf, 0.5f * (w->s_in + ex->s), &frac);
+            const float x = cvr_tf_sigma_at(tf, i, frac) * len;
+            sg->x = x, sg->frac = frac, sg->idx = i;
+            w->tau += x;
+        } else {
+            sg->s0 = w->s_in, sg->s1 = ex->s, sg->len = len;
+            w->tau += seg_tau(tf, rc->sdist, w->s_in, ex->s, len);
+        }
+        sg->pix = (uint32_t)w->pix;
+        if (w->tau >= rc->tau_max) {
+            if (w->trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", w->tau);
+            return 0;
         }
     }
-done:
-    ws->nseg = (size_t)(seg - ws->seg);
-    st->cells += cells, st->lost += lost, st->reentries += reentries;
-    st->tests += 11 * cells;   /* every step tests the cell's 11 other triangles */
+    /* Cross the exit face to the neighbour, unless that leaves the grid or
+     * enters a hole. */
+    const int f = ex->local >> 1;
+    const int64_t nb = w->base + tc->fstride[f];
+    const uint64_t npos = w->pos + tc->fdelta[f];   /* below 0 borrows: the field reads as 2^21-1 */
+    if (((npos >> FSHIFT[f]) & POS_MASK) > tc->flim[f] ||
+        (CVR_UNLIKELY(rc->blank != NULL) && !cvr_cell_live(rc, nb))) {
+        w->zcur = ex->z;
+        if (w->trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", w->zcur);
+        return walk_enter(tc, w);
+    }
+    w->pos = npos;
+    /* The last two cells and the triangles the ray left them by: a line
+     * crosses a triangle once, so back in the cell of two steps ago its old
+     * exit is no way out.  Why: where a non-planar face folds, the float
+     * depths of the ray's two crossings of it can come out in the wrong
+     * order, and the ray would otherwise bounce between the two cells. */
+    w->prev2_base = w->prev_base, w->prev2_exit = w->prev_exit;
+    w->prev_base = w->base, w->prev_exit = ex->local;
+    w->base = nb;
+    w->entry = ((f ^ 1) << 1) | (ex->local & 1);
+    w->z_in = ex->z, w->z0 = ex->z, w->s_in = ex->s;
+    return 1;
+}
+
+/* The exit of the walk's current cell by the general test; 0 and the ray is
+ * finished or moved to its next entry when it is lost. */
+static int walk_slow_exit(tile_ctx_t *tc, walk_t *w, cell_exit_t *ex)
+{
+    const unsigned back_tri = w->base == w->prev2_base ? 1u << w->prev2_exit : 0u;
+    if (CVR_UNLIKELY(w->steps > tc->rc->max_steps) ||
+        CVR_UNLIKELY(!cell_exit(&w->ry, w->base, w->entry, back_tri, w->o_in, w->z_in, ex, w->trace))) {
+        tc->lost++;
+        tc->st->lost_x = w->ry.x, tc->st->lost_y = w->ry.y;
+        if (w->trace)
+            fprintf(tc->rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", POS_I(w->pos), POS_J(w->pos),
+                    POS_K(w->pos), w->steps);
+        w->zcur = w->z_in;
+        return 0;
+    }
+    if (CVR_UNLIKELY(w->o_in == 0)) w->o_in = -ex->o;
+    return 1;
+}
+
+/* One step of the walk.  Returns 1 while the ray goes on. */
+static inline __attribute__((always_inline)) int walk_step(tile_ctx_t *tc, walk_t *w)
+{
+    cell_exit_t ex;
+    w->steps++;
+#if CVR_SIMD
+    if (CVR_LIKELY(w->fast) && CVR_LIKELY(w->o_in != 0) && CVR_LIKELY(w->steps <= tc->rc->max_steps)) {
+        const unsigned back_tri = w->base == w->prev2_base ? 1u << w->prev2_exit : 0u;
+        ex.local = fast_exit(w->ry.pv + w->base, w->ry.sj, w->ry.sk, w->pxv, w->pyv, w->entry, back_tri, w->o_in,
+                             w->z_in, tc->rc->toff, w->ry.parallel, &ex.z, &ex.s);
+        if (CVR_LIKELY(ex.local >= 0)) return walk_advance(tc, w, &ex);
+    }
+#endif
+    if (!walk_slow_exit(tc, w, &ex)) return walk_enter(tc, w);
+    return walk_advance(tc, w, &ex);
+}
+
+void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x0, int y0, int w, int h)
+{
+    tile_ctx_t tc;
+    tile_ctx_init(&tc, rc, ws, st);
+    walk_t walks[CVR_LANES];
+    size_t nseg[CVR_LANES];
+    int active[CVR_LANES], next = 0, npix = w * h;
+    for (int k = 0; k < CVR_LANES; k++) {
+        nseg[k] = 0;
+        active[k] = 0;
+        while (!active[k] && next < npix) {
+            active[k] = walk_begin(&tc, &walks[k], x0 + next % w, y0 + next / w, next,
+                                   ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
+            next++;
+        }
+    }
+    /* Step the walks side by side (independent dependency chains the CPU
+     * overlaps); a finished walk takes the tile's next pixel. */
+    for (int busy = 1; busy;) {
+        busy = 0;
+        for (int k = 0; k < CVR_LANES; k++) {
+            if (!active[k]) continue;
+            busy = 1;
+            if (CVR_LIKELY(walk_step(&tc, &walks[k]))) continue;
+            nseg[k] = (size_t)(walks[k].seg - walks[k].seg0);
+            active[k] = 0;
+            while (!active[k] && next < npix) {
+                active[k] = walk_begin(&tc, &walks[k], x0 + next % w, y0 + next / w, next,
+                                       ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
+                next++;
+            }
+        }
+    }
+    for (int k = 0; k < CVR_LANES; k++)
+        if (nseg[k]) {
+            double t = cvr_now();
+            cvr_compose_segs(rc, ws, ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
+            st->t_comp += cvr_now() - t;
+        }
+    st->cells += tc.cells, st->lost += tc.lost, st->reentries += tc.reentries;
+    st->tests += 11 * tc.cells;   /* every step tests the cell's 11 other triangles */
 }

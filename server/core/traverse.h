@@ -1,4 +1,4 @@
-/* traverse.h - cell-to-cell ray traversal (declared in rctx.h: cvr_cast_ray). */
+/* traverse.h - cell-to-cell ray traversal (declared in rctx.h: cvr_trace_tile). */
 #ifndef CVR_TRAVERSE_H
 #define CVR_TRAVERSE_H
 #include "rctx.h"
