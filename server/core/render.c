@@ -18,7 +18,7 @@
 
 #include "rctx.h"
 
-#define SEG_CAP (1 << 16)          /* segments per worker before a flush: 1 MB */
+#define SEG_CAP (1 << 15)          /* segments per ray lane before a flush: 512 KB */
 #define FACES_PER_ITEM 1024
 
 void cvr_render_opts_init(cvr_render_opts_t *o)
