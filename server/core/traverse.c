@@ -96,11 +96,91 @@ static void clipped_hits(const ray_t *ry, int64_t base, int entry, int o_in, flo
     }
 }
 
+#if CVR_SIMD
+/* The cell's corners relative to the pixel centre, lane order 0 2 4 6 1 3 5
+ * 7 (two corners per load), and one float error bound for all its edge
+ * functions: 2^-20 max(|dx|+|dy|)^2 bounds every edge's
+ * 2^-21 (|dxa|+|dya|)(|dxb|+|dyb|). */
+static inline __attribute__((always_inline)) void cell_corners(const cvr_pvert_t *p0, int64_t sj, int64_t sk,
+                                                              __m256i pxv, __m256i pyv, __m256i *Xi, __m256i *Yi,
+                                                              __m256 *S)
+{
+    const cvr_pvert_t *p2 = p0 + sj, *p4 = p0 + sk, *p6 = p4 + sj;
+    const __m256i A = _mm256_loadu_si256((const __m256i *)p0), B = _mm256_loadu_si256((const __m256i *)p2);
+    const __m256i C = _mm256_loadu_si256((const __m256i *)p4), D = _mm256_loadu_si256((const __m256i *)p6);
+    const __m256i AB = _mm256_unpacklo_epi32(A, B), CD = _mm256_unpacklo_epi32(C, D);
+    *Xi = _mm256_sub_epi32(_mm256_unpacklo_epi64(AB, CD), pxv);
+    *Yi = _mm256_sub_epi32(_mm256_unpackhi_epi64(AB, CD), pyv);
+    const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
+    __m256 N = _mm256_add_ps(_mm256_and_ps(_mm256_cvtepi32_ps(*Xi), absmask),
+                             _mm256_and_ps(_mm256_cvtepi32_ps(*Yi), absmask));
+    N = _mm256_max_ps(N, _mm256_permute2f128_ps(N, N, 1));
+    N = _mm256_max_ps(N, _mm256_permute_ps(N, 0x4e));
+    N = _mm256_max_ps(N, _mm256_permute_ps(N, 0xb1));
+    *S = _mm256_mul_ps(_mm256_mul_ps(N, N), _mm256_set1_ps(0x1p-20f));
+}
+
+/* All 18 float edge functions into ef; bit e of *epos: edge e positive; bit
+ * e of the result: too close to zero for the float to be trusted. */
+static inline __attribute__((always_inline)) uint32_t cell_edges(__m256 X, __m256 Y, __m256 S, float ef[24],
+                                                                uint32_t *epos)
+{
+    const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff)), fz = _mm256_setzero_ps();
+    uint32_t pos = 0, unc = 0;
+#if CVR_SIMD512
+    {   /* edges 0..15 in one batch, 16 and 17 in the 8-lane batch below */
+        const __m512 X5 = _mm512_castps256_ps512(X), Y5 = _mm512_castps256_ps512(Y);
+        const __m512i ia = _mm512_loadu_si512(CVR_EDGE_LANE_A[0]), ib = _mm512_loadu_si512(CVR_EDGE_LANE_B[0]);
+        const __m512 E = _mm512_fmsub_ps(_mm512_permutexvar_ps(ia, X5), _mm512_permutexvar_ps(ib, Y5),
+                                         _mm512_mul_ps(_mm512_permutexvar_ps(ia, Y5), _mm512_permutexvar_ps(ib, X5)));
+        _mm512_storeu_ps(ef, E);
+        pos = _mm512_cmp_ps_mask(E, _mm512_setzero_ps(), _CMP_GT_OQ);
+        unc = _mm512_cmp_ps_mask(_mm512_abs_ps(E), _mm512_castps256_ps512(S), _CMP_LE_OQ);
+    }
+    for (int q = 2; q < 3; q++) {
+#else
+    for (int q = 0; q < 3; q++) {
+#endif
+        const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
+        const __m256i ib = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_B[q]);
+        const __m256 E = _mm256_fmsub_ps(_mm256_permutevar8x32_ps(X, ia), _mm256_permutevar8x32_ps(Y, ib),
+                                         _mm256_mul_ps(_mm256_permutevar8x32_ps(Y, ia), _mm256_permutevar8x32_ps(X, ib)));
+        _mm256_storeu_ps(ef + 8 * q, E);
+        pos |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(E, fz, _CMP_GT_OQ)) << (8 * q);
+        unc |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_and_ps(E, absmask), S, _CMP_LE_OQ)) << (8 * q);
+    }
+    *epos = pos;
+    return unc & ((1u << 18) - 1);
+}
+
+/* All 12 triangles' sign patterns at once: bit t of *hpos (*hneg), the
+ * pixel centre is inside triangle t, on its positive (negative) side. */
+static inline __attribute__((always_inline)) void cell_tri_signs(uint32_t epos, unsigned *hpos, unsigned *hneg)
+{
+#if CVR_SIMD512
+    const __m512i pat = _mm512_and_si512(_mm512_set1_epi32((int)epos), _mm512_loadu_si512(CVR_TRI_EMASK_V));
+    *hpos = _mm512_cmpeq_epi32_mask(pat, _mm512_loadu_si512(CVR_TRI_EPOS_V));
+    *hneg = _mm512_cmpeq_epi32_mask(pat, _mm512_loadu_si512(CVR_TRI_ENEG_V));
+#else
+    const __m256i bc = _mm256_set1_epi32((int)epos);
+    unsigned p = 0, n = 0;
+    for (int q = 0; q < 2; q++) {
+        const __m256i pat = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)(CVR_TRI_EMASK_V + 8 * q)));
+        p |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                 pat, _mm256_load_si256((const __m256i *)(CVR_TRI_EPOS_V + 8 * q))))) << (8 * q);
+        n |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
+                 pat, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8 * q))))) << (8 * q);
+    }
+    *hpos = p, *hneg = n;
+#endif
+}
+#endif
+
 /* Find the exit of cell `base` entered through triangle `entry` (-1: the ray
  * starts inside, at a near-plane cap) with orientation o_in (0: any) at
  * depth z_in.  Returns 1 and *ex, or 0 if the ray finds no way out.
  *
- * SIMD path: all 18 edge functions of the cell in three 8-lane float
+ * SIMD path: all 18 edge functions of the cell in 8- or 16-lane float
  * batches (exact int64 only where the float is within its error bound of
  * zero), then all 12 triangles' sign patterns at once; only the hits of
  * exit orientation (usually one) are interpolated.  The scalar path gets
@@ -128,36 +208,10 @@ static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, in
     }
 #if CVR_SIMD
     if (CVR_LIKELY(!ry->scalar)) {
-        /* Corners in lane order 0 2 4 6 1 3 5 7 (two corners per load). */
-        const cvr_pvert_t *p2 = p0 + ry->sj, *p4 = p0 + ry->sk, *p6 = p4 + ry->sj;
-        const __m256i A = _mm256_loadu_si256((const __m256i *)p0), B = _mm256_loadu_si256((const __m256i *)p2);
-        const __m256i C = _mm256_loadu_si256((const __m256i *)p4), D = _mm256_loadu_si256((const __m256i *)p6);
-        const __m256i AB = _mm256_unpacklo_epi32(A, B), CD = _mm256_unpacklo_epi32(C, D);
-        const __m256i Xi = _mm256_sub_epi32(_mm256_unpacklo_epi64(AB, CD), _mm256_set1_epi32(px));
-        const __m256i Yi = _mm256_sub_epi32(_mm256_unpackhi_epi64(AB, CD), _mm256_set1_epi32(py));
-        const __m256 X = _mm256_cvtepi32_ps(Xi), Y = _mm256_cvtepi32_ps(Yi);
-        const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-        /* One error bound for the cell: 2^-20 max(|dx|+|dy|)^2 bounds every
-         * edge's 2^-21 (|dxa|+|dya|)(|dxb|+|dyb|). */
-        __m256 N = _mm256_add_ps(_mm256_and_ps(X, absmask), _mm256_and_ps(Y, absmask));
-        N = _mm256_max_ps(N, _mm256_permute2f128_ps(N, N, 1));
-        N = _mm256_max_ps(N, _mm256_permute_ps(N, 0x4e));
-        N = _mm256_max_ps(N, _mm256_permute_ps(N, 0xb1));
-        const __m256 S = _mm256_mul_ps(_mm256_mul_ps(N, N), _mm256_set1_ps(0x1p-20f));
-        const __m256 fz = _mm256_setzero_ps();
-        uint32_t eunc = 0;   /* bit e: the float is too close to zero to trust */
-        for (int q = 0; q < 3; q++) {
-            const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
-            const __m256i ib = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_B[q]);
-            const __m256 xa = _mm256_permutevar8x32_ps(X, ia), ya = _mm256_permutevar8x32_ps(Y, ia);
-            const __m256 xb = _mm256_permutevar8x32_ps(X, ib), yb = _mm256_permutevar8x32_ps(Y, ib);
-            const __m256 E = _mm256_fmsub_ps(xa, yb, _mm256_mul_ps(ya, xb));
-            _mm256_storeu_ps(ef + 8 * q, E);
-            epos |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(E, fz, _CMP_GT_OQ)) << (8 * q);
-            eunc |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_and_ps(E, absmask), S, _CMP_LE_OQ))
-                    << (8 * q);
-        }
-        eunc &= (1u << 18) - 1;
+        __m256i Xi, Yi;
+        __m256 S;
+        cell_corners(p0, ry->sj, ry->sk, _mm256_set1_epi32(px), _mm256_set1_epi32(py), &Xi, &Yi, &S);
+        const uint32_t eunc = cell_edges(_mm256_cvtepi32_ps(Xi), _mm256_cvtepi32_ps(Yi), S, ef, &epos);
         if (CVR_UNLIKELY(eunc)) {
             int32_t dx[8], dy[8];
             const __m256i c2l = _mm256_load_si256((const __m256i *)CVR_CORNER2LANE_V);
@@ -171,15 +225,7 @@ static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, in
                 edeg |= (uint32_t)(sgn == 0) << e;
             }
         }
-        /* All 12 triangles' sign patterns at once. */
-        const __m256i bc = _mm256_set1_epi32((int)epos);
-        for (int q = 0; q < 2; q++) {
-            const __m256i pat = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)(CVR_TRI_EMASK_V + 8 * q)));
-            hpos |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
-                        pat, _mm256_load_si256((const __m256i *)(CVR_TRI_EPOS_V + 8 * q))))) << (8 * q);
-            hneg |= (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
-                        pat, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8 * q))))) << (8 * q);
-        }
+        cell_tri_signs(epos, &hpos, &hneg);
     } else
 #endif
     {
@@ -261,62 +307,14 @@ static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0
                                                           const int64_t (*toff)[3], int parallel,
                                                           float *z_out, float *s_out)
 {
-    const cvr_pvert_t *p2 = p0 + sj, *p4 = p0 + sk, *p6 = p4 + sj;
-    const __m256i A = _mm256_loadu_si256((const __m256i *)p0), B = _mm256_loadu_si256((const __m256i *)p2);
-    const __m256i C = _mm256_loadu_si256((const __m256i *)p4), D = _mm256_loadu_si256((const __m256i *)p6);
-    const __m256i AB = _mm256_unpacklo_epi32(A, B), CD = _mm256_unpacklo_epi32(C, D);
-    const __m256 X = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_unpacklo_epi64(AB, CD), pxy_x));
-    const __m256 Y = _mm256_cvtepi32_ps(_mm256_sub_epi32(_mm256_unpackhi_epi64(AB, CD), pxy_y));
-    const __m256 absmask = _mm256_castsi256_ps(_mm256_set1_epi32(0x7fffffff));
-    __m256 N = _mm256_add_ps(_mm256_and_ps(X, absmask), _mm256_and_ps(Y, absmask));
-    N = _mm256_max_ps(N, _mm256_permute2f128_ps(N, N, 1));
-    N = _mm256_max_ps(N, _mm256_permute_ps(N, 0x4e));
-    N = _mm256_max_ps(N, _mm256_permute_ps(N, 0xb1));
-    const __m256 S = _mm256_mul_ps(_mm256_mul_ps(N, N), _mm256_set1_ps(0x1p-20f));
-    const __m256 fz = _mm256_setzero_ps();
+    __m256i Xi, Yi;
+    __m256 S;
+    cell_corners(p0, sj, sk, pxy_x, pxy_y, &Xi, &Yi, &S);
     float ef[24];
-    uint32_t epos = 0, eunc = 0;
-#if CVR_SIMD512
-    {   /* edges 0..15 in one batch, 16 and 17 in the 8-lane batch below */
-        const __m512 X5 = _mm512_castps256_ps512(X), Y5 = _mm512_castps256_ps512(Y);
-        const __m512i ia = _mm512_loadu_si512(CVR_EDGE_LANE_A[0]), ib = _mm512_loadu_si512(CVR_EDGE_LANE_B[0]);
-        const __m512 E = _mm512_fmsub_ps(_mm512_permutexvar_ps(ia, X5), _mm512_permutexvar_ps(ib, Y5),
-                                         _mm512_mul_ps(_mm512_permutexvar_ps(ia, Y5), _mm512_permutexvar_ps(ib, X5)));
-        _mm512_storeu_ps(ef, E);
-        epos = _mm512_cmp_ps_mask(E, _mm512_setzero_ps(), _CMP_GT_OQ);
-        eunc = _mm512_cmp_ps_mask(_mm512_abs_ps(E), _mm512_castps256_ps512(S), _CMP_LE_OQ);
-    }
-    for (int q = 2; q < 3; q++) {
-#else
-    for (int q = 0; q < 3; q++) {
-#endif
-        const __m256i ia = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_A[q]);
-        const __m256i ib = _mm256_load_si256((const __m256i *)CVR_EDGE_LANE_B[q]);
-        const __m256 E = _mm256_fmsub_ps(_mm256_permutevar8x32_ps(X, ia), _mm256_permutevar8x32_ps(Y, ib),
-                                         _mm256_mul_ps(_mm256_permutevar8x32_ps(Y, ia), _mm256_permutevar8x32_ps(X, ib)));
-        _mm256_storeu_ps(ef + 8 * q, E);
-        epos |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(E, fz, _CMP_GT_OQ)) << (8 * q);
-        eunc |= (uint32_t)_mm256_movemask_ps(_mm256_cmp_ps(_mm256_and_ps(E, absmask), S, _CMP_LE_OQ)) << (8 * q);
-    }
-    if (CVR_UNLIKELY(eunc & ((1u << 18) - 1))) return -1;
-#if CVR_SIMD512
-    const __m512i bc5 = _mm512_set1_epi32((int)epos);
-    const __m512i pat5 = _mm512_and_si512(bc5, _mm512_loadu_si512(CVR_TRI_EMASK_V));
-    const unsigned hpos = _mm512_cmpeq_epi32_mask(pat5, _mm512_loadu_si512(CVR_TRI_EPOS_V));
-    const unsigned hneg = _mm512_cmpeq_epi32_mask(pat5, _mm512_loadu_si512(CVR_TRI_ENEG_V));
-#else
-    const __m256i bc = _mm256_set1_epi32((int)epos);
-    const __m256i pat0 = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)CVR_TRI_EMASK_V));
-    const __m256i pat1 = _mm256_and_si256(bc, _mm256_load_si256((const __m256i *)(CVR_TRI_EMASK_V + 8)));
-    const unsigned hpos = ((unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
-                              pat0, _mm256_load_si256((const __m256i *)CVR_TRI_EPOS_V)))) |
-                           (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
-                              pat1, _mm256_load_si256((const __m256i *)(CVR_TRI_EPOS_V + 8))))) << 8);
-    const unsigned hneg = ((unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
-                              pat0, _mm256_load_si256((const __m256i *)CVR_TRI_ENEG_V)))) |
-                           (unsigned)_mm256_movemask_ps(_mm256_castsi256_ps(_mm256_cmpeq_epi32(
-                              pat1, _mm256_load_si256((const __m256i *)(CVR_TRI_ENEG_V + 8))))) << 8);
-#endif
+    uint32_t epos;
+    if (CVR_UNLIKELY(cell_edges(_mm256_cvtepi32_ps(Xi), _mm256_cvtepi32_ps(Yi), S, ef, &epos))) return -1;
+    unsigned hpos, hneg;
+    cell_tri_signs(epos, &hpos, &hneg);
     /* exit orientation o2d * winding == -o_in (o_in is +1 or -1 here) */
     unsigned hits = o_in > 0 ? (hneg & CVR_TRI_OUTWARD) | (hpos & ~CVR_TRI_OUTWARD)
                              : (hpos & CVR_TRI_OUTWARD) | (hneg & ~CVR_TRI_OUTWARD);
