@@ -61,6 +61,19 @@ static inline void px_range(int32_t mn, int32_t mx, int bits, int size, int *lo,
     *lo = (int)l, *hi = (int)h;
 }
 
+/* The pixels of the sub-pixel box bb (x min, x max, y min, y max) inside the
+ * tile at (x0, y0) of w x h: columns xa..xb, rows ya..yb (empty if a > b). */
+static inline void tile_px_box(const cvr_rctx_t *rc, const int32_t bb[4], int x0, int y0, int w, int h, int *xa,
+                               int *xb, int *ya, int *yb)
+{
+    px_range(bb[0], bb[1], rc->view.sub_bits, rc->view.width, xa, xb);
+    px_range(bb[2], bb[3], rc->view.sub_bits, rc->view.height, ya, yb);
+    if (*xa < x0) *xa = x0;
+    if (*xb > x0 + w - 1) *xb = x0 + w - 1;
+    if (*ya < y0) *ya = y0;
+    if (*yb > y0 + h - 1) *yb = y0 + h - 1;
+}
+
 static int bin_bbox(const cvr_rctx_t *rc, pairs_t *p, const int32_t bb[4], uint64_t ref)
 {
     int x0, x1, y0, y1;
@@ -257,12 +270,7 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
         bb[2] = a->Y < b->Y ? (a->Y < c->Y ? a->Y : c->Y) : (b->Y < c->Y ? b->Y : c->Y);
         bb[3] = a->Y > b->Y ? (a->Y > c->Y ? a->Y : c->Y) : (b->Y > c->Y ? b->Y : c->Y);
     }
-    px_range(bb[0], bb[1], rc->view.sub_bits, rc->view.width, &xa, &xb);
-    px_range(bb[2], bb[3], rc->view.sub_bits, rc->view.height, &ya, &yb);
-    if (xa < x0) xa = x0;
-    if (xb > x0 + w - 1) xb = x0 + w - 1;
-    if (ya < y0) ya = y0;
-    if (yb > y0 + h - 1) yb = y0 + h - 1;
+    tile_px_box(rc, bb, x0, y0, w, h, &xa, &xb, &ya, &yb);
     const int parallel = rc->view.parallel;
     const int64_t id[3] = { tc[0], tc[1], tc[2] };
 #if defined(__AVX2__) && defined(__FMA__)
@@ -361,12 +369,7 @@ static int raster_cap(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base, in
     int32_t bb[4];
     int xa, xb, ya, yb;
     if (!cvr_cap_bbox(rc, base, bb)) return 0;
-    px_range(bb[0], bb[1], rc->view.sub_bits, rc->view.width, &xa, &xb);
-    px_range(bb[2], bb[3], rc->view.sub_bits, rc->view.height, &ya, &yb);
-    if (xa < x0) xa = x0;
-    if (xb > x0 + w - 1) xb = x0 + w - 1;
-    if (ya < y0) ya = y0;
-    if (yb > y0 + h - 1) yb = y0 + h - 1;
+    tile_px_box(rc, bb, x0, y0, w, h, &xa, &xb, &ya, &yb);
     for (int y = ya; y <= yb; y++)
         for (int x = xa; x <= xb; x++) {
             float s;
