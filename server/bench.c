@@ -210,14 +210,15 @@ int cvrd_cmd_bench(int argc, char **argv)
             status = 1;
             break;
         }
-        /* the paper's transfer function: green (low) to red (high), opacity 0 -> 0.5 */
         cvr_tf_t *tf = malloc(sizeof *tf);
-        cvr_tf_init(tf);
-        float lo = g->fields[field].range[0], hi = g->fields[field].range[1];
-        double rgb[8] = { lo, 0, 1, 0, hi, 1, 0, 0 }, op[4] = { lo, 0, hi, 0.5 };
-        cvr_tf_set_rgb(tf, rgb, 2, "rgb_points", NULL);
-        cvr_tf_set_opacity(tf, op, 2, "opacity_points", NULL);
-        cvr_tf_compile(tf, g->fields[field].range, NULL);
+        if (!tf) {
+            fprintf(stderr, "cvrd bench: out of memory\n");
+            cvr_grid_destroy(g);
+            status = 1;
+            break;
+        }
+        cvr_tf_paper(tf, g->fields[field].range);
+        const float lo = g->fields[field].range[0], hi = g->fields[field].range[1];
         double grid_mb = (double)g->n_vertices * (12.0 + 4.0 * g->nfields + (g->blank ? 1 : 0)) / 1e6;
         printf("== %s (%dx%dx%d, %s, range [%g, %g]%s)\n", ds->label, g->dims[0], g->dims[1], g->dims[2],
                ds->field, lo, hi, g->blank ? ", IBLANK" : "");

@@ -281,3 +281,13 @@ void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4])
     for (int c = 0; c < 3; c++) out[c] = tf->table[i][c] + f * (tf->table[i + 1][c] - tf->table[i][c]);
     out[3] = -expm1(-(double)cvr_tf_sigma_at(tf, i, f) * tf->unit_distance);
 }
+
+void cvr_tf_paper(cvr_tf_t *tf, const float range[2])
+{
+    cvr_tf_init(tf);
+    const double lo = range[0], hi = range[1];
+    const double rgb[8] = { lo, 0, 1, 0, hi, 1, 0, 0 }, op[4] = { lo, 0, hi, 0.5 };
+    cvr_tf_set_rgb(tf, rgb, 2, "rgb_points", NULL);
+    cvr_tf_set_opacity(tf, op, 2, "opacity_points", NULL);
+    cvr_tf_compile(tf, range, NULL);
+}

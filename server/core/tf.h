@@ -61,6 +61,11 @@ int cvr_tf_set_opacity(cvr_tf_t *tf, const double *pts, int n, const char *field
  * ramp).  Returns 0 or CVR_ETF. */
 int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err);
 
+/* The paper's kind of transfer function (Hong & Kaufman's figures, `cvrd
+ * bench`): green at range[0] to red at range[1], opacity ramp 0 -> 0.5 over
+ * the range, unit distance 1; compiled. */
+void cvr_tf_paper(cvr_tf_t *tf, const float range[2]);
+
 /* Evaluate the compiled table at s: rgb straight in out[0..2], opacity
  * (not extinction) in out[3].  For tests and the web histogram. */
 void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4]);

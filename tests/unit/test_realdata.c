@@ -104,12 +104,7 @@ static void orbit_and_paths(const char *name, const cvr_grid_t *g, const char *f
     TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
     if (field < 0) return;
     cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_init(tf);
-    float lo = g->fields[field].range[0], hi = g->fields[field].range[1];
-    double rgb[8] = { lo, 0, 1, 0, hi, 1, 0, 0 }, op[4] = { lo, 0, hi, 0.5 };
-    cvr_tf_set_rgb(tf, rgb, 2, "rgb", NULL);
-    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
-    cvr_tf_compile(tf, g->fields[field].range, NULL);
+    cvr_tf_paper(tf, g->fields[field].range);
     const int W = 120, H = 100;
     uint64_t lost = 0, hits = 0, cells = 0;
     int views = 0, differ = 0;

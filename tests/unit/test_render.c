@@ -192,6 +192,16 @@ static void check_linear_field(int parallel)
     cvr_grid_destroy(g);
 }
 
+/* White, opacity ramp 0 at s = 0 to 1 at s = hi, unit distance 1. */
+static void white_ramp_tf(cvr_tf_t *tf, float hi)
+{
+    cvr_tf_init(tf);
+    const double rgb[4] = { 0, 1, 1, 1 }, op[4] = { 0, 0, hi, 1 };
+    cvr_tf_set_rgb(tf, rgb, 1, "rgb", NULL);
+    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
+    const float r[2] = { 0, hi };
+    cvr_tf_compile(tf, r, NULL);
+}
 /* ---- opacity reaching 1: no speckles ------------------------------------------
  * Linear field s = x + 2y + 3z on the unit cube, opacity ramp 0 -> 1 over
  * [0, 6]: where the ray nears the corner (1,1,1) the extinction -ln(1-a)
@@ -209,13 +219,7 @@ static void check_ramp_to_one(void)
     cvr_camera_t cam;
     tu_cam(&cam, 2.3, 2.1, 2.6, 0.55, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
     cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_init(tf);
-    double rgb[4] = { 0, 1, 1, 1 }, op[4] = { 0, 0, 6, 1 };
-    cvr_tf_set_rgb(tf, rgb, 1, "rgb", NULL);
-    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
-    tf->unit_distance = 1;
-    float r[2] = { 0, 6 };
-    cvr_tf_compile(tf, r, NULL);
+    white_ramp_tf(tf, 6);
     const int W = 64, H = 64;
     cvr_render_opts_t o;
     cvr_render_opts_init(&o);
@@ -270,12 +274,7 @@ static void check_ramp_to_one(void)
 static void check_opaque_end(void)
 {
     cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_init(tf);
-    double rgb[4] = { 0, 1, 1, 1 }, op[4] = { 0, 0, 1, 1 };
-    cvr_tf_set_rgb(tf, rgb, 1, "rgb", NULL);
-    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
-    float r[2] = { 0, 1 };
-    cvr_tf_compile(tf, r, NULL);
+    white_ramp_tf(tf, 1);
     const double step = 1.0 / (CVR_TF_SAMPLES - 1);
     int bad = 0;
     for (int k = 1; k <= 4; k++) {
