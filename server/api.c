@@ -575,37 +575,15 @@ static int upload_floats(cvr_http_req_t *req, const char *key, float **out, int6
     return -1;
 }
 
-static void h_vertices_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
-                           cvr_http_resp_t *resp)
-{
-    float *v;
-    int64_t n;
-    int owned;
-    cvr_err_t e;
-    if (!cvr_store_exists(a->cfg.store, ri->id)) {
-        fail(resp, CVR_ENOTFOUND, "id", "no grid '%s'", ri->id);
-        return;
-    }
-    if (upload_floats(req, "vertices", &v, &n, &owned, resp)) return;
-    uint64_t gen;
-    int rc = cvr_store_put_vertices(a->cfg.store, ri->id, v, n, NULL, &gen, &e);
-    if (owned) free(v);
-    if (rc) {
-        error_resp(resp, &e);
-        return;
-    }
-    cvr_metrics_update(a->cfg.metrics);
-    json_resp(resp, 200, json_pack("{sI}", "generation", (json_int_t)gen));
-}
-
-static void h_field_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
+/* PUT vertices / a field (field != 0): one new generation. */
+static void h_array_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri, int field,
                         cvr_http_resp_t *resp)
 {
     float *v;
     int64_t n;
     int owned;
     cvr_err_t e;
-    if (ri->name_too_long || cvr_request_check_field_name(ri->name, "name", &e)) {
+    if (field && (ri->name_too_long || cvr_request_check_field_name(ri->name, "name", &e))) {
         fail(resp, CVR_EINVAL, "name", "field name must be 1..%d characters of [A-Za-z0-9_.-]",
              CVR_FIELD_NAME_MAX - 1);
         return;
@@ -614,9 +592,10 @@ static void h_field_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *r
         fail(resp, CVR_ENOTFOUND, "id", "no grid '%s'", ri->id);
         return;
     }
-    if (upload_floats(req, "values", &v, &n, &owned, resp)) return;
+    if (upload_floats(req, field ? "values" : "vertices", &v, &n, &owned, resp)) return;
     uint64_t gen;
-    int rc = cvr_store_put_field(a->cfg.store, ri->id, ri->name, v, n, &gen, &e);
+    int rc = field ? cvr_store_put_field(a->cfg.store, ri->id, ri->name, v, n, &gen, &e)
+                   : cvr_store_put_vertices(a->cfg.store, ri->id, v, n, NULL, &gen, &e);
     if (owned) free(v);
     if (rc) {
         error_resp(resp, &e);
@@ -1096,11 +1075,11 @@ void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
         return;
     case R_VERTICES:
         if (get) h_array_get(a, &ri, 0, resp);
-        else h_vertices_put(a, req, &ri, resp);
+        else h_array_put(a, req, &ri, 0, resp);
         return;
     case R_FIELD:
         if (get) h_array_get(a, &ri, 1, resp);
-        else h_field_put(a, req, &ri, resp);
+        else h_array_put(a, req, &ri, 1, resp);
         return;
     case R_HISTOGRAM: h_histogram(a, req, &ri, resp); return;
     case R_GRID_RENDER: h_render_post(a, req, &ri, resp); return;
