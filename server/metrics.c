@@ -147,6 +147,12 @@ static void put(sbuf_t *b, const char *fmt, ...)
     }
 }
 
+/* One unlabelled metric: its HELP and TYPE lines and its value. */
+static void put_one(sbuf_t *b, const char *name, const char *type, const char *help, unsigned long long v)
+{
+    put(b, "# HELP %s %s\n# TYPE %s %s\n%s %llu\n", name, help, name, type, name, v);
+}
+
 char *cvr_metrics_text(cvr_metrics_t *m, const cvr_metrics_gauges_t *g, size_t *len)
 {
     sbuf_t b = { malloc(8192), 0, 8192, 0 };
@@ -178,30 +184,17 @@ char *cvr_metrics_text(cvr_metrics_t *m, const cvr_metrics_gauges_t *g, size_t *
             "cvrd_renders_total{result=\"canceled\"} %llu\n",
         (unsigned long long)m->renders, (unsigned long long)m->renders_failed,
         (unsigned long long)m->renders_canceled);
-    put(&b, "# HELP cvrd_renders_rejected_total Renders refused with 503 because the queue was full.\n"
-            "# TYPE cvrd_renders_rejected_total counter\ncvrd_renders_rejected_total %llu\n",
-        (unsigned long long)m->rejected);
-    put(&b, "# HELP cvrd_tiles_rendered_total Tile jobs of completed renders.\n"
-            "# TYPE cvrd_tiles_rendered_total counter\ncvrd_tiles_rendered_total %llu\n",
-        (unsigned long long)m->tiles);
-    put(&b, "# HELP cvrd_grid_updates_total New generations published through the API.\n"
-            "# TYPE cvrd_grid_updates_total counter\ncvrd_grid_updates_total %llu\n",
-        (unsigned long long)m->updates);
-    put(&b, "# HELP cvrd_metrics_dropped_total Request counter keys dropped (table full).\n"
-            "# TYPE cvrd_metrics_dropped_total counter\ncvrd_metrics_dropped_total %llu\n",
-        (unsigned long long)m->dropped);
+    put_one(&b, "cvrd_renders_rejected_total", "counter", "Renders refused with 503 because the queue was full.", m->rejected);
+    put_one(&b, "cvrd_tiles_rendered_total", "counter", "Tile jobs of completed renders.", m->tiles);
+    put_one(&b, "cvrd_grid_updates_total", "counter", "New generations published through the API.", m->updates);
+    put_one(&b, "cvrd_metrics_dropped_total", "counter", "Request counter keys dropped (table full).", m->dropped);
     pthread_mutex_unlock(&m->mu);
-    put(&b, "# HELP cvrd_render_queue_depth Renders admitted (running or waiting for workers).\n"
-            "# TYPE cvrd_render_queue_depth gauge\ncvrd_render_queue_depth %d\n", g->queue_depth);
-    put(&b, "# HELP cvrd_render_queue_capacity Renders admitted before 503 (--max-queue).\n"
-            "# TYPE cvrd_render_queue_capacity gauge\ncvrd_render_queue_capacity %d\n", g->queue_capacity);
-    put(&b, "# HELP cvrd_connections Open HTTP connections.\n"
-            "# TYPE cvrd_connections gauge\ncvrd_connections %d\n", g->connections);
-    put(&b, "# HELP cvrd_pool_threads Worker threads of the render pool.\n"
-            "# TYPE cvrd_pool_threads gauge\ncvrd_pool_threads %d\n", g->pool_threads);
-    put(&b, "# HELP cvrd_grids Grids in shared memory.\n# TYPE cvrd_grids gauge\ncvrd_grids %d\n", g->grids);
-    put(&b, "# HELP cvrd_shm_bytes Shared memory in use by grids (allocated pages).\n"
-            "# TYPE cvrd_shm_bytes gauge\ncvrd_shm_bytes %llu\n", (unsigned long long)g->shm_bytes);
+    put_one(&b, "cvrd_render_queue_depth", "gauge", "Renders admitted (running or waiting for workers).", g->queue_depth);
+    put_one(&b, "cvrd_render_queue_capacity", "gauge", "Renders admitted before 503 (--max-queue).", g->queue_capacity);
+    put_one(&b, "cvrd_connections", "gauge", "Open HTTP connections.", g->connections);
+    put_one(&b, "cvrd_pool_threads", "gauge", "Worker threads of the render pool.", g->pool_threads);
+    put_one(&b, "cvrd_grids", "gauge", "Grids in shared memory.", g->grids);
+    put_one(&b, "cvrd_shm_bytes", "gauge", "Shared memory in use by grids (allocated pages).", g->shm_bytes);
     if (b.oom) {
         free(b.p);
         return NULL;
