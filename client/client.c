@@ -10,6 +10,7 @@
  * responses up to a few hundred kB of PNG.
  */
 #include "cvr_client.h"
+#include "client_err.h"
 
 #include <math.h>
 #include <stdarg.h>
@@ -49,10 +50,7 @@ struct cvr_client {
 
 /* ---- errors ----------------------------------------------------------- */
 
-static int set_err(cvr_client_error_t *e, int code, int status, const char *fmt, ...)
-    __attribute__((format(printf, 4, 5)));
-
-static int set_err(cvr_client_error_t *e, int code, int status, const char *fmt, ...)
+int cvrc_set_err(cvr_client_error_t *e, int code, int status, const char *fmt, ...)
 {
     if (e) {
         memset(e, 0, sizeof *e);
@@ -100,9 +98,9 @@ static int server_err(cvr_client_t *c, cvr_client_error_t *e)
     const char *field = obj ? json_string_value(json_object_get(obj, "field")) : NULL;
     int code = code_for(name, c->status);
     if (msg)
-        set_err(e, code, (int)c->status, "%s", msg);
+        cvrc_set_err(e, code, (int)c->status, "%s", msg);
     else   /* not our JSON: quote the start of the body so the user sees something */
-        set_err(e, code, (int)c->status, "HTTP %ld without a JSON error body%s%.*s", c->status,
+        cvrc_set_err(e, code, (int)c->status, "HTTP %ld without a JSON error body%s%.*s", c->status,
                 c->body.len ? ": " : "", (int)(c->body.len > 120 ? 120 : c->body.len),
                 c->body.len ? (const char *)c->body.data : "");
     if (e && name) snprintf(e->name, sizeof e->name, "%s", name);
@@ -180,7 +178,7 @@ static int http_once(cvr_client_t *c, const char *method, const char *path, cons
     CURL *h = c->curl;
     char url[2048];
     if ((size_t)snprintf(url, sizeof url, "%s%s", c->base, path) >= sizeof url)
-        return set_err(err, CVR_EINVAL, 0, "URL too long");
+        return cvrc_set_err(err, CVR_EINVAL, 0, "URL too long");
     curl_easy_reset(h);   /* keeps live connections */
     c->body.len = 0;
     if (c->body.data) c->body.data[0] = 0;
@@ -225,7 +223,7 @@ static int http_once(cvr_client_t *c, const char *method, const char *path, cons
     CURLcode rc = curl_easy_perform(h);
     curl_slist_free_all(hl);
     if (rc != CURLE_OK)
-        return set_err(err, CVR_EIO, 0, "cannot %s %s: %s", method, url,
+        return cvrc_set_err(err, CVR_EIO, 0, "cannot %s %s: %s", method, url,
                        c->curl_err[0] ? c->curl_err : curl_easy_strerror(rc));
     long nc = 0;
     curl_easy_getinfo(h, CURLINFO_NUM_CONNECTS, &nc);
@@ -259,12 +257,12 @@ static int http_do(cvr_client_t *c, const char *method, const char *path, const 
 static int seg(cvr_client_t *c, const char *s, char *out, size_t cap, const char *what,
                cvr_client_error_t *err)
 {
-    if (!s || !*s) return set_err(err, CVR_EINVAL, 0, "%s is empty", what);
+    if (!s || !*s) return cvrc_set_err(err, CVR_EINVAL, 0, "%s is empty", what);
     char *e = curl_easy_escape(c->curl, s, 0);
-    if (!e) return set_err(err, CVR_ENOMEM, 0, "out of memory");
+    if (!e) return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     int ok = (size_t)snprintf(out, cap, "%s", e) < cap;
     curl_free(e);
-    return ok ? 0 : set_err(err, CVR_EINVAL, 0, "%s too long", what);
+    return ok ? 0 : cvrc_set_err(err, CVR_EINVAL, 0, "%s too long", what);
 }
 
 /* Parse c->body as JSON (after a 2xx). */
@@ -273,7 +271,7 @@ static json_t *body_json(cvr_client_t *c, cvr_client_error_t *err)
     json_error_t jerr;
     json_t *root = json_loadb((const char *)c->body.data, c->body.len, 0, &jerr);
     if (!root)
-        set_err(err, CVR_EJSON, (int)c->status, "server sent malformed JSON: %s", jerr.text);
+        cvrc_set_err(err, CVR_EJSON, (int)c->status, "server sent malformed JSON: %s", jerr.text);
     return root;
 }
 
@@ -290,7 +288,7 @@ int cvr_client_create(const char *base_url, const char *token, cvr_client_t **ou
     if (!base_url || !*base_url) base_url = getenv("CVR_SERVER");
     if (!base_url || !*base_url) base_url = CVR_CLIENT_DEFAULT_URL;
     if (strncmp(base_url, "http://", 7) && strncmp(base_url, "https://", 8))
-        return set_err(err, CVR_EINVAL, 0, "server URL '%s' must start with http:// or https://",
+        return cvrc_set_err(err, CVR_EINVAL, 0, "server URL '%s' must start with http:// or https://",
                        base_url);
     cvr_client_t *c = calloc(1, sizeof *c);
     if (!c) goto nomem;
@@ -304,7 +302,7 @@ int cvr_client_create(const char *base_url, const char *token, cvr_client_t **ou
         while (tl > 0 && (token[tl - 1] == '\n' || token[tl - 1] == '\r' || token[tl - 1] == ' ')) tl--;
         if (memchr(token, '\n', tl) || memchr(token, '\r', tl)) {
             cvr_client_destroy(c);
-            return set_err(err, CVR_EINVAL, 0, "token must be one line");
+            return cvrc_set_err(err, CVR_EINVAL, 0, "token must be one line");
         }
         c->auth = malloc(tl + 32);
         if (!c->auth) goto nomem;
@@ -316,7 +314,7 @@ int cvr_client_create(const char *base_url, const char *token, cvr_client_t **ou
     return 0;
 nomem:
     cvr_client_destroy(c);
-    return set_err(err, CVR_ENOMEM, 0, "out of memory creating the client");
+    return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory creating the client");
 }
 
 void cvr_client_destroy(cvr_client_t *c)
@@ -342,7 +340,7 @@ int cvr_client_health(cvr_client_t *c, cvr_client_error_t *err)
     json_t *root = body_json(c, err);
     if (!root) return CVR_EJSON;
     const char *st = json_string_value(json_object_get(root, "status"));
-    rc = st && !strcmp(st, "ok") ? 0 : set_err(err, CVR_EINTERNAL, (int)c->status,
+    rc = st && !strcmp(st, "ok") ? 0 : cvrc_set_err(err, CVR_EINTERNAL, (int)c->status,
                                                "health check: status is not \"ok\"");
     json_decref(root);
     return rc;
@@ -356,7 +354,7 @@ static int parse_grid(json_t *g, cvr_grid_info_t *o, cvr_client_error_t *err)
     const char *id = json_string_value(json_object_get(g, "id"));
     json_t *dims = json_object_get(g, "dims");
     if (!id || !json_is_array(dims) || json_array_size(dims) != 3)
-        return set_err(err, CVR_EJSON, 0, "server sent a grid without id/dims");
+        return cvrc_set_err(err, CVR_EJSON, 0, "server sent a grid without id/dims");
     snprintf(o->id, sizeof o->id, "%s", id);
     o->n_vertices = 1;
     for (int a = 0; a < 3; a++) {
@@ -394,13 +392,13 @@ int cvr_client_list_grids(cvr_client_t *c, cvr_grid_info_t **out, int *n, cvr_cl
     json_t *arr = json_object_get(root, "grids");
     if (!json_is_array(arr)) {
         json_decref(root);
-        return set_err(err, CVR_EJSON, (int)c->status, "server reply has no \"grids\" array");
+        return cvrc_set_err(err, CVR_EJSON, (int)c->status, "server reply has no \"grids\" array");
     }
     size_t cnt = json_array_size(arr);
     cvr_grid_info_t *v = calloc(cnt ? cnt : 1, sizeof *v);
     if (!v) {
         json_decref(root);
-        return set_err(err, CVR_ENOMEM, 0, "out of memory");
+        return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     }
     for (size_t i = 0; i < cnt; i++) {
         rc = parse_grid(json_array_get(arr, i), &v[i], err);
@@ -449,7 +447,7 @@ static int post_grid(cvr_client_t *c, json_t *body, cvr_grid_info_t *info, cvr_c
 {
     char *s = body ? json_dumps(body, JSON_COMPACT) : NULL;
     json_decref(body);
-    if (!s) return set_err(err, CVR_ENOMEM, 0, "out of memory");
+    if (!s) return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     int rc = cvr_client_create_grid_json(c, s, info, err);
     free(s);
     return rc;
@@ -458,7 +456,7 @@ static int post_grid(cvr_client_t *c, json_t *body, cvr_grid_info_t *info, cvr_c
 int cvr_client_load_plot3d(cvr_client_t *c, const char *id, const char *xyz, const char *q,
                            cvr_grid_info_t *info, cvr_client_error_t *err)
 {
-    if (!id || !xyz) return set_err(err, CVR_EINVAL, 0, "grid id and xyz path are required");
+    if (!id || !xyz) return cvrc_set_err(err, CVR_EINVAL, 0, "grid id and xyz path are required");
     json_t *p = json_pack("{s:s}", "xyz", xyz);
     if (p && q) json_object_set_new(p, "q", json_string(q));
     json_t *body = p ? json_pack("{s:s, s:o}", "id", id, "plot3d", p) : NULL;
@@ -533,7 +531,7 @@ static int generation_reply(cvr_client_t *c, uint64_t *generation, cvr_client_er
     json_t *root = body_json(c, err);
     if (!root) return CVR_EJSON;
     json_t *g = json_object_get(root, "generation");
-    int rc = json_is_integer(g) ? 0 : set_err(err, CVR_EJSON, (int)c->status,
+    int rc = json_is_integer(g) ? 0 : cvrc_set_err(err, CVR_EJSON, (int)c->status,
                                               "server reply has no \"generation\"");
     if (!rc && generation) *generation = (uint64_t)json_integer_value(g);
     json_decref(root);
@@ -543,10 +541,10 @@ static int generation_reply(cvr_client_t *c, uint64_t *generation, cvr_client_er
 static int put_floats(cvr_client_t *c, const char *path, const float *v, size_t n,
                       uint64_t *generation, cvr_client_error_t *err)
 {
-    if (!v && n) return set_err(err, CVR_EINVAL, 0, "no data to upload");
+    if (!v && n) return cvrc_set_err(err, CVR_EINVAL, 0, "no data to upload");
     void *tmp;
     const void *body = n ? le_floats(v, n, &tmp) : (tmp = NULL, "");
-    if (!body) return set_err(err, CVR_ENOMEM, 0, "out of memory");
+    if (!body) return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     int rc = http_do(c, "PUT", path, "application/octet-stream", body, n * 4, err);
     free(tmp);
     return rc ? rc : generation_reply(c, generation, err);
@@ -558,7 +556,7 @@ int cvr_client_put_vertices(cvr_client_t *c, const char *id, const float *xyz, i
     char sid[256], path[320];
     int rc = seg(c, id, sid, sizeof sid, "grid id", err);
     if (rc) return rc;
-    if (n_vertices < 0) return set_err(err, CVR_EINVAL, 0, "negative vertex count");
+    if (n_vertices < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative vertex count");
     snprintf(path, sizeof path, "/v1/grids/%s/vertices", sid);
     return put_floats(c, path, xyz, (size_t)n_vertices * 3, generation, err);
 }
@@ -570,7 +568,7 @@ int cvr_client_put_field(cvr_client_t *c, const char *id, const char *name, cons
     int rc = seg(c, id, sid, sizeof sid, "grid id", err);
     if (!rc) rc = seg(c, name, sname, sizeof sname, "field name", err);
     if (rc) return rc;
-    if (n_vertices < 0) return set_err(err, CVR_EINVAL, 0, "negative vertex count");
+    if (n_vertices < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative vertex count");
     snprintf(path, sizeof path, "/v1/grids/%s/fields/%s", sid, sname);
     return put_floats(c, path, values, (size_t)n_vertices, generation, err);
 }
@@ -586,7 +584,7 @@ int cvr_client_get_vertices(cvr_client_t *c, const char *id, float *xyz, int64_t
     if (rc) return rc;
     size_t want = (size_t)n_vertices * 12;
     if (c->body.len != want)
-        return set_err(err, CVR_ESIZE, (int)c->status,
+        return cvrc_set_err(err, CVR_ESIZE, (int)c->status,
                        "server sent %zu bytes of vertices, expected %zu (%lld vertices)",
                        c->body.len, want, (long long)n_vertices);
     memcpy(xyz, c->body.data, want);
@@ -651,7 +649,7 @@ static char *params_json(const cvr_render_params_t *p, int with_vertices, cvr_cl
         if (!json_is_object(tf)) {
             json_decref(tf);
             json_decref(o);
-            set_err(err, CVR_EJSON, 0, "transfer function JSON: %s",
+            cvrc_set_err(err, CVR_EJSON, 0, "transfer function JSON: %s",
                     tf ? "not an object" : jerr.text);
             return NULL;
         }
@@ -698,11 +696,11 @@ static char *params_json(const cvr_render_params_t *p, int with_vertices, cvr_cl
     /* 9 significant digits round-trip a float32 exactly. */
     char *s = json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(9));
     json_decref(o);
-    if (!s) set_err(err, CVR_ENOMEM, 0, "out of memory");
+    if (!s) cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     return s;
 nomem:
     json_decref(o);
-    set_err(err, CVR_ENOMEM, 0, "out of memory");
+    cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     return NULL;
 }
 
@@ -739,7 +737,7 @@ static int render_body(cvr_client_t *c, const char *id, const char *json, size_t
         mime = le ? curl_mime_init(c->curl) : NULL;
         if (!mime) {
             free(tmp);
-            return set_err(err, CVR_ENOMEM, 0, "out of memory");
+            return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
         }
         part = curl_mime_addpart(mime);
         curl_mime_name(part, "request");
@@ -758,10 +756,10 @@ static int render_body(cvr_client_t *c, const char *id, const char *json, size_t
     double t1 = now_ms();
     static const unsigned char sig[8] = { 0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n' };
     if (c->body.len < 8 || memcmp(c->body.data, sig, 8))
-        return set_err(err, CVR_EFORMAT, (int)c->status, "server reply is not a PNG (%zu bytes, %s)",
+        return cvrc_set_err(err, CVR_EFORMAT, (int)c->status, "server reply is not a PNG (%zu bytes, %s)",
                        c->body.len, c->hdr.content_type[0] ? c->hdr.content_type : "no type");
     unsigned char *png = malloc(c->body.len);
-    if (!png) return set_err(err, CVR_ENOMEM, 0, "out of memory");
+    if (!png) return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     memcpy(png, c->body.data, c->body.len);
     out->png = png;
     out->png_size = c->body.len;
@@ -778,7 +776,7 @@ static int render_body(cvr_client_t *c, const char *id, const char *json, size_t
 int cvr_client_render(cvr_client_t *c, const char *id, const cvr_render_params_t *p,
                       cvr_render_result_t *out, cvr_client_error_t *err)
 {
-    if (!id) return set_err(err, CVR_EINVAL, 0, "grid id is required");
+    if (!id) return cvrc_set_err(err, CVR_EINVAL, 0, "grid id is required");
     cvr_render_params_t def;
     if (!p) {
         cvr_render_params_init(&def);

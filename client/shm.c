@@ -7,8 +7,8 @@
  * message, and keeps the write in progress between begin and commit.
  */
 #include "cvr_client.h"
+#include "client_err.h"
 
-#include <stdarg.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -22,22 +22,6 @@ struct cvr_shm_writer {
     cvr_shm_write_t w;
     int             writing;     /* between begin and commit/abort */
 };
-
-static int set_err(cvr_client_error_t *e, int code, const char *fmt, ...)
-    __attribute__((format(printf, 3, 4)));
-static int set_err(cvr_client_error_t *e, int code, const char *fmt, ...)
-{
-    if (e) {
-        memset(e, 0, sizeof *e);
-        e->code = code;
-        snprintf(e->name, sizeof e->name, "%s", cvr_errname(code));
-        va_list ap;
-        va_start(ap, fmt);
-        vsnprintf(e->message, sizeof e->message, fmt, ap);
-        va_end(ap);
-    }
-    return code;
-}
 
 static int code_of(int shm_rc)
 {
@@ -60,10 +44,10 @@ int cvr_shm_writer_attach(const char *prefix, const char *id, cvr_shm_writer_t *
 {
     if (!prefix || !*prefix) prefix = getenv("CVR_SHM_PREFIX");
     if (!prefix || !*prefix) prefix = CVR_CLIENT_DEFAULT_SHM_PREFIX;
-    if (!id || !*id || strchr(id, '/')) return set_err(err, CVR_EINVAL, "bad grid id '%s'", id ? id : "");
+    if (!id || !*id || strchr(id, '/')) return cvrc_set_err(err, CVR_EINVAL, 0, "bad grid id '%s'", id ? id : "");
     char name[256];
     if ((size_t)snprintf(name, sizeof name, "%s%s", prefix, id) >= sizeof name)
-        return set_err(err, CVR_EINVAL, "shared-memory name too long");
+        return cvrc_set_err(err, CVR_EINVAL, 0, "shared-memory name too long");
     return cvr_shm_writer_attach_name(name, out, err);
 }
 
@@ -71,18 +55,18 @@ int cvr_shm_writer_attach_name(const char *name, cvr_shm_writer_t **out, cvr_cli
 {
     char msg[CVR_SHM_MSG_MAX] = "";
     if (!name || name[0] != '/' || strchr(name + 1, '/'))
-        return set_err(err, CVR_EINVAL, "bad shared-memory name '%s' (want /NAME)", name ? name : "");
+        return cvrc_set_err(err, CVR_EINVAL, 0, "bad shared-memory name '%s' (want /NAME)", name ? name : "");
     cvr_shm_writer_t *w = calloc(1, sizeof *w);
-    if (!w) return set_err(err, CVR_ENOMEM, "out of memory");
+    if (!w) return cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
     int rc = cvr_shm_map(name, &w->shm, msg, sizeof msg);
     if (rc) {
         free(w);
         if (rc == CVR_SHM_ENOTFOUND)
-            return set_err(err, CVR_ENOTFOUND, "no shared-memory segment %s (is the daemon on this "
+            return cvrc_set_err(err, CVR_ENOTFOUND, 0, "no shared-memory segment %s (is the daemon on this "
                            "machine, with that --shm-prefix?)", name);
         int code = code_of(rc);
         if (rc == CVR_SHM_EFORMAT && !strstr(msg, "version")) code = CVR_EFORMAT;
-        return set_err(err, code, "shared memory %s: %s", name, msg);
+        return cvrc_set_err(err, code, 0, "shared memory %s: %s", name, msg);
     }
     *out = w;
     return 0;
@@ -116,10 +100,10 @@ int cvr_shm_writer_read_vertices(cvr_shm_writer_t *w, float *xyz, cvr_client_err
 
 int cvr_shm_writer_begin(cvr_shm_writer_t *w, float **xyz, cvr_client_error_t *err)
 {
-    if (w->writing) return set_err(err, CVR_EINVAL, "a write is already in progress");
+    if (w->writing) return cvrc_set_err(err, CVR_EINVAL, 0, "a write is already in progress");
     char msg[CVR_SHM_MSG_MAX] = "";
     int rc = cvr_shm_write_begin(w->shm, &w->w, WRITE_TIMEOUT_MS, msg, sizeof msg);
-    if (rc) return set_err(err, code_of(rc), "shared memory %s: %s", w->shm->name, msg);
+    if (rc) return cvrc_set_err(err, code_of(rc), 0, "shared memory %s: %s", w->shm->name, msg);
     w->writing = 1;
     *xyz = cvr_shm_write_xyz(&w->w);
     return 0;
@@ -127,12 +111,12 @@ int cvr_shm_writer_begin(cvr_shm_writer_t *w, float **xyz, cvr_client_error_t *e
 
 int cvr_shm_writer_commit(cvr_shm_writer_t *w, uint64_t *generation, cvr_client_error_t *err)
 {
-    if (!w->writing) return set_err(err, CVR_EINVAL, "no write in progress");
+    if (!w->writing) return cvrc_set_err(err, CVR_EINVAL, 0, "no write in progress");
     char msg[CVR_SHM_MSG_MAX] = "";
     uint64_t g = 0;
     int rc = cvr_shm_write_publish(&w->w, &g, msg, sizeof msg);   /* releases the lock either way */
     w->writing = 0;
-    if (rc) return set_err(err, code_of(rc), "shared memory %s: %s", w->shm->name, msg);
+    if (rc) return cvrc_set_err(err, code_of(rc), 0, "shared memory %s: %s", w->shm->name, msg);
     if (generation) *generation = g;
     return 0;
 }
@@ -147,12 +131,12 @@ void cvr_shm_writer_abort(cvr_shm_writer_t *w)
 int cvr_shm_writer_publish(cvr_shm_writer_t *w, const float *xyz, uint64_t *generation,
                            cvr_client_error_t *err)
 {
-    if (w->writing) return set_err(err, CVR_EINVAL, "a write is already in progress");
+    if (w->writing) return cvrc_set_err(err, CVR_EINVAL, 0, "a write is already in progress");
     char msg[CVR_SHM_MSG_MAX] = "";
     uint64_t g = 0;
     int rc = cvr_shm_publish_vertices(w->shm, xyz, 3 * w->shm->hdr->n_vertices, WRITE_TIMEOUT_MS, &g,
                                       msg, sizeof msg);
-    if (rc) return set_err(err, code_of(rc), "shared memory %s: %s", w->shm->name, msg);
+    if (rc) return cvrc_set_err(err, code_of(rc), 0, "shared memory %s: %s", w->shm->name, msg);
     if (generation) *generation = g;
     return 0;
 }
