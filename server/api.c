@@ -1111,4 +1111,3 @@ int cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err)
 void cvr_api_destroy(cvr_api_t *a) { free(a); }
 void cvr_api_set_http(cvr_api_t *a, cvr_http_t *h) { a->http = h; }
 void cvr_api_stop(cvr_api_t *a) { atomic_store(&a->stopping, 1); }
-int cvr_api_queue_depth(cvr_api_t *a) { return atomic_load(&a->queue); }

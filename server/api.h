@@ -47,7 +47,4 @@ void cvr_api_done(void *ctx, cvr_http_req_t *req);
 /* The HTTP status for a CVR_E* code: the one place this mapping lives. */
 int  cvr_api_http_status(int code);
 
-/* Renders admitted right now (running + waiting). */
-int  cvr_api_queue_depth(cvr_api_t *a);
-
 #endif

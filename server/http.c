@@ -33,7 +33,6 @@ struct cvr_http {
     struct MHD_Daemon *mhd;
     cvr_hangup_t      *hangup;
     int                listen_fd;
-    int                port;
     char               address[80];
     atomic_int         inflight;
     atomic_int         connections;
@@ -326,7 +325,7 @@ int cvr_http_parse_listen(const char *listen, int *is_loopback, cvr_err_t *err)
     return 0;
 }
 
-static int bind_listen(const char *spec, int *fd_out, int *port_out, char *addr, size_t addrsz,
+static int bind_listen(const char *spec, int *fd_out, char *addr, size_t addrsz,
                        int *v6, cvr_err_t *err)
 {
     struct addrinfo *res;
@@ -368,7 +367,6 @@ static int bind_listen(const char *spec, int *fd_out, int *port_out, char *addr,
         snprintf(addr, addrsz, "[%s]:%d", host, port);
     }
     *fd_out = fd;
-    *port_out = port;
     return 0;
 }
 
@@ -379,7 +377,7 @@ int cvr_http_start(const cvr_http_config_t *cfg, cvr_http_t **out, cvr_err_t *er
     h->cfg = *cfg;
     h->listen_fd = -1;
     int v6 = 0;
-    int rc = bind_listen(cfg->listen, &h->listen_fd, &h->port, h->address, sizeof h->address, &v6, err);
+    int rc = bind_listen(cfg->listen, &h->listen_fd, h->address, sizeof h->address, &v6, err);
     if (rc) goto fail;
     if (cvr_hangup_create(&h->hangup) != 0) {
         rc = cvr_err_set(err, CVR_EINTERNAL, "", "cannot start the hang-up watcher");
@@ -412,7 +410,6 @@ fail:
     return rc;
 }
 
-int cvr_http_port(const cvr_http_t *h) { return h->port; }
 const char *cvr_http_address(const cvr_http_t *h) { return h->address; }
 int cvr_http_inflight(cvr_http_t *h) { return atomic_load(&h->inflight); }
 int cvr_http_connections(cvr_http_t *h) { return h ? atomic_load(&h->connections) : 0; }

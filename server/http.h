@@ -72,7 +72,6 @@ int cvr_http_parse_listen(const char *listen, int *is_loopback, cvr_err_t *err);
 
 /* Bind and start serving.  0 and *out, or CVR_EIO/CVR_EINVAL with a message. */
 int  cvr_http_start(const cvr_http_config_t *cfg, cvr_http_t **out, cvr_err_t *err);
-int  cvr_http_port(const cvr_http_t *h);
 const char *cvr_http_address(const cvr_http_t *h);   /* "127.0.0.1:8080" as bound */
 void cvr_http_quiesce(cvr_http_t *h);                 /* stop accepting connections */
 int  cvr_http_inflight(cvr_http_t *h);                /* requests begun, not completed */

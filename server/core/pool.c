@@ -33,7 +33,7 @@ typedef struct worker {
 struct cvr_pool {
     pthread_mutex_t mu;
     pthread_cond_t  work_cv;
-    int             nthreads, started, stop, nbatches;
+    int             nthreads, started, stop;
     batch_t        *rr;         /* NULL when no batch is active */
     worker_t       *workers;
 };
@@ -47,7 +47,6 @@ static void unlink_batch(cvr_pool_t *p, batch_t *b)
         b->nextb->prev = b->prev;
         if (p->rr == b) p->rr = b->nextb;
     }
-    p->nbatches--;
 }
 
 /* Under p->mu: a batch with a job this worker may take, or NULL. */
@@ -169,7 +168,6 @@ int cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_wor
         b.prev->nextb = &b;
         p->rr->prev = &b;
     }
-    p->nbatches++;
     pthread_cond_broadcast(&p->work_cv);
     while (b.done < b.njobs) pthread_cond_wait(&b.cv, &p->mu);
     unlink_batch(p, &b);
@@ -183,10 +181,3 @@ cvr_pool_slot_t *cvr_pool_worker_slot(cvr_pool_t *p, int worker, int slot)
     return &p->workers[worker].slots[slot];
 }
 
-int cvr_pool_active_batches(cvr_pool_t *p)
-{
-    pthread_mutex_lock(&p->mu);
-    int n = p->nbatches;
-    pthread_mutex_unlock(&p->mu);
-    return n;
-}

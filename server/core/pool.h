@@ -41,7 +41,4 @@ typedef struct cvr_pool_slot {
 } cvr_pool_slot_t;
 cvr_pool_slot_t *cvr_pool_worker_slot(cvr_pool_t *p, int worker, int slot);
 
-/* Number of batches currently submitted and not finished (queue depth). */
-int  cvr_pool_active_batches(cvr_pool_t *p);
-
 #endif
