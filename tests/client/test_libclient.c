@@ -65,6 +65,15 @@ int main(int argc, char **argv)
     CHECK(rc == 0, "create client for %s", url);
     if (rc) return 1;
     CHECK(cvr_client_health(c, &e) == 0, "GET /healthz");
+    {   /* the base URL as given, without trailing slashes */
+        char slashed[300];
+        snprintf(slashed, sizeof slashed, "%s//", url);
+        cvr_client_t *c2 = NULL;
+        rc = cvr_client_create(slashed, NULL, &c2, &e);
+        CHECK(rc == 0 && !strcmp(cvr_client_base_url(c2), url) && !strcmp(cvr_client_base_url(c), url),
+              "base URL %s (given %s)", rc ? "-" : cvr_client_base_url(c2), slashed);
+        cvr_client_destroy(c2);
+    }
 
     /* ---- grids ---- */
     const int32_t dims[3] = { NI, NJ, NK };
@@ -135,6 +144,15 @@ int main(int argc, char **argv)
               r.encode_ms >= 0,
           "phase times from the headers: entry %.3f traversal %.3f composite %.3f render %.3f encode %.3f ms",
           r.entry_ms, r.traversal_ms, r.composite_ms, r.render_ms, r.encode_ms);
+    {   /* the JSON the struct becomes is the same request: the same PNG */
+        char *pj = cvr_render_params_to_json(&p, &e);
+        cvr_render_result_t r2 = { 0 };
+        rc = pj ? cvr_client_render_json(c, id, pj, strlen(pj), &r2, &e) : -1;
+        CHECK(rc == 0 && r.png && r2.png_size == r.png_size && !memcmp(r2.png, r.png, r.png_size),
+              "cvr_render_params_to_json %s renders the same PNG (%s)", pj ? pj : "NULL", rc ? e.message : "");
+        free(pj);
+        cvr_render_result_free(&r2);
+    }
     cvr_render_result_free(&r);
     const char *raw = "{\"grid\": \"lc-grid\", \"width\": 32, \"height\": 32, \"field\": \"pressure\"}";
     rc = cvr_client_render_json(c, NULL, raw, strlen(raw), &r, &e);
@@ -200,6 +218,12 @@ int main(int argc, char **argv)
     rc = cvr_shm_writer_attach(prefix, id, &w, &e);
     CHECK(rc == 0 && cvr_shm_writer_n_vertices(w) == N, "attach %s%s: %lld vertices (%s)", prefix, id,
           (long long)(w ? cvr_shm_writer_n_vertices(w) : -1), rc ? e.message : "");
+    if (w) {
+        int32_t wd[3] = { 0, 0, 0 };
+        cvr_shm_writer_dims(w, wd);
+        CHECK(wd[0] == NI && wd[1] == NJ && wd[2] == NK, "shm dims %dx%dx%d (want %dx%dx%d)", wd[0], wd[1], wd[2],
+              NI, NJ, NK);
+    }
     if (info.shm[0]) {   /* the daemon names the segment in GRID "shm" */
         cvr_shm_writer_t *w2 = NULL;
         rc = cvr_shm_writer_attach_name(info.shm, &w2, &e);
@@ -235,6 +259,20 @@ int main(int argc, char **argv)
     /* ---- keep-alive, delete, server down ---- */
     long conns = cvr_client_connections(c);
     CHECK(conns == 1, "one TCP connection for all requests (keep-alive): %ld", conns);
+    /* (after the keep-alive count: a timeout drops the connection) a request
+     * longer than the client's timeout fails with CVR_EIO; the client works
+     * again with the timeout restored */
+    cvr_client_set_timeout(c, 1);
+    cvr_render_params_init(&p);
+    p.width = p.height = 2048;
+    rc = cvr_client_render(c, id, &p, &r, &e);
+    CHECK(rc == CVR_EIO && strstr(e.message, "timed out") && !r.png, "1 ms timeout: CVR_EIO \"%s\"", e.message);
+    cvr_render_result_free(&r);
+    cvr_client_set_timeout(c, 120000);
+    p.width = p.height = 32;
+    rc = cvr_client_render(c, id, &p, &r, &e);
+    CHECK(rc == 0 && r.png, "timeout restored: render again (%s)", rc ? e.message : "");
+    cvr_render_result_free(&r);
     rc = cvr_client_delete_grid(c, id, &e);
     CHECK(rc == 0, "DELETE grid");
     rc = cvr_client_get_grid(c, id, &info, &e);
