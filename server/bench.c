@@ -142,26 +142,14 @@ int cvrd_cmd_bench(int argc, char **argv)
             nsizes = 1;
             break;
         case 't':
-            threads = atoi(optarg);
-            if (threads < 1 || threads > 256) {
-                fprintf(stderr, "cvrd bench: --threads needs 1..256, got '%s'\n", optarg);
-                return 2;
-            }
+            if (cvrd_opt_int("bench", "--threads", optarg, 1, 256, &threads)) return 2;
             break;
         case 'v':
-            views = atoi(optarg);
-            if (views < 1 || views > 64) {
-                fprintf(stderr, "cvrd bench: --views needs 1..64, got '%s'\n", optarg);
-                return 2;
-            }
+            if (cvrd_opt_int("bench", "--views", optarg, 1, 64, &views)) return 2;
             break;
         case 'o': only = optarg; break;
         case 'T':
-            bench_tile = atoi(optarg);
-            if (bench_tile < 4 || bench_tile > 256) {
-                fprintf(stderr, "cvrd bench: --tile needs 4..256, got '%s'\n", optarg);
-                return 2;
-            }
+            if (cvrd_opt_int("bench", "--tile", optarg, 4, 256, &bench_tile)) return 2;
             break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return 2;

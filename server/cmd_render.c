@@ -89,22 +89,13 @@ int cvrd_cmd_render(int argc, char **argv)
     int threads = 0, tile = 0, stats = 0, tx = -1, ty = -1, c;
     optind = 1;
     while ((c = getopt_long(argc, argv, "o:h", longopts, NULL)) != -1) {
-        char *end;
         switch (c) {
         case 'o': out = optarg; break;
         case 't':
-            threads = (int)strtol(optarg, &end, 10);
-            if (*end || threads < 1 || threads > 256) {
-                fprintf(stderr, "cvrd render: --threads needs a number in 1..256, got '%s'\n", optarg);
-                return 2;
-            }
+            if (cvrd_opt_int("render", "--threads", optarg, 1, 256, &threads)) return 2;
             break;
         case 'T':
-            tile = (int)strtol(optarg, &end, 10);
-            if (*end || tile < 4 || tile > 256) {
-                fprintf(stderr, "cvrd render: --tile needs a number in 4..256, got '%s'\n", optarg);
-                return 2;
-            }
+            if (cvrd_opt_int("render", "--tile", optarg, 4, 256, &tile)) return 2;
             break;
         case 's': stats = 1; break;
         case 'x':

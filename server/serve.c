@@ -63,16 +63,6 @@ static void usage(FILE *f)
           f);
 }
 
-static int parse_ll(const char *s, long long lo, long long hi, long long *out)
-{
-    char *end;
-    errno = 0;
-    long long v = strtoll(s, &end, 10);
-    if (errno || !*s || *end || v < lo || v > hi) return -1;
-    *out = v;
-    return 0;
-}
-
 static int parse_args(int argc, char **argv, serve_opts_t *o)
 {
     static const struct option longopts[] = {
@@ -103,26 +93,26 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
         case 'I': o->insecure = 1; break;
         case 'N': o->no_demo = 1; break;
         case 't':
-            if (parse_ll(optarg, 1, 256, &v)) goto bad;
+            if (cvrd_parse_ll(optarg, 1, 256, &v)) goto bad;
             o->threads = (int)v;
             break;
         case 'q':
-            if (parse_ll(optarg, 1, 100000, &v)) goto bad;
+            if (cvrd_parse_ll(optarg, 1, 100000, &v)) goto bad;
             o->max_queue = (int)v;
             break;
         case 'c':
-            if (parse_ll(optarg, 1, 1000, &v)) goto bad;
+            if (cvrd_parse_ll(optarg, 1, 1000, &v)) goto bad;
             o->max_connections = (int)v;
             break;
         case 'T':
-            if (parse_ll(optarg, 1, 86400, &v)) goto bad;
+            if (cvrd_parse_ll(optarg, 1, 86400, &v)) goto bad;
             o->timeout_s = (int)v;
             break;
         case 'b':
-            if (parse_ll(optarg, 1024, 1LL << 34, &o->max_body)) goto bad;
+            if (cvrd_parse_ll(optarg, 1024, 1LL << 34, &o->max_body)) goto bad;
             break;
         case 'v':
-            if (parse_ll(optarg, 8, CVR_DEFAULT_MAX_VERTICES * 4, &o->max_vertices)) goto bad;
+            if (cvrd_parse_ll(optarg, 8, CVR_DEFAULT_MAX_VERTICES * 4, &o->max_vertices)) goto bad;
             break;
         case 'h': usage(stdout); return 1;
         case '?':
