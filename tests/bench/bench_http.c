@@ -17,136 +17,27 @@
  * render time (X-Cvr-Time-Render) and the PNG encode, so the HTTP + JSON +
  * PNG overhead is visible, and frames per second for the deform loop.
  */
-#include <curl/curl.h>
-#include <fcntl.h>
 #include <jansson.h>
 #include <math.h>
-#include <signal.h>
-#include <spawn.h>
 #include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <strings.h>
-#include <sys/wait.h>
-#include <time.h>
 #include <unistd.h>
 
-extern char **environ;
+#include "httpc.h"
 
-typedef struct buf {
-    char  *p;
-    size_t n, cap;
-} buf_t;
-
-typedef struct reply {
-    long   status;
-    buf_t  body;
-    double render_ms, encode_ms, entry_ms, traversal_ms;
-} reply_t;
-
-static char g_url[256];
-
-static double now_ms(void)
+/* The benchmark's requests, JSON bodies or (mime set) a multipart one: a
+ * failed transfer or an HTTP status >= 300 prints a line and returns -1,
+ * which ends the run. */
+static int request(httpc_t *h, const char *method, const char *path, const char *body, size_t len, curl_mime *mime,
+                   httpc_reply_t *r)
 {
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
-
-static size_t on_body(char *d, size_t sz, size_t nm, void *u)
-{
-    buf_t *b = u;
-    size_t n = sz * nm;
-    if (b->n + n + 1 > b->cap) {
-        b->cap = (b->n + n + 1) * 2;
-        b->p = realloc(b->p, b->cap);
-    }
-    memcpy(b->p + b->n, d, n);
-    b->n += n;
-    b->p[b->n] = '\0';
-    return n;
-}
-
-static size_t on_header(char *d, size_t sz, size_t nm, void *u)
-{
-    reply_t *r = u;
-    size_t n = sz * nm;
-    if (!strncasecmp(d, "X-Cvr-Time-Render:", 18)) r->render_ms = atof(d + 18);
-    if (!strncasecmp(d, "X-Cvr-Time-Encode:", 18)) r->encode_ms = atof(d + 18);
-    if (!strncasecmp(d, "X-Cvr-Time-Entry:", 17)) r->entry_ms = atof(d + 17);
-    if (!strncasecmp(d, "X-Cvr-Time-Traversal:", 21)) r->traversal_ms = atof(d + 21);
-    return n;
-}
-
-static int request_mime(CURL *c, const char *path, curl_mime *mime, reply_t *r);
-
-static int request(CURL *c, const char *method, const char *path, const char *body, size_t len,
-                   reply_t *r)
-{
-    char url[512];
-    snprintf(url, sizeof url, "%s%s", g_url, path);
-    r->body.n = 0;
-    r->status = 0;
-    r->render_ms = r->encode_ms = r->entry_ms = r->traversal_ms = 0;
-    struct curl_slist *h = curl_slist_append(NULL, "Content-Type: application/json");
-    h = curl_slist_append(h, "Expect:");
-    curl_easy_setopt(c, CURLOPT_URL, url);
-    curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, method);
-    curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
-    curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, on_body);
-    curl_easy_setopt(c, CURLOPT_WRITEDATA, &r->body);
-    curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, on_header);
-    curl_easy_setopt(c, CURLOPT_HEADERDATA, r);
-    curl_easy_setopt(c, CURLOPT_TIMEOUT, 120L);
-    if (body) {
-        curl_easy_setopt(c, CURLOPT_POSTFIELDS, body);
-        curl_easy_setopt(c, CURLOPT_POSTFIELDSIZE_LARGE, (curl_off_t)len);
-    } else {
-        curl_easy_setopt(c, CURLOPT_HTTPGET, 1L);
-    }
-    CURLcode rc = curl_easy_perform(c);
-    curl_slist_free_all(h);
-    if (rc != CURLE_OK) {
-        fprintf(stderr, "bench_http: %s %s: %s\n", method, path, curl_easy_strerror(rc));
-        return -1;
-    }
-    curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r->status);
+    int rc = mime ? httpc_request_mime(h, path, mime, r)
+                  : httpc_request(h, method, path, "application/json", body, len, r);
+    if (rc) return -1;
     if (r->status >= 300) {
         fprintf(stderr, "bench_http: %s %s: HTTP %ld %s\n", method, path, r->status, r->body.p ? r->body.p : "");
-        return -1;
-    }
-    return 0;
-}
-
-/* POST a multipart/form-data body (libcurl's mime API builds it). */
-static int request_mime(CURL *c, const char *path, curl_mime *mime, reply_t *r)
-{
-    char url[512];
-    snprintf(url, sizeof url, "%s%s", g_url, path);
-    r->body.n = 0;
-    r->status = 0;
-    r->render_ms = r->encode_ms = r->entry_ms = r->traversal_ms = 0;
-    struct curl_slist *h = curl_slist_append(NULL, "Expect:");
-    curl_easy_setopt(c, CURLOPT_URL, url);
-    curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, NULL);
-    curl_easy_setopt(c, CURLOPT_POSTFIELDS, NULL);
-    curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
-    curl_easy_setopt(c, CURLOPT_MIMEPOST, mime);
-    curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, on_body);
-    curl_easy_setopt(c, CURLOPT_WRITEDATA, &r->body);
-    curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, on_header);
-    curl_easy_setopt(c, CURLOPT_HEADERDATA, r);
-    CURLcode rc = curl_easy_perform(c);
-    curl_easy_setopt(c, CURLOPT_MIMEPOST, NULL);
-    curl_slist_free_all(h);
-    if (rc != CURLE_OK) {
-        fprintf(stderr, "bench_http: POST %s: %s\n", path, curl_easy_strerror(rc));
-        return -1;
-    }
-    curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r->status);
-    if (r->status >= 300) {
-        fprintf(stderr, "bench_http: POST %s: HTTP %ld %s\n", path, r->status, r->body.p ? r->body.p : "");
         return -1;
     }
     return 0;
@@ -168,43 +59,6 @@ static void stats(const double *v, int n, double *med, double *p99)
     int r = (int)ceil(0.99 * n) - 1;
     *p99 = s[r < 0 ? 0 : r];
     free(s);
-}
-
-static pid_t start_daemon(const char *cvrd, const char *data, int threads, char *prefix)
-{
-    char log[] = "/tmp/cvrd-bench-XXXXXX";
-    int fd = mkstemp(log);
-    if (fd < 0) return -1;
-    close(fd);
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 2, log, O_WRONLY | O_TRUNC, 0644);
-    char th[16];
-    snprintf(th, sizeof th, "%d", threads);
-    char *argv[] = { (char *)cvrd, "serve", "--listen", "127.0.0.1:0", "--shm-prefix", prefix,
-                     "--data-dir", (char *)data, "--no-demo",
-                     threads > 0 ? "--threads" : NULL, th, NULL };
-    pid_t pid;
-    if (posix_spawn(&pid, cvrd, &fa, NULL, argv, environ) != 0) return -1;
-    posix_spawn_file_actions_destroy(&fa);
-    for (int i = 0; i < 200; i++) {
-        usleep(50000);
-        FILE *f = fopen(log, "r");
-        char line[512];
-        while (f && fgets(line, sizeof line, f)) {
-            char *p = strstr(line, "listening on http://127.0.0.1:");
-            if (p) {
-                snprintf(g_url, sizeof g_url, "http://127.0.0.1:%d", atoi(p + 30));
-                fclose(f);
-                return pid;   /* the log stays in /tmp for a look afterwards */
-            }
-        }
-        if (f) fclose(f);
-        if (waitpid(pid, NULL, WNOHANG) == pid) break;
-    }
-    fprintf(stderr, "bench_http: cvrd did not start (log %s)\n", log);
-    kill(pid, SIGKILL);
-    return -1;
 }
 
 /* Append the vertices as a JSON array.  %.7g keeps float32 positions to
@@ -247,10 +101,10 @@ typedef struct deform_result {
 } deform_result_t;
 
 /* Frames of deform-and-render: a bend that grows and shrinks. */
-static int deform(CURL *c, const char *id, const char *tf, const float *base, int64_t nf, int frames,
+static int deform(httpc_t *h, const char *id, const char *tf, const float *base, int64_t nf, int frames,
                   int b64, deform_result_t *res)
 {
-    reply_t r = { 0 };
+    httpc_reply_t r = { 0 };
     double *rt = malloc((size_t)frames * sizeof *rt), *core = malloc((size_t)frames * sizeof *core),
            *enc = malloc((size_t)frames * sizeof *enc), *ovh = malloc((size_t)frames * sizeof *ovh),
            *build = malloc((size_t)frames * sizeof *build);
@@ -259,9 +113,9 @@ static int deform(CURL *c, const char *id, const char *tf, const float *base, in
     char *big = malloc(cap), path[256];
     snprintf(path, sizeof path, "/v1/grids/%s/render", id);
     int rc = 0;
-    double wall0 = now_ms();
+    double wall0 = httpc_now_ms();
     for (int f = 0; f < frames; f++) {
-        double t0 = now_ms(), ph = 2 * M_PI * f / 36.0;
+        double t0 = httpc_now_ms(), ph = 2 * M_PI * f / 36.0;
         for (int64_t v = 0; v < nf / 3; v++) {
             float x = base[3 * v], y = base[3 * v + 1], z = base[3 * v + 2];
             xyz[3 * v] = x;
@@ -272,15 +126,7 @@ static int deform(CURL *c, const char *id, const char *tf, const float *base, in
         curl_mime *mime = NULL;
         if (b64 == 2) {   /* multipart: JSON part + binary part */
             n = (size_t)snprintf(big, cap, "{%s,\"camera\":{\"azimuth\":30,\"elevation\":20}}", tf);
-            mime = curl_mime_init(c);
-            curl_mimepart *p = curl_mime_addpart(mime);
-            curl_mime_name(p, "request");
-            curl_mime_type(p, "application/json");
-            curl_mime_data(p, big, n);
-            p = curl_mime_addpart(mime);
-            curl_mime_name(p, "vertices");
-            curl_mime_type(p, "application/octet-stream");
-            curl_mime_data(p, (const char *)xyz, (size_t)nf * 4);
+            mime = httpc_mime_render(h, big, n, xyz, (size_t)nf * 4);
             n += (size_t)nf * 4;
         } else {
             n = (size_t)snprintf(big, cap, "{%s,\"camera\":{\"azimuth\":30,\"elevation\":20},\"vertices\":%s", tf,
@@ -288,18 +134,18 @@ static int deform(CURL *c, const char *id, const char *tf, const float *base, in
             n += b64 ? put_vertices_b64(big + n, xyz, nf) : put_vertices(big + n, xyz, nf);
             n += (size_t)snprintf(big + n, cap - n, b64 ? "}" : "]}");
         }
-        double t1 = now_ms();
-        int bad = mime ? request_mime(c, path, mime, &r) : request(c, "POST", path, big, n, &r);
+        double t1 = httpc_now_ms();
+        int bad = request(h, "POST", path, big, n, mime, &r);
         curl_mime_free(mime);
         if (bad) {
             rc = -1;
             break;
         }
-        double t2 = now_ms();
+        double t2 = httpc_now_ms();
         build[f] = t1 - t0, rt[f] = t2 - t1, core[f] = r.render_ms, enc[f] = r.encode_ms, ovh[f] = rt[f] - r.render_ms;
         res->mb = n / 1e6;
     }
-    double wall = now_ms() - wall0;
+    double wall = httpc_now_ms() - wall0;
     if (!rc) {
         stats(rt, frames, &res->rt[0], &res->rt[1]);
         stats(core, frames, &res->core[0], &res->core[1]);
@@ -308,7 +154,8 @@ static int deform(CURL *c, const char *id, const char *tf, const float *base, in
         stats(build, frames, &res->build[0], &res->build[1]);
         res->fps = frames / (wall / 1000.0);
     }
-    free(rt), free(core), free(enc), free(ovh), free(build), free(xyz), free(big), free(r.body.p);
+    free(rt), free(core), free(enc), free(ovh), free(build), free(xyz), free(big);
+    httpc_reply_free(&r);
     return rc;
 }
 
@@ -348,21 +195,35 @@ int main(int argc, char **argv)
         return 2;
     }
     curl_global_init(CURL_GLOBAL_ALL);
-    char prefix[64];
-    snprintf(prefix, sizeof prefix, "/cvrd-bench-%d-", (int)getpid());
-    pid_t pid = 0;
-    if (url) snprintf(g_url, sizeof g_url, "%s", url);
-    else if ((pid = start_daemon(cvrd, data, threads, prefix)) < 0) return 1;
+    httpc_daemon_t d = { 0 };
+    if (!url) {
+        char prefix[64], log[] = "/tmp/cvrd-bench-XXXXXX", th[16];
+        snprintf(prefix, sizeof prefix, "/cvrd-bench-%d-", (int)getpid());
+        snprintf(th, sizeof th, "%d", threads);
+        const char *args[] = { "--data-dir", data, threads > 0 ? "--threads" : NULL, th, NULL };
+        int fd = mkstemp(log);
+        if (fd < 0) return 1;
+        close(fd);
+        if (httpc_daemon_start(&d, cvrd, prefix, args, log, 10.0)) {
+            fprintf(stderr, "bench_http: cvrd did not start (log %s)\n", log);
+            return 1;
+        }
+        url = d.url;   /* the log stays in /tmp for a look afterwards */
+    }
 
-    CURL *c = curl_easy_init();
-    reply_t r = { 0 };
+    httpc_t *h = httpc_create(url, 120L);
+    if (!h) {
+        httpc_daemon_stop(&d);
+        return 1;
+    }
+    httpc_reply_t r = { 0 };
     char id[64];
     snprintf(id, sizeof id, "bench%d", (int)getpid());
     char body[4096];
     snprintf(body, sizeof body,
              "{\"id\":\"%s\",\"plot3d\":{\"xyz\":\"bluntfin/bluntfinxyz.bin\",\"q\":\"bluntfin/bluntfinq.bin\"}}", id);
     int rc = 1;
-    if (request(c, "POST", "/v1/grids", body, strlen(body), &r)) goto out;
+    if (request(h, "POST", "/v1/grids", body, strlen(body), NULL, &r)) goto out;
     json_error_t je;
     json_t *grid = json_loadb(r.body.p, r.body.n, 0, &je);
     json_t *range = json_object_get(json_object_get(grid, "field_ranges"), "density");
@@ -370,7 +231,7 @@ int main(int argc, char **argv)
     json_decref(grid);
     char path[256];
     snprintf(path, sizeof path, "/v1/grids/%s/vertices", id);
-    if (request(c, "GET", path, NULL, 0, &r)) goto out;
+    if (request(h, "GET", path, NULL, 0, NULL, &r)) goto out;
     int64_t nf = (int64_t)(r.body.n / 4);
     float *base = malloc(r.body.n);
     memcpy(base, r.body.p, r.body.n);
@@ -386,21 +247,21 @@ int main(int argc, char **argv)
     for (int pass = 0; pass < 2; pass++)   /* pass 0 warms caches and connections */
         for (int v = 0; v < VIEWS; v++) {
             snprintf(body, sizeof body, "{\"grid\":\"%s\",%s,\"camera\":{\"azimuth\":%d,\"elevation\":20}}", id, tf, v * 10);
-            double t0 = now_ms();
-            if (request(c, "POST", "/v1/render", body, strlen(body), &r)) goto out;
-            double t = now_ms() - t0;
+            double t0 = httpc_now_ms();
+            if (request(h, "POST", "/v1/render", body, strlen(body), NULL, &r)) goto out;
+            double t = httpc_now_ms() - t0;
             if (pass == 0 && v >= 3) break;
             if (pass == 1) rt[v] = t, core[v] = r.render_ms, enc[v] = r.encode_ms, ovh[v] = t - r.render_ms;
         }
 
     /* 2. deform and render, base64 float32 (the fast form) and a JSON array */
     deform_result_t dm = { 0 }, d0 = { 0 }, db = { 0 }, da = { 0 };
-    if (deform(c, id, tf, base, nf, frames, 2, &dm)) goto out;
+    if (deform(h, id, tf, base, nf, frames, 2, &dm)) goto out;
     char tf0[600];   /* the same with an uncompressed PNG: loopback clients may prefer it */
     snprintf(tf0, sizeof tf0, "%s,\"png_compression\":0", tf);
-    if (deform(c, id, tf0, base, nf, frames, 2, &d0)) goto out;
-    if (deform(c, id, tf, base, nf, frames, 1, &db)) goto out;
-    if (deform(c, id, tf, base, nf, frames, 0, &da)) goto out;
+    if (deform(h, id, tf0, base, nf, frames, 2, &d0)) goto out;
+    if (deform(h, id, tf, base, nf, frames, 1, &db)) goto out;
+    if (deform(h, id, tf, base, nf, frames, 0, &da)) goto out;
 
     double m[4][2];
     stats(rt, VIEWS, &m[0][0], &m[0][1]);
@@ -431,16 +292,10 @@ int main(int argc, char **argv)
     free(base);
 out:
     snprintf(path, sizeof path, "/v1/grids/%s", id);
-    request(c, "DELETE", path, NULL, 0, &r);
-    free(r.body.p);
-    curl_easy_cleanup(c);
-    if (pid > 0) {
-        kill(pid, SIGTERM);
-        waitpid(pid, NULL, 0);
-        char rm[128];
-        snprintf(rm, sizeof rm, "rm -f /dev/shm/%s*", prefix + 1);
-        if (system(rm) != 0) fprintf(stderr, "bench_http: cleanup failed\n");
-    }
+    request(h, "DELETE", path, NULL, 0, NULL, &r);
+    httpc_reply_free(&r);
+    httpc_destroy(h);
+    httpc_daemon_stop(&d);   /* no-op with --url */
     curl_global_cleanup();
     return rc;
 }

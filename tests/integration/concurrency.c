@@ -12,26 +12,18 @@
  * (inline vertices, JSON and multipart in turn) whose image must show
  * exactly the set it sent.
  */
-#include <curl/curl.h>
-#include <errno.h>
-#include <fcntl.h>
 #include <jansson.h>
 #include <pthread.h>
-#include <signal.h>
-#include <spawn.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/mman.h>
 #include <sys/wait.h>
-#include <time.h>
 #include <unistd.h>
 
 #include "../../server/png.h"
 #include "cvr_shm.h"
-
-extern char **environ;
+#include "httpc.h"
 
 #define K        4          /* vertex sets */
 #define READERS  3
@@ -54,137 +46,20 @@ static pthread_mutex_t check_mu = PTHREAD_MUTEX_INITIALIZER;
         pthread_mutex_unlock(&check_mu);                            \
     } while (0)
 
-#define RENDER_JSON "{\"width\":64,\"height\":64," \
-    "\"camera\":{\"position\":[0.5,0.5,4],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}}"
-static char g_url[128], g_prefix[64];
+/* The render every reference and reader uses; the inline client sends the
+ * same with its vertices. */
+#define CAMERA "\"camera\":{\"position\":[0.5,0.5,4],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}"
+static const char RENDER_BODY[] = "{\"width\":64,\"height\":64," CAMERA "}";
+
+static httpc_daemon_t g_cvrd;
 static float *g_sets[K];
 static char *g_sets_json[K];
 static int64_t g_nv;
 static uint64_t g_ref[K];
 static atomic_int g_set_of[MAXGEN];
 static atomic_int g_stop;
-static const char *CAMERA =
-    "\"camera\":{\"position\":[0.5,0.5,4],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}";
 
-static double now_s(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec + ts.tv_nsec * 1e-9;
-}
-
-/* ---- a minimal libcurl client ------------------------------------------ */
-
-typedef struct buf {
-    char  *p;
-    size_t n, cap;
-} buf_t;
-
-typedef struct reply {
-    long     status;
-    buf_t    body;
-    uint64_t generation;
-} reply_t;
-
-static size_t on_body(char *d, size_t sz, size_t nm, void *u)
-{
-    buf_t *b = u;
-    size_t n = sz * nm;
-    if (b->n + n + 1 > b->cap) {
-        b->cap = (b->n + n + 1) * 2;
-        b->p = realloc(b->p, b->cap);
-    }
-    memcpy(b->p + b->n, d, n);
-    b->n += n;
-    b->p[b->n] = '\0';
-    return n;
-}
-
-static size_t on_header(char *d, size_t sz, size_t nm, void *u)
-{
-    reply_t *r = u;
-    size_t n = sz * nm;
-    if (n > 17 && !strncasecmp(d, "X-Cvr-Generation:", 17)) r->generation = strtoull(d + 17, NULL, 10);
-    return n;
-}
-
-static int request(CURL *c, const char *method, const char *path, const char *ctype, const void *body,
-                   size_t len, reply_t *r)
-{
-    char url[512];
-    snprintf(url, sizeof url, "%s%s", g_url, path);
-    r->body.n = 0;
-    r->generation = 0;
-    r->status = 0;
-    struct curl_slist *h = NULL;
-    char ct[128];
-    if (ctype) {
-        snprintf(ct, sizeof ct, "Content-Type: %s", ctype);
-        h = curl_slist_append(h, ct);
-    }
-    h = curl_slist_append(h, "Expect:");
-    curl_easy_setopt(c, CURLOPT_URL, url);
-    curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, method);
-    curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
-    curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, on_body);
-    curl_easy_setopt(c, CURLOPT_WRITEDATA, &r->body);
-    curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, on_header);
-    curl_easy_setopt(c, CURLOPT_HEADERDATA, r);
-    curl_easy_setopt(c, CURLOPT_TIMEOUT, 30L);
-    if (body) {
-        curl_easy_setopt(c, CURLOPT_POSTFIELDS, body);
-        curl_easy_setopt(c, CURLOPT_POSTFIELDSIZE_LARGE, (curl_off_t)len);
-    } else {
-        curl_easy_setopt(c, CURLOPT_POSTFIELDS, NULL);
-        curl_easy_setopt(c, CURLOPT_HTTPGET, 1L);
-        curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, method);
-    }
-    CURLcode rc = curl_easy_perform(c);
-    curl_slist_free_all(h);
-    if (rc != CURLE_OK) {
-        fprintf(stderr, "curl %s %s: %s\n", method, path, curl_easy_strerror(rc));
-        return -1;
-    }
-    curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r->status);
-    return 0;
-}
-
-/* POST .../render as multipart: the JSON request + binary vertices. */
-static int request_multipart(CURL *c, const char *path, const float *xyz, size_t nfloats, reply_t *r)
-{
-    char url[512];
-    snprintf(url, sizeof url, "%s%s", g_url, path);
-    r->body.n = 0;
-    r->generation = 0;
-    r->status = 0;
-    curl_mime *mime = curl_mime_init(c);
-    curl_mimepart *p = curl_mime_addpart(mime);
-    curl_mime_name(p, "request");
-    curl_mime_data(p, RENDER_JSON, CURL_ZERO_TERMINATED);
-    p = curl_mime_addpart(mime);
-    curl_mime_name(p, "vertices");
-    curl_mime_type(p, "application/octet-stream");
-    curl_mime_data(p, (const char *)xyz, nfloats * 4);
-    struct curl_slist *h = curl_slist_append(NULL, "Expect:");
-    curl_easy_setopt(c, CURLOPT_URL, url);
-    curl_easy_setopt(c, CURLOPT_CUSTOMREQUEST, NULL);
-    curl_easy_setopt(c, CURLOPT_POSTFIELDS, NULL);
-    curl_easy_setopt(c, CURLOPT_HTTPHEADER, h);
-    curl_easy_setopt(c, CURLOPT_MIMEPOST, mime);
-    curl_easy_setopt(c, CURLOPT_WRITEFUNCTION, on_body);
-    curl_easy_setopt(c, CURLOPT_WRITEDATA, &r->body);
-    curl_easy_setopt(c, CURLOPT_HEADERFUNCTION, on_header);
-    curl_easy_setopt(c, CURLOPT_HEADERDATA, r);
-    CURLcode rc = curl_easy_perform(c);
-    curl_easy_setopt(c, CURLOPT_MIMEPOST, NULL);
-    curl_slist_free_all(h);
-    curl_mime_free(mime);
-    if (rc != CURLE_OK) return -1;
-    curl_easy_getinfo(c, CURLINFO_RESPONSE_CODE, &r->status);
-    return 0;
-}
-
-static uint64_t png_hash(const reply_t *r)
+static uint64_t png_hash(const httpc_reply_t *r)
 {
     cvr_image_t im;
     cvr_err_t e;
@@ -195,7 +70,7 @@ static uint64_t png_hash(const reply_t *r)
     return h;
 }
 
-static uint64_t json_u64(const reply_t *r, const char *key)
+static uint64_t json_u64(const httpc_reply_t *r, const char *key)
 {
     json_error_t je;
     json_t *o = json_loadb(r->body.p, r->body.n, 0, &je);
@@ -204,46 +79,40 @@ static uint64_t json_u64(const reply_t *r, const char *key)
     return v;
 }
 
-static const char RENDER_BODY[] = "{\"width\":64,\"height\":64,"
-                                  "\"camera\":{\"position\":[0.5,0.5,4],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}}";
-
-/* ---- the daemon ------------------------------------------------------------ */
-
-static pid_t start_daemon(const char *cvrd, const char *log)
-{
-    posix_spawn_file_actions_t fa;
-    posix_spawn_file_actions_init(&fa);
-    posix_spawn_file_actions_addopen(&fa, 2, log, O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    posix_spawn_file_actions_addopen(&fa, 1, "/dev/null", O_WRONLY, 0);
-    char *argv[] = { (char *)cvrd, "serve", "--listen", "127.0.0.1:0", "--shm-prefix", g_prefix,
-                     "--threads", "2", "--no-demo", NULL };
-    pid_t pid;
-    if (posix_spawn(&pid, cvrd, &fa, NULL, argv, environ) != 0) return -1;
-    posix_spawn_file_actions_destroy(&fa);
-    for (int i = 0; i < 400; i++) {
-        FILE *f = fopen(log, "r");
-        char line[512];
-        while (f && fgets(line, sizeof line, f)) {
-            char *p = strstr(line, "listening on http://127.0.0.1:");
-            if (p) {
-                snprintf(g_url, sizeof g_url, "http://127.0.0.1:%d", atoi(p + 30));
-                fclose(f);
-                return pid;
-            }
-        }
-        if (f) fclose(f);
-        if (waitpid(pid, NULL, WNOHANG) == pid) return -1;
-        usleep(50000);
-    }
-    kill(pid, SIGKILL);
-    return -1;
-}
-
-/* ---- the clients ---------------------------------------------------------- */
+/* ---- the requests ---------------------------------------------------------- */
 
 typedef struct obs {
     uint64_t gen, hash;
 } obs_t;
+
+/* POST /v1/grids/cbox/render with json, as multipart with xyz (3 * g_nv
+ * floats) when xyz is set.  o gets the reply's generation and image hash
+ * (0: no PNG) whatever happened; 0 on HTTP 200, -1 otherwise. */
+static int render_cbox(httpc_t *h, httpc_reply_t *r, const char *json, const float *xyz, obs_t *o)
+{
+    int rc;
+    if (xyz) {
+        curl_mime *mime = httpc_mime_render(h, json, strlen(json), xyz, (size_t)g_nv * 12);
+        rc = httpc_request_mime(h, "/v1/grids/cbox/render", mime, r);
+        curl_mime_free(mime);
+    } else {
+        rc = httpc_request(h, "POST", "/v1/grids/cbox/render", "application/json", json, strlen(json), r);
+    }
+    *o = (obs_t){ r->generation, png_hash(r) };
+    return rc == 0 && r->status == 200 ? 0 : -1;
+}
+
+/* PUT vertex set k over HTTP; *gen = the generation the reply names (0:
+ * none).  0 on HTTP 200, -1 otherwise. */
+static int put_set(httpc_t *h, httpc_reply_t *r, int k, uint64_t *gen)
+{
+    int rc = httpc_request(h, "PUT", "/v1/grids/cbox/vertices", "application/octet-stream", g_sets[k],
+                           (size_t)g_nv * 12, r);
+    *gen = json_u64(r, "generation");
+    return rc == 0 && r->status == 200 ? 0 : -1;
+}
+
+/* ---- the clients: one connection each, until g_stop ---------------------- */
 
 typedef struct reader_arg {
     obs_t *obs;
@@ -253,19 +122,20 @@ typedef struct reader_arg {
 static void *reader_main(void *arg)
 {
     reader_arg_t *a = arg;
-    CURL *c = curl_easy_init();
-    reply_t r = { 0 };
-    while (!atomic_load(&g_stop)) {
-        if (request(c, "POST", "/v1/grids/cbox/render", "application/json", RENDER_BODY,
-                    sizeof RENDER_BODY - 1, &r) != 0 || r.status != 200) {
+    httpc_t *h = httpc_create(g_cvrd.url, 30L);
+    httpc_reply_t r = { 0 };
+    a->errors += !h;
+    while (h && !atomic_load(&g_stop)) {
+        obs_t o;
+        if (render_cbox(h, &r, RENDER_BODY, NULL, &o)) {
             a->errors++;
             continue;
         }
         if (a->n == a->cap) a->obs = realloc(a->obs, (size_t)(a->cap = a->cap * 2 + 64) * sizeof *a->obs);
-        a->obs[a->n++] = (obs_t){ r.generation, png_hash(&r) };
+        a->obs[a->n++] = o;
     }
-    free(r.body.p);
-    curl_easy_cleanup(c);
+    httpc_reply_free(&r);
+    httpc_destroy(h);
     return NULL;
 }
 
@@ -277,15 +147,16 @@ typedef struct writer_arg {
 static void *writer_main(void *arg)
 {
     writer_arg_t *a = arg;
-    CURL *c = curl_easy_init();
-    reply_t r = { 0 };
+    httpc_t *h = httpc_create(g_cvrd.url, 30L);
+    httpc_reply_t r = { 0 };
+    a->errors += !h;
     cvr_shm_t *shm = NULL;
     char msg[256];
     if (cvr_shm_map(a->shm_name, &shm, msg, sizeof msg) != 0) {
         fprintf(stderr, "writer: map %s: %s\n", a->shm_name, msg);
         a->errors++;
     }
-    for (int i = 0; !atomic_load(&g_stop); i++) {
+    for (int i = 0; h && !atomic_load(&g_stop); i++) {
         int k = i % K;
         uint64_t g = 0;
         if (shm && i % 3 == 2) {
@@ -296,20 +167,18 @@ static void *writer_main(void *arg)
             }
             a->shm_updates++;
         } else {
-            if (request(c, "PUT", "/v1/grids/cbox/vertices", "application/octet-stream", g_sets[k],
-                        (size_t)g_nv * 12, &r) != 0 || r.status != 200) {
+            if (put_set(h, &r, k, &g)) {
                 a->errors++;
                 continue;
             }
-            g = json_u64(&r, "generation");
             a->http_updates++;
         }
         if (g > 0 && g < MAXGEN) atomic_store(&g_set_of[g], k);
         usleep(2000);
     }
     cvr_shm_unmap(shm);
-    free(r.body.p);
-    curl_easy_cleanup(c);
+    httpc_reply_free(&r);
+    httpc_destroy(h);
     return NULL;
 }
 
@@ -320,27 +189,25 @@ typedef struct inline_arg {
 static void *inline_main(void *arg)
 {
     inline_arg_t *a = arg;
-    CURL *c = curl_easy_init();
-    reply_t r = { 0 };
+    httpc_t *h = httpc_create(g_cvrd.url, 30L);
+    httpc_reply_t r = { 0 };
+    a->errors += !h;
     uint64_t last = 0;
-    for (int i = 0; !atomic_load(&g_stop); i++) {
+    for (int i = 0; h && !atomic_load(&g_stop); i++) {
         int k = (i * 3 + 1) % K;
         /* even frames: vertices in the JSON; odd frames: multipart binary */
-        int bad = i % 2 ? request_multipart(c, "/v1/grids/cbox/render", g_sets[k], (size_t)(3 * g_nv), &r)
-                        : request(c, "POST", "/v1/grids/cbox/render", "application/json", g_sets_json[k],
-                                  strlen(g_sets_json[k]), &r);
-        if (bad != 0 || r.status != 200) {
+        obs_t o;
+        if (i % 2 ? render_cbox(h, &r, RENDER_BODY, g_sets[k], &o) : render_cbox(h, &r, g_sets_json[k], NULL, &o)) {
             a->errors++;
             continue;
         }
-        uint64_t g = r.generation;
-        if (g > 0 && g < MAXGEN) atomic_store(&g_set_of[g], k);
-        if (png_hash(&r) != g_ref[k] || g <= last) a->mismatches++;
-        last = g;
+        if (o.gen > 0 && o.gen < MAXGEN) atomic_store(&g_set_of[o.gen], k);
+        if (o.hash != g_ref[k] || o.gen <= last) a->mismatches++;
+        last = o.gen;
         a->frames++;
     }
-    free(r.body.p);
-    curl_easy_cleanup(c);
+    httpc_reply_free(&r);
+    httpc_destroy(h);
     return NULL;
 }
 
@@ -354,21 +221,23 @@ int main(int argc, char **argv)
     }
     for (int i = 0; i < MAXGEN; i++) atomic_init(&g_set_of[i], -1);
     setenv("UBSAN_OPTIONS", "print_stacktrace=1:halt_on_error=1", 0);
-    snprintf(g_prefix, sizeof g_prefix, "/cvrd-conc-%d-", (int)getpid());
-    char log[1024];
+    char prefix[64], log[1024];
+    snprintf(prefix, sizeof prefix, "/cvrd-conc-%d-", (int)getpid());
     snprintf(log, sizeof log, "%s/concurrency-cvrd.log", argv[2]);
     char mk[1100];
     snprintf(mk, sizeof mk, "mkdir -p '%s'", argv[2]);
     if (system(mk) != 0) return 2;
     curl_global_init(CURL_GLOBAL_ALL);
-    pid_t pid = start_daemon(argv[1], log);
-    CHECK(pid > 0, "cvrd starts (log %s)", log);
-    if (pid <= 0) return 1;
+    const char *args[] = { "--threads", "2", NULL };
+    int bad = httpc_daemon_start(&g_cvrd, argv[1], prefix, args, log, 20.0);
+    CHECK(!bad, "cvrd starts (log %s)", log);
+    if (bad) return 1;
 
-    CURL *c = curl_easy_init();
-    reply_t r = { 0 };
+    httpc_t *h = httpc_create(g_cvrd.url, 30L);
+    if (!h) return 1;
+    httpc_reply_t r = { 0 };
     const char *create = "{\"id\":\"cbox\",\"generator\":{\"name\":\"box\",\"dims\":[12,12,12]}}";
-    request(c, "POST", "/v1/grids", "application/json", create, strlen(create), &r);
+    httpc_request(h, "POST", "/v1/grids", "application/json", create, strlen(create), &r);
     CHECK(r.status == 201, "create cbox: %ld %s", r.status, r.body.p ? r.body.p : "");
     char shm_name[160] = "";
     {
@@ -378,7 +247,7 @@ int main(int argc, char **argv)
         snprintf(shm_name, sizeof shm_name, "%s", s ? s : "");
         json_decref(o);
     }
-    request(c, "GET", "/v1/grids/cbox/vertices", NULL, NULL, 0, &r);
+    httpc_request(h, "GET", "/v1/grids/cbox/vertices", NULL, NULL, 0, &r);
     CHECK(r.status == 200 && r.body.n == 12 * 12 * 12 * 12, "get vertices");
     g_nv = (int64_t)(r.body.n / 12);
     for (int k = 0; k < K; k++) {
@@ -388,7 +257,7 @@ int main(int argc, char **argv)
         for (int64_t v = 0; v < g_nv; v++) g_sets[k][3 * v] += dx, g_sets[k][3 * v + 1] += dy;
         size_t cap = (size_t)g_nv * 3 * 16 + 512, n = 0;
         char *j = malloc(cap);
-        n += (size_t)snprintf(j + n, cap - n, "{\"width\":64,\"height\":64,%s,\"vertices\":[", CAMERA);
+        n += (size_t)snprintf(j + n, cap - n, "{\"width\":64,\"height\":64," CAMERA ",\"vertices\":[");
         for (int64_t i = 0; i < 3 * g_nv; i++)
             n += (size_t)snprintf(j + n, cap - n, "%s%.9g", i ? "," : "", (double)g_sets[k][i]);
         snprintf(j + n, cap - n, "]}");
@@ -396,16 +265,16 @@ int main(int argc, char **argv)
     }
     /* References, one per set, rendered twice (determinism). */
     for (int k = 0; k < K; k++) {
-        request(c, "PUT", "/v1/grids/cbox/vertices", "application/octet-stream", g_sets[k],
-                (size_t)g_nv * 12, &r);
-        uint64_t g = json_u64(&r, "generation");
-        CHECK(r.status == 200 && g == (uint64_t)k + 2, "reference set %d -> generation %llu", k, (unsigned long long)g);
+        uint64_t g;
+        bad = put_set(h, &r, k, &g);
+        CHECK(!bad && g == (uint64_t)k + 2, "reference set %d -> generation %llu", k, (unsigned long long)g);
         atomic_store(&g_set_of[g], k);
-        request(c, "POST", "/v1/grids/cbox/render", "application/json", RENDER_BODY, sizeof RENDER_BODY - 1, &r);
-        g_ref[k] = png_hash(&r);
-        CHECK(r.status == 200 && r.generation == g && g_ref[k] != 0, "reference render %d", k);
-        request(c, "POST", "/v1/grids/cbox/render", "application/json", RENDER_BODY, sizeof RENDER_BODY - 1, &r);
-        CHECK(png_hash(&r) == g_ref[k], "reference %d is deterministic", k);
+        obs_t o;
+        bad = render_cbox(h, &r, RENDER_BODY, NULL, &o);
+        g_ref[k] = o.hash;
+        CHECK(!bad && o.gen == g && g_ref[k] != 0, "reference render %d", k);
+        render_cbox(h, &r, RENDER_BODY, NULL, &o);
+        CHECK(o.hash == g_ref[k], "reference %d is deterministic", k);
     }
     for (int a = 0; a < K; a++)
         for (int b = a + 1; b < K; b++)
@@ -421,8 +290,8 @@ int main(int argc, char **argv)
     for (int i = 0; i < READERS; i++) pthread_create(&rt[i], NULL, reader_main, &ra[i]);
     pthread_create(&wt, NULL, writer_main, &wa);
     pthread_create(&it, NULL, inline_main, &ia);
-    double t0 = now_s();
-    while (now_s() - t0 < RUN_S) usleep(50000);
+    double t0 = httpc_now_ms();
+    while (httpc_now_ms() - t0 < RUN_S * 1e3) usleep(50000);
     atomic_store(&g_stop, 1);
     for (int i = 0; i < READERS; i++) pthread_join(rt[i], NULL);
     pthread_join(wt, NULL);
@@ -457,20 +326,15 @@ int main(int argc, char **argv)
           "deform-and-render: each image shows exactly the vertices sent, generations increase (%d of %d wrong)",
           ia.mismatches, ia.frames);
 
-    request(c, "GET", "/healthz", NULL, NULL, 0, &r);
+    httpc_request(h, "GET", "/healthz", NULL, NULL, 0, &r);
     CHECK(r.status == 200, "daemon healthy afterwards");
-    free(r.body.p);
-    curl_easy_cleanup(c);
-    kill(pid, SIGTERM);
-    int st;
-    waitpid(pid, &st, 0);
+    httpc_reply_free(&r);
+    httpc_destroy(h);
+    int st = httpc_daemon_stop(&g_cvrd);   /* also removes its /dev/shm segments */
     CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "clean shutdown");
     char grep[1200];
     snprintf(grep, sizeof grep, "grep -q -E 'runtime error:|AddressSanitizer|LeakSanitizer' '%s'", log);
     CHECK(system(grep) != 0, "no sanitizer report in %s", log);
-    char rm[256];
-    snprintf(rm, sizeof rm, "rm -f /dev/shm/%s*", g_prefix + 1);
-    if (system(rm) != 0) fprintf(stderr, "cleanup failed\n");
     for (int k = 0; k < K; k++) free(g_sets[k]), free(g_sets_json[k]);
     curl_global_cleanup();
     printf("%d checks, %d failures\n", checks, failures);

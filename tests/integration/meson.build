@@ -24,8 +24,13 @@ test('badinput', bash,
   args : [files('badinput.sh'), cvrd, cvrt, meson.current_build_dir() / 'badinput.work'],
   depends : [cvrd, cvrt], suite : 'integration', env : test_env, timeout : 300,
   is_parallel : false)
+# The libcurl client and cvrd launcher of the C clients (concurrency, bench_http).
+libhttpc = static_library('httpc', 'httpc.c',
+  dependencies : [curl_dep], implicit_include_directories : false)
+httpc_dep = declare_dependency(link_with : libhttpc, dependencies : [curl_dep],
+  include_directories : include_directories('.'))
 concurrency = executable('concurrency', 'concurrency.c',
-  dependencies : [serve_dep, curl_dep], include_directories : proto_inc,
+  dependencies : [serve_dep, httpc_dep], include_directories : proto_inc,
   implicit_include_directories : false)
 test('concurrency', concurrency,
   args : [cvrd, meson.current_build_dir() / 'concurrency.work'],
@@ -36,4 +41,4 @@ test('concurrency', concurrency,
 # because tests/meson.build does not descend into tests/bench.
 #   build/tests/integration/bench_http --cvrd build/server/cvrd --data ../shared/data
 bench_http = executable('bench_http', '../bench/bench_http.c',
-  dependencies : [curl_dep, jansson_dep, m_dep], implicit_include_directories : false)
+  dependencies : [httpc_dep, jansson_dep, m_dep], implicit_include_directories : false)
