@@ -383,12 +383,18 @@ static void tile_ctx_init(tile_ctx_t *tc, const cvr_rctx_t *rc, cvr_wscratch_t *
                           (uint64_t)rc->nk - 2, (uint64_t)rc->nk - 2 }, 0, 0, 0 };
 }
 
-/* Composite a full segment buffer; its time counts as compositing. */
-static void walk_flush(tile_ctx_t *tc, walk_t *w)
+/* Composite buffered segments; their time counts as compositing. */
+static void compose_timed(tile_ctx_t *tc, const cvr_seg_t *segs, size_t n)
 {
     double t = cvr_now();
-    cvr_compose_segs(tc->rc, tc->ws, w->seg0, (size_t)(w->seg - w->seg0));
+    cvr_compose_segs(tc->rc, tc->ws, segs, n);
     tc->st->t_comp += cvr_now() - t;
+}
+
+/* Composite a walk's full segment buffer. */
+static void walk_flush(tile_ctx_t *tc, walk_t *w)
+{
+    compose_timed(tc, w->seg0, (size_t)(w->seg - w->seg0));
     w->seg = w->seg0;
 }
 
@@ -578,11 +584,7 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
         }
     }
     for (int k = 0; k < CVR_LANES; k++)
-        if (nseg[k]) {
-            double t = cvr_now();
-            cvr_compose_segs(rc, ws, ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
-            st->t_comp += cvr_now() - t;
-        }
+        if (nseg[k]) compose_timed(&tc, ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
     st->cells += tc.cells, st->lost += tc.lost, st->reentries += tc.reentries;
     st->tests += 11 * tc.cells;   /* every step tests the cell's 11 other triangles */
 }
