@@ -550,22 +550,27 @@ static inline __attribute__((always_inline)) int walk_step(tile_ctx_t *tc, walk_
     return walk_advance(tc, w, &ex);
 }
 
+/* Give a lane the tile's next pixel whose ray hits the grid: 1, or 0 when
+ * the tile has none left. */
+static int lane_take(tile_ctx_t *tc, walk_t *w, cvr_seg_t *seg0, size_t nseg, int *next, int x0, int y0, int tw,
+                     int npix)
+{
+    while (*next < npix) {
+        const int p = (*next)++;
+        if (walk_begin(tc, w, x0 + p % tw, y0 + p / tw, p, seg0, nseg)) return 1;
+    }
+    return 0;
+}
+
 void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x0, int y0, int w, int h)
 {
     tile_ctx_t tc;
     tile_ctx_init(&tc, rc, ws, st);
     walk_t walks[CVR_LANES];
-    size_t nseg[CVR_LANES];
+    size_t nseg[CVR_LANES] = { 0 };
     int active[CVR_LANES], next = 0, npix = w * h;
-    for (int k = 0; k < CVR_LANES; k++) {
-        nseg[k] = 0;
-        active[k] = 0;
-        while (!active[k] && next < npix) {
-            active[k] = walk_begin(&tc, &walks[k], x0 + next % w, y0 + next / w, next,
-                                   ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
-            next++;
-        }
-    }
+    for (int k = 0; k < CVR_LANES; k++)
+        active[k] = lane_take(&tc, &walks[k], ws->seg + (size_t)k * ws->seg_cap, 0, &next, x0, y0, w, npix);
     /* Step the walks side by side (independent dependency chains the CPU
      * overlaps); a finished walk takes the tile's next pixel. */
     for (int busy = 1; busy;) {
@@ -575,12 +580,7 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
             busy = 1;
             if (CVR_LIKELY(walk_step(&tc, &walks[k]))) continue;
             nseg[k] = (size_t)(walks[k].seg - walks[k].seg0);
-            active[k] = 0;
-            while (!active[k] && next < npix) {
-                active[k] = walk_begin(&tc, &walks[k], x0 + next % w, y0 + next / w, next,
-                                       ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
-                next++;
-            }
+            active[k] = lane_take(&tc, &walks[k], walks[k].seg0, nseg[k], &next, x0, y0, w, npix);
         }
     }
     for (int k = 0; k < CVR_LANES; k++)
