@@ -11,19 +11,7 @@
 
 #include "../../server/png.h"
 #include "../../server/request.h"
-
-static int failures, checks;
-
-#define CHECK(cond, ...)                                            \
-    do {                                                            \
-        checks++;                                                   \
-        if (!(cond)) {                                              \
-            failures++;                                             \
-            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__);    \
-            fprintf(stderr, __VA_ARGS__);                           \
-            fputc('\n', stderr);                                    \
-        }                                                           \
-    } while (0)
+#include "../unit/testutil.h"
 
 typedef struct {
     cvr_req_mode_t mode;
@@ -119,13 +107,13 @@ static void test_table(void)
         cvr_err_t err;
         cvr_err_clear(&err);
         int rc = cvr_request_parse(c->json, strlen(c->json), c->mode, &r, &err);
-        CHECK(rc == c->code, "case %zu %s: code %d (%s) want %d; msg: %s", i, c->json, rc,
-              cvr_errname(rc), c->code, err.msg);
+        TU_CHECK(rc == c->code, "case %zu %s: code %d (%s) want %d; msg: %s", i, c->json, rc,
+                 cvr_errname(rc), c->code, err.msg);
         if (c->code && c->field)
-            CHECK(!strcmp(err.field, c->field), "case %zu %s: field '%s' want '%s' (%s)", i,
-                  c->json, err.field, c->field, err.msg);
-        if (c->code) CHECK(r.tf == NULL && r.vertices == NULL, "case %zu: output not freed", i);
-        if (c->code) CHECK(err.msg[0] != '\0', "case %zu: empty message", i);
+            TU_CHECK(!strcmp(err.field, c->field), "case %zu %s: field '%s' want '%s' (%s)", i,
+                     c->json, err.field, c->field, err.msg);
+        if (c->code) TU_CHECK(r.tf == NULL && r.vertices == NULL, "case %zu: output not freed", i);
+        if (c->code) TU_CHECK(err.msg[0] != '\0', "case %zu: empty message", i);
         cvr_request_free(&r);
     }
 }
@@ -154,40 +142,40 @@ static void test_grid_source(void)
         cvr_err_clear(&err);
         int rc = cvr_grid_source_parse(GRID_CASES[i][0], strlen(GRID_CASES[i][0]), &src, &err);
         int want = atoi(GRID_CASES[i][1]);
-        CHECK(rc == want, "grid case %zu %s: %d want %d (%s)", i, GRID_CASES[i][0], rc, want, err.msg);
+        TU_CHECK(rc == want, "grid case %zu %s: %d want %d (%s)", i, GRID_CASES[i][0], rc, want, err.msg);
         if (want && GRID_CASES[i][2])
-            CHECK(!strcmp(err.field, GRID_CASES[i][2]), "grid case %zu: field '%s' want '%s'", i,
-                  err.field, GRID_CASES[i][2]);
+            TU_CHECK(!strcmp(err.field, GRID_CASES[i][2]), "grid case %zu: field '%s' want '%s'", i,
+                     err.field, GRID_CASES[i][2]);
     }
     /* A generator source loads, bounded by max_vertices. */
     cvr_grid_source_t src;
     cvr_err_t err;
     const char *j = "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"dims\":[5,6,7]}}";
-    CHECK(cvr_grid_source_parse(j, strlen(j), &src, &err) == 0, "generator parse: %s", err.msg);
+    TU_CHECK(cvr_grid_source_parse(j, strlen(j), &src, &err) == 0, "generator parse: %s", err.msg);
     cvr_grid_t *g = NULL;
-    CHECK(cvr_grid_source_load(&src, NULL, 0, 1000, &g, &err) == 0, "generator load: %s", err.msg);
-    CHECK(g && g->dims[0] == 5 && g->dims[1] == 6 && g->dims[2] == 7, "generator dims");
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 1000, &g, &err) == 0, "generator load: %s", err.msg);
+    TU_CHECK(g && g->dims[0] == 5 && g->dims[1] == 6 && g->dims[2] == 7, "generator dims");
     cvr_grid_destroy(g);
     g = NULL;
-    CHECK(cvr_grid_source_load(&src, NULL, 0, 100, &g, &err) == CVR_ELIMIT && !g,
-          "max_vertices enforced: %s", err.msg);
-    CHECK(strstr(err.msg, "max_vertices") != NULL, "limit named: %s", err.msg);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 100, &g, &err) == CVR_ELIMIT && !g,
+             "max_vertices enforced: %s", err.msg);
+    TU_CHECK(strstr(err.msg, "max_vertices") != NULL, "limit named: %s", err.msg);
     /* Unknown generator: 404 naming the member. */
     j = "{\"id\":\"g\",\"generator\":{\"name\":\"teapot\"}}";
     cvr_grid_source_parse(j, strlen(j), &src, &err);
-    CHECK(cvr_grid_source_load(&src, NULL, 0, 0, &g, &err) == CVR_ENOTFOUND, "unknown generator");
-    CHECK(!strcmp(err.field, "generator.name"), "unknown generator field '%s'", err.field);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 0, &g, &err) == CVR_ENOTFOUND, "unknown generator");
+    TU_CHECK(!strcmp(err.field, "generator.name"), "unknown generator field '%s'", err.field);
     /* Confinement: a path leaving the base is 403 whether it exists or not. */
     j = "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"../../../../etc/passwd\"}}";
     cvr_grid_source_parse(j, strlen(j), &src, &err);
-    CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_EFORBIDDEN, "traversal: %s", err.msg);
+    TU_CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_EFORBIDDEN, "traversal: %s", err.msg);
     j = "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"../no/such/file\"}}";
     cvr_grid_source_parse(j, strlen(j), &src, &err);
-    CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_EFORBIDDEN, "lexical traversal: %s", err.msg);
+    TU_CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_EFORBIDDEN, "lexical traversal: %s", err.msg);
     j = "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"no-such-file-here.bin\"}}";
     cvr_grid_source_parse(j, strlen(j), &src, &err);
-    CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_ENOTFOUND, "missing file: %s", err.msg);
-    CHECK(!strcmp(err.field, "plot3d.xyz"), "missing file field '%s'", err.field);
+    TU_CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_ENOTFOUND, "missing file: %s", err.msg);
+    TU_CHECK(!strcmp(err.field, "plot3d.xyz"), "missing file field '%s'", err.field);
 }
 
 static double dist(const double a[3], const double b[3])
@@ -201,75 +189,75 @@ static void test_resolve(void)
     cvr_gen_opts_init(&go);
     cvr_grid_t *g = NULL;
     cvr_err_t err;
-    CHECK(cvr_generate("box", &go, &g, &err) == 0, "box: %s", err.msg);
+    TU_CHECK(cvr_generate("box", &go, &g, &err) == 0, "box: %s", err.msg);
     if (!g) return;
     cvr_render_request_t r;
     cvr_render_opts_t o;
     const char *j = "{\"width\":300,\"height\":200}";
-    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
-    CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
     /* Default camera == ResetCamera on the bounds, looking down -z. */
     cvr_camera_t ref;
     cvr_camera_init(&ref);
     cvr_camera_reset(&ref, g->bounds, 1.5);
-    CHECK(dist(o.camera.position, ref.position) < 1e-12 && dist(o.camera.focal_point, ref.focal_point) < 1e-12,
-          "default camera = reset camera");
-    CHECK(o.width == 300 && o.height == 200 && o.field == 0 && o.tf == r.tf && o.tile_size == 32,
-          "opts copied");
+    TU_CHECK(dist(o.camera.position, ref.position) < 1e-12 && dist(o.camera.focal_point, ref.focal_point) < 1e-12,
+             "default camera = reset camera");
+    TU_CHECK(o.width == 300 && o.height == 200 && o.field == 0 && o.tf == r.tf && o.tile_size == 32,
+             "opts copied");
     cvr_request_free(&r);
 
     /* azimuth, elevation, zoom are applied in that order to the reset camera. */
     j = "{\"camera\":{\"azimuth\":40,\"elevation\":25,\"zoom\":2}}";
-    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
-    CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
     cvr_camera_init(&ref);
     cvr_camera_reset(&ref, g->bounds, 1.0);
     cvr_camera_azimuth(&ref, 40);
     cvr_camera_elevation(&ref, 25);
     cvr_camera_zoom(&ref, 2);
-    CHECK(dist(o.camera.position, ref.position) < 1e-12 && fabs(o.camera.view_angle - 15) < 1e-12,
-          "azimuth/elevation/zoom order");
+    TU_CHECK(dist(o.camera.position, ref.position) < 1e-12 && fabs(o.camera.view_angle - 15) < 1e-12,
+             "azimuth/elevation/zoom order");
     cvr_request_free(&r);
 
     /* Explicit camera used as given; view_up defaults to +y. */
     j = "{\"camera\":{\"position\":[3,4,5],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}}";
-    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
-    CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
     double p[3] = { 3, 4, 5 };
-    CHECK(dist(o.camera.position, p) == 0 && o.camera.view_up[1] == 1 && o.camera.view_angle == 40,
-          "explicit camera");
+    TU_CHECK(dist(o.camera.position, p) == 0 && o.camera.view_up[1] == 1 && o.camera.view_angle == 40,
+             "explicit camera");
     cvr_request_free(&r);
 
     /* Unknown field: 404 naming "field"; vertex count mismatch: size_mismatch. */
     j = "{\"field\":\"nope\"}";
     cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err);
-    CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ENOTFOUND && !strcmp(err.field, "field"),
-          "unknown field: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ENOTFOUND && !strcmp(err.field, "field"),
+             "unknown field: %s", err.msg);
     cvr_request_free(&r);
     j = "{\"field\":\"linear\",\"vertices\":[0,0,0]}";
     cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err);
-    CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ESIZE && !strcmp(err.field, "vertices"),
-          "vertex count: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ESIZE && !strcmp(err.field, "vertices"),
+             "vertex count: %s", err.msg);
     cvr_request_free(&r);
     cvr_request_free(&r); /* idempotent */
     /* ParaView ColorSpace selects the interpolation space */
     j = "{\"transfer_function\":{\"preset\":{\"ColorSpace\":\"Lab\",\"RGBPoints\":[0,0,0,0,1,1,1,1]}}}";
-    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0 && r.tf->lab == 1 &&
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0 && r.tf->lab == 1 &&
               r.tf->diverging == 0 && r.tf->preset_range == 1,
-          "ColorSpace Lab -> tf->lab");
+             "ColorSpace Lab -> tf->lab");
     cvr_request_free(&r);
     j = "{\"transfer_function\":{\"preset\":{\"ColorSpace\":\"Diverging\",\"RGBPoints\":[0,0,0,0,1,1,1,1]}}}";
-    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0 && r.tf->diverging == 1 && r.tf->lab == 0,
-          "ColorSpace Diverging -> tf->diverging");
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0 && r.tf->diverging == 1 && r.tf->lab == 0,
+             "ColorSpace Diverging -> tf->diverging");
     cvr_request_free(&r);
     j = "{\"width\":0}";
-    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == CVR_EINVAL && strstr(err.msg, "[1, 8192]"),
-          "width 0 names [1, 8192]: %s", err.msg);
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == CVR_EINVAL && strstr(err.msg, "[1, 8192]"),
+             "width 0 names [1, 8192]: %s", err.msg);
     /* base64 vertices decode to the same floats as the array form */
     j = "{\"vertices\":\"AACAPwAAAEAAAEBA\"}";
-    CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "base64: %s", err.msg);
-    CHECK(r.n_vertex_floats == 3 && r.vertices[0] == 1 && r.vertices[1] == 2 && r.vertices[2] == 3,
-          "base64 float32 little-endian");
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "base64: %s", err.msg);
+    TU_CHECK(r.n_vertex_floats == 3 && r.vertices[0] == 1 && r.vertices[1] == 2 && r.vertices[2] == 3,
+             "base64 float32 little-endian");
     cvr_request_free(&r);
     cvr_grid_destroy(g);
 }
@@ -278,21 +266,21 @@ static void test_png(void)
 {
     cvr_image_t im;
     cvr_err_t err;
-    CHECK(cvr_image_init(&im, 37, 23, 0, &err) == 0, "image");
+    TU_CHECK(cvr_image_init(&im, 37, 23, 0, &err) == 0, "image");
     for (int i = 0; i < 37 * 23 * 4; i++) im.rgba8[i] = (uint8_t)(i * 7 + (i >> 5));
     for (int level = 0; level <= 9; level++) {
         cvr_png_t png;
-        CHECK(cvr_png_encode(&im, level, &png, &err) == 0, "encode level %d: %s", level, err.msg);
-        CHECK(png.len > 8 && !memcmp(png.data, "\x89PNG\r\n\x1a\n", 8), "PNG signature");
+        TU_CHECK(cvr_png_encode(&im, level, &png, &err) == 0, "encode level %d: %s", level, err.msg);
+        TU_CHECK(png.len > 8 && !memcmp(png.data, "\x89PNG\r\n\x1a\n", 8), "PNG signature");
         cvr_image_t back;
-        CHECK(cvr_png_decode(png.data, png.len, &back, &err) == 0, "decode: %s", err.msg);
-        CHECK(back.width == 37 && back.height == 23 && !memcmp(back.rgba8, im.rgba8, 37 * 23 * 4),
-              "round trip level %d (row 0 top, straight RGBA)", level);
+        TU_CHECK(cvr_png_decode(png.data, png.len, &back, &err) == 0, "decode: %s", err.msg);
+        TU_CHECK(back.width == 37 && back.height == 23 && !memcmp(back.rgba8, im.rgba8, 37 * 23 * 4),
+                 "round trip level %d (row 0 top, straight RGBA)", level);
         cvr_image_free(&back);
         cvr_png_free(&png);
     }
     cvr_image_t bad;
-    CHECK(cvr_png_decode("not a png", 9, &bad, &err) == CVR_EFORMAT, "decode garbage");
+    TU_CHECK(cvr_png_decode("not a png", 9, &bad, &err) == CVR_EFORMAT, "decode garbage");
     cvr_image_free(&im);
 }
 
@@ -302,6 +290,5 @@ int main(void)
     test_grid_source();
     test_resolve();
     test_png();
-    printf("%d checks, %d failures\n", checks, failures);
-    return failures ? 1 : 0;
+    return tu_summary("test_request");
 }

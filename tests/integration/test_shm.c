@@ -20,18 +20,7 @@
 #include <unistd.h>
 
 #include "cvr_shm.h"
-
-static int failures, checks;
-#define CHECK(cond, ...)                                            \
-    do {                                                            \
-        checks++;                                                   \
-        if (!(cond)) {                                              \
-            failures++;                                             \
-            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__);    \
-            fprintf(stderr, __VA_ARGS__);                           \
-            fputc('\n', stderr);                                    \
-        }                                                           \
-    } while (0)
+#include "../unit/testutil.h"
 
 static char g_prefix[64];
 static char *name_of(const char *id)
@@ -57,7 +46,7 @@ static cvr_shm_t *make(const char *id, float xyz_val, float f0, float f1)
     char msg[256];
     int rc = cvr_shm_create(name_of(id), id, DIMS, 2, (const char (*)[CVR_SHM_NAME_MAX])NAMES, xyz,
                             fields, NULL, &s, msg, sizeof msg);
-    CHECK(rc == 0, "create %s: %s", id, msg);
+    TU_CHECK(rc == 0, "create %s: %s", id, msg);
     return s;
 }
 
@@ -67,26 +56,26 @@ static void test_create_and_validate(void)
     if (!s) return;
     char msg[256];
     cvr_shm_t *dup = NULL;
-    CHECK(cvr_shm_create(name_of("a"), "a", DIMS, 0, NULL, NULL, NULL, NULL, &dup, msg, sizeof msg) ==
+    TU_CHECK(cvr_shm_create(name_of("a"), "a", DIMS, 0, NULL, NULL, NULL, NULL, &dup, msg, sizeof msg) ==
               CVR_SHM_EEXIST, "create twice -> EEXIST");
     cvr_shm_t *m = NULL;
-    CHECK(cvr_shm_map(name_of("a"), &m, msg, sizeof msg) == 0, "map: %s", msg);
+    TU_CHECK(cvr_shm_map(name_of("a"), &m, msg, sizeof msg) == 0, "map: %s", msg);
     if (!m) return;
-    CHECK(m->hdr->n_vertices == NV && m->hdr->dims[2] == 5 && !strcmp(m->hdr->id, "a"), "header");
-    CHECK(m->size == cvr_shm_segment_bytes(NV, 0), "size");
+    TU_CHECK(m->hdr->n_vertices == NV && m->hdr->dims[2] == 5 && !strcmp(m->hdr->id, "a"), "header");
+    TU_CHECK(m->size == cvr_shm_segment_bytes(NV, 0), "size");
     uint64_t g;
     int slot = cvr_shm_read_begin(m, &g);
-    CHECK(g == 1 && slot == 1, "generation 1 in slot 1 (got %llu, %d)", (unsigned long long)g, slot);
+    TU_CHECK(g == 1 && slot == 1, "generation 1 in slot 1 (got %llu, %d)", (unsigned long long)g, slot);
     const cvr_shm_slot_t *sl = &m->hdr->slot[slot];
-    CHECK(sl->nfields == 2 && !strcmp(m->hdr->field_names[1], "temp"), "fields");
-    CHECK(sl->bounds[0] == 0 && sl->bounds[1] == 0 && sl->bounds[3] == 1 && sl->bounds[5] == 2, "bounds");
-    CHECK(sl->ranges[0][0] == 10 && sl->ranges[0][1] == 10 + NV - 1 && sl->ranges[1][0] == 7, "ranges");
-    CHECK(cvr_shm_slot_field(m, slot, 0)[5] == 15, "field data");
-    CHECK(atomic_load(&m->hdr->readers[1]) == 1, "reader counted");
+    TU_CHECK(sl->nfields == 2 && !strcmp(m->hdr->field_names[1], "temp"), "fields");
+    TU_CHECK(sl->bounds[0] == 0 && sl->bounds[1] == 0 && sl->bounds[3] == 1 && sl->bounds[5] == 2, "bounds");
+    TU_CHECK(sl->ranges[0][0] == 10 && sl->ranges[0][1] == 10 + NV - 1 && sl->ranges[1][0] == 7, "ranges");
+    TU_CHECK(cvr_shm_slot_field(m, slot, 0)[5] == 15, "field data");
+    TU_CHECK(atomic_load(&m->hdr->readers[1]) == 1, "reader counted");
     cvr_shm_read_end(m, slot);
-    CHECK(atomic_load(&m->hdr->readers[1]) == 0, "reader released");
+    TU_CHECK(atomic_load(&m->hdr->readers[1]) == 0, "reader released");
     cvr_shm_read_end(m, slot);
-    CHECK(atomic_load(&m->hdr->readers[1]) == 0, "read_end never goes below 0");
+    TU_CHECK(atomic_load(&m->hdr->readers[1]) == 0, "read_end never goes below 0");
     cvr_shm_unmap(m);
     cvr_shm_unmap(s);
 
@@ -98,17 +87,17 @@ static void test_create_and_validate(void)
         if (!t) continue;
         if (bad[i].what == 0) t->hdr->magic ^= 1;
         if (bad[i].what == 1) t->hdr->version = CVR_SHM_VERSION + 1;
-        if (bad[i].what == 2) CHECK(ftruncate(t->fd, (off_t)t->size + 4096) == 0, "grow");
-        if (bad[i].what == 3) CHECK(ftruncate(t->fd, 100) == 0, "shrink");
+        if (bad[i].what == 2) TU_CHECK(ftruncate(t->fd, (off_t)t->size + 4096) == 0, "grow");
+        if (bad[i].what == 3) TU_CHECK(ftruncate(t->fd, 100) == 0, "shrink");
         if (bad[i].what == 4) t->hdr->magic = 0;
         cvr_shm_unmap(t);   /* munmap never touches the pages, even past EOF */
         cvr_shm_t *r = NULL;
         int rc = cvr_shm_map(name_of(bad[i].id), &r, msg, sizeof msg);
-        CHECK(rc == CVR_SHM_EFORMAT && r == NULL, "%s segment refused (rc %d: %s)", bad[i].id, rc, msg);
+        TU_CHECK(rc == CVR_SHM_EFORMAT && r == NULL, "%s segment refused (rc %d: %s)", bad[i].id, rc, msg);
         shm_unlink(name_of(bad[i].id));
     }
     cvr_shm_t *r = NULL;
-    CHECK(cvr_shm_map(name_of("none"), &r, msg, sizeof msg) == CVR_SHM_ENOTFOUND, "missing -> ENOTFOUND");
+    TU_CHECK(cvr_shm_map(name_of("none"), &r, msg, sizeof msg) == CVR_SHM_ENOTFOUND, "missing -> ENOTFOUND");
 }
 
 static void test_publish(void)
@@ -119,78 +108,78 @@ static void test_publish(void)
     float xyz[3 * NV];
     for (int i = 0; i < 3 * NV; i++) xyz[i] = 5.0f + (float)(i % 3);
     uint64_t g = 0;
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 2, "publish 2: %s", msg);
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 2, "publish 2: %s", msg);
     uint64_t rg;
     int slot = cvr_shm_read_begin(s, &rg);
-    CHECK(rg == 2 && slot == 0, "generation 2 in slot 0");
-    CHECK(cvr_shm_slot_xyz(s, slot)[3] == 5 && s->hdr->slot[slot].bounds[0] == 5 && s->hdr->slot[slot].bounds[5] == 7,
-          "new xyz and bounds");
-    CHECK(cvr_shm_slot_field(s, slot, 0)[7] == 8 && cvr_shm_slot_field(s, slot, 1)[0] == 2, "fields copied into the new slot");
-    CHECK(s->hdr->slot[slot].ranges[0][0] == 1 && s->hdr->slot[slot].nfields == 2, "ranges copied");
+    TU_CHECK(rg == 2 && slot == 0, "generation 2 in slot 0");
+    TU_CHECK(cvr_shm_slot_xyz(s, slot)[3] == 5 && s->hdr->slot[slot].bounds[0] == 5 && s->hdr->slot[slot].bounds[5] == 7,
+             "new xyz and bounds");
+    TU_CHECK(cvr_shm_slot_field(s, slot, 0)[7] == 8 && cvr_shm_slot_field(s, slot, 1)[0] == 2, "fields copied into the new slot");
+    TU_CHECK(s->hdr->slot[slot].ranges[0][0] == 1 && s->hdr->slot[slot].nfields == 2, "ranges copied");
     cvr_shm_read_end(s, slot);
 
     /* Wrong length, NaN: nothing changes. */
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV - 1, 1000, &g, msg, sizeof msg) == CVR_SHM_ESIZE, "ESIZE");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV - 1, 1000, &g, msg, sizeof msg) == CVR_SHM_ESIZE, "ESIZE");
     xyz[17] = NAN;
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == CVR_SHM_ENONFINITE, "ENONFINITE");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == CVR_SHM_ENONFINITE, "ENONFINITE");
     /* NaN written in place: the publish aborts, the slot stays dirty. */
     cvr_shm_write_t w;
-    CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    TU_CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
     float *bx = cvr_shm_write_xyz(&w);
     memset(bx, 0xff, 3 * NV * sizeof(float)); /* NaNs, and the old content is gone */
     memset(cvr_shm_slot_field(s, w.back, 1), 0, NV * sizeof(float)); /* a writer that died mid-way */
-    CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == CVR_SHM_ENONFINITE, "in-place NaN refused");
-    CHECK(cvr_shm_generation(s) == 2 && atomic_load(&s->hdr->writer) == 0, "nothing published, lock free");
+    TU_CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == CVR_SHM_ENONFINITE, "in-place NaN refused");
+    TU_CHECK(cvr_shm_generation(s) == 2 && atomic_load(&s->hdr->writer) == 0, "nothing published, lock free");
     /* The next publish repairs the dirty slot from the front. */
     xyz[17] = 1;
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 3, "publish 3");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 3, "publish 3");
     slot = cvr_shm_read_begin(s, &rg);
-    CHECK(slot == 1 && cvr_shm_slot_field(s, slot, 1)[3] == 2 && cvr_shm_slot_field(s, slot, 0)[3] == 4,
-          "stale fields copied into the dirty slot");
+    TU_CHECK(slot == 1 && cvr_shm_slot_field(s, slot, 1)[3] == 2 && cvr_shm_slot_field(s, slot, 0)[3] == 4,
+             "stale fields copied into the dirty slot");
     cvr_shm_read_end(s, slot);
 
     /* Versions: with both slots in sync, a vertex-only publish copies no
      * field.  A marker planted in the back slot's field proves it. */
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 4, "publish 4");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 4, "publish 4");
     int back = (int)((g + 1) & 1);
-    CHECK(s->hdr->slot[back].field_version[0] == s->hdr->slot[back ^ 1].field_version[0], "versions in sync");
+    TU_CHECK(s->hdr->slot[back].field_version[0] == s->hdr->slot[back ^ 1].field_version[0], "versions in sync");
     cvr_shm_slot_field(s, back, 0)[0] = 12345.0f;
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 5, "publish 5");
-    CHECK(cvr_shm_slot_field(s, back, 0)[0] == 12345.0f, "field not copied by a vertex-only publish");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 5, "publish 5");
+    TU_CHECK(cvr_shm_slot_field(s, back, 0)[0] == 12345.0f, "field not copied by a vertex-only publish");
     cvr_shm_slot_field(s, back, 0)[0] = 1.0f;
 
     /* Fields: replace one, add one, limits. */
-    CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    TU_CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
     float *f1 = cvr_shm_write_field(&w, 1);
     for (int i = 0; i < NV; i++) f1[i] = -3.0f;
     int nf = cvr_shm_write_add_field(&w, "new", msg, sizeof msg);
-    CHECK(nf == 2, "add field -> index 2 (%d: %s)", nf, msg);
-    CHECK(cvr_shm_write_add_field(&w, "temp", msg, sizeof msg) == CVR_SHM_EINVAL, "duplicate name refused");
+    TU_CHECK(nf == 2, "add field -> index 2 (%d: %s)", nf, msg);
+    TU_CHECK(cvr_shm_write_add_field(&w, "temp", msg, sizeof msg) == CVR_SHM_EINVAL, "duplicate name refused");
     float *f2 = cvr_shm_write_field(&w, 2);
     for (int i = 0; i < NV; i++) f2[i] = (float)i * 0.5f;
-    CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == 0 && g == 6, "publish 6: %s", msg);
+    TU_CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == 0 && g == 6, "publish 6: %s", msg);
     slot = cvr_shm_read_begin(s, &rg);
     const cvr_shm_slot_t *sl = &s->hdr->slot[slot];
-    CHECK(sl->nfields == 3 && !strcmp(s->hdr->field_names[2], "new") && sl->ranges[2][1] == (NV - 1) * 0.5f &&
+    TU_CHECK(sl->nfields == 3 && !strcmp(s->hdr->field_names[2], "new") && sl->ranges[2][1] == (NV - 1) * 0.5f &&
               sl->ranges[1][0] == -3 && cvr_shm_slot_xyz(s, slot)[17] == 1,
-          "replaced + added fields published with ranges, xyz kept");
+             "replaced + added fields published with ranges, xyz kept");
     cvr_shm_read_end(s, slot);
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0, "publish 7");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0, "publish 7");
     slot = cvr_shm_read_begin(s, &rg);
-    CHECK(s->hdr->slot[slot].nfields == 3 && cvr_shm_slot_field(s, slot, 2)[4] == 2.0f &&
+    TU_CHECK(s->hdr->slot[slot].nfields == 3 && cvr_shm_slot_field(s, slot, 2)[4] == 2.0f &&
               cvr_shm_slot_field(s, slot, 1)[4] == -3.0f,
-          "the added field follows into the other slot");
+             "the added field follows into the other slot");
     cvr_shm_read_end(s, slot);
-    CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    TU_CHECK(cvr_shm_write_begin(s, &w, 1000, msg, sizeof msg) == 0, "begin");
     int rc = 0;
     for (int k = 0; k < 20 && rc >= 0; k++) {
         char nm[16];
         snprintf(nm, sizeof nm, "x%d", k);
         rc = cvr_shm_write_add_field(&w, nm, msg, sizeof msg);
     }
-    CHECK(rc == CVR_SHM_ELIMIT && strstr(msg, "max_fields"), "17th field -> ELIMIT naming max_fields");
+    TU_CHECK(rc == CVR_SHM_ELIMIT && strstr(msg, "max_fields"), "17th field -> ELIMIT naming max_fields");
     cvr_shm_write_abort(&w);
-    CHECK(atomic_load(&s->hdr->writer) == 0, "abort frees the lock");
+    TU_CHECK(atomic_load(&s->hdr->writer) == 0, "abort frees the lock");
     cvr_shm_unmap(s);
 }
 
@@ -204,26 +193,26 @@ static void test_pinning(void)
     uint64_t g, pg;
     int pinned = cvr_shm_read_begin(s, &pg);   /* a render on generation 1 */
     float before = cvr_shm_slot_xyz(s, pinned)[0];
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg) == 0 && g == 2,
-          "publishing the other slot does not wait for the render");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg) == 0 && g == 2,
+             "publishing the other slot does not wait for the render");
     struct timespec t0, t1;
     clock_gettime(CLOCK_MONOTONIC, &t0);
     int rc = cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg);
     clock_gettime(CLOCK_MONOTONIC, &t1);
     double ms = (t1.tv_sec - t0.tv_sec) * 1e3 + (t1.tv_nsec - t0.tv_nsec) * 1e-6;
-    CHECK(rc == CVR_SHM_EBUSY && ms >= 150 && ms < 2000, "the pinned slot is not overwritten: EBUSY after %.0f ms", ms);
-    CHECK(cvr_shm_slot_xyz(s, pinned)[0] == before && cvr_shm_generation(s) == 2, "pinned generation intact");
+    TU_CHECK(rc == CVR_SHM_EBUSY && ms >= 150 && ms < 2000, "the pinned slot is not overwritten: EBUSY after %.0f ms", ms);
+    TU_CHECK(cvr_shm_slot_xyz(s, pinned)[0] == before && cvr_shm_generation(s) == 2, "pinned generation intact");
     cvr_shm_read_end(s, pinned);
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg) == 0 && g == 3, "released: publish 3");
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 200, &g, msg, sizeof msg) == 0 && g == 3, "released: publish 3");
 
     /* publish_read pins exactly the generation it created. */
     cvr_shm_write_t w;
-    CHECK(cvr_shm_write_begin(s, &w, 200, msg, sizeof msg) == 0, "begin");
+    TU_CHECK(cvr_shm_write_begin(s, &w, 200, msg, sizeof msg) == 0, "begin");
     memcpy(cvr_shm_write_xyz(&w), xyz, sizeof xyz);
     int slot;
-    CHECK(cvr_shm_write_publish_read(&w, &g, &slot, msg, sizeof msg) == 0 && g == 4 && slot == 0 &&
+    TU_CHECK(cvr_shm_write_publish_read(&w, &g, &slot, msg, sizeof msg) == 0 && g == 4 && slot == 0 &&
               atomic_load(&s->hdr->readers[0]) == 1,
-          "publish_read: generation 4 pinned");
+             "publish_read: generation 4 pinned");
     cvr_shm_read_end(s, slot);
 
     /* A dead writer's lock is taken over; a dead daemon's readers are void. */
@@ -237,13 +226,13 @@ static void test_pinning(void)
     }
     int st;
     waitpid(child, &st, 0);
-    CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "child took the lock");
-    CHECK(atomic_load(&s->hdr->writer) == (uint32_t)child, "lock word holds the dead pid");
+    TU_CHECK(WIFEXITED(st) && WEXITSTATUS(st) == 0, "child took the lock");
+    TU_CHECK(atomic_load(&s->hdr->writer) == (uint32_t)child, "lock word holds the dead pid");
     xyz[0] = 42;
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 2000, &g, msg, sizeof msg) == 0 && g == 5,
-          "dead writer's lock taken over: %s", msg);
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 2000, &g, msg, sizeof msg) == 0 && g == 5,
+             "dead writer's lock taken over: %s", msg);
     slot = cvr_shm_read_begin(s, &pg);
-    CHECK(cvr_shm_slot_xyz(s, slot)[0] == 42 && cvr_shm_slot_xyz(s, slot)[1] == 1, "published data whole");
+    TU_CHECK(cvr_shm_slot_xyz(s, slot)[0] == 42 && cvr_shm_slot_xyz(s, slot)[1] == 1, "published data whole");
     cvr_shm_read_end(s, slot);
 
     child = fork();
@@ -251,14 +240,14 @@ static void test_pinning(void)
     waitpid(child, &st, 0);
     atomic_store(&s->hdr->reader_pid, (uint32_t)child);
     atomic_store(&s->hdr->readers[(g + 1) & 1], 3);   /* renders of a daemon that crashed */
-    CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 3000, &g, msg, sizeof msg) == 0 && g == 6,
-          "a dead daemon's reader counts do not block the writer: %s", msg);
+    TU_CHECK(cvr_shm_publish_vertices(s, xyz, 3 * NV, 3000, &g, msg, sizeof msg) == 0 && g == 6,
+             "a dead daemon's reader counts do not block the writer: %s", msg);
     atomic_store(&s->hdr->readers[0], 7);
     atomic_store(&s->hdr->writer, (uint32_t)child);
     cvr_shm_recover(s);
-    CHECK(atomic_load(&s->hdr->readers[0]) == 0 && atomic_load(&s->hdr->writer) == 0 &&
+    TU_CHECK(atomic_load(&s->hdr->readers[0]) == 0 && atomic_load(&s->hdr->writer) == 0 &&
               atomic_load(&s->hdr->reader_pid) == (uint32_t)getpid(),
-          "recover resets readers and a dead writer");
+             "recover resets readers and a dead writer");
     cvr_shm_unmap(s);
 }
 
@@ -303,14 +292,14 @@ static void test_torture(void)
     static float xyz[3 * NV];
     uint64_t g = 1;
     for (int i = 0; i < 3 * NV; i++) xyz[i] = 2;
-    CHECK(cvr_shm_publish_vertices(t.s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 2, "start");
+    TU_CHECK(cvr_shm_publish_vertices(t.s, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0 && g == 2, "start");
     float *f = NULL;
     cvr_shm_write_t w;
-    CHECK(cvr_shm_write_begin(t.s, &w, 1000, msg, sizeof msg) == 0, "begin");
+    TU_CHECK(cvr_shm_write_begin(t.s, &w, 1000, msg, sizeof msg) == 0, "begin");
     f = cvr_shm_write_field(&w, 0);
     for (int i = 0; i < NV; i++) f[i] = 1;
     for (int i = 0; i < 3 * NV; i++) cvr_shm_write_xyz(&w)[i] = 3;
-    CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == 0 && g == 3, "gen 3");
+    TU_CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == 0 && g == 3, "gen 3");
     pthread_t th[3];
     for (int i = 0; i < 3; i++) pthread_create(&th[i], NULL, reader, &t);
     int busy = 0, n = 0;
@@ -327,12 +316,12 @@ static void test_torture(void)
     }
     atomic_store(&t.stop, 1);
     for (int i = 0; i < 3; i++) pthread_join(th[i], NULL);
-    CHECK(busy == 0, "writer never timed out (%d)", busy);
-    CHECK(g == 3 + 3000, "3000 generations published (at %llu)", (unsigned long long)g);
-    CHECK(atomic_load(&t.reads) > 1000, "readers ran (%ld reads)", atomic_load(&t.reads));
-    CHECK(atomic_load(&t.torn) == 0, "no torn snapshot (%ld)", atomic_load(&t.torn));
-    CHECK(atomic_load(&t.backwards) == 0, "generations never go backwards (%ld)", atomic_load(&t.backwards));
-    CHECK(atomic_load(&t.s->hdr->readers[0]) == 0 && atomic_load(&t.s->hdr->readers[1]) == 0, "no reader left");
+    TU_CHECK(busy == 0, "writer never timed out (%d)", busy);
+    TU_CHECK(g == 3 + 3000, "3000 generations published (at %llu)", (unsigned long long)g);
+    TU_CHECK(atomic_load(&t.reads) > 1000, "readers ran (%ld reads)", atomic_load(&t.reads));
+    TU_CHECK(atomic_load(&t.torn) == 0, "no torn snapshot (%ld)", atomic_load(&t.torn));
+    TU_CHECK(atomic_load(&t.backwards) == 0, "generations never go backwards (%ld)", atomic_load(&t.backwards));
+    TU_CHECK(atomic_load(&t.s->hdr->readers[0]) == 0 && atomic_load(&t.s->hdr->readers[1]) == 0, "no reader left");
     printf("torture: %d publishes, %ld whole reads\n", n, atomic_load(&t.reads));
     cvr_shm_unmap(t.s);
 }
@@ -346,6 +335,5 @@ int main(void)
     test_torture();
     const char *ids[] = { "a", "p", "pin", "tort", "magic", "version", "size", "tiny", "half" };
     for (size_t i = 0; i < sizeof ids / sizeof ids[0]; i++) shm_unlink(name_of(ids[i]));
-    printf("%d checks, %d failures\n", checks, failures);
-    return failures ? 1 : 0;
+    return tu_summary("test_shm");
 }

@@ -22,20 +22,8 @@
 #include <unistd.h>
 
 #include "plot3d.h"
+#include "testutil.h"
 #include "../fuzz/p3d_synth.h"
-
-static int n_checks, n_failed;
-
-#define CHECK(cond, ...)                                                                   \
-    do {                                                                                   \
-        n_checks++;                                                                        \
-        if (!(cond)) {                                                                     \
-            n_failed++;                                                                    \
-            fprintf(stderr, "%s:%d: FAIL: %s: ", __FILE__, __LINE__, #cond);               \
-            fprintf(stderr, __VA_ARGS__);                                                  \
-            fputc('\n', stderr);                                                           \
-        }                                                                                  \
-    } while (0)
 
 static char tmpdir[256];
 
@@ -127,10 +115,10 @@ static void check_against_raw(const real_set_t *s, const cvr_grid_t *g, const ui
                               size_t xl, const uint8_t *qb, size_t ql)
 {
     const int64_t n = (int64_t)s->dims[0] * s->dims[1] * s->dims[2];
-    CHECK(be_i32(xb) == s->dims[0] && be_i32(xb + 4) == s->dims[1] && be_i32(xb + 8) == s->dims[2],
-          "%s raw header", s->xyz);
-    CHECK(xl == (size_t)(12 + 12 * n + (s->iblank ? 4 * n : 0)), "%s size %zu", s->xyz, xl);
-    CHECK(ql >= (size_t)(28 + 20 * n), "%s size %zu", s->q, ql);
+    TU_CHECK(be_i32(xb) == s->dims[0] && be_i32(xb + 4) == s->dims[1] && be_i32(xb + 8) == s->dims[2],
+             "%s raw header", s->xyz);
+    TU_CHECK(xl == (size_t)(12 + 12 * n + (s->iblank ? 4 * n : 0)), "%s size %zu", s->xyz, xl);
+    TU_CHECK(ql >= (size_t)(28 + 20 * n), "%s size %zu", s->q, ql);
     int64_t bad_xyz = 0, bad_q = 0, bad_derived = 0, bad_blank = 0;
     float lo[3] = { INFINITY, INFINITY, INFINITY }, hi[3] = { -INFINITY, -INFINITY, -INFINITY };
     for (int64_t v = 0; v < n; v++) {
@@ -155,13 +143,13 @@ static void check_against_raw(const real_set_t *s, const cvr_grid_t *g, const ui
         if (!close_rel(g->fields[5].values[v], p, 1e-6) || !close_rel(g->fields[6].values[v], vm, 1e-6))
             bad_derived++;
     }
-    CHECK(bad_xyz == 0, "%s: %lld xyz values differ from the raw file", s->xyz, (long long)bad_xyz);
-    CHECK(bad_q == 0, "%s: %lld Q values differ from the raw file", s->q, (long long)bad_q);
-    CHECK(bad_derived == 0, "%s: %lld derived values differ", s->q, (long long)bad_derived);
-    CHECK(bad_blank == 0, "%s: %lld blank flags differ", s->xyz, (long long)bad_blank);
+    TU_CHECK(bad_xyz == 0, "%s: %lld xyz values differ from the raw file", s->xyz, (long long)bad_xyz);
+    TU_CHECK(bad_q == 0, "%s: %lld Q values differ from the raw file", s->q, (long long)bad_q);
+    TU_CHECK(bad_derived == 0, "%s: %lld derived values differ", s->q, (long long)bad_derived);
+    TU_CHECK(bad_blank == 0, "%s: %lld blank flags differ", s->xyz, (long long)bad_blank);
     for (int a = 0; a < 3; a++)
-        CHECK(g->bounds[2 * a] == lo[a] && g->bounds[2 * a + 1] == hi[a], "%s bounds axis %d",
-              s->xyz, a);
+        TU_CHECK(g->bounds[2 * a] == lo[a] && g->bounds[2 * a + 1] == hi[a], "%s bounds axis %d",
+                 s->xyz, a);
 
     /* Spot values, spelled out: vertex (i,j,k) -> pressure, |v|. */
     const int64_t spots[4][3] = { { 0, 0, 0 }, { 1, 2, 3 }, { 17, 11, 5 },
@@ -173,17 +161,17 @@ static void check_against_raw(const real_set_t *s, const cvr_grid_t *g, const ui
                e = be_f32(qb + 28 + 4 * (4 * n + v));
         double p = 0.4 * (e - 0.5 * (mx * mx + my * my + mz * mz) / rho);
         double vm = sqrt(mx * mx + my * my + mz * mz) / rho;
-        CHECK(close_rel(g->fields[5].values[v], p, 1e-6), "%s pressure at %lld: %.9g vs %.9g",
-              s->q, (long long)v, g->fields[5].values[v], p);
-        CHECK(close_rel(g->fields[6].values[v], vm, 1e-6), "%s |v| at %lld: %.9g vs %.9g", s->q,
-              (long long)v, g->fields[6].values[v], vm);
+        TU_CHECK(close_rel(g->fields[5].values[v], p, 1e-6), "%s pressure at %lld: %.9g vs %.9g",
+                 s->q, (long long)v, g->fields[5].values[v], p);
+        TU_CHECK(close_rel(g->fields[6].values[v], vm, 1e-6), "%s |v| at %lld: %.9g vs %.9g", s->q,
+                 (long long)v, g->fields[6].values[v], vm);
     }
 }
 
 static void test_real(void)
 {
     const char *dir = getenv("CVR_DATA_DIR");
-    CHECK(dir && *dir, "CVR_DATA_DIR is not set: the NASA data is required");
+    TU_CHECK(dir && *dir, "CVR_DATA_DIR is not set: the NASA data is required");
     if (!dir || !*dir) return;
     for (int si = 0; si < 3; si++) {
         const real_set_t *s = &real_sets[si];
@@ -192,7 +180,7 @@ static void test_real(void)
         snprintf(qp, sizeof qp, "%s/%s/%s", dir, s->dir, s->q);
         size_t xl = 0, ql = 0;
         uint8_t *xb = slurp(xp, &xl), *qb = slurp(qp, &ql);
-        CHECK(xb && qb, "cannot read %s or %s: the NASA data is required", xp, qp);
+        TU_CHECK(xb && qb, "cannot read %s or %s: the NASA data is required", xp, qp);
         if (!xb || !qb) {
             free(xb);
             free(qb);
@@ -202,23 +190,23 @@ static void test_real(void)
         cvr_err_t err;
         cvr_err_clear(&err);
         int rc = cvr_plot3d_load(xp, qp, NULL, &g, &err);
-        CHECK(rc == 0 && g, "%s: load failed: %d %s", s->dir, rc, err.msg);
+        TU_CHECK(rc == 0 && g, "%s: load failed: %d %s", s->dir, rc, err.msg);
         if (rc == 0) {
-            CHECK(!memcmp(g->dims, s->dims, sizeof s->dims), "%s dims %dx%dx%d", s->dir, g->dims[0],
-                  g->dims[1], g->dims[2]);
-            CHECK(g->n_vertices == (int64_t)s->dims[0] * s->dims[1] * s->dims[2], "%s n", s->dir);
-            CHECK(g->nfields == 7, "%s nfields %d", s->dir, g->nfields);
+            TU_CHECK(!memcmp(g->dims, s->dims, sizeof s->dims), "%s dims %dx%dx%d", s->dir, g->dims[0],
+                     g->dims[1], g->dims[2]);
+            TU_CHECK(g->n_vertices == (int64_t)s->dims[0] * s->dims[1] * s->dims[2], "%s n", s->dir);
+            TU_CHECK(g->nfields == 7, "%s nfields %d", s->dir, g->nfields);
             for (int f = 0; f < 7 && f < g->nfields; f++)
-                CHECK(!strcmp(g->fields[f].name, fnames[f]), "%s field %d is %s", s->dir, f,
-                      g->fields[f].name);
-            CHECK((g->blank != NULL) == s->iblank, "%s blank %p", s->dir, (void *)g->blank);
+                TU_CHECK(!strcmp(g->fields[f].name, fnames[f]), "%s field %d is %s", s->dir, f,
+                         g->fields[f].name);
+            TU_CHECK((g->blank != NULL) == s->iblank, "%s blank %p", s->dir, (void *)g->blank);
             if (g->nfields == 7) check_against_raw(s, g, xb, xl, qb, ql);
 
             if (si == 0) { /* Blunt Fin: README density range */
-                CHECK(fabs(g->fields[0].range[0] - 0.1926) < 1e-6 &&
-                      fabs(g->fields[0].range[1] - 4.9775) < 1e-6,
-                      "bluntfin density range [%.7g, %.7g]", g->fields[0].range[0],
-                      g->fields[0].range[1]);
+                TU_CHECK(fabs(g->fields[0].range[0] - 0.1926) < 1e-6 &&
+                         fabs(g->fields[0].range[1] - 4.9775) < 1e-6,
+                         "bluntfin density range [%.7g, %.7g]", g->fields[0].range[0],
+                         g->fields[0].range[1]);
             }
             if (si == 1) { /* LOX Post: IBLANK counts, density 1 */
                 int64_t live = 0, dead = 0;
@@ -226,14 +214,14 @@ static void test_real(void)
                     if (g->blank[v] == 1) live++;
                     else if (g->blank[v] == 0) dead++;
                 }
-                CHECK(live == 105412 && dead == 4332, "lox blank: %lld live %lld blanked",
-                      (long long)live, (long long)dead);
-                CHECK(g->fields[0].range[0] == 1.0f && g->fields[0].range[1] == 1.0f,
-                      "lox density [%g, %g]", g->fields[0].range[0], g->fields[0].range[1]);
+                TU_CHECK(live == 105412 && dead == 4332, "lox blank: %lld live %lld blanked",
+                         (long long)live, (long long)dead);
+                TU_CHECK(g->fields[0].range[0] == 1.0f && g->fields[0].range[1] == 1.0f,
+                         "lox density [%g, %g]", g->fields[0].range[0], g->fields[0].range[1]);
             }
             if (si == 2) /* Combustor: energy zero everywhere */
-                CHECK(g->fields[4].range[0] == 0.0f && g->fields[4].range[1] == 0.0f,
-                      "combustor energy [%g, %g]", g->fields[4].range[0], g->fields[4].range[1]);
+                TU_CHECK(g->fields[4].range[0] == 0.0f && g->fields[4].range[1] == 0.0f,
+                         "combustor energy [%g, %g]", g->fields[4].range[0], g->fields[4].range[1]);
         }
         cvr_grid_destroy(g);
 
@@ -241,64 +229,64 @@ static void test_real(void)
         cvr_plot3d_opts_t o = { .block = 0, .iblank = CVR_IBLANK_IGNORE };
         cvr_grid_t *g2 = NULL;
         rc = cvr_plot3d_load_mem(xb, xl, s->xyz, NULL, 0, NULL, &o, &g2, &err);
-        CHECK(rc == 0 && g2 && g2->blank == NULL && g2->nfields == 0, "%s ignore: %d %s", s->dir,
-              rc, err.msg);
+        TU_CHECK(rc == 0 && g2 && g2->blank == NULL && g2->nfields == 0, "%s ignore: %d %s", s->dir,
+                 rc, err.msg);
         cvr_grid_destroy(g2);
 
         /* The two files swapped are an error naming the file. */
         g2 = NULL;
         rc = cvr_plot3d_load_mem(qb, ql, s->q, NULL, 0, NULL, NULL, &g2, &err);
-        CHECK(rc == CVR_EFORMAT && g2 == NULL && strstr(err.msg, s->q), "%s as XYZ: %d %s", s->q,
-              rc, err.msg);
+        TU_CHECK(rc == CVR_EFORMAT && g2 == NULL && strstr(err.msg, s->q), "%s as XYZ: %d %s", s->q,
+                 rc, err.msg);
         rc = cvr_plot3d_load_mem(xb, xl, s->xyz, xb, xl, s->xyz, NULL, &g2, &err);
-        CHECK(rc == CVR_EFORMAT && g2 == NULL, "%s as Q: %d %s", s->xyz, rc, err.msg);
+        TU_CHECK(rc == CVR_EFORMAT && g2 == NULL, "%s as Q: %d %s", s->xyz, rc, err.msg);
 
         /* Probe both. */
         static cvr_plot3d_info_t in;
         rc = cvr_plot3d_probe(xp, &in, &err);
-        CHECK(rc == 0, "probe %s: %s", xp, err.msg);
+        TU_CHECK(rc == 0, "probe %s: %s", xp, err.msg);
         if (rc == 0) {
-            CHECK(in.kind == 'X' && in.big_endian == 1 && in.record_markers == 0 &&
-                  in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
-                  "%s encoding: kind %c be %d m %d mb %d nb %d p %d", s->xyz, in.kind,
-                  in.big_endian, in.record_markers, in.multiblock, in.nblocks, in.precision);
-            CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->xyz);
-            CHECK(in.has_iblank == s->iblank, "%s has_iblank %d", s->xyz, in.has_iblank);
-            CHECK(in.file_bytes == (int64_t)xl && in.trailing_bytes == 0, "%s bytes", s->xyz);
-            CHECK(in.nranges == 3, "%s nranges", s->xyz);
+            TU_CHECK(in.kind == 'X' && in.big_endian == 1 && in.record_markers == 0 &&
+                     in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
+                     "%s encoding: kind %c be %d m %d mb %d nb %d p %d", s->xyz, in.kind,
+                     in.big_endian, in.record_markers, in.multiblock, in.nblocks, in.precision);
+            TU_CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->xyz);
+            TU_CHECK(in.has_iblank == s->iblank, "%s has_iblank %d", s->xyz, in.has_iblank);
+            TU_CHECK(in.file_bytes == (int64_t)xl && in.trailing_bytes == 0, "%s bytes", s->xyz);
+            TU_CHECK(in.nranges == 3, "%s nranges", s->xyz);
             if (si == 1)
-                CHECK(in.iblank_pos == 105412 && in.iblank_zero == 0 && in.iblank_neg == 4332,
-                      "lox IBLANK counts %lld %lld %lld", (long long)in.iblank_pos,
-                      (long long)in.iblank_zero, (long long)in.iblank_neg);
+                TU_CHECK(in.iblank_pos == 105412 && in.iblank_zero == 0 && in.iblank_neg == 4332,
+                         "lox IBLANK counts %lld %lld %lld", (long long)in.iblank_pos,
+                         (long long)in.iblank_zero, (long long)in.iblank_neg);
             else
-                CHECK(in.iblank_pos + in.iblank_zero + in.iblank_neg == 0, "%s counts", s->xyz);
+                TU_CHECK(in.iblank_pos + in.iblank_zero + in.iblank_neg == 0, "%s counts", s->xyz);
         }
         rc = cvr_plot3d_probe(qp, &in, &err);
-        CHECK(rc == 0, "probe %s: %s", qp, err.msg);
+        TU_CHECK(rc == 0, "probe %s: %s", qp, err.msg);
         if (rc == 0) {
-            CHECK(in.kind == 'Q' && in.big_endian == 1 && in.record_markers == 0 &&
-                  in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
-                  "%s encoding", s->q);
-            CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->q);
-            CHECK(in.nranges == 5, "%s nranges", s->q);
-            CHECK(in.file_bytes == (int64_t)ql, "%s file_bytes", s->q);
+            TU_CHECK(in.kind == 'Q' && in.big_endian == 1 && in.record_markers == 0 &&
+                     in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
+                     "%s encoding", s->q);
+            TU_CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->q);
+            TU_CHECK(in.nranges == 5, "%s nranges", s->q);
+            TU_CHECK(in.file_bytes == (int64_t)ql, "%s file_bytes", s->q);
             for (int h = 0; h < 4; h++)
-                CHECK(in.q_header[h] == be_f32(qb + 12 + 4 * h), "%s q_header[%d] %g", s->q, h,
-                      in.q_header[h]);
+                TU_CHECK(in.q_header[h] == be_f32(qb + 12 + 4 * h), "%s q_header[%d] %g", s->q, h,
+                         in.q_header[h]);
             if (si == 0) {
-                CHECK(in.trailing_bytes == 484, "bluntfinq trailing %lld",
-                      (long long)in.trailing_bytes);
-                CHECK(fabs(in.q_header[0] - 2.95) < 1e-6 && in.q_header[1] == 0 &&
-                      fabs(in.q_header[2] - 2.1e6) < 1, "bluntfin mach/alpha/re %g %g %g",
-                      in.q_header[0], in.q_header[1], in.q_header[2]);
-                CHECK(fabs(in.ranges[0][0] - 0.1926) < 1e-6 && fabs(in.ranges[0][1] - 4.9775) < 1e-6,
-                      "bluntfin probe density range");
+                TU_CHECK(in.trailing_bytes == 484, "bluntfinq trailing %lld",
+                         (long long)in.trailing_bytes);
+                TU_CHECK(fabs(in.q_header[0] - 2.95) < 1e-6 && in.q_header[1] == 0 &&
+                         fabs(in.q_header[2] - 2.1e6) < 1, "bluntfin mach/alpha/re %g %g %g",
+                         in.q_header[0], in.q_header[1], in.q_header[2]);
+                TU_CHECK(fabs(in.ranges[0][0] - 0.1926) < 1e-6 && fabs(in.ranges[0][1] - 4.9775) < 1e-6,
+                         "bluntfin probe density range");
             } else {
-                CHECK(in.trailing_bytes == 0, "%s trailing %lld", s->q, (long long)in.trailing_bytes);
+                TU_CHECK(in.trailing_bytes == 0, "%s trailing %lld", s->q, (long long)in.trailing_bytes);
             }
             if (si == 2)
-                CHECK(in.q_header[0] == 0 && in.q_header[1] == 0 && in.q_header[2] == 0 &&
-                      in.q_header[3] == 0, "combustor Q header not all zero");
+                TU_CHECK(in.q_header[0] == 0 && in.q_header[1] == 0 && in.q_header[2] == 0 &&
+                         in.q_header[3] == 0, "combustor Q header not all zero");
         }
         free(xb);
         free(qb);
@@ -334,24 +322,24 @@ static void enc_name(char *s, size_t n, const p3s_enc_t *e)
 static int grid_matches(const cvr_grid_t *g, const p3s_block_t *blk, int with_q, int q_prec,
                         int with_blank, const char *what)
 {
-    int before = n_failed;
-    CHECK(!memcmp(g->dims, blk->dims, sizeof blk->dims), "%s dims %dx%dx%d", what, g->dims[0],
-          g->dims[1], g->dims[2]);
-    CHECK(g->n_vertices == blk->n, "%s n", what);
-    if (n_failed != before) return 0;
+    int before = tu_failures;
+    TU_CHECK(!memcmp(g->dims, blk->dims, sizeof blk->dims), "%s dims %dx%dx%d", what, g->dims[0],
+             g->dims[1], g->dims[2]);
+    TU_CHECK(g->n_vertices == blk->n, "%s n", what);
+    if (tu_failures != before) return 0;
     int64_t bad = 0;
     for (int64_t v = 0; v < blk->n; v++)
         for (int a = 0; a < 3; a++)
             if (g->xyz[3 * v + a] != (float)blk->xyz[a][v]) bad++;
-    CHECK(bad == 0, "%s: %lld xyz values differ", what, (long long)bad);
-    CHECK((g->blank != NULL) == with_blank, "%s blank %p", what, (void *)g->blank);
+    TU_CHECK(bad == 0, "%s: %lld xyz values differ", what, (long long)bad);
+    TU_CHECK((g->blank != NULL) == with_blank, "%s blank %p", what, (void *)g->blank);
     if (g->blank) {
         bad = 0;
         for (int64_t v = 0; v < blk->n; v++)
             if (g->blank[v] != (blk->ib[v] > 0)) bad++;
-        CHECK(bad == 0, "%s: %lld blank flags differ", what, (long long)bad);
+        TU_CHECK(bad == 0, "%s: %lld blank flags differ", what, (long long)bad);
     }
-    CHECK(g->nfields == (with_q ? 7 : 0), "%s nfields %d", what, g->nfields);
+    TU_CHECK(g->nfields == (with_q ? 7 : 0), "%s nfields %d", what, g->nfields);
     if (with_q && g->nfields == 7) {
         bad = 0;
         int64_t bad_d = 0;
@@ -365,22 +353,22 @@ static int grid_matches(const cvr_grid_t *g, const p3s_block_t *blk, int with_q,
                 !close_rel(g->fields[6].values[v], vm, 1e-6))
                 bad_d++;
         }
-        CHECK(bad == 0, "%s: %lld Q values differ", what, (long long)bad);
-        CHECK(bad_d == 0, "%s: %lld derived values differ", what, (long long)bad_d);
+        TU_CHECK(bad == 0, "%s: %lld Q values differ", what, (long long)bad);
+        TU_CHECK(bad_d == 0, "%s: %lld derived values differ", what, (long long)bad_d);
         /* density 0 at vertex 3: derived values 0, not NaN/Inf */
-        CHECK(blk->n > 3 && g->fields[5].values[3] == 0.0f && g->fields[6].values[3] == 0.0f,
-              "%s density-0 guard: %g %g", what, g->fields[5].values[3], g->fields[6].values[3]);
+        TU_CHECK(blk->n > 3 && g->fields[5].values[3] == 0.0f && g->fields[6].values[3] == 0.0f,
+                 "%s density-0 guard: %g %g", what, g->fields[5].values[3], g->fields[6].values[3]);
         for (int f = 0; f < 7; f++)
-            CHECK(cvr_all_finite(g->fields[f].values, g->n_vertices, NULL), "%s field %d finite",
-                  what, f);
+            TU_CHECK(cvr_all_finite(g->fields[f].values, g->n_vertices, NULL), "%s field %d finite",
+                     what, f);
     }
     float lo = INFINITY, hi = -INFINITY;
     for (int64_t v = 0; v < blk->n; v++) {
         lo = fminf(lo, (float)blk->xyz[0][v]);
         hi = fmaxf(hi, (float)blk->xyz[0][v]);
     }
-    CHECK(g->bounds[0] == lo && g->bounds[1] == hi, "%s x bounds", what);
-    return n_failed == before;
+    TU_CHECK(g->bounds[0] == lo && g->bounds[1] == hi, "%s x bounds", what);
+    return tu_failures == before;
 }
 
 static void check_probe(const char *path, const p3s_enc_t *e, int kind, const p3s_block_t *blk,
@@ -389,17 +377,17 @@ static void check_probe(const char *path, const p3s_enc_t *e, int kind, const p3
     static cvr_plot3d_info_t in;
     cvr_err_t err;
     int rc = cvr_plot3d_probe(path, &in, &err);
-    CHECK(rc == 0, "probe %s: %s", path, err.msg);
+    TU_CHECK(rc == 0, "probe %s: %s", path, err.msg);
     if (rc) return;
-    CHECK(in.kind == kind, "%s kind %c", path, in.kind);
-    CHECK(in.big_endian == e->be && in.record_markers == e->markers && in.multiblock == e->multi &&
-          in.precision == e->prec, "%s encoding be %d m %d mb %d p %d", path, in.big_endian,
-          in.record_markers, in.multiblock, in.precision);
-    CHECK(in.nblocks == nb, "%s nblocks %d", path, in.nblocks);
+    TU_CHECK(in.kind == kind, "%s kind %c", path, in.kind);
+    TU_CHECK(in.big_endian == e->be && in.record_markers == e->markers && in.multiblock == e->multi &&
+             in.precision == e->prec, "%s encoding be %d m %d mb %d p %d", path, in.big_endian,
+             in.record_markers, in.multiblock, in.precision);
+    TU_CHECK(in.nblocks == nb, "%s nblocks %d", path, in.nblocks);
     for (int b = 0; b < nb && b < in.nblocks; b++)
-        CHECK(!memcmp(in.dims[b], blk[b].dims, sizeof blk[b].dims), "%s block %d dims", path, b);
-    CHECK(in.file_bytes == (int64_t)len && in.trailing_bytes == (int64_t)e->trailing,
-          "%s bytes %lld trailing %lld", path, (long long)in.file_bytes, (long long)in.trailing_bytes);
+        TU_CHECK(!memcmp(in.dims[b], blk[b].dims, sizeof blk[b].dims), "%s block %d dims", path, b);
+    TU_CHECK(in.file_bytes == (int64_t)len && in.trailing_bytes == (int64_t)e->trailing,
+             "%s bytes %lld trailing %lld", path, (long long)in.file_bytes, (long long)in.trailing_bytes);
     int64_t pos = 0, zero = 0, neg = 0;
     double lo = INFINITY, hi = -INFINITY;
     for (int b = 0; b < nb; b++)
@@ -412,20 +400,20 @@ static void check_probe(const char *path, const p3s_enc_t *e, int kind, const p3
             lo = fmin(lo, x);
             hi = fmax(hi, x);
         }
-    CHECK(in.ranges[1][0] == lo && in.ranges[1][1] == hi, "%s range[1] [%g %g] vs [%g %g]", path,
-          in.ranges[1][0], in.ranges[1][1], lo, hi);
+    TU_CHECK(in.ranges[1][0] == lo && in.ranges[1][1] == hi, "%s range[1] [%g %g] vs [%g %g]", path,
+             in.ranges[1][0], in.ranges[1][1], lo, hi);
     if (kind == 'X') {
-        CHECK(in.has_iblank == e->iblank && in.nranges == 3, "%s has_iblank %d", path, in.has_iblank);
+        TU_CHECK(in.has_iblank == e->iblank && in.nranges == 3, "%s has_iblank %d", path, in.has_iblank);
         if (e->iblank)
-            CHECK(in.iblank_pos == pos && in.iblank_zero == zero && in.iblank_neg == neg,
-                  "%s IBLANK counts %lld %lld %lld", path, (long long)in.iblank_pos,
-                  (long long)in.iblank_zero, (long long)in.iblank_neg);
+            TU_CHECK(in.iblank_pos == pos && in.iblank_zero == zero && in.iblank_neg == neg,
+                     "%s IBLANK counts %lld %lld %lld", path, (long long)in.iblank_pos,
+                     (long long)in.iblank_zero, (long long)in.iblank_neg);
     } else {
-        CHECK(in.nranges == 5, "%s nranges", path);
+        TU_CHECK(in.nranges == 5, "%s nranges", path);
         for (int h = 0; h < 4; h++) {
             double want = e->prec == 4 ? (double)(float)blk[0].qhead[h] : blk[0].qhead[h];
-            CHECK(in.q_header[h] == want, "%s q_header[%d] %.17g vs %.17g", path, h,
-                  in.q_header[h], want);
+            TU_CHECK(in.q_header[h] == want, "%s q_header[%d] %.17g vs %.17g", path, h,
+                     in.q_header[h], want);
         }
     }
 }
@@ -458,12 +446,12 @@ static void test_encoding(const p3s_enc_t *e)
             char what[160];
             snprintf(what, sizeof what, "%s block %d%s", name, b, ign ? " ignore" : "");
             int rc = cvr_plot3d_load(xp, qp, &o, &g, &err);
-            CHECK(rc == 0 && g, "%s: load: %d %s", what, rc, err.msg);
+            TU_CHECK(rc == 0 && g, "%s: load: %d %s", what, rc, err.msg);
             if (g) grid_matches(g, &blk[b], 1, e->prec, e->iblank && !ign, what);
             cvr_grid_destroy(g);
             g = NULL;
             rc = cvr_plot3d_load_mem(xb.p, xb.len, "x", NULL, 0, NULL, &o, &g, &err);
-            CHECK(rc == 0 && g, "%s: load_mem: %d %s", what, rc, err.msg);
+            TU_CHECK(rc == 0 && g, "%s: load_mem: %d %s", what, rc, err.msg);
             if (g) grid_matches(g, &blk[b], 0, 0, e->iblank && !ign, what);
             cvr_grid_destroy(g);
         }
@@ -473,7 +461,7 @@ static void test_encoding(const p3s_enc_t *e)
     cvr_grid_t *sentinel = (cvr_grid_t *)&o, *g = sentinel;
     cvr_err_t err;
     int rc = cvr_plot3d_load(xp, qp, &o, &g, &err);
-    CHECK(rc == CVR_EINVAL && g == sentinel && err.msg[0], "%s block %d: %d %s", name, nb, rc, err.msg);
+    TU_CHECK(rc == CVR_EINVAL && g == sentinel && err.msg[0], "%s block %d: %d %s", name, nb, rc, err.msg);
 
     check_probe(xp, e, 'X', blk, nb, xb.len);
     check_probe(qp, &eq, 'Q', blk, nb, qb.len);
@@ -511,7 +499,7 @@ static void test_encodings(void)
     cvr_grid_t *g = NULL;
     cvr_err_t err;
     int rc = cvr_plot3d_load_mem(xb.p, xb.len, "le8.xyz", qb.p, qb.len, "be0.q", NULL, &g, &err);
-    CHECK(rc == 0, "mixed encodings: %s", err.msg);
+    TU_CHECK(rc == 0, "mixed encodings: %s", err.msg);
     if (g) grid_matches(g, &blk, 1, eq.prec, 1, "mixed encodings");
     cvr_grid_destroy(g);
     free(xb.p);
@@ -530,18 +518,18 @@ static void expect_fail(const void *x, size_t xl, const char *xn, const void *q,
                         const char *qn, const cvr_plot3d_opts_t *o, int want, const char *must1,
                         const char *must2, const char *what)
 {
-    cvr_grid_t *sentinel = (cvr_grid_t *)&n_checks, *g = sentinel;
+    cvr_grid_t *sentinel = (cvr_grid_t *)&tu_checks, *g = sentinel;
     cvr_err_t err;
     cvr_err_clear(&err);
     int rc = cvr_plot3d_load_mem(x, xl, xn, q, ql, qn, o, &g, &err);
-    CHECK(rc < 0 && (want == 0 || rc == want), "%s: rc %d (want %d) msg '%s'", what, rc, want, err.msg);
-    CHECK(g == sentinel, "%s: *out was changed", what);
+    TU_CHECK(rc < 0 && (want == 0 || rc == want), "%s: rc %d (want %d) msg '%s'", what, rc, want, err.msg);
+    TU_CHECK(g == sentinel, "%s: *out was changed", what);
     if (g != sentinel) cvr_grid_destroy(g);
-    CHECK(err.code == rc && err.msg[0] && !strchr(err.msg, '\n'), "%s: message '%s'", what, err.msg);
+    TU_CHECK(err.code == rc && err.msg[0] && !strchr(err.msg, '\n'), "%s: message '%s'", what, err.msg);
     if (!must1) must1 = xn;
-    CHECK(strstr(err.msg, must1) != NULL, "%s: message '%s' does not name %s", what, err.msg, must1);
+    TU_CHECK(strstr(err.msg, must1) != NULL, "%s: message '%s' does not name %s", what, err.msg, must1);
     if (must2)
-        CHECK(strstr(err.msg, must2) != NULL, "%s: message '%s' does not name %s", what, err.msg, must2);
+        TU_CHECK(strstr(err.msg, must2) != NULL, "%s: message '%s' does not name %s", what, err.msg, must2);
 }
 
 /* The sizes of the complete files whose header is the first bytes of buf
@@ -626,12 +614,12 @@ static void truncations(const uint8_t *buf, size_t len, const char *name, int is
             int rc = is_q ? cvr_plot3d_load_mem(xyz_for_q, xyz_len, "x", p, cut, name, NULL, &g, &err)
                           : cvr_plot3d_load_mem(p, cut, name, NULL, 0, NULL, NULL, &g, &err);
             if (rc == 0 || rc == CVR_ENONFINITE) /* misread data may be non-finite */
-                CHECK(rc || (g && g->dims[0] >= 2 && g->dims[1] >= 2 && g->dims[2] >= 2 &&
-                      cvr_all_finite(g->xyz, 3 * g->n_vertices, NULL)),
-                      "%s (a complete file of another layout): unsound grid", what);
+                TU_CHECK(rc || (g && g->dims[0] >= 2 && g->dims[1] >= 2 && g->dims[2] >= 2 &&
+                         cvr_all_finite(g->xyz, 3 * g->n_vertices, NULL)),
+                         "%s (a complete file of another layout): unsound grid", what);
             else
-                CHECK(rc == CVR_EFORMAT && g == NULL && strstr(err.msg, name),
-                      "%s (a complete file of another layout): %d %s", what, rc, err.msg);
+                TU_CHECK(rc == CVR_EFORMAT && g == NULL && strstr(err.msg, name),
+                         "%s (a complete file of another layout): %d %s", what, rc, err.msg);
             cvr_grid_destroy(g);
         } else if (is_q) {
             expect_fail(xyz_for_q, xyz_len, "x", p, cut, name, NULL, 0, name, NULL, what);
@@ -692,8 +680,8 @@ static void test_truncation(void)
             if (si == 0) { /* bluntfinq.bin cut inside its zero padding: complete */
                 for (size_t k = 0; k <= 484; k += 121) {
                     int rc = cvr_plot3d_load_mem(xb, xl, "x", qb, qend + k, "q", NULL, &g, &err);
-                    CHECK(rc == 0 && g && g->nfields == 7, "bluntfinq cut %zu bytes into its padding: %s",
-                          k, err.msg);
+                    TU_CHECK(rc == 0 && g && g->nfields == 7, "bluntfinq cut %zu bytes into its padding: %s",
+                             k, err.msg);
                     cvr_grid_destroy(g);
                     g = NULL;
                 }
@@ -703,11 +691,11 @@ static void test_truncation(void)
                                         "38x76x38 float32 XYZ+IBLANK: needs 1755916 bytes but the file has 1700000 (truncated)",
                                         "57x33x25 float32 XYZ: needs 564312 bytes but the file has 400000 (truncated)" };
             int rc = cvr_plot3d_load_mem(xb, si == 1 ? 1700000 : 400000, s->xyz, NULL, 0, NULL, NULL, &g, &err);
-            CHECK(rc == CVR_EFORMAT && strstr(err.msg, want_msg[si]) && strstr(err.msg, s->xyz),
-                  "truncated %s: '%s'", s->xyz, err.msg);
+            TU_CHECK(rc == CVR_EFORMAT && strstr(err.msg, want_msg[si]) && strstr(err.msg, s->xyz),
+                     "truncated %s: '%s'", s->xyz, err.msg);
             rc = cvr_plot3d_load_mem(xb, xl, s->xyz, qb, qend - 1000, s->q, NULL, &g, &err);
-            CHECK(rc == CVR_EFORMAT && strstr(err.msg, "float32 Q: needs") && strstr(err.msg, s->q),
-                  "truncated %s: '%s'", s->q, err.msg);
+            TU_CHECK(rc == CVR_EFORMAT && strstr(err.msg, "float32 Q: needs") && strstr(err.msg, s->q),
+                     "truncated %s: '%s'", s->q, err.msg);
             if (si == 1) /* postxyz.bin cut 1..8 bytes into IBLANK (it starts with -1s) */
                 for (size_t k = 1; k <= 8; k++)
                     expect_fail(xb, 12 + 12 * n + k, "postxyz.bin", NULL, 0, NULL, NULL, CVR_EFORMAT,
@@ -747,7 +735,7 @@ static void test_malformed(void)
         COPY_GOOD();
         p3s_patch_i32(&b, 4, -3, 1);
         cvr_plot3d_load_mem(b.p, b.len, "neg.xyz", NULL, 0, NULL, NULL, &g, &err);
-        CHECK(strstr(err.msg, "negative") && strstr(err.msg, "neg.xyz"), "message '%s'", err.msg);
+        TU_CHECK(strstr(err.msg, "negative") && strstr(err.msg, "neg.xyz"), "message '%s'", err.msg);
     }
 
     /* dims whose product does not match the size: too few, too many */
@@ -808,7 +796,7 @@ static void test_malformed(void)
         cvr_err_t err;
         cvr_grid_t *g = NULL;
         cvr_plot3d_load_mem(good.p, good.len, "a.xyz", b.p, b.len, "b.q", NULL, &g, &err);
-        CHECK(strstr(err.msg, "a.xyz") && strstr(err.msg, "b.q"), "names both: '%s'", err.msg);
+        TU_CHECK(strstr(err.msg, "a.xyz") && strstr(err.msg, "b.q"), "names both: '%s'", err.msg);
     }
     p3s_block_free(&other);
     /* Q with another block count */
@@ -849,12 +837,12 @@ static void test_malformed(void)
         p3s_enc_t eib = { 1, 0, 0, 4, 1, 0, 0 };
         p3s_buf_t ib = { 0 };
         p3s_write_xyz(&ib, &eib, &blk, 1);
-        CHECK(blk.ib[0] == 1, "fixture IBLANK starts with 1");
+        TU_CHECK(blk.ib[0] == 1, "fixture IBLANK starts with 1");
         for (size_t k = 1; k <= 3; k++) {
             cvr_grid_t *g = NULL;
             cvr_err_t err;
             int rc = cvr_plot3d_load_mem(ib.p, 12 + 12 * 60 + k, "ib.xyz", NULL, 0, NULL, NULL, &g, &err);
-            CHECK(rc == 0 && g && !g->blank, "cut %zu bytes into IBLANK: %d %s", k, rc, err.msg);
+            TU_CHECK(rc == 0 && g && !g->blank, "cut %zu bytes into IBLANK: %d %s", k, rc, err.msg);
             if (g) grid_matches(g, &blk, 0, 0, 0, "cut into IBLANK");
             cvr_grid_destroy(g);
         }
@@ -919,8 +907,8 @@ static void test_malformed(void)
     {
         cvr_grid_t *g = NULL;
         cvr_err_t err;
-        CHECK(cvr_plot3d_load_mem(good.p, good.len, "max.xyz", NULL, 0, NULL, &o, &g, &err) == 0,
-              "max_vertices = n: %s", err.msg);
+        TU_CHECK(cvr_plot3d_load_mem(good.p, good.len, "max.xyz", NULL, 0, NULL, &o, &g, &err) == 0,
+                 "max_vertices = n: %s", err.msg);
         cvr_grid_destroy(g);
     }
     o.max_vertices = 0;
@@ -939,21 +927,21 @@ static void test_malformed(void)
     char p1[512];
     snprintf(p1, sizeof p1, "%s/does-not-exist.xyz", tmpdir);
     int rc = cvr_plot3d_load(p1, NULL, NULL, &g, &err);
-    CHECK(rc == CVR_EIO && g == sentinel && strstr(err.msg, p1), "missing file: %d %s", rc, err.msg);
+    TU_CHECK(rc == CVR_EIO && g == sentinel && strstr(err.msg, p1), "missing file: %d %s", rc, err.msg);
     rc = cvr_plot3d_load(tmpdir, NULL, NULL, &g, &err);
-    CHECK(rc == CVR_EIO && g == sentinel && strstr(err.msg, tmpdir), "directory: %d %s", rc, err.msg);
+    TU_CHECK(rc == CVR_EIO && g == sentinel && strstr(err.msg, tmpdir), "directory: %d %s", rc, err.msg);
     snprintf(p1, sizeof p1, "%s/short.xyz", tmpdir);
     spit(p1, good.p, good.len - 5);
     rc = cvr_plot3d_load(p1, NULL, NULL, &g, &err);
-    CHECK(rc == CVR_EFORMAT && g == sentinel && strstr(err.msg, p1), "short file: %d %s", rc, err.msg);
+    TU_CHECK(rc == CVR_EFORMAT && g == sentinel && strstr(err.msg, p1), "short file: %d %s", rc, err.msg);
     static cvr_plot3d_info_t in;
     rc = cvr_plot3d_probe(p1, &in, &err);
-    CHECK(rc == CVR_EFORMAT && strstr(err.msg, p1), "probe short file: %d %s", rc, err.msg);
+    TU_CHECK(rc == CVR_EFORMAT && strstr(err.msg, p1), "probe short file: %d %s", rc, err.msg);
     char p2[512];
     snprintf(p2, sizeof p2, "%s/good.xyz", tmpdir);
     spit(p2, good.p, good.len);
     rc = cvr_plot3d_load(p2, p1, NULL, &g, &err);
-    CHECK(rc == CVR_EFORMAT && g == sentinel && strstr(err.msg, p1), "short Q file: %d %s", rc, err.msg);
+    TU_CHECK(rc == CVR_EFORMAT && g == sentinel && strstr(err.msg, p1), "short Q file: %d %s", rc, err.msg);
     unlink(p1);
     unlink(p2);
 
@@ -994,7 +982,7 @@ static int run(const char *cmd, char **out)
 static void test_cmd_info(void)
 {
     const char *build = getenv("CVR_BUILD_ROOT"), *dir = getenv("CVR_DATA_DIR");
-    CHECK(build && dir, "CVR_BUILD_ROOT / CVR_DATA_DIR not set (run under meson test)");
+    TU_CHECK(build && dir, "CVR_BUILD_ROOT / CVR_DATA_DIR not set (run under meson test)");
     if (!build || !dir) return;
     char cmd[4096], *out = NULL;
     snprintf(cmd, sizeof cmd,
@@ -1002,7 +990,7 @@ static void test_cmd_info(void)
              "'%s'/lox-post/postxyz.bin '%s'/lox-post/postq.bin '%s'/combustor/combxyz.bin "
              "'%s'/combustor/combq.bin 2>&1", build, dir, dir, dir, dir, dir, dir);
     int st = run(cmd, &out);
-    CHECK(st == 0, "cvrd info on the six files: exit %d\n%s", st, out ? out : "");
+    TU_CHECK(st == 0, "cvrd info on the six files: exit %d\n%s", st, out ? out : "");
     static const char *const want[] = {
         "bluntfinxyz.bin: PLOT3D XYZ file, 491532 bytes",
         "bluntfinq.bin: PLOT3D Q file, 819712 bytes",
@@ -1019,7 +1007,7 @@ static void test_cmd_info(void)
         "  energy:     [0, 0]",
     };
     for (size_t i = 0; out && i < sizeof want / sizeof want[0]; i++)
-        CHECK(strstr(out, want[i]) != NULL, "cvrd info output lacks '%s'", want[i]);
+        TU_CHECK(strstr(out, want[i]) != NULL, "cvrd info output lacks '%s'", want[i]);
     free(out);
     out = NULL;
 
@@ -1027,31 +1015,31 @@ static void test_cmd_info(void)
     snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info '%s/nope.xyz' '%s'/bluntfin/bluntfinxyz.bin 2>&1 >/dev/null",
              build, tmpdir, dir);
     st = run(cmd, &out);
-    CHECK(st == 1 && out && !strncmp(out, "cvrd info: ", 11) && strstr(out, "nope.xyz") &&
-          strchr(out, '\n') == out + strlen(out) - 1,
-          "cvrd info on a missing file: exit %d, stderr '%s'", st, out ? out : "");
+    TU_CHECK(st == 1 && out && !strncmp(out, "cvrd info: ", 11) && strstr(out, "nope.xyz") &&
+             strchr(out, '\n') == out + strlen(out) - 1,
+             "cvrd info on a missing file: exit %d, stderr '%s'", st, out ? out : "");
     free(out);
     out = NULL;
     snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info '%s/nope.xyz' '%s'/bluntfin/bluntfinxyz.bin 2>/dev/null",
              build, tmpdir, dir);
     st = run(cmd, &out);
-    CHECK(st == 1 && out && strstr(out, "bluntfinxyz.bin: PLOT3D XYZ file"), "the good file is still described");
+    TU_CHECK(st == 1 && out && strstr(out, "bluntfinxyz.bin: PLOT3D XYZ file"), "the good file is still described");
     free(out);
     out = NULL;
 
     snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info 2>&1", build);
     st = run(cmd, &out);
-    CHECK(st == 2 && out && strstr(out, "cvrd info: "), "cvrd info without files: exit %d '%s'", st, out);
+    TU_CHECK(st == 2 && out && strstr(out, "cvrd info: "), "cvrd info without files: exit %d '%s'", st, out);
     free(out);
     out = NULL;
     snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info --bogus x 2>&1", build);
     st = run(cmd, &out);
-    CHECK(st == 2, "cvrd info --bogus: exit %d", st);
+    TU_CHECK(st == 2, "cvrd info --bogus: exit %d", st);
     free(out);
     out = NULL;
     snprintf(cmd, sizeof cmd, "'%s/server/cvrd' info --help", build);
     st = run(cmd, &out);
-    CHECK(st == 0 && out && strstr(out, "usage: cvrd info FILE..."), "cvrd info --help: exit %d", st);
+    TU_CHECK(st == 0 && out && strstr(out, "usage: cvrd info FILE..."), "cvrd info --help: exit %d", st);
     free(out);
 }
 
@@ -1063,20 +1051,20 @@ int main(void)
         return 1;
     }
     test_real();
-    printf("real data sets:  %d checks so far, %d failed\n", n_checks, n_failed);
+    printf("real data sets:  %d checks so far, %d failed\n", tu_checks, tu_failures);
     test_encodings();
     printf("encodings:       %d files pairs round-tripped, %d checks so far, %d failed\n",
-           n_encodings, n_checks, n_failed);
+           n_encodings, tu_checks, tu_failures);
     test_truncation();
     /* The ambiguous cuts are the format's, and rare: if they were common the
      * truncation test would be testing nothing. */
-    CHECK(n_ambiguous * 100 < n_truncations, "%lld of %lld cuts ambiguous", (long long)n_ambiguous,
-          (long long)n_truncations);
+    TU_CHECK(n_ambiguous * 100 < n_truncations, "%lld of %lld cuts ambiguous", (long long)n_ambiguous,
+             (long long)n_truncations);
     printf("truncations:     %lld cuts (%lld complete files of another layout), %d checks so far, "
-           "%d failed\n", (long long)n_truncations, (long long)n_ambiguous, n_checks, n_failed);
+           "%d failed\n", (long long)n_truncations, (long long)n_ambiguous, tu_checks, tu_failures);
     test_malformed();
     test_cmd_info();
-    printf("malformed, info: %d checks in all, %d failed\n", n_checks, n_failed);
+    printf("malformed, info: %d checks in all, %d failed\n", tu_checks, tu_failures);
     rmdir(tmpdir);
-    return n_failed ? 1 : 0;
+    return tu_failures ? 1 : 0;
 }

@@ -1,8 +1,11 @@
-/* testutil.h - shared helpers of the renderer tests: checks that count
- * failures, a constant transfer function, the rays of PROTOCOL §2 computed
- * independently of the renderer, a brute-force chord oracle over all
- * exterior triangles, and the command that re-renders one failing pixel
- * with a trace (written as a request file for `cvrd render`).
+/* testutil.h - shared helpers of the C tests (unit, integration: include it
+ * by relative path): TU_CHECK counting checks and failures, a constant
+ * transfer function, the rays of PROTOCOL §2 computed independently of the
+ * renderer, a brute-force chord oracle over all exterior triangles, and the
+ * command that re-renders one failing pixel with a trace (written as a
+ * request file for `cvrd render`).  Needs the core headers on the include
+ * path (core_dep, or serve_dep which carries it); every helper is inline, so
+ * a test pays only for what it uses.
  */
 #ifndef CVR_TESTUTIL_H
 #define CVR_TESTUTIL_H
@@ -22,17 +25,19 @@
 
 static int tu_failures, tu_checks;
 
-#define TU_CHECK(cond, ...)                                   \
-    do {                                                      \
-        tu_checks++;                                          \
-        if (!(cond)) {                                        \
-            tu_failures++;                                    \
-            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__); \
-            fprintf(stderr, __VA_ARGS__);                     \
-            fputc('\n', stderr);                              \
-        }                                                     \
+/* One check: counted; on failure one line "FAIL file:line: cond: message". */
+#define TU_CHECK(cond, ...)                                                  \
+    do {                                                                     \
+        tu_checks++;                                                         \
+        if (!(cond)) {                                                       \
+            tu_failures++;                                                   \
+            fprintf(stderr, "FAIL %s:%d: %s: ", __FILE__, __LINE__, #cond);  \
+            fprintf(stderr, __VA_ARGS__);                                    \
+            fputc('\n', stderr);                                             \
+        }                                                                    \
     } while (0)
 
+/* Prints "NAME: N checks, M failures"; the exit status of the test. */
 static inline int tu_summary(const char *name)
 {
     printf("%s: %d checks, %d failures\n", name, tu_checks, tu_failures);
@@ -93,9 +98,6 @@ static inline void tu_ray(const cvr_camera_t *c, int W, int H, int x, int y, dou
 }
 
 /* ---- brute-force chord oracle ---------------------------------------------- */
-static const int TU_TRI[12][3] = { { 0, 2, 6 }, { 0, 6, 4 }, { 1, 3, 7 }, { 1, 7, 5 }, { 0, 1, 5 }, { 0, 5, 4 },
-                                   { 2, 3, 7 }, { 2, 7, 6 }, { 0, 1, 3 }, { 0, 3, 2 }, { 4, 5, 7 }, { 4, 7, 6 } };
-
 typedef struct tu_tri {
     double p[3][3];
 } tu_tri_t;
@@ -112,6 +114,9 @@ static inline int tu_live(const cvr_grid_t *g, int i, int j, int k)
 /* All exterior triangles: faces of live cells whose neighbour is absent. */
 static inline tu_tri_t *tu_exterior(const cvr_grid_t *g, int *count)
 {
+    /* two triangles per face, faces -i +i -j +j -k +k; corner c = i + 2j + 4k */
+    static const int TU_TRI[12][3] = { { 0, 2, 6 }, { 0, 6, 4 }, { 1, 3, 7 }, { 1, 7, 5 }, { 0, 1, 5 }, { 0, 5, 4 },
+                                       { 2, 3, 7 }, { 2, 7, 6 }, { 0, 1, 3 }, { 0, 3, 2 }, { 4, 5, 7 }, { 4, 7, 6 } };
     int n = 0, cap = 1024;
     tu_tri_t *t = malloc(sizeof *t * cap);
     for (int k = 0; k < g->dims[2] - 1; k++)
@@ -137,7 +142,7 @@ static inline tu_tri_t *tu_exterior(const cvr_grid_t *g, int *count)
     return t;
 }
 
-static int tu_dcmp(const void *a, const void *b)
+static inline int tu_dcmp(const void *a, const void *b)
 {
     double x = *(const double *)a, y = *(const double *)b;
     return (x > y) - (x < y);
