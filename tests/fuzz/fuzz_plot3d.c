@@ -64,23 +64,6 @@ static void add_synth(const p3s_enc_t *e, int nb, const int32_t (*dims)[3])
     for (int b = 0; b < nb; b++) p3s_block_free(&blk[b]);
 }
 
-static uint8_t *slurp(const char *path, size_t *len)
-{
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    uint8_t *p = p3s_xmalloc((size_t)n);
-    if (fread(p, 1, (size_t)n, f) != (size_t)n) {
-        free(p);
-        p = NULL;
-    }
-    fclose(f);
-    *len = (size_t)n;
-    return p;
-}
-
 /* Mutate a copy of p[0..n): returns the new buffer and *out_n. */
 static uint8_t *mutate(const uint8_t *p, size_t n, size_t *out_n)
 {
@@ -213,8 +196,8 @@ int main(void)
         snprintf(xp, sizeof xp, "%s/%s/%s", dir ? dir : "(CVR_DATA_DIR unset)", real[i][0], real[i][1]);
         snprintf(qp, sizeof qp, "%s/%s/%s", dir ? dir : "(CVR_DATA_DIR unset)", real[i][0], real[i][2]);
         seed_t *s = &seeds[nseeds];
-        s->x = dir ? slurp(xp, &s->xl) : NULL;
-        s->q = dir ? slurp(qp, &s->ql) : NULL;
+        s->x = dir ? p3s_slurp(xp, &s->xl) : NULL;
+        s->q = dir ? p3s_slurp(qp, &s->ql) : NULL;
         if (!s->x || !s->q) {
             fprintf(stderr, "FAIL: cannot read %s / %s: the NASA data is required\n", xp, qp);
             return 1;

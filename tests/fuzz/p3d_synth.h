@@ -5,7 +5,8 @@
  * A block holds its values as doubles; float32 files store (float)value, so a
  * reader is exact iff grid value == (float)value.  Values have full
  * mantissas (1/3 offsets) so misread float64 data never looks like zeros.
- * All helpers abort() on allocation failure: this is test code.
+ * All helpers abort() on allocation failure: this is test code.  Also here:
+ * p3s_slurp, reading a whole file back (the NASA data, files written here).
  */
 #ifndef P3D_SYNTH_H
 #define P3D_SYNTH_H
@@ -221,6 +222,30 @@ static inline void p3s_block_free(p3s_block_t *blk)
     for (int a = 0; a < 5; a++) free(blk->q[a]);
     free(blk->ib);
     memset(blk, 0, sizeof *blk);
+}
+
+/* The whole file at path: a malloc'd buffer (caller frees) and its size in
+ * *len; NULL when it cannot be opened or read, *len then untouched. */
+static inline uint8_t *p3s_slurp(const char *path, size_t *len)
+{
+    FILE *f = fopen(path, "rb");
+    if (!f) return NULL;
+    fseek(f, 0, SEEK_END);
+    long n = ftell(f);
+    fseek(f, 0, SEEK_SET);
+    if (n < 0) {
+        fclose(f);
+        return NULL;
+    }
+    uint8_t *p = p3s_xmalloc((size_t)n);
+    size_t got = fread(p, 1, (size_t)n, f);
+    fclose(f);
+    if (got != (size_t)n) {
+        free(p);
+        return NULL;
+    }
+    *len = (size_t)n;
+    return p;
 }
 
 #endif

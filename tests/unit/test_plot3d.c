@@ -31,24 +31,6 @@ static char tmpdir[256];
 /* Helpers                                                                   */
 /* ------------------------------------------------------------------------ */
 
-static uint8_t *slurp(const char *path, size_t *len)
-{
-    FILE *f = fopen(path, "rb");
-    if (!f) return NULL;
-    fseek(f, 0, SEEK_END);
-    long n = ftell(f);
-    fseek(f, 0, SEEK_SET);
-    uint8_t *p = p3s_xmalloc((size_t)n);
-    size_t got = fread(p, 1, (size_t)n, f);
-    fclose(f);
-    if (got != (size_t)n) {
-        free(p);
-        return NULL;
-    }
-    *len = (size_t)n;
-    return p;
-}
-
 static void spit(const char *path, const void *p, size_t n)
 {
     FILE *f = fopen(path, "wb");
@@ -168,129 +150,142 @@ static void check_against_raw(const real_set_t *s, const cvr_grid_t *g, const ui
     }
 }
 
-static void test_real(void)
+/* Calls fn on each of the three NASA sets under dir: its paths and their
+ * contents (NULL where a file cannot be read), freed after the call. */
+typedef void real_fn(int si, const real_set_t *s, const char *xp, const char *qp, const uint8_t *xb,
+                     size_t xl, const uint8_t *qb, size_t ql);
+
+static void each_real_set(const char *dir, real_fn *fn)
 {
-    const char *dir = getenv("CVR_DATA_DIR");
-    TU_CHECK(dir && *dir, "CVR_DATA_DIR is not set: the NASA data is required");
-    if (!dir || !*dir) return;
     for (int si = 0; si < 3; si++) {
         const real_set_t *s = &real_sets[si];
         char xp[1024], qp[1024];
         snprintf(xp, sizeof xp, "%s/%s/%s", dir, s->dir, s->xyz);
         snprintf(qp, sizeof qp, "%s/%s/%s", dir, s->dir, s->q);
         size_t xl = 0, ql = 0;
-        uint8_t *xb = slurp(xp, &xl), *qb = slurp(qp, &ql);
-        TU_CHECK(xb && qb, "cannot read %s or %s: the NASA data is required", xp, qp);
-        if (!xb || !qb) {
-            free(xb);
-            free(qb);
-            continue;
-        }
-        cvr_grid_t *g = NULL;
-        cvr_err_t err;
-        cvr_err_clear(&err);
-        int rc = cvr_plot3d_load(xp, qp, NULL, &g, &err);
-        TU_CHECK(rc == 0 && g, "%s: load failed: %d %s", s->dir, rc, err.msg);
-        if (rc == 0) {
-            TU_CHECK(!memcmp(g->dims, s->dims, sizeof s->dims), "%s dims %dx%dx%d", s->dir, g->dims[0],
-                     g->dims[1], g->dims[2]);
-            TU_CHECK(g->n_vertices == (int64_t)s->dims[0] * s->dims[1] * s->dims[2], "%s n", s->dir);
-            TU_CHECK(g->nfields == 7, "%s nfields %d", s->dir, g->nfields);
-            for (int f = 0; f < 7 && f < g->nfields; f++)
-                TU_CHECK(!strcmp(g->fields[f].name, fnames[f]), "%s field %d is %s", s->dir, f,
-                         g->fields[f].name);
-            TU_CHECK((g->blank != NULL) == s->iblank, "%s blank %p", s->dir, (void *)g->blank);
-            if (g->nfields == 7) check_against_raw(s, g, xb, xl, qb, ql);
-
-            if (si == 0) { /* Blunt Fin: README density range */
-                TU_CHECK(fabs(g->fields[0].range[0] - 0.1926) < 1e-6 &&
-                         fabs(g->fields[0].range[1] - 4.9775) < 1e-6,
-                         "bluntfin density range [%.7g, %.7g]", g->fields[0].range[0],
-                         g->fields[0].range[1]);
-            }
-            if (si == 1) { /* LOX Post: IBLANK counts, density 1 */
-                int64_t live = 0, dead = 0;
-                for (int64_t v = 0; g->blank && v < g->n_vertices; v++) {
-                    if (g->blank[v] == 1) live++;
-                    else if (g->blank[v] == 0) dead++;
-                }
-                TU_CHECK(live == 105412 && dead == 4332, "lox blank: %lld live %lld blanked",
-                         (long long)live, (long long)dead);
-                TU_CHECK(g->fields[0].range[0] == 1.0f && g->fields[0].range[1] == 1.0f,
-                         "lox density [%g, %g]", g->fields[0].range[0], g->fields[0].range[1]);
-            }
-            if (si == 2) /* Combustor: energy zero everywhere */
-                TU_CHECK(g->fields[4].range[0] == 0.0f && g->fields[4].range[1] == 0.0f,
-                         "combustor energy [%g, %g]", g->fields[4].range[0], g->fields[4].range[1]);
-        }
-        cvr_grid_destroy(g);
-
-        /* The memory API gives the same grid; IBLANK ignore drops the mask. */
-        cvr_plot3d_opts_t o = { .block = 0, .iblank = CVR_IBLANK_IGNORE };
-        cvr_grid_t *g2 = NULL;
-        rc = cvr_plot3d_load_mem(xb, xl, s->xyz, NULL, 0, NULL, &o, &g2, &err);
-        TU_CHECK(rc == 0 && g2 && g2->blank == NULL && g2->nfields == 0, "%s ignore: %d %s", s->dir,
-                 rc, err.msg);
-        cvr_grid_destroy(g2);
-
-        /* The two files swapped are an error naming the file. */
-        g2 = NULL;
-        rc = cvr_plot3d_load_mem(qb, ql, s->q, NULL, 0, NULL, NULL, &g2, &err);
-        TU_CHECK(rc == CVR_EFORMAT && g2 == NULL && strstr(err.msg, s->q), "%s as XYZ: %d %s", s->q,
-                 rc, err.msg);
-        rc = cvr_plot3d_load_mem(xb, xl, s->xyz, xb, xl, s->xyz, NULL, &g2, &err);
-        TU_CHECK(rc == CVR_EFORMAT && g2 == NULL, "%s as Q: %d %s", s->xyz, rc, err.msg);
-
-        /* Probe both. */
-        static cvr_plot3d_info_t in;
-        rc = cvr_plot3d_probe(xp, &in, &err);
-        TU_CHECK(rc == 0, "probe %s: %s", xp, err.msg);
-        if (rc == 0) {
-            TU_CHECK(in.kind == 'X' && in.big_endian == 1 && in.record_markers == 0 &&
-                     in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
-                     "%s encoding: kind %c be %d m %d mb %d nb %d p %d", s->xyz, in.kind,
-                     in.big_endian, in.record_markers, in.multiblock, in.nblocks, in.precision);
-            TU_CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->xyz);
-            TU_CHECK(in.has_iblank == s->iblank, "%s has_iblank %d", s->xyz, in.has_iblank);
-            TU_CHECK(in.file_bytes == (int64_t)xl && in.trailing_bytes == 0, "%s bytes", s->xyz);
-            TU_CHECK(in.nranges == 3, "%s nranges", s->xyz);
-            if (si == 1)
-                TU_CHECK(in.iblank_pos == 105412 && in.iblank_zero == 0 && in.iblank_neg == 4332,
-                         "lox IBLANK counts %lld %lld %lld", (long long)in.iblank_pos,
-                         (long long)in.iblank_zero, (long long)in.iblank_neg);
-            else
-                TU_CHECK(in.iblank_pos + in.iblank_zero + in.iblank_neg == 0, "%s counts", s->xyz);
-        }
-        rc = cvr_plot3d_probe(qp, &in, &err);
-        TU_CHECK(rc == 0, "probe %s: %s", qp, err.msg);
-        if (rc == 0) {
-            TU_CHECK(in.kind == 'Q' && in.big_endian == 1 && in.record_markers == 0 &&
-                     in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
-                     "%s encoding", s->q);
-            TU_CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->q);
-            TU_CHECK(in.nranges == 5, "%s nranges", s->q);
-            TU_CHECK(in.file_bytes == (int64_t)ql, "%s file_bytes", s->q);
-            for (int h = 0; h < 4; h++)
-                TU_CHECK(in.q_header[h] == be_f32(qb + 12 + 4 * h), "%s q_header[%d] %g", s->q, h,
-                         in.q_header[h]);
-            if (si == 0) {
-                TU_CHECK(in.trailing_bytes == 484, "bluntfinq trailing %lld",
-                         (long long)in.trailing_bytes);
-                TU_CHECK(fabs(in.q_header[0] - 2.95) < 1e-6 && in.q_header[1] == 0 &&
-                         fabs(in.q_header[2] - 2.1e6) < 1, "bluntfin mach/alpha/re %g %g %g",
-                         in.q_header[0], in.q_header[1], in.q_header[2]);
-                TU_CHECK(fabs(in.ranges[0][0] - 0.1926) < 1e-6 && fabs(in.ranges[0][1] - 4.9775) < 1e-6,
-                         "bluntfin probe density range");
-            } else {
-                TU_CHECK(in.trailing_bytes == 0, "%s trailing %lld", s->q, (long long)in.trailing_bytes);
-            }
-            if (si == 2)
-                TU_CHECK(in.q_header[0] == 0 && in.q_header[1] == 0 && in.q_header[2] == 0 &&
-                         in.q_header[3] == 0, "combustor Q header not all zero");
-        }
+        uint8_t *xb = p3s_slurp(xp, &xl), *qb = p3s_slurp(qp, &ql);
+        fn(si, s, xp, qp, xb, xl, qb, ql);
         free(xb);
         free(qb);
     }
+}
+
+/* One set through the path and memory APIs, swapped files, both probes. */
+static void check_real_set(int si, const real_set_t *s, const char *xp, const char *qp, const uint8_t *xb,
+                           size_t xl, const uint8_t *qb, size_t ql)
+{
+    TU_CHECK(xb && qb, "cannot read %s or %s: the NASA data is required", xp, qp);
+    if (!xb || !qb) return;
+    cvr_grid_t *g = NULL;
+    cvr_err_t err;
+    cvr_err_clear(&err);
+    int rc = cvr_plot3d_load(xp, qp, NULL, &g, &err);
+    TU_CHECK(rc == 0 && g, "%s: load failed: %d %s", s->dir, rc, err.msg);
+    if (rc == 0) {
+        TU_CHECK(!memcmp(g->dims, s->dims, sizeof s->dims), "%s dims %dx%dx%d", s->dir, g->dims[0],
+                 g->dims[1], g->dims[2]);
+        TU_CHECK(g->n_vertices == (int64_t)s->dims[0] * s->dims[1] * s->dims[2], "%s n", s->dir);
+        TU_CHECK(g->nfields == 7, "%s nfields %d", s->dir, g->nfields);
+        for (int f = 0; f < 7 && f < g->nfields; f++)
+            TU_CHECK(!strcmp(g->fields[f].name, fnames[f]), "%s field %d is %s", s->dir, f,
+                     g->fields[f].name);
+        TU_CHECK((g->blank != NULL) == s->iblank, "%s blank %p", s->dir, (void *)g->blank);
+        if (g->nfields == 7) check_against_raw(s, g, xb, xl, qb, ql);
+
+        if (si == 0) { /* Blunt Fin: README density range */
+            TU_CHECK(fabs(g->fields[0].range[0] - 0.1926) < 1e-6 &&
+                     fabs(g->fields[0].range[1] - 4.9775) < 1e-6,
+                     "bluntfin density range [%.7g, %.7g]", g->fields[0].range[0],
+                     g->fields[0].range[1]);
+        }
+        if (si == 1) { /* LOX Post: IBLANK counts, density 1 */
+            int64_t live = 0, dead = 0;
+            for (int64_t v = 0; g->blank && v < g->n_vertices; v++) {
+                if (g->blank[v] == 1) live++;
+                else if (g->blank[v] == 0) dead++;
+            }
+            TU_CHECK(live == 105412 && dead == 4332, "lox blank: %lld live %lld blanked",
+                     (long long)live, (long long)dead);
+            TU_CHECK(g->fields[0].range[0] == 1.0f && g->fields[0].range[1] == 1.0f,
+                     "lox density [%g, %g]", g->fields[0].range[0], g->fields[0].range[1]);
+        }
+        if (si == 2) /* Combustor: energy zero everywhere */
+            TU_CHECK(g->fields[4].range[0] == 0.0f && g->fields[4].range[1] == 0.0f,
+                     "combustor energy [%g, %g]", g->fields[4].range[0], g->fields[4].range[1]);
+    }
+    cvr_grid_destroy(g);
+
+    /* The memory API gives the same grid; IBLANK ignore drops the mask. */
+    cvr_plot3d_opts_t o = { .block = 0, .iblank = CVR_IBLANK_IGNORE };
+    cvr_grid_t *g2 = NULL;
+    rc = cvr_plot3d_load_mem(xb, xl, s->xyz, NULL, 0, NULL, &o, &g2, &err);
+    TU_CHECK(rc == 0 && g2 && g2->blank == NULL && g2->nfields == 0, "%s ignore: %d %s", s->dir,
+             rc, err.msg);
+    cvr_grid_destroy(g2);
+
+    /* The two files swapped are an error naming the file. */
+    g2 = NULL;
+    rc = cvr_plot3d_load_mem(qb, ql, s->q, NULL, 0, NULL, NULL, &g2, &err);
+    TU_CHECK(rc == CVR_EFORMAT && g2 == NULL && strstr(err.msg, s->q), "%s as XYZ: %d %s", s->q,
+             rc, err.msg);
+    rc = cvr_plot3d_load_mem(xb, xl, s->xyz, xb, xl, s->xyz, NULL, &g2, &err);
+    TU_CHECK(rc == CVR_EFORMAT && g2 == NULL, "%s as Q: %d %s", s->xyz, rc, err.msg);
+
+    /* Probe both. */
+    static cvr_plot3d_info_t in;
+    rc = cvr_plot3d_probe(xp, &in, &err);
+    TU_CHECK(rc == 0, "probe %s: %s", xp, err.msg);
+    if (rc == 0) {
+        TU_CHECK(in.kind == 'X' && in.big_endian == 1 && in.record_markers == 0 &&
+                 in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
+                 "%s encoding: kind %c be %d m %d mb %d nb %d p %d", s->xyz, in.kind,
+                 in.big_endian, in.record_markers, in.multiblock, in.nblocks, in.precision);
+        TU_CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->xyz);
+        TU_CHECK(in.has_iblank == s->iblank, "%s has_iblank %d", s->xyz, in.has_iblank);
+        TU_CHECK(in.file_bytes == (int64_t)xl && in.trailing_bytes == 0, "%s bytes", s->xyz);
+        TU_CHECK(in.nranges == 3, "%s nranges", s->xyz);
+        if (si == 1)
+            TU_CHECK(in.iblank_pos == 105412 && in.iblank_zero == 0 && in.iblank_neg == 4332,
+                     "lox IBLANK counts %lld %lld %lld", (long long)in.iblank_pos,
+                     (long long)in.iblank_zero, (long long)in.iblank_neg);
+        else
+            TU_CHECK(in.iblank_pos + in.iblank_zero + in.iblank_neg == 0, "%s counts", s->xyz);
+    }
+    rc = cvr_plot3d_probe(qp, &in, &err);
+    TU_CHECK(rc == 0, "probe %s: %s", qp, err.msg);
+    if (rc == 0) {
+        TU_CHECK(in.kind == 'Q' && in.big_endian == 1 && in.record_markers == 0 &&
+                 in.multiblock == 0 && in.nblocks == 1 && in.precision == 4,
+                 "%s encoding", s->q);
+        TU_CHECK(!memcmp(in.dims[0], s->dims, sizeof s->dims), "%s probe dims", s->q);
+        TU_CHECK(in.nranges == 5, "%s nranges", s->q);
+        TU_CHECK(in.file_bytes == (int64_t)ql, "%s file_bytes", s->q);
+        for (int h = 0; h < 4; h++)
+            TU_CHECK(in.q_header[h] == be_f32(qb + 12 + 4 * h), "%s q_header[%d] %g", s->q, h,
+                     in.q_header[h]);
+        if (si == 0) {
+            TU_CHECK(in.trailing_bytes == 484, "bluntfinq trailing %lld",
+                     (long long)in.trailing_bytes);
+            TU_CHECK(fabs(in.q_header[0] - 2.95) < 1e-6 && in.q_header[1] == 0 &&
+                     fabs(in.q_header[2] - 2.1e6) < 1, "bluntfin mach/alpha/re %g %g %g",
+                     in.q_header[0], in.q_header[1], in.q_header[2]);
+            TU_CHECK(fabs(in.ranges[0][0] - 0.1926) < 1e-6 && fabs(in.ranges[0][1] - 4.9775) < 1e-6,
+                     "bluntfin probe density range");
+        } else {
+            TU_CHECK(in.trailing_bytes == 0, "%s trailing %lld", s->q, (long long)in.trailing_bytes);
+        }
+        if (si == 2)
+            TU_CHECK(in.q_header[0] == 0 && in.q_header[1] == 0 && in.q_header[2] == 0 &&
+                     in.q_header[3] == 0, "combustor Q header not all zero");
+    }
+}
+
+static void test_real(void)
+{
+    const char *dir = getenv("CVR_DATA_DIR");
+    TU_CHECK(dir && *dir, "CVR_DATA_DIR is not set: the NASA data is required");
+    if (!dir || !*dir) return;
+    each_real_set(dir, check_real_set);
 }
 
 /* ------------------------------------------------------------------------ */
@@ -630,6 +625,43 @@ static void truncations(const uint8_t *buf, size_t len, const char *name, int is
     }
 }
 
+/* One real set cut at every offset near its ends and every 997th between;
+ * the messages of truncated files. */
+static void truncate_real_set(int si, const real_set_t *s, const char *xp, const char *qp,
+                              const uint8_t *xb, size_t xl, const uint8_t *qb, size_t ql)
+{
+    if (!xb || !qb) return; /* already a failure in test_real */
+    const size_t n = (size_t)s->dims[0] * s->dims[1] * s->dims[2];
+    const size_t qend = 28 + 20 * n;
+    truncations(xb, xl, s->xyz, 0, 0, 1, 997, NULL, 0);
+    truncations(qb, qend, s->q, 1, 0, 1, 997, xb, xl);
+    cvr_grid_t *g = NULL;
+    cvr_err_t err;
+    if (si == 0) { /* bluntfinq.bin cut inside its zero padding: complete */
+        for (size_t k = 0; k <= 484; k += 121) {
+            int rc = cvr_plot3d_load_mem(xb, xl, "x", qb, qend + k, "q", NULL, &g, &err);
+            TU_CHECK(rc == 0 && g && g->nfields == 7, "bluntfinq cut %zu bytes into its padding: %s",
+                     k, err.msg);
+            cvr_grid_destroy(g);
+            g = NULL;
+        }
+    }
+    /* the message of a truncated file says what the file should hold */
+    const char *want_msg[3] = { "40x32x32 float32 XYZ: needs 491532 bytes but the file has 400000 (truncated)",
+                                "38x76x38 float32 XYZ+IBLANK: needs 1755916 bytes but the file has 1700000 (truncated)",
+                                "57x33x25 float32 XYZ: needs 564312 bytes but the file has 400000 (truncated)" };
+    int rc = cvr_plot3d_load_mem(xb, si == 1 ? 1700000 : 400000, s->xyz, NULL, 0, NULL, NULL, &g, &err);
+    TU_CHECK(rc == CVR_EFORMAT && strstr(err.msg, want_msg[si]) && strstr(err.msg, s->xyz),
+             "truncated %s: '%s'", s->xyz, err.msg);
+    rc = cvr_plot3d_load_mem(xb, xl, s->xyz, qb, qend - 1000, s->q, NULL, &g, &err);
+    TU_CHECK(rc == CVR_EFORMAT && strstr(err.msg, "float32 Q: needs") && strstr(err.msg, s->q),
+             "truncated %s: '%s'", s->q, err.msg);
+    if (si == 1) /* postxyz.bin cut 1..8 bytes into IBLANK (it starts with -1s) */
+        for (size_t k = 1; k <= 8; k++)
+            expect_fail(xb, 12 + 12 * n + k, "postxyz.bin", NULL, 0, NULL, NULL, CVR_EFORMAT,
+                        NULL, NULL, "postxyz.bin cut just into IBLANK");
+}
+
 static void test_truncation(void)
 {
     /* Every synthetic encoding, every offset. */
@@ -663,47 +695,7 @@ static void test_truncation(void)
     /* The real files, every offset near the ends and every 997th between. */
     const char *dir = getenv("CVR_DATA_DIR");
     if (!dir) return; /* already a failure in test_real */
-    for (int si = 0; si < 3; si++) {
-        const real_set_t *s = &real_sets[si];
-        char xp[1024], qp[1024];
-        snprintf(xp, sizeof xp, "%s/%s/%s", dir, s->dir, s->xyz);
-        snprintf(qp, sizeof qp, "%s/%s/%s", dir, s->dir, s->q);
-        size_t xl = 0, ql = 0;
-        uint8_t *xb = slurp(xp, &xl), *qb = slurp(qp, &ql);
-        if (xb && qb) {
-            const size_t n = (size_t)s->dims[0] * s->dims[1] * s->dims[2];
-            const size_t qend = 28 + 20 * n;
-            truncations(xb, xl, s->xyz, 0, 0, 1, 997, NULL, 0);
-            truncations(qb, qend, s->q, 1, 0, 1, 997, xb, xl);
-            cvr_grid_t *g = NULL;
-            cvr_err_t err;
-            if (si == 0) { /* bluntfinq.bin cut inside its zero padding: complete */
-                for (size_t k = 0; k <= 484; k += 121) {
-                    int rc = cvr_plot3d_load_mem(xb, xl, "x", qb, qend + k, "q", NULL, &g, &err);
-                    TU_CHECK(rc == 0 && g && g->nfields == 7, "bluntfinq cut %zu bytes into its padding: %s",
-                             k, err.msg);
-                    cvr_grid_destroy(g);
-                    g = NULL;
-                }
-            }
-            /* the message of a truncated file says what the file should hold */
-            const char *want_msg[3] = { "40x32x32 float32 XYZ: needs 491532 bytes but the file has 400000 (truncated)",
-                                        "38x76x38 float32 XYZ+IBLANK: needs 1755916 bytes but the file has 1700000 (truncated)",
-                                        "57x33x25 float32 XYZ: needs 564312 bytes but the file has 400000 (truncated)" };
-            int rc = cvr_plot3d_load_mem(xb, si == 1 ? 1700000 : 400000, s->xyz, NULL, 0, NULL, NULL, &g, &err);
-            TU_CHECK(rc == CVR_EFORMAT && strstr(err.msg, want_msg[si]) && strstr(err.msg, s->xyz),
-                     "truncated %s: '%s'", s->xyz, err.msg);
-            rc = cvr_plot3d_load_mem(xb, xl, s->xyz, qb, qend - 1000, s->q, NULL, &g, &err);
-            TU_CHECK(rc == CVR_EFORMAT && strstr(err.msg, "float32 Q: needs") && strstr(err.msg, s->q),
-                     "truncated %s: '%s'", s->q, err.msg);
-            if (si == 1) /* postxyz.bin cut 1..8 bytes into IBLANK (it starts with -1s) */
-                for (size_t k = 1; k <= 8; k++)
-                    expect_fail(xb, 12 + 12 * n + k, "postxyz.bin", NULL, 0, NULL, NULL, CVR_EFORMAT,
-                                NULL, NULL, "postxyz.bin cut just into IBLANK");
-        }
-        free(xb);
-        free(qb);
-    }
+    each_real_set(dir, truncate_real_set);
 }
 
 static void test_malformed(void)
