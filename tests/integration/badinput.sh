@@ -6,15 +6,11 @@
 # Uses a private data dir (a copy of Blunt Fin from $CVR_DATA_DIR plus
 # symlinks that try to leave it).
 CVRD=$1 CVRT=$2 WORK=$3
-rm -rf "$WORK"
 . "$(dirname "$0")/lib.sh"
-SRC=${CVR_DATA_DIR:-}
-if [ -z "$SRC" ] || [ ! -f "$SRC/bluntfin/bluntfinxyz.bin" ]; then
-    bad "CVR_DATA_DIR='$SRC' must hold bluntfin/bluntfinxyz.bin"; finish
-fi
+need_data
 D="$WORK/data"
 mkdir -p "$D/bluntfin"
-cp "$SRC/bluntfin/bluntfinxyz.bin" "$SRC/bluntfin/bluntfinq.bin" "$D/bluntfin/"
+cp "$DATA/bluntfin/bluntfinxyz.bin" "$DATA/bluntfin/bluntfinq.bin" "$D/bluntfin/"
 ln -s /etc/passwd "$D/evil"
 ln -s /etc "$D/etcdir"
 ln -s "$D/bluntfin/bluntfinxyz.bin" "$D/good-link"

@@ -1,12 +1,14 @@
-# lib.sh - shared by the integration scripts (sourced, bash).
+# lib.sh - shared by the integration and client test scripts (sourced, bash).
 #
-# Needs: CVRD (the cvrd binary), CVRT (tests/integration/cvrt helper), WORK
-# (a scratch directory).  Every daemon listens on 127.0.0.1 port 0 (the
-# kernel picks a free port; the daemon logs it) with a private shared-memory
-# prefix that is removed on exit.  Checks print "ok ..." / "FAIL ..."; the
-# script ends with finish, which prints the totals and sets the exit code.
+# Needs: CVRD (the cvrd binary), WORK (a scratch directory, emptied here),
+# CVRT (tests/integration/cvrt helper) for jget only.  Every daemon listens
+# on 127.0.0.1 port 0 (the kernel picks a free port; the daemon logs it) with
+# a private shared-memory prefix that is removed on exit.  Checks print
+# "ok ..." / "FAIL ..."; the script ends with finish, which prints the totals
+# "N passed, N failed" and sets the exit code.
 set -u
-: "${CVRD:?}" "${CVRT:?}" "${WORK:?}"
+: "${CVRD:?}" "${WORK:?}"
+rm -rf "$WORK"
 mkdir -p "$WORK"
 PREFIX="/cvrd-test-$$-"
 pass=0
@@ -35,7 +37,19 @@ finish() {
     exit $?
 }
 
-# start_daemon NAME [cvrd serve args...]: sets DPID, PORT, URL, LOG.
+# need_data: DATA = $CVR_DATA_DIR, which must hold Blunt Fin (the NASA data
+# is required: without it a failure, and the script ends).
+need_data() {
+    DATA=${CVR_DATA_DIR:-}
+    if [ -z "$DATA" ] || [ ! -f "$DATA/bluntfin/bluntfinxyz.bin" ]; then
+        bad "CVR_DATA_DIR='$DATA' must hold bluntfin/bluntfinxyz.bin"; finish
+    fi
+}
+
+# start_daemon NAME [cvrd serve args...]: sets DPID, PORT, URL, LOG
+# ($WORK/NAME.log); returns once cvrd has logged its address (it has loaded
+# its grids by then).  The args come after lib.sh's own, so a --shm-prefix
+# among them replaces the shared $PREFIX (daemons running side by side).
 start_daemon() {
     local name=$1; shift
     LOG="$WORK/$name.log"
@@ -72,7 +86,7 @@ http() {
     [ "$m" = HEAD ] && mflag=(-I)
     CODE=$(curl -s -m 60 -o "$WORK/body" -D "$WORK/hdrs" -w '%{http_code}' "${mflag[@]}" "$@" "$URL$p")
 }
-jget() { "$CVRT" json "$WORK/body" "$1" 2>/dev/null; }
+jget() { "${CVRT:?jget needs CVRT}" json "$WORK/body" "$1" 2>/dev/null; }
 hdr()  { grep -i "^$1:" "$WORK/hdrs" | head -1 | cut -d' ' -f2- | tr -d '\r'; }
 save() { cp "$WORK/body" "$WORK/$1"; }
 

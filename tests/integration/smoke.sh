@@ -5,12 +5,8 @@
 # graceful shutdown; restart and kill -9 restart finding the grids again;
 # refused foreign segments.  Needs $CVR_DATA_DIR (Blunt Fin via plot3d).
 CVRD=$1 CVRT=$2 WORK=$3
-rm -rf "$WORK"
 . "$(dirname "$0")/lib.sh"
-DATA=${CVR_DATA_DIR:-}
-if [ -z "$DATA" ] || [ ! -f "$DATA/bluntfin/bluntfinxyz.bin" ]; then
-    bad "CVR_DATA_DIR='$DATA' must hold bluntfin/bluntfinxyz.bin"; finish
-fi
+need_data
 
 # ---- command line ----------------------------------------------------------
 "$CVRD" serve --help >"$WORK/help" 2>&1
