@@ -5,39 +5,19 @@
 # cvrd on a free 127.0.0.1 port with a private --shm-prefix (segments removed
 # at the end).  Needs $CVR_DATA_DIR (the NASA data: Blunt Fin is loaded).
 # Every check prints ok/FAIL; the last line is "N passed, N failed".
-set -u
+# Checks, daemons and cleanup are tests/integration/lib.sh's.
 CVRD=$1 CVR=$2 SIM=$3 LIBTEST=$4 WORK=$5
-DATA=${CVR_DATA_DIR:-}
-PREFIX="/cvrt-cl$$-"
-rm -rf "$WORK"; mkdir -p "$WORK"
-pass=0 fail=0
-ok()   { pass=$((pass + 1)); echo "ok   $*"; }
-bad()  { fail=$((fail + 1)); echo "FAIL $*"; }
-check() { local what=$1; shift; if "$@"; then ok "$what"; else bad "$what"; fi; }
+. "$(dirname "$0")/../integration/lib.sh"
 
-free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
-PIDS=()
-start_daemon() {   # start_daemon NAME [extra args]: sets URL_<NAME>
+# cvrd_up NAME [args]: a daemon on the data dir with segments of its own
+# (three run side by side), log $WORK/cvrd-NAME.log; sets URL_<NAME>.
+cvrd_up() {
     local name=$1; shift
-    local port; port=$(free_port)
-    "$CVRD" serve --listen "127.0.0.1:$port" --data-dir "$DATA" --shm-prefix "${PREFIX}${name}-" \
-        "$@" >"$WORK/cvrd-$name.log" 2>&1 &
-    PIDS+=($!)
-    local url="http://127.0.0.1:$port"
-    for _ in $(seq 100); do
-        curl -sf "$url/healthz" >/dev/null 2>&1 && { eval "URL_$name=$url"; return 0; }
-        kill -0 "${PIDS[-1]}" 2>/dev/null || break
-        sleep 0.1
-    done
-    echo "cvrd ($name) did not start:"; cat "$WORK/cvrd-$name.log"
-    return 1
+    start_daemon "cvrd-$name" --data-dir "$DATA" --shm-prefix "${PREFIX}${name}-" "$@" || return 1
+    eval "URL_$name=\$URL"
 }
-cleanup() {
-    for p in "${PIDS[@]}"; do kill "$p" 2>/dev/null; done
-    wait 2>/dev/null
-    rm -f /dev/shm/"${PREFIX#/}"* 2>/dev/null
-}
-trap cleanup EXIT
+# a port nobody listens on (for "server down")
+free_port() { python3 -c 'import socket; s=socket.socket(); s.bind(("127.0.0.1",0)); print(s.getsockname()[1])'; }
 
 # run CMD...: stdout in $OUT, stderr in $ERR, status in $RC
 run() { "$@" >"$WORK/out" 2>"$WORK/err"; RC=$?; OUT=$(cat "$WORK/out"); ERR=$(cat "$WORK/err"); }
@@ -48,9 +28,19 @@ all_differ() {  # all_differ FILE...: every consecutive pair differs
     local prev=""; for f in "$@"; do
         [ -n "$prev" ] && cmp -s "$prev" "$f" && { echo "  identical: $prev $f"; return 1; }
         prev=$f; done; return 0; }
+# exits_0 WHAT: the last run exited 0 (else its stderr is shown)
+exits_0() { check "$1 exits 0" test $RC -eq 0; [ $RC -eq 0 ] || echo "  $ERR"; }
+# numbers_after REGEX: the number after each match of "REGEX N" in $OUT, on one line
+numbers_after() { grep -o "$1 [0-9]*" <<<"$OUT" | awk '{print $NF}' | tr '\n' ' '; }
+# increasing N FLOOR LIST: LIST is N numbers, each greater than the one before
+# it, the first greater than FLOOR (an empty FLOOR: no bound)
+increasing() {
+    awk -v n="$1" -v p="$2" '{ for (i = 1; i <= NF; i++) { if (p != "" && $i <= p) exit 1; p = $i } }
+                             END { if (NF != n) exit 1 }' <<<"$3"
+}
 
-[ -n "$DATA" ] && [ -f "$DATA/bluntfin/bluntfinxyz.bin" ] || { echo "CVR_DATA_DIR ($DATA) lacks bluntfin"; bad "data dir"; echo "$pass passed, $fail failed"; exit 1; }
-start_daemon main || { bad "start cvrd"; echo "$pass passed, $fail failed"; exit 1; }
+need_data
+cvrd_up main || { bad "start cvrd"; finish; }
 export CVR_SERVER=$URL_main
 DEAD="http://127.0.0.1:$(free_port)"
 
@@ -146,12 +136,10 @@ for mode in http shm inline; do
     flag=""; [ $mode = shm ] && flag="--shm --shm-prefix ${PREFIX}main-"; [ $mode = inline ] && flag="--inline"
     g0=$(gen_of bluntfin)
     run "$CVR" stream bluntfin --frames 6 --size 120x120 --out "$WORK/frames-$mode" -v $flag
-    check "cvr stream ($mode) exits 0" test $RC -eq 0
-    [ $RC -eq 0 ] || echo "  $ERR"
+    exits_0 "cvr stream ($mode)"
     check "stream ($mode) summary: frames/s and p50/p90/p99" eval 'grep -q "($mode): 6 frames .* frames/s; latency p50 .* p90 .* p99" <<<"$OUT"'
-    gens=$(grep -o "^frame [0-9]* generation [0-9]*" <<<"$OUT" | awk '{print $4}' | tr '\n' ' ')
-    check "stream ($mode) generations strictly increase: $gens" \
-        eval 'awk -v g0="$g0" "{p=g0; for(i=1;i<=NF;i++){ if (\$i<=p) exit 1; p=\$i }} END{ if (NF!=6) exit 1 }" <<<"$gens"'
+    gens=$(numbers_after "^frame [0-9]* generation")
+    check "stream ($mode) generations strictly increase: $gens" increasing 6 "$g0" "$gens"
     check "stream ($mode) wrote 6 PNG frames" eval '[ $(ls "$WORK/frames-$mode"/frame-*.png | wc -l) -eq 6 ]'
     check "stream ($mode) consecutive frames differ" all_differ "$WORK/frames-$mode"/frame-*.png
     g1=$(gen_of bluntfin); glast=${gens% }; glast=${glast##* }
@@ -176,7 +164,7 @@ check "delete again: exit 1, HTTP 404" eval '[ $RC -eq 1 ] && one_line && grep -
 # ---- token ------------------------------------------------------------------
 echo "t0ken-$$" >"$WORK/token"
 echo "wrong" >"$WORK/wrong-token"
-if start_daemon auth --token-file "$WORK/token"; then
+if cvrd_up auth --token-file "$WORK/token"; then
     run "$CVR" --server "$URL_auth" grids
     check "no token: exit 1, HTTP 401 with the server's message" eval '[ $RC -eq 1 ] && one_line && grep -q "HTTP 401" <<<"$ERR"'
     run "$CVR" --server "$URL_auth" --token-file "$WORK/wrong-token" grids
@@ -192,7 +180,7 @@ else
 fi
 
 # ---- overload: 503 is retried after Retry-After, then reported ---------------
-if start_daemon busy --max-queue 1 --threads 1; then
+if cvrd_up busy --max-queue 1 --threads 1; then
     curl -s -o /dev/null -X POST "$URL_busy/v1/grids/delta_wing/render" -d '{"width":4000,"height":4000}' &
     BIG=$!
     sleep 0.5
@@ -213,14 +201,11 @@ for mode in http shm; do
     mkdir -p "$WORK/sim-$mode"
     if [ $mode = shm ]; then run "$SIM" --shm "$URL_main" "$WORK/sim-$mode" 5
     else run "$SIM" "$URL_main" "$WORK/sim-$mode" 5; fi
-    check "example_sim ($mode) exits 0" test $RC -eq 0
-    [ $RC -eq 0 ] || echo "  $ERR"
+    exits_0 "example_sim ($mode)"
     check "example_sim ($mode) wrote 5 frames that differ" eval '[ $(ls "$WORK/sim-$mode"/*.png | wc -l) -eq 5 ] && all_differ "$WORK/sim-$mode"/*.png'
-    sgens=$(grep -o "generation [0-9]*" <<<"$OUT" | awk '{print $2}' | tr '\n' ' ')
-    check "example_sim ($mode) frames carry increasing generations: $sgens" \
-        eval 'awk "{for(i=2;i<=NF;i++) if (\$i<=\$(i-1)) exit 1} END{ if (NF!=5) exit 1 }" <<<"$sgens"'
+    sgens=$(numbers_after "generation")
+    check "example_sim ($mode) frames carry increasing generations: $sgens" increasing 5 "" "$sgens"
     check "example_sim ($mode) deleted its grid" eval '! "$CVR" grids | grep -q "^example-sim "'
 done
 
-echo "$pass passed, $fail failed"
-[ $fail -eq 0 ]
+finish
