@@ -20,6 +20,8 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "clip.h"
+
 /* ---- growable (tile, ref) list of one bin job ------------------------- */
 typedef struct pairs {
     uint32_t *tile;

@@ -13,7 +13,7 @@
  * cell's triangles; rays whose near-plane point lies in a cap start in that
  * cell.  Only cells touching invalid vertices ever come here.
  */
-#include "rctx.h"
+#include "clip.h"
 
 #include <math.h>
 

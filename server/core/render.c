@@ -16,7 +16,10 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "bucket.h"
+#include "compose.h"
 #include "rctx.h"
+#include "traverse.h"
 
 #define SEG_CAP (1 << 15)          /* segments per ray lane before a flush: 512 KB */
 #define FACES_PER_ITEM 1024

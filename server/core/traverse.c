@@ -17,6 +17,9 @@
 
 #include <math.h>
 
+#include "bucket.h"
+#include "clip.h"
+#include "compose.h"
 #include "tfsample.h"
 
 #if defined(__AVX2__) && defined(__FMA__)

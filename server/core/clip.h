@@ -1,0 +1,36 @@
+/* clip.h - the near-plane slow path (clip.c; bucket.c and traverse.c call
+ * it only where a vertex is behind the near plane, rc->need_clip).
+ *
+ * Triangles crossing the near plane are clipped to convex polygons whose
+ * new corners are computed from each edge in canonical order, so every
+ * triangle sharing an edge agrees; caps are the faces the near plane cuts
+ * out of cells, and rays whose near-plane point lies in a cap start there.
+ * Tests are exact like the projected ones (int64 edge functions, one tie
+ * rule).  vid: the triangle's three vertex indices (CVR_TRI order).
+ */
+#ifndef CVR_CLIP_H
+#define CVR_CLIP_H
+
+#include <stdint.h>
+
+#include "rctx.h"
+
+/* Does pixel (x, y) hit the clipped triangle?  1: *z (depth, >= z_near),
+ * *s (scalar) and *o2d (orientation, +-1) are set; 0: outside, outputs
+ * untouched. */
+int cvr_clip_tri_test(const cvr_rctx_t *rc, const int64_t vid[3], int x, int y, double *z,
+                      double *s, int *o2d);
+
+/* Fixed-point screen bounding box bb = {xmin, xmax, ymin, ymax} and
+ * orientation *o2d of the clipped triangle; 0 when nothing of it is in
+ * front or its projection has no area (*o2d untouched). */
+int cvr_clip_tri_bbox(const cvr_rctx_t *rc, const int64_t vid[3], int32_t bb[4], int *o2d);
+
+/* Fixed-point bounding box of cell base's cap; 0 when the cell has none. */
+int cvr_cap_bbox(const cvr_rctx_t *rc, int64_t base, int32_t bb[4]);
+
+/* Does pixel (x, y) start in cell base's cap?  1: *s is the scalar at the
+ * ray's near-plane point; 0: outside, *s untouched. */
+int cvr_cap_test(const cvr_rctx_t *rc, int64_t base, int x, int y, float *s);
+
+#endif
