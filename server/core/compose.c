@@ -1,12 +1,13 @@
 /* compose.c - front-to-back compositing of ray segments (PROTOCOL §4).
  *
- * The traversal leaves, per tile, a buffer of segments (scalar at both
- * ends, world length, pixel) in ray order; here each segment becomes
- * colour and opacity: C += (1-A) alpha c(s), A += (1-A) alpha, with
- * alpha = 1 - exp(-sigma(s) d) = 1 - (1-a)^(d/unit), sampled at the
- * segment midpoint or at sub-steps no longer than sample_distance.  Pixel
- * accumulators are premultiplied; the background goes under at the end and
- * the PNG gets straight alpha.
+ * The traversal leaves, per ray lane, a buffer of segments in ray order.
+ * Without sample_distance a segment carries the table position (idx, frac)
+ * of its midpoint scalar and its optical depth x = sigma(s) d; with it, the
+ * scalar at both ends and the world length d, sampled at the midpoints of
+ * ceil(d / sample_distance) equal sub-steps.  Each sample adds
+ * C += T alpha c(s), T -= T alpha, alpha = 1 - exp(-x) = 1 - (1-a)^(d/unit).
+ * Accumulators hold premultiplied colour and transmittance T = 1 - A; the
+ * background goes under at the end and the PNG gets straight alpha.
  */
 #include "compose.h"
 

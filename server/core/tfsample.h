@@ -1,6 +1,9 @@
 /* tfsample.h - the compiled transfer-function lookup shared by the
- * traversal (optical depth, for early termination) and the compositor
- * (internal header).  Nearest entry of CVR_TF_SAMPLES over [lo, hi]. */
+ * traversal (optical depth, for early termination), the compositor and
+ * cvr_tf_eval (internal header of the core).  The table has CVR_TF_SAMPLES
+ * entries over [lo, hi]; a lookup interpolates linearly between the two
+ * entries around s (scalars outside clamp to the end entries), except next
+ * to an opaque entry, where it takes the nearest (cvr_tf_sigma_at). */
 #ifndef CVR_TFSAMPLE_H
 #define CVR_TFSAMPLE_H
 
