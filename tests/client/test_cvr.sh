@@ -3,7 +3,8 @@
 #
 # The `cvr` command, libcvrclient and the example simulator against a live
 # cvrd on a free 127.0.0.1 port with a private --shm-prefix (segments removed
-# at the end).  Needs $CVR_DATA_DIR (the NASA data: Blunt Fin is loaded).
+# at the end).  Needs $CVR_DATA_DIR (the NASA data: Blunt Fin is loaded;
+# lib.sh's need_data skips or fails without it).
 # Every check prints ok/FAIL; the last line is "N passed, N failed".
 # Checks, daemons and cleanup are tests/integration/lib.sh's.
 CVRD=$1 CVR=$2 SIM=$3 LIBTEST=$4 WORK=$5

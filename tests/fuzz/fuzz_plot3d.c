@@ -1,7 +1,9 @@
 /* fuzz_plot3d.c - deterministic mutation fuzzing of cvr_plot3d_load_mem.
  *
  * Seeds: synthetic XYZ/Q pairs in many encodings (p3d_synth.h) and the six
- * NASA files from $CVR_DATA_DIR (required: missing data is a failure).  Each
+ * NASA files from $CVR_DATA_DIR (tu_data_dir: without the directory the
+ * run uses the synthetic seeds alone and ends as skipped, or fails with
+ * CVR_REQUIRE_DATA set).  Each
  * iteration mutates a seed (bit flips, interesting int32s at header and
  * marker positions, truncation, extension, splices) and loads it, alone or
  * with a matching/mutated Q, under random options.  A load must either
@@ -17,6 +19,7 @@
 
 #include "plot3d.h"
 #include "p3d_synth.h"
+#include "testutil.h"
 
 typedef struct seed {
     char     name[64];
@@ -186,20 +189,21 @@ int main(void)
                 if (v & 1) add_synth(&e, 3, d3);
                 else add_synth(&e, 1, d1);
             }
-    const char *dir = getenv("CVR_DATA_DIR");
+    const char *dir = tu_data_dir();
     static const char *const real[3][3] = { { "bluntfin", "bluntfinxyz.bin", "bluntfinq.bin" },
                                             { "lox-post", "postxyz.bin", "postq.bin" },
                                             { "combustor", "combxyz.bin", "combq.bin" } };
     int first_real = nseeds;
-    for (int i = 0; i < 3; i++) {
+    if (!dir && tu_failures) return 1;   /* data required and absent */
+    for (int i = 0; dir && i < 3; i++) {
         char xp[1024], qp[1024];
-        snprintf(xp, sizeof xp, "%s/%s/%s", dir ? dir : "(CVR_DATA_DIR unset)", real[i][0], real[i][1]);
-        snprintf(qp, sizeof qp, "%s/%s/%s", dir ? dir : "(CVR_DATA_DIR unset)", real[i][0], real[i][2]);
+        snprintf(xp, sizeof xp, "%s/%s/%s", dir, real[i][0], real[i][1]);
+        snprintf(qp, sizeof qp, "%s/%s/%s", dir, real[i][0], real[i][2]);
         seed_t *s = &seeds[nseeds];
-        s->x = dir ? p3s_slurp(xp, &s->xl) : NULL;
-        s->q = dir ? p3s_slurp(qp, &s->ql) : NULL;
+        s->x = p3s_slurp(xp, &s->xl);
+        s->q = p3s_slurp(qp, &s->ql);
         if (!s->x || !s->q) {
-            fprintf(stderr, "FAIL: cannot read %s / %s: the NASA data is required\n", xp, qp);
+            fprintf(stderr, "FAIL: cannot read %s / %s\n", xp, qp);
             return 1;
         }
         snprintf(s->name, sizeof s->name, "%s", real[i][0]);
@@ -225,7 +229,8 @@ int main(void)
     double secs = 0;
     for (; it < iters; it++) {
         /* real files are ~1000x larger: pick them 1 time in 50 */
-        int si = below(50) == 0 ? first_real + (int)below(3) : (int)below((size_t)first_real);
+        int si = below(50) == 0 && nseeds > first_real ? first_real + (int)below(3)
+                                                        : (int)below((size_t)first_real);
         const seed_t *s = &seeds[si];
         cvr_plot3d_opts_t o = { 0 };
         o.block = below(8) == 0 ? (int)below(5) - 1 : 0;
@@ -279,5 +284,5 @@ int main(void)
         fprintf(stderr, "FAIL: degenerate run (%ld loaded, %ld rejected)\n", n_ok, n_fail);
         return 1;
     }
-    return n_bad ? 1 : 0;
+    return n_bad ? 1 : tu_status();
 }

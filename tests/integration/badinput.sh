@@ -4,7 +4,8 @@
 # is at fault); afterwards the daemon must be healthy and its grids
 # unchanged: same generation, same rendered pixels as before the table.
 # Uses a private data dir (a copy of Blunt Fin from $CVR_DATA_DIR plus
-# symlinks that try to leave it).
+# symlinks that try to leave it; lib.sh's need_data skips or fails without
+# it).
 CVRD=$1 CVRT=$2 WORK=$3
 . "$(dirname "$0")/lib.sh"
 need_data

@@ -37,11 +37,21 @@ finish() {
     exit $?
 }
 
-# need_data: DATA = $CVR_DATA_DIR, which must hold Blunt Fin (the NASA data
-# is required: without it a failure, and the script ends).
+# need_data: DATA = $CVR_DATA_DIR (meson sets it from the option data_dir),
+# the NASA data.  Where that directory does not exist the script ends as
+# skipped (exit 77, one line), or, with CVR_REQUIRE_DATA set (CI), as a
+# failure; a directory without Blunt Fin is a failure.
 need_data() {
     DATA=${CVR_DATA_DIR:-}
-    if [ -z "$DATA" ] || [ ! -f "$DATA/bluntfin/bluntfinxyz.bin" ]; then
+    if [ -z "$DATA" ] || [ ! -d "$DATA" ]; then
+        if [ -n "${CVR_REQUIRE_DATA:-}" ] && [ "$CVR_REQUIRE_DATA" != 0 ]; then
+            bad "no NASA data directory '$DATA' (meson option data_dir), and CVR_REQUIRE_DATA is set"
+            finish
+        fi
+        echo "SKIP: no NASA data directory '$DATA' (meson option data_dir)"
+        exit 77
+    fi
+    if [ ! -f "$DATA/bluntfin/bluntfinxyz.bin" ]; then
         bad "CVR_DATA_DIR='$DATA' must hold bluntfin/bluntfinxyz.bin"; finish
     fi
 }

@@ -3,7 +3,8 @@
 # each documented error; deform-and-render; the GET form; auth on and off;
 # limits (body, queue, connections, timeout); static files; metrics;
 # graceful shutdown; restart and kill -9 restart finding the grids again;
-# refused foreign segments.  Needs $CVR_DATA_DIR (Blunt Fin via plot3d).
+# refused foreign segments.  Needs $CVR_DATA_DIR (Blunt Fin via plot3d;
+# lib.sh's need_data skips or fails without it).
 CVRD=$1 CVRT=$2 WORK=$3
 . "$(dirname "$0")/lib.sh"
 need_data

@@ -1,6 +1,8 @@
 /* test_plot3d.c - the PLOT3D reader against known answers.
  *
- * 1. The three NASA data sets from $CVR_DATA_DIR (missing data is a FAILURE):
+ * 1. The three NASA data sets from $CVR_DATA_DIR (tu_data_dir: where the
+ *    directory does not exist parts 1, 3's real files and 4 are skipped, or
+ *    fail with CVR_REQUIRE_DATA set):
  *    dims, ranges, IBLANK counts, Q headers, and every value checked against
  *    an independent big-endian decoder written here, derived fields included.
  * 2. Synthetic files in every encoding (byte order x markers none/4/8 x
@@ -282,9 +284,8 @@ static void check_real_set(int si, const real_set_t *s, const char *xp, const ch
 
 static void test_real(void)
 {
-    const char *dir = getenv("CVR_DATA_DIR");
-    TU_CHECK(dir && *dir, "CVR_DATA_DIR is not set: the NASA data is required");
-    if (!dir || !*dir) return;
+    const char *dir = tu_data_dir();
+    if (!dir) return;
     each_real_set(dir, check_real_set);
 }
 
@@ -693,8 +694,8 @@ static void test_truncation(void)
                     }
 
     /* The real files, every offset near the ends and every 997th between. */
-    const char *dir = getenv("CVR_DATA_DIR");
-    if (!dir) return; /* already a failure in test_real */
+    const char *dir = tu_data_dir();
+    if (!dir) return;
     each_real_set(dir, truncate_real_set);
 }
 
@@ -973,8 +974,8 @@ static int run(const char *cmd, char **out)
 
 static void test_cmd_info(void)
 {
-    const char *build = getenv("CVR_BUILD_ROOT"), *dir = getenv("CVR_DATA_DIR");
-    TU_CHECK(build && dir, "CVR_BUILD_ROOT / CVR_DATA_DIR not set (run under meson test)");
+    const char *build = getenv("CVR_BUILD_ROOT"), *dir = tu_data_dir();
+    TU_CHECK(build, "CVR_BUILD_ROOT not set (run under meson test)");
     if (!build || !dir) return;
     char cmd[4096], *out = NULL;
     snprintf(cmd, sizeof cmd,
@@ -1058,5 +1059,5 @@ int main(void)
     test_cmd_info();
     printf("malformed, info: %d checks in all, %d failed\n", tu_checks, tu_failures);
     rmdir(tmpdir);
-    return tu_failures ? 1 : 0;
+    return tu_status();
 }

@@ -1,6 +1,6 @@
-/* testutil.h - shared helpers of the C tests (unit, integration: include it
- * by relative path): TU_CHECK counting checks and failures, a constant
- * transfer function, the rays of PROTOCOL §2 computed independently of the
+/* testutil.h - shared helpers of the C tests (unit, fuzz, integration:
+ * include it by relative path): TU_CHECK counting checks and failures, the
+ * NASA data directory (skipped or required), a constant transfer function, the rays of PROTOCOL §2 computed independently of the
  * renderer, a brute-force chord oracle over all exterior triangles, and the
  * command that re-renders one failing pixel with a trace (written as a
  * request file for `cvrd render`).  Needs the core headers on the include
@@ -15,6 +15,7 @@
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/stat.h>
 
 #include "camera.h"
 #include "gen.h"
@@ -37,11 +38,45 @@ static int tu_failures, tu_checks;
         }                                                                    \
     } while (0)
 
-/* Prints "NAME: N checks, M failures"; the exit status of the test. */
+/* ---- the NASA data ------------------------------------------------------ */
+static int tu_data_state;   /* 0 not looked up, 1 present, -1 absent */
+
+/* The NASA data directory $CVR_DATA_DIR (meson sets it from the option
+ * data_dir), or NULL when that directory does not exist.  Then, with
+ * CVR_REQUIRE_DATA set (CI), one failed check; otherwise one line "SKIP ..."
+ * and tu_status() ends the test with 77 (meson's skip) unless a check
+ * failed.  A directory that exists but lacks a file is the caller's
+ * failure, not a skip. */
+static inline const char *tu_data_dir(void)
+{
+    const char *dir = getenv("CVR_DATA_DIR"), *req = getenv("CVR_REQUIRE_DATA");
+    struct stat st;
+    if (tu_data_state == 0) {
+        tu_data_state = dir && *dir && stat(dir, &st) == 0 && S_ISDIR(st.st_mode) ? 1 : -1;
+        if (tu_data_state < 0 && req && *req && strcmp(req, "0") != 0) {
+            TU_CHECK(0, "no NASA data directory '%s' (meson option data_dir), and CVR_REQUIRE_DATA is set",
+                     dir ? dir : "");
+        } else if (tu_data_state < 0) {
+            printf("SKIP: no NASA data directory '%s' (meson option data_dir): the checks that need it "
+                   "did not run\n", dir ? dir : "");
+        }
+    }
+    return tu_data_state > 0 ? dir : NULL;
+}
+
+/* The exit status of the test: 1 if a check failed, else 77 if the NASA
+ * data was skipped, else 0. */
+static inline int tu_status(void)
+{
+    return tu_failures ? 1 : tu_data_state < 0 ? 77 : 0;
+}
+
+/* Prints "NAME: N checks, M failures"; the exit status of the test
+ * (tu_status). */
 static inline int tu_summary(const char *name)
 {
     printf("%s: %d checks, %d failures\n", name, tu_checks, tu_failures);
-    return tu_failures ? 1 : 0;
+    return tu_status();
 }
 
 /* Constant colour white, constant opacity a, unit distance u. */
