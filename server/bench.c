@@ -8,7 +8,9 @@
  * range) and prints, as medians over the orbit: per-phase seconds beside
  * Hong & Kaufman's Tables 1-3, memory beside Tables 4-6, and 1 thread vs
  * all threads per phase beside Tables 7-9.  One warm-up render per case
- * fills the worker scratch first.
+ * fills the worker scratch first.  The NASA sets come from --data DIR (no
+ * default: `ninja -C build bench` passes the meson option data_dir); only
+ * the stand-in runs without it.
  */
 #include <getopt.h>
 #include <math.h>
@@ -106,11 +108,12 @@ static int run_orbit(cvr_pool_t *pool, int workers, const cvr_grid_t *g, int fie
 
 static void usage(FILE *f)
 {
-    fputs("usage: cvrd bench [--data DIR] [--size WxH] [--threads N] [--views N] [--only NAME] [--tile N]\n"
+    fputs("usage: cvrd bench --data DIR [--size WxH] [--threads N] [--views N] [--only NAME] [--tile N]\n"
           "  Renders Blunt Fin, LOX Post, the Delta Wing stand-in and Combustor over an orbit of\n"
           "  36 views (azimuth step 10 deg, elevation 20) at 500x500 and 300x300 and prints the\n"
           "  paper's tables: per-phase median times, memory, and 1 thread vs all threads.\n"
-          "  --data DIR     NASA PLOT3D data (default ../shared/data)\n"
+          "  --data DIR     the NASA PLOT3D sets (bluntfin/, lox-post/, combustor/; see README);\n"
+          "                 required unless --only delta\n"
           "  --size WxH     only this image size\n"
           "  --threads N    threads for the 'all threads' runs (default: one per core)\n"
           "  --views N      views in the orbit (default 36)\n"
@@ -127,7 +130,7 @@ int cvrd_cmd_bench(int argc, char **argv)
         { "help", no_argument, NULL, 'h' },
         { NULL, 0, NULL, 0 },
     };
-    const char *data = "../shared/data", *only = NULL;
+    const char *data = NULL, *only = NULL;
     int sizes[2][2] = { { 500, 500 }, { 300, 300 } }, nsizes = 2, threads = 0, views = 36, c;
     optind = 1;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
@@ -157,6 +160,10 @@ int cvrd_cmd_bench(int argc, char **argv)
     }
     if (optind != argc) {
         fprintf(stderr, "cvrd bench: unexpected argument '%s'\n", argv[optind]);
+        return 2;
+    }
+    if (!data && !(only && strcmp(only, "delta") == 0)) {
+        fprintf(stderr, "cvrd bench: --data DIR is required (the NASA PLOT3D sets; see README)\n");
         return 2;
     }
     if (threads == 0) {

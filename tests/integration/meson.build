@@ -39,6 +39,10 @@ test('concurrency', concurrency,
 
 # The HTTP benchmark (not a test): tests/bench/bench_http.c, built here
 # because tests/meson.build does not descend into tests/bench.
-#   build/tests/integration/bench_http --cvrd build/server/cvrd --data ../shared/data
 bench_http = executable('bench_http', '../bench/bench_http.c',
   dependencies : [httpc_dep, jansson_dep, m_dep], implicit_include_directories : false)
+# The benchmarks on the NASA data of the option data_dir (tables on stdout):
+#   ninja -C build bench        cvrd bench --data DATA_DIR
+#   ninja -C build bench-http   bench_http --cvrd build/server/cvrd --data DATA_DIR
+run_target('bench', command : [cvrd, 'bench', '--data', data_dir])
+run_target('bench-http', command : [bench_http, '--cvrd', cvrd, '--data', data_dir])
