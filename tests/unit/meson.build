@@ -32,3 +32,10 @@ if p3d_clang.found() and run_command(p3d_clang, '-fsanitize=fuzzer,address,undef
     build_by_default : true)
 endif
 # end plot3d
+
+# proto/PROTOCOL.md is the contract's copy: it must match the contract
+# wherever the contract is at hand (skipped in a clone on its own).
+test('protocol_copy', find_program('bash'),
+  args : [files('protocol_copy.sh'), meson.project_source_root() / 'proto' / 'PROTOCOL.md',
+          meson.project_source_root() / '..' / 'shared' / 'spec' / 'PROTOCOL-v1.md'],
+  env : test_env, suite : 'unit', timeout : 30)
