@@ -1,7 +1,7 @@
 #!/bin/sh
 # tests/browser/setup.sh - install what the browser tests need, when missing:
 # Debian's chromium (never a downloaded browser) and the pinned npm packages
-# (playwright-core, from package-lock.json).  Idempotent; the lead's CI calls it too.
+# (playwright-core, from package-lock.json).  Idempotent; .ci/test runs it first.
 set -eu
 here=$(cd "$(dirname "$0")" && pwd)
 if [ ! -x /usr/bin/chromium ]; then

@@ -1,11 +1,12 @@
 /* p3d_synth.h - test-side PLOT3D writer: synthetic grids in any encoding.
  *
  * Shared by tests/unit/test_plot3d.c and the fuzz tests; written from the
- * format description (data README, plot3d.h), independently of the reader.
+ * format description (plot3d.h; README, "The NASA data"), independently of
+ * the reader.
  * A block holds its values as doubles; float32 files store (float)value, so a
  * reader is exact iff grid value == (float)value.  Values have full
  * mantissas (1/3 offsets) so misread float64 data never looks like zeros.
- * All helpers abort() on allocation failure: this is test code.  Also here:
+ * Every function here abort()s on allocation failure: this is test code.  Also here:
  * p3s_slurp, reading a whole file back (the NASA data, files written here).
  */
 #ifndef P3D_SYNTH_H

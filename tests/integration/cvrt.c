@@ -1,4 +1,4 @@
-/* cvrt.c - small test helper for the curl-driven integration scripts, so
+/* cvrt.c - the small test tool of the curl-driven integration scripts, so
  * they need neither jq nor python: JSON member extraction (jansson), PNG
  * pixel hashes and diffs (libpng), float32 array files (binary and JSON).
  *

@@ -1,7 +1,7 @@
 # lib.sh - shared by the integration and client test scripts (sourced, bash).
 #
 # Needs: CVRD (the cvrd binary), WORK (a scratch directory, emptied here),
-# CVRT (tests/integration/cvrt helper) for jget only.  Every daemon listens
+# CVRT (the tests/integration/cvrt tool) for jget only.  Every daemon listens
 # on 127.0.0.1 port 0 (the kernel picks a free port; the daemon logs it) with
 # a private shared-memory prefix that is removed on exit.  Checks print
 # "ok ..." / "FAIL ..."; the script ends with finish, which prints the totals

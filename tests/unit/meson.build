@@ -1,12 +1,10 @@
-# Unit tests of the core: analytic oracles, determinism (lead), PLOT3D (p3d).
+# Unit tests of the core: analytic oracles, determinism, real data, PLOT3D.
 test_render = executable('test_render', 'test_render.c', dependencies : core_dep)
 test('render_oracles', test_render, env : test_env, suite : 'unit', timeout : 300)
 test_realdata = executable('test_realdata', 'test_realdata.c', dependencies : core_dep)
 test('render_realdata', test_realdata, env : test_env, suite : 'unit', timeout : 600)
 
-# plot3d
-# (owner: p3d)
-# The reader against the NASA data ($CVR_DATA_DIR), every synthetic encoding
+# The PLOT3D reader against the NASA data ($CVR_DATA_DIR), every synthetic encoding
 # and malformed files; then a bounded deterministic mutation fuzz run.
 test_plot3d = executable('test_plot3d', 'test_plot3d.c', dependencies : core_dep)
 test('plot3d', test_plot3d, env : test_env, suite : 'unit', timeout : 300,
@@ -31,7 +29,6 @@ if p3d_clang.found() and run_command(p3d_clang, '-fsanitize=fuzzer,address,undef
                '-o', '@OUTPUT@'],
     build_by_default : true)
 endif
-# end plot3d
 
 # proto/PROTOCOL.md is the contract's copy: it must match the contract
 # wherever the contract is at hand (skipped in a clone on its own).

@@ -1,10 +1,10 @@
-/* testutil.h - shared helpers of the C tests (unit, fuzz, integration:
+/* testutil.h - what the C tests share (unit, fuzz, integration:
  * include it by relative path): TU_CHECK counting checks and failures, the
  * NASA data directory (skipped or required), a constant transfer function, the rays of PROTOCOL §2 computed independently of the
  * renderer, a brute-force chord oracle over all exterior triangles, and the
  * command that re-renders one failing pixel with a trace (written as a
  * request file for `cvrd render`).  Needs the core headers on the include
- * path (core_dep, or serve_dep which carries it); every helper is inline, so
+ * path (core_dep, or serve_dep which carries it); every function is inline, so
  * a test pays only for what it uses.
  */
 #ifndef CVR_TESTUTIL_H
