@@ -53,7 +53,12 @@ if data_dir == ''
   data_dir = meson.project_source_root() / '..' / 'shared' / 'data'
 endif
 
+# Installed: the page in share/cvr/web, where an installed cvrd finds it.
+web_install_dir = get_option('prefix') / get_option('datadir') / 'cvr' / 'web'
+install_subdir('web', install_dir : get_option('datadir') / 'cvr')
+
 subdir('server/core')   # libcvrcore: the renderer, no HTTP
 subdir('server')        # cvrd: render / info / bench / serve
 subdir('client')        # libcvrclient, cvr, example simulator
+subdir('dist')          # systemd unit and environment file of cvrd
 subdir('tests')

@@ -2,14 +2,24 @@
 # example simulator.  The library is libcurl + jansson only; it reuses the
 # core's error table (server/core/error.c) so codes match the daemon's.
 client_inc = include_directories('.', '../server/core')
-libcvrclient = static_library('cvrclient',
+# Installed static and shared (ABI version = soversion); the programs here
+# link the static one, so the build tree needs no library path.
+libcvrclient = both_libraries('cvrclient',
   files('client.c',                # HTTP: grids, uploads, render (libcurl, jansson)
         'shm.c',                   # shared-memory writer: adapter over proto/cvr_shm.c
         '../proto/cvr_shm.c',      # the shm protocol, the same code the daemon runs
         '../server/core/error.c'), # CVR_E* table, cvr_strerror()
   dependencies : [curl_dep, jansson_dep, rt_dep, thread_dep, m_dep],
-  include_directories : [client_inc, proto_inc])
-cvrclient_dep = declare_dependency(link_with : libcvrclient,
+  include_directories : [client_inc, proto_inc],
+  version : meson.project_version(), soversion : '0',
+  install : true)
+# The public headers: cvr_client.h and what it includes, in include/cvr/.
+install_headers('cvr_client.h', '../server/core/error.h', subdir : 'cvr')
+import('pkgconfig').generate(libcvrclient,
+  name : 'cvrclient',
+  description : 'Client library of cvrd, the curvilinear-grid volume renderer (HTTP and shared memory)',
+  subdirs : 'cvr')
+cvrclient_dep = declare_dependency(link_with : libcvrclient.get_static_lib(),
   include_directories : client_inc,
   dependencies : [curl_dep, jansson_dep, rt_dep, thread_dep, m_dep])
 

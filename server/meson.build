@@ -34,7 +34,9 @@ cvrd_src = files(
 )
 cvrd = executable('cvrd', cvrd_src,
   dependencies : [serve_dep],
-  c_args : ['-DCVR_DEFAULT_WEB_DIR="' + meson.project_source_root() / 'web' + '"'],
+  # The page where meson install puts it (top-level meson.build); runs from
+  # the build tree pass --web-dir.
+  c_args : ['-DCVR_DEFAULT_WEB_DIR="' + web_install_dir + '"'],
   include_directories : proto_inc,
   implicit_include_directories : false,
   install : true)

@@ -47,7 +47,7 @@ static void usage(FILE *f)
           "  --listen HOST:PORT    address to bind (default 127.0.0.1:8080; port 0 = any free port)\n"
           "  --data-dir DIR        PLOT3D files for POST /v1/grids, paths confined to DIR\n"
           "                        (default: none, PLOT3D loading refused)\n"
-          "  --web-dir DIR         static web page served at / (default: the source tree's web/)\n"
+          "  --web-dir DIR         static web page served at / (default: " CVR_DEFAULT_WEB_DIR ")\n"
           "  --threads N           render worker threads (default: one per core)\n"
           "  --shm-prefix P        shared-memory object prefix (default /cvrd-)\n"
           "  --token-file F        require 'Authorization: Bearer TOKEN' (TOKEN = F's first line)\n"

@@ -7,3 +7,4 @@ subdir('unit')          # C tests of the core, analytic oracles, PLOT3D
 subdir('integration')   # cvrd + curl: every endpoint, concurrency, bad input
 subdir('client')        # libcvrclient + cvr against a live cvrd
 subdir('browser')       # playwright-core + Debian chromium
+subdir('install')       # meson install + a simulator built against it
