@@ -22,6 +22,8 @@
 #include <curl/curl.h>
 #include <jansson.h>
 
+#include "cvr_clock.h"
+
 typedef struct buf {
     unsigned char *data;
     size_t len, cap;
@@ -65,28 +67,6 @@ int cvrc_set_err(cvr_client_error_t *e, int code, int status, const char *fmt, .
     return code;
 }
 
-/* The code for a server error: its JSON "code" when it names one of ours,
- * else one chosen from the status (a server may add codes we do not know). */
-static int code_for(const char *name, long status)
-{
-#define CVR_ERR_MATCH(n, value, json, text) if (name && !strcmp(name, json) && (value) != 0) return (value);
-    CVR_ERRORS(CVR_ERR_MATCH)
-#undef CVR_ERR_MATCH
-    switch (status) {
-    case 400: return CVR_EINVAL;
-    case 401: return CVR_EAUTH;
-    case 403: return CVR_EFORBIDDEN;
-    case 404: return CVR_ENOTFOUND;
-    case 405: return CVR_EMETHOD;
-    case 409: return CVR_EEXIST;
-    case 413: return CVR_ETOOLARGE;
-    case 415: return CVR_EMEDIA;
-    case 422: return CVR_ENONFINITE;
-    case 503: return CVR_EBUSY;
-    default:  return status >= 500 ? CVR_EINTERNAL : CVR_EINVAL;
-    }
-}
-
 /* Turn the last non-2xx response into an error. */
 static int server_err(cvr_client_t *c, cvr_client_error_t *e)
 {
@@ -96,7 +76,7 @@ static int server_err(cvr_client_t *c, cvr_client_error_t *e)
     const char *name = obj ? json_string_value(json_object_get(obj, "code")) : NULL;
     const char *msg = obj ? json_string_value(json_object_get(obj, "message")) : NULL;
     const char *field = obj ? json_string_value(json_object_get(obj, "field")) : NULL;
-    int code = code_for(name, c->status);
+    int code = cvr_error_from_status(name, (int)c->status);
     if (msg)
         cvrc_set_err(e, code, (int)c->status, "%s", msg);
     else   /* not our JSON: quote the start of the body so the user sees something */
@@ -160,13 +140,6 @@ static size_t on_header(char *p, size_t size, size_t n, void *ud)
         h->content_type[strcspn(h->content_type, "\r\n")] = 0;
     }
     return len;
-}
-
-static double now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
 }
 
 /* Perform one request.  method "GET"/"POST"/"PUT"/"DELETE"; path starts with
@@ -748,12 +721,12 @@ static int render_body(cvr_client_t *c, const char *id, const char *json, size_t
         curl_mime_data(part, le, n * 4);   /* copied by curl */
         curl_mime_type(part, "application/octet-stream");
     }
-    double t0 = now_ms();
+    double t0 = cvr_now_ms();
     int rc = http_do_mime(c, "POST", path, mime ? NULL : "application/json", json, len, mime, err);
     curl_mime_free(mime);
     free(tmp);
     if (rc) return rc;
-    double t1 = now_ms();
+    double t1 = cvr_now_ms();
     static const unsigned char sig[8] = { 0x89, 'P', 'N', 'G', '\r', '\n', 0x1a, '\n' };
     if (c->body.len < 8 || memcmp(c->body.data, sig, 8))
         return cvrc_set_err(err, CVR_EFORMAT, (int)c->status, "server reply is not a PNG (%zu bytes, %s)",

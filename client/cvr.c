@@ -19,6 +19,8 @@
 #include <time.h>
 
 #include "cvr_client.h"
+#include "cvr_clock.h"
+#include "cvr_file.h"
 #include "sim.h"
 
 typedef struct globals {
@@ -124,39 +126,19 @@ static int parse_int(const char *s, long lo, long hi, long *out, const char *opt
     return 0;
 }
 
+/* A request or TF file, whole; NULL after a one-line message.  No file
+ * larger than any daemon's request body (--max-body) is worth sending. */
 static char *read_file(const char *path, size_t *len)
 {
-    FILE *f = fopen(path, "rb");
-    if (!f) {
-        fprintf(stderr, "%s: %s: %s\n", prog_cmd, path, strerror(errno));
+    char *buf;
+    size_t n;
+    cvr_err_t e;
+    if (cvr_file_read(path, CVR_MAX_BODY_HARD, &buf, &n, &e)) {
+        fprintf(stderr, "%s: %s\n", prog_cmd, e.msg);
         return NULL;
     }
-    size_t cap = 4096, n = 0;
-    char *b = malloc(cap);
-    while (b) {
-        if (n + 1 >= cap) {
-            char *nb = realloc(b, cap *= 2);
-            if (!nb) {
-                free(b);
-                b = NULL;
-                break;
-            }
-            b = nb;
-        }
-        size_t r = fread(b + n, 1, cap - n - 1, f);
-        n += r;
-        if (r == 0) break;
-    }
-    int bad = ferror(f);
-    fclose(f);
-    if (!b || bad) {
-        free(b);
-        fprintf(stderr, "%s: %s: read error\n", prog_cmd, path);
-        return NULL;
-    }
-    b[n] = 0;
     if (len) *len = n;
-    return b;
+    return buf;
 }
 
 static int write_file(const char *path, const void *data, size_t len)
@@ -168,13 +150,6 @@ static int write_file(const char *path, const void *data, size_t len)
         return 1;
     }
     return 0;
-}
-
-static double now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec / 1e6;
 }
 
 /* ---- render options, shared by render and stream ---------------------- */
@@ -602,10 +577,10 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
     cvr_sim_init(&sim, rest, n);
     sim.period = (int)period;
     uint64_t first_gen = 0, last_gen = 0;
-    double t_start = now_ms();
+    double t_start = cvr_now_ms();
     for (long f = 0; f < frames; f++) {
-        if (fps > 0) sleep_ms(t_start + f * 1000.0 / fps - now_ms());
-        double t0 = now_ms();
+        if (fps > 0) sleep_ms(t_start + f * 1000.0 / fps - cvr_now_ms());
+        double t0 = cvr_now_ms();
         uint64_t gen = 0;
         int err_rc;
         if (w) {
@@ -625,10 +600,10 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
             err_rc = cvr_client_put_vertices(cl, id, cur, n, &gen, &e);
         }
         if (err_rc) { rc = fail(what, &e); goto out; }
-        double t1 = now_ms();
+        double t1 = cvr_now_ms();
         cvr_render_result_t res = { 0 };
         if (cvr_client_render(cl, id, &r.p, &res, &e)) { rc = fail(what, &e); goto out; }
-        double t2 = now_ms();
+        double t2 = cvr_now_ms();
         r.p.vertices = NULL;
         if (use_inline && res.generation <= last_gen && f > 0) {
             fprintf(stderr, "%s: %s: frame %ld with inline vertices did not create a new generation\n",
@@ -661,7 +636,7 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         }
         cvr_render_result_free(&res);
     }
-    double wall = now_ms() - t_start;
+    double wall = cvr_now_ms() - t_start;
     qsort(lat, (size_t)frames, sizeof *lat, cmp_double);
     printf("stream %s (%s): %ld frames in %.3f s: %.2f frames/s; latency p50 %.2f ms p90 %.2f ms "
            "p99 %.2f ms; generations %llu..%llu\n",

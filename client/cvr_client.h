@@ -2,7 +2,7 @@
  *
  * One cvr_client_t owns one libcurl easy handle, so consecutive calls reuse
  * the same keep-alive connection; a client is not thread-safe (one per thread).
- * Every call returns 0 or a negative CVR_E* code (server/core/error.h) and, on
+ * Every call returns 0 or a negative CVR_E* code (proto/cvr_error.h) and, on
  * failure, fills the caller's cvr_client_error_t: the HTTP status, the
  * server's JSON error ("code", "message", "field") when there was one, or a
  * local message (curl's text when the server cannot be reached: CVR_EIO,
@@ -18,15 +18,16 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "error.h"   /* CVR_E* codes, cvr_strerror(), cvr_errname() */
+#include "cvr_error.h"    /* CVR_E* codes, cvr_strerror(), cvr_errname() */
+#include "cvr_limits.h"   /* CVR_MAX_FIELDS, CVR_FIELD_NAME_MAX, CVR_ID_MAX */
 
 #ifdef __cplusplus
 extern "C" {
 #endif
 
-#define CVR_CLIENT_MAX_FIELDS   16
-#define CVR_CLIENT_NAME_MAX     32   /* field names, including the NUL */
-#define CVR_CLIENT_ID_MAX       65   /* grid ids: 1..64 chars of [A-Za-z0-9_.-] */
+#define CVR_CLIENT_MAX_FIELDS   CVR_MAX_FIELDS
+#define CVR_CLIENT_NAME_MAX     CVR_FIELD_NAME_MAX   /* field names, including the NUL */
+#define CVR_CLIENT_ID_MAX       (CVR_ID_MAX + 1)     /* grid ids, including the NUL */
 #define CVR_CLIENT_DEFAULT_URL  "http://127.0.0.1:8080"
 #define CVR_CLIENT_DEFAULT_SHM_PREFIX "/cvrd-"
 

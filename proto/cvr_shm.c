@@ -24,6 +24,8 @@
 #include <time.h>
 #include <unistd.h>
 
+#include "cvr_clock.h"
+
 static int fail(int code, char *msg, size_t msgsz, const char *fmt, ...)
     __attribute__((format(printf, 4, 5)));
 static int fail(int code, char *msg, size_t msgsz, const char *fmt, ...)
@@ -46,13 +48,6 @@ static uint64_t slot_bytes(int64_t n) { return xyz_bytes(n) + CVR_SHM_MAX_FIELDS
 uint64_t cvr_shm_segment_bytes(int64_t n, int with_blank)
 {
     return CVR_SHM_HEADER_BYTES + 2 * slot_bytes(n) + (with_blank ? round_up((uint64_t)n) : 0);
-}
-
-static double now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
 }
 
 /* Sleep a little longer each round: 20 us .. 1 ms. */
@@ -381,7 +376,7 @@ static int lock_word(cvr_shm_header_t *h, uint32_t me, double deadline, char *ms
          * writer crashed.  Either way it is taken over. */
         if ((cur == me || pid_dead(cur)) && atomic_compare_exchange_strong(&h->writer, &cur, me))
             return 0;
-        if (now_ms() > deadline)
+        if (cvr_now_ms() > deadline)
             return fail(CVR_SHM_EBUSY, msg, msgsz, "write lock held by process %u", cur);
         backoff(&round);
     }
@@ -390,7 +385,7 @@ static int lock_word(cvr_shm_header_t *h, uint32_t me, double deadline, char *ms
 int cvr_shm_write_begin(cvr_shm_t *s, cvr_shm_write_t *w, int timeout_ms, char *msg, size_t msgsz)
 {
     cvr_shm_header_t *h = s->hdr;
-    double deadline = now_ms() + (timeout_ms > 0 ? timeout_ms : 10000);
+    double deadline = cvr_now_ms() + (timeout_ms > 0 ? timeout_ms : 10000);
     memset(w, 0, sizeof *w);
     pthread_mutex_lock(&s->write_mu);
     int rc = lock_word(h, (uint32_t)getpid(), deadline, msg, msgsz);
@@ -414,7 +409,7 @@ int cvr_shm_write_begin(cvr_shm_t *s, cvr_shm_write_t *w, int timeout_ms, char *
             atomic_store(&h->readers[1], 0);
             break;
         }
-        if (now_ms() > deadline) {
+        if (cvr_now_ms() > deadline) {
             atomic_store(&h->writer, 0);
             pthread_mutex_unlock(&s->write_mu);
             return fail(CVR_SHM_EBUSY, msg, msgsz,

@@ -17,13 +17,20 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include "cvr_limits.h"
+
 #define CVR_SHM_MAGIC        0x0064697267727663ull  /* "cvrgrid\0" as a little-endian u64 */
 #define CVR_SHM_VERSION      1u                     /* layout version; bump on any change */
 #define CVR_SHM_HEADER_BYTES 4096u                  /* sizeof(cvr_shm_header_t) */
 #define CVR_SHM_ALIGN        4096u                  /* every array starts on a page */
-#define CVR_SHM_MAX_FIELDS   16                     /* == CVR_MAX_FIELDS of the core */
+#define CVR_SHM_MAX_FIELDS   16                     /* fields per grid */
 #define CVR_SHM_NAME_MAX     32                     /* field name bytes incl. NUL */
 #define CVR_SHM_ID_MAX       64                     /* grid id chars, [A-Za-z0-9_.-] */
+/* The layout holds exactly the protocol's limits; changing a limit changes
+ * the layout (and CVR_SHM_VERSION). */
+_Static_assert(CVR_SHM_MAX_FIELDS == CVR_MAX_FIELDS, "shm field slots = the field limit");
+_Static_assert(CVR_SHM_NAME_MAX == CVR_FIELD_NAME_MAX, "shm field names = the name limit");
+_Static_assert(CVR_SHM_ID_MAX == CVR_ID_MAX, "shm grid id = the id limit");
 
 /* ---- layout ------------------------------------------------------------ */
 

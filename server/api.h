@@ -1,7 +1,7 @@
 /* api.h - the HTTP API of PROTOCOL §6: routing, auth, limits, JSON <->
  * structs, the render path (queue admission -> grid reference -> resolve ->
- * cvr_render on the shared pool -> PNG), and the single table that maps
- * CVR_E* codes to HTTP statuses.
+ * cvr_render on the shared pool -> PNG), and the JSON error bodies (a
+ * code's HTTP status is the protocol's table, proto/cvr_error.h).
  *
  * The API plugs into the transport (http.h) through cvr_api_early /
  * cvr_api_handle / cvr_api_done, with the cvr_api_t as context.
@@ -43,8 +43,5 @@ void cvr_api_stop(cvr_api_t *a);
 int  cvr_api_early(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp);
 void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp);
 void cvr_api_done(void *ctx, cvr_http_req_t *req);
-
-/* The HTTP status for a CVR_E* code: the one place this mapping lives. */
-int  cvr_api_http_status(int code);
 
 #endif

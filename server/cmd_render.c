@@ -12,11 +12,10 @@
 #include <string.h>
 
 #include "commands.h"
+#include "cvr_file.h"
 #include "png.h"
 #include "render.h"
 #include "request.h"
-
-#define MAX_REQUEST_BYTES (1LL << 30)
 
 static void usage(FILE *f)
 {
@@ -39,42 +38,6 @@ static int fail(const char *what, const cvr_err_t *e)
         fprintf(stderr, "cvrd render: %s: %s (%s)\n", what, e->msg, e->field);
     else fprintf(stderr, "cvrd render: %s: %s\n", what, e->msg);
     return 1;
-}
-
-static char *read_file(const char *path, size_t *len, cvr_err_t *err)
-{
-    FILE *f = fopen(path, "rb");
-    if (!f) {
-        cvr_err_set(err, CVR_EIO, path, "cannot open %s: %s", path, strerror(errno));
-        return NULL;
-    }
-    if (fseek(f, 0, SEEK_END) != 0) goto io;
-    long n = ftell(f);
-    if (n < 0 || fseek(f, 0, SEEK_SET) != 0) goto io;
-    if (n > MAX_REQUEST_BYTES) {
-        fclose(f);
-        cvr_err_set(err, CVR_ELIMIT, path, "%s is %ld bytes, more than the limit of %lld", path, n,
-                    MAX_REQUEST_BYTES);
-        return NULL;
-    }
-    char *buf = malloc((size_t)n + 1);
-    if (!buf) {
-        fclose(f);
-        cvr_err_set(err, CVR_ENOMEM, path, "cannot allocate %ld bytes for %s", n, path);
-        return NULL;
-    }
-    if (fread(buf, 1, (size_t)n, f) != (size_t)n) {
-        free(buf);
-        goto io;
-    }
-    fclose(f);
-    buf[n] = '\0';
-    *len = (size_t)n;
-    return buf;
-io:
-    fclose(f);
-    cvr_err_set(err, CVR_EIO, path, "cannot read %s: %s", path, strerror(errno));
-    return NULL;
 }
 
 int cvrd_cmd_render(int argc, char **argv)
@@ -122,8 +85,8 @@ int cvrd_cmd_render(int argc, char **argv)
     cvr_image_t im = { 0 };
     cvr_png_t png = { 0 };
     size_t len = 0;
-    char *json = read_file(req_path, &len, &err);
-    if (!json) return fail("request", &err);
+    char *json = NULL;
+    if (cvr_file_read(req_path, CVR_REQUEST_FILE_MAX, &json, &len, &err)) return fail("request", &err);
     int rc = cvr_request_parse(json, len, CVR_REQ_INLINE, &req, &err);
     free(json);
     if (rc) return fail(req_path, &err);

@@ -22,9 +22,9 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/socket.h>
-#include <time.h>
 #include <unistd.h>
 
+#include "cvr_clock.h"
 #include "hangup.h"
 #include "log.h"
 
@@ -37,13 +37,6 @@ struct cvr_http {
     atomic_int         inflight;
     atomic_int         connections;
 };
-
-static double now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
 
 void cvr_http_resp_header(cvr_http_resp_t *resp, const char *name, const char *fmt, ...)
 {
@@ -175,7 +168,7 @@ static enum MHD_Result access_cb(void *cls, struct MHD_Connection *conn, const c
         }
         req->method = req->method_buf;
         req->path = req->path_copy;
-        req->t0_ms = now_ms();
+        req->t0_ms = cvr_now_ms();
         req->hangup_handle = -1;
         req->content_length = -1;
         const char *cl = MHD_lookup_connection_value(conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_CONTENT_LENGTH);

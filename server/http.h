@@ -12,7 +12,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "error.h"
+#include "cvr_error.h"
 
 struct MHD_Connection;
 typedef struct cvr_http cvr_http_t;

@@ -11,8 +11,9 @@
 #include <png.h>
 #include <stdlib.h>
 #include <string.h>
-#include <time.h>
 #include <zlib.h>
+
+#include "cvr_clock.h"
 
 typedef struct enc {
     uint8_t *buf;
@@ -48,13 +49,6 @@ static void error_fn(png_structp png, png_const_charp msg)
 }
 
 static void warn_fn(png_structp png, png_const_charp msg) { (void)png; (void)msg; }
-
-static double now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
 
 /* Encoder settings, per level.  CHOICE, measured (best of 5, 2-core dev box)
  * on a real 500x500 Blunt Fin frame (smooth colour, transparent surround):
@@ -92,7 +86,7 @@ int cvr_png_encode(const cvr_image_t *im, int level_in, cvr_png_t *out, cvr_err_
     volatile int level = (level_in < 0 || level_in > 9) ? CVR_PNG_DEFAULT_LEVEL : level_in;
     if (!im || !im->rgba8 || im->width < 1 || im->height < 1)
         return cvr_err_set(err, CVR_EINVAL, "", "no image to encode");
-    double t0 = now_ms();
+    double t0 = cvr_now_ms();
     enc_t *e = calloc(1, sizeof *e);
     png_bytep *rows = malloc((size_t)im->height * sizeof *rows);
     if (!e || !rows) {
@@ -120,7 +114,7 @@ int cvr_png_encode(const cvr_image_t *im, int level_in, cvr_png_t *out, cvr_err_
     free(rows);
     out->data = e->buf;
     out->len = e->len;
-    out->encode_ms = now_ms() - t0;
+    out->encode_ms = cvr_now_ms() - t0;
     free(e);
     return 0;
 fail:

@@ -12,7 +12,7 @@
 #include <stddef.h>
 #include <stdint.h>
 
-#include "error.h"
+#include "cvr_error.h"
 #include "image.h"
 
 #define CVR_PNG_DEFAULT_LEVEL 1

@@ -21,6 +21,8 @@
 #include <string.h>
 #include <sys/stat.h>
 
+#include "likely.h"
+
 /* The PLOT3D reader (server/core/plot3d.c) is built by another branch; a
  * weak reference keeps the daemon linking while it is a placeholder, and a
  * missing reader is a clean CVR_EINTERNAL instead of a link error. */

@@ -21,12 +21,12 @@
 
 #include "api.h"
 #include "commands.h"
+#include "cvr_clock.h"
 #include "gen.h"
 #include "http.h"
 #include "log.h"
 #include "metrics.h"
 #include "pool.h"
-#include "request.h"
 #include "store.h"
 
 #ifndef CVR_DEFAULT_WEB_DIR
@@ -206,13 +206,6 @@ static int load_demo_grids(cvr_store_t *st, int64_t max_vertices)
     return 0;
 }
 
-static double now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
-
 int cvrd_cmd_serve(int argc, char **argv)
 {
     serve_opts_t o;
@@ -306,9 +299,9 @@ int cvrd_cmd_serve(int argc, char **argv)
     cvr_api_stop(api);
     /* CHOICE: up to 60 s for requests in progress (a large render); a
      * second signal cuts it short. */
-    double deadline = now_ms() + 60000.0;
+    double deadline = cvr_now_ms() + 60000.0;
     struct timespec tick = { 0, 10 * 1000 * 1000 };
-    while (cvr_http_inflight(http) > 0 && now_ms() < deadline) {
+    while (cvr_http_inflight(http) > 0 && cvr_now_ms() < deadline) {
         if (sigtimedwait(&sigs, NULL, &tick) > 0) {
             cvr_log(CVR_LOG_WARN, "second signal: stopping without waiting");
             break;

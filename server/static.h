@@ -9,7 +9,7 @@
 #ifndef CVR_STATIC_H
 #define CVR_STATIC_H
 
-#include "error.h"
+#include "cvr_error.h"
 #include "http.h"
 
 const char *cvr_static_content_type(const char *path);

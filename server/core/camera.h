@@ -9,7 +9,7 @@
 #ifndef CVR_CAMERA_H
 #define CVR_CAMERA_H
 
-#include "error.h"
+#include "cvr_error.h"
 
 typedef struct cvr_camera {
     double position[3];

@@ -18,7 +18,7 @@
 
 #include <stdint.h>
 
-#include "error.h"
+#include "likely.h"
 
 /* Fixed-point sub-pixel resolution of projected vertices: chosen per frame
  * (cvr_view_t.sub_bits) between these, as fine as the coordinate range allows. */

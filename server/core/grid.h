@@ -18,12 +18,8 @@
 
 #include <stdint.h>
 
-#include "error.h"
-
-#define CVR_MAX_FIELDS      16
-#define CVR_FIELD_NAME_MAX  32            /* including the NUL */
-#define CVR_MAX_DIM         (1 << 20)     /* per axis */
-#define CVR_DEFAULT_MAX_VERTICES (64LL << 20) /* 67M vertices, 768 MB of xyz */
+#include "cvr_error.h"
+#include "cvr_limits.h"   /* CVR_MAX_FIELDS, CVR_FIELD_NAME_MAX, CVR_MAX_DIM, vertex limits */
 
 typedef struct cvr_field {
     char   name[CVR_FIELD_NAME_MAX];

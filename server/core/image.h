@@ -7,7 +7,7 @@
 
 #include <stdint.h>
 
-#include "error.h"
+#include "cvr_error.h"
 
 typedef struct cvr_image {
     int      width, height;

@@ -1,7 +1,8 @@
 # libcvrcore: grid sources, camera, transfer function, the Hong-Kaufman
 # ray caster and its worker pool.  No HTTP, no JSON, no PNG in here.
 core_src = files(
-  'error.c',     # error codes (X-macro table)
+  '../../proto/cvr_error.c',  # error codes (the protocol's X-macro table)
+  '../../proto/cvr_file.c',   # bounded whole-file reads
   'grid.c',      # grid model, bounds, ranges
   'plot3d.c',    # PLOT3D reader and probe
   'gen.c',       # built-in generators (demo grids, fixtures)
@@ -22,5 +23,5 @@ libcvrcore = static_library('cvrcore', core_src,
   include_directories : proto_inc)
 core_inc = include_directories('.')
 core_dep = declare_dependency(link_with : libcvrcore,
-  include_directories : core_inc,
+  include_directories : [core_inc, proto_inc],
   dependencies : [m_dep, thread_dep])

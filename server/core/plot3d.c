@@ -11,15 +11,14 @@
  */
 #include "plot3d.h"
 
-#include <errno.h>
-#include <fcntl.h>
 #include <float.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
-#include <sys/stat.h>
-#include <unistd.h>
+
+#include "cvr_file.h"
+#include "likely.h"
 
 #define GAMMA 1.4
 
@@ -386,7 +385,7 @@ static int detect(const uint8_t *buf, size_t len, const char *name, int kind, la
                             layout_t L = { .kind = kinds[ki], .be = e == 0 ? be_first : !be_first,
                                            .markers = (mi % 3) * 4, .multi = multi,
                                            .prec = pi ? 8 : 4, .iblank = ib };
-                            walk_t w = { .buf = buf, .len = len, .L = &L };
+                            walk_t w = { .buf = (const uint8_t *)buf, .len = len, .L = &L };
                             int rc;
                             if (!L.markers && framed) {
                                 /* Leading records framed by matching markers around a
@@ -595,58 +594,6 @@ fail:
     return rc;
 }
 
-/* Read a whole regular file of at most cap bytes.  Returns 0 and *buf
- * (caller frees), or CVR_EIO / CVR_ELIMIT with a message naming path. */
-static int read_file(const char *path, int64_t cap, uint8_t **buf, size_t *len, cvr_err_t *err)
-{
-    int fd = open(path, O_RDONLY | O_CLOEXEC);
-    if (fd < 0)
-        return cvr_err_set(err, CVR_EIO, path, "%s: cannot open: %s", path, strerror(errno));
-    struct stat st;
-    uint8_t *p = NULL;
-    int rc;
-    if (fstat(fd, &st) != 0) {
-        rc = cvr_err_set(err, CVR_EIO, path, "%s: cannot stat: %s", path, strerror(errno));
-        goto fail;
-    }
-    if (!S_ISREG(st.st_mode)) {
-        rc = cvr_err_set(err, CVR_EIO, path, "%s: not a regular file", path);
-        goto fail;
-    }
-    if ((int64_t)st.st_size > cap) {
-        rc = cvr_err_set(err, CVR_ELIMIT, path, "%s: %lld bytes exceeds the limit of %lld bytes",
-                         path, (long long)st.st_size, (long long)cap);
-        goto fail;
-    }
-    size_t n = (size_t)st.st_size, got = 0;
-    p = malloc(n ? n : 1);
-    if (!p) {
-        rc = cvr_err_set(err, CVR_ENOMEM, path, "%s: cannot allocate %zu bytes", path, n);
-        goto fail;
-    }
-    while (got < n) {
-        ssize_t r = read(fd, p + got, n - got);
-        if (r < 0 && errno == EINTR) continue;
-        if (r < 0) {
-            rc = cvr_err_set(err, CVR_EIO, path, "%s: read error: %s", path, strerror(errno));
-            goto fail;
-        }
-        if (r == 0) {
-            rc = cvr_err_set(err, CVR_EIO, path, "%s: file shrank while being read", path);
-            goto fail;
-        }
-        got += (size_t)r;
-    }
-    close(fd);
-    *buf = p;
-    *len = n;
-    return 0;
-fail:
-    free(p);
-    close(fd);
-    return rc;
-}
-
 /* The largest file worth reading for max_vertices: the widest encoding is a
  * float64 Q file, 40 bytes per vertex; 64 KiB covers headers and padding. */
 static int64_t file_cap(int64_t max_vertices)
@@ -661,12 +608,12 @@ int cvr_plot3d_load(const char *xyz_path, const char *q_path, const cvr_plot3d_o
     if (!xyz_path || !out)
         return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load: no XYZ path");
     int64_t maxv = opts && opts->max_vertices > 0 ? opts->max_vertices : CVR_DEFAULT_MAX_VERTICES;
-    uint8_t *xb = NULL, *qb = NULL;
+    char *xb = NULL, *qb = NULL;
     size_t xl = 0, ql = 0;
-    int rc = read_file(xyz_path, file_cap(maxv), &xb, &xl, err);
+    int rc = cvr_file_read(xyz_path, file_cap(maxv), &xb, &xl, err);
     if (rc) return rc;
     if (q_path) {
-        rc = read_file(q_path, file_cap(maxv), &qb, &ql, err);
+        rc = cvr_file_read(q_path, file_cap(maxv), &qb, &ql, err);
         if (rc) goto done;
     }
     rc = cvr_plot3d_load_mem(xb, xl, xyz_path, qb, ql, q_path, opts, out, err);
@@ -715,12 +662,12 @@ static int info_visit(void *ctx, const layout_t *L, const uint8_t *buf, const bl
 int cvr_plot3d_probe(const char *path, cvr_plot3d_info_t *info, cvr_err_t *err)
 {
     if (!path || !info) return cvr_err_set(err, CVR_EINVAL, "path", "cvr_plot3d_probe: no path");
-    uint8_t *buf = NULL;
+    char *buf = NULL;
     size_t len = 0;
-    int rc = read_file(path, file_cap(CVR_DEFAULT_MAX_VERTICES), &buf, &len, err);
+    int rc = cvr_file_read(path, file_cap(CVR_DEFAULT_MAX_VERTICES), &buf, &len, err);
     if (rc) return rc;
     layout_t L;
-    rc = detect(buf, len, path, 0, &L, err);
+    rc = detect((const uint8_t *)buf, len, path, 0, &L, err);
     if (rc) goto done;
     memset(info, 0, sizeof *info);
     info->kind = L.kind;
@@ -737,7 +684,7 @@ int cvr_plot3d_probe(const char *path, cvr_plot3d_info_t *info, cvr_err_t *err)
     }
     info->file_bytes = (int64_t)len;
     info->trailing_bytes = (int64_t)(len - L.end);
-    walk_t w = { .buf = buf, .len = len, .L = &L };
+    walk_t w = { .buf = (const uint8_t *)buf, .len = len, .L = &L };
     walk(&w, info_visit, info);
     for (int a = 0; a < info->nranges; a++)
         if (info->ranges[a][0] > info->ranges[a][1]) info->ranges[a][0] = info->ranges[a][1] = 0;

@@ -29,8 +29,6 @@ typedef struct cvr_plot3d_opts {
     int64_t max_vertices;   /* 0 -> CVR_DEFAULT_MAX_VERTICES */
 } cvr_plot3d_opts_t;
 
-#define CVR_PLOT3D_MAX_BLOCKS 4096
-
 /* What a file holds, as `cvrd info` prints it. */
 typedef struct cvr_plot3d_info {
     int      kind;            /* 'X' for an XYZ file, 'Q' for a Q file */

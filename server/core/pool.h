@@ -12,7 +12,7 @@
 #ifndef CVR_POOL_H
 #define CVR_POOL_H
 
-#include "error.h"
+#include "cvr_error.h"
 
 typedef struct cvr_pool cvr_pool_t;
 

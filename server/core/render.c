@@ -27,10 +27,10 @@
 void cvr_render_opts_init(cvr_render_opts_t *o)
 {
     memset(o, 0, sizeof *o);
-    o->width = o->height = 512;
+    o->width = o->height = CVR_DEFAULT_IMAGE_SIDE;
     cvr_camera_init(&o->camera);
-    o->early_termination = 0.99;
-    o->tile_size = 32;
+    o->early_termination = CVR_EARLY_TERMINATION_DEFAULT;
+    o->tile_size = CVR_TILE_SIZE_DEFAULT;
     o->trace_x = o->trace_y = -1;
 }
 
@@ -193,8 +193,9 @@ static int check_opts(const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_err_t
     if ((int64_t)o->width * o->height > CVR_MAX_IMAGE_PIXELS)
         return cvr_err_set(err, CVR_ELIMIT, "width", "%d x %d exceeds the limit max_pixels=%d", o->width,
                            o->height, CVR_MAX_IMAGE_PIXELS);
-    if (o->tile_size < 4 || o->tile_size > 256)
-        return cvr_err_set(err, CVR_EINVAL, "tile_size", "tile_size %d outside 4..256", o->tile_size);
+    if (o->tile_size < CVR_TILE_SIZE_MIN || o->tile_size > CVR_TILE_SIZE_MAX)
+        return cvr_err_set(err, CVR_EINVAL, "tile_size", "tile_size %d outside %d..%d", o->tile_size,
+                           CVR_TILE_SIZE_MIN, CVR_TILE_SIZE_MAX);
     if (!o->tf) return cvr_err_set(err, CVR_EINVAL, "transfer_function", "no transfer function");
     if (!(o->early_termination > 0 && o->early_termination <= 1))
         return cvr_err_set(err, CVR_EINVAL, "early_termination", "early_termination must be in (0, 1]");
@@ -208,7 +209,7 @@ static int check_opts(const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_err_t
     for (int a = 0; a < 3; a++)
         if (g->dims[a] < 2)
             return cvr_err_set(err, CVR_EINVAL, "grid", "grid dimension %d is %d, must be >= 2", a, g->dims[a]);
-    if (g->n_vertices >= ((int64_t)1 << 32) / 2)
+    if (g->n_vertices > CVR_RENDER_MAX_VERTICES)
         return cvr_err_set(err, CVR_ELIMIT, "grid", "grid of %lld vertices exceeds the renderer's limit",
                            (long long)g->n_vertices);
     return 0;

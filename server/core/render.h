@@ -22,18 +22,15 @@
 #include "pool.h"
 #include "tf.h"
 
-#define CVR_MAX_IMAGE_SIDE   8192
-#define CVR_MAX_IMAGE_PIXELS (16 * 1024 * 1024)
-
 typedef struct cvr_render_opts {
-    int          width, height;       /* 1..8192, product <= 16M */
+    int          width, height;       /* 1..CVR_MAX_IMAGE_SIDE, product <= CVR_MAX_IMAGE_PIXELS */
     cvr_camera_t camera;
     const cvr_tf_t *tf;               /* compiled */
     int          field;               /* index into grid->fields */
     float        background[4];       /* straight RGBA in [0,1] */
     double       early_termination;   /* (0,1]; 1 disables */
     double       sample_distance;     /* 0: one sample per segment */
-    int          tile_size;           /* 4..512, default 32 */
+    int          tile_size;           /* CVR_TILE_SIZE_MIN..MAX (4..256), default 32 */
     int          max_workers;         /* 0: the whole pool */
     int          keep_float;          /* also fill image->rgbaf */
     int          scalar;              /* force the scalar cell test (tests compare it to SIMD) */

@@ -16,9 +16,9 @@
 #ifndef CVR_TF_H
 #define CVR_TF_H
 
-#include "error.h"
+#include "cvr_error.h"
+#include "cvr_limits.h"   /* CVR_TF_MAX_POINTS */
 
-#define CVR_TF_MAX_POINTS 1024
 #define CVR_TF_SAMPLES    1024   /* table entries; lookups interpolate linearly */
 
 typedef struct cvr_tf {

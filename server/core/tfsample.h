@@ -9,7 +9,7 @@
 
 #include <immintrin.h>
 
-#include "error.h"
+#include "likely.h"
 #include "tf.h"
 
 /* Table position of s: index i and fraction f, clamped to the table. */
