@@ -4,7 +4,7 @@
  * method, Content-Length) -> cvr_api_handle (dispatch on the route) ->
  * cvr_api_done (log line + metrics).  Every error leaves through
  * error_resp(), which is the only place a CVR_E* code becomes an HTTP
- * status (cvr_api_http_status) and a JSON body
+ * status (the table's column, proto/cvr_error.h) and a JSON body
  * {"error": {"code", "message", "field"?, "limit"?}}.
  * Renders are admitted against a counter (in flight + waiting for the pool)
  * and refused with 503 + Retry-After beyond --max-queue.
@@ -15,14 +15,15 @@
 #include <errno.h>
 #include <jansson.h>
 #include <math.h>
-#include <microhttpd.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 #include <strings.h>
-#include <time.h>
 
+#include "cvr_clock.h"
+#include "form.h"
+#include "ident.h"
 #include "log.h"
 #include "png.h"
 #include "render.h"
@@ -41,47 +42,8 @@ struct cvr_api {
 };
 
 /* ===================================================================== */
-/* Errors: the one code -> status table                                  */
+/* Errors: every code leaves through error_resp()                        */
 /* ===================================================================== */
-
-int cvr_api_http_status(int code)
-{
-    switch (code) {
-    case CVR_OK: return 200;
-    case CVR_EINVAL:
-    case CVR_EJSON:
-    case CVR_ETYPE:
-    case CVR_EMISSING:
-    case CVR_EUNKNOWN:
-    case CVR_ECAMERA:
-    case CVR_ETF:
-    case CVR_ESIZE:
-    case CVR_ELIMIT: return 400;
-    case CVR_EAUTH: return 401;
-    case CVR_EFORBIDDEN: return 403;
-    case CVR_ENOTFOUND: return 404;
-    case CVR_EMETHOD: return 405;
-    case CVR_EEXIST:
-    case CVR_EVERSION: return 409;
-    case CVR_ETOOLARGE: return 413;
-    case CVR_EMEDIA: return 415;
-    case CVR_ENONFINITE:
-    case CVR_EFORMAT: return 422;
-    case CVR_ECANCELED: return 499;   /* nginx's "client closed request"; never sent */
-    case CVR_EBUSY: return 503;
-    case CVR_ENOMEM: return 507;      /* shared memory (or RAM) exhausted */
-    case CVR_EIO:
-    case CVR_EINTERNAL:
-    default: return 500;
-    }
-}
-
-static double now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
 
 /* Messages about limits say "limit NAME=VALUE"; the NAME also goes into
  * the error object's "limit" member so clients need not parse prose. */
@@ -125,7 +87,7 @@ static void json_resp(cvr_http_resp_t *resp, int status, json_t *o)
 static void error_resp(cvr_http_resp_t *resp, const cvr_err_t *e)
 {
     int code = e->code ? e->code : CVR_EINTERNAL;
-    int status = cvr_api_http_status(code);
+    int status = cvr_error_status(code);
     json_t *err = json_object();
     json_object_set_new(err, "code", json_string(cvr_errname(code)));
     json_object_set_new(err, "message", json_string(e->msg[0] ? e->msg : cvr_strerror(code)));
@@ -398,7 +360,7 @@ static json_t *grid_json(const cvr_store_info_t *g)
 static int check_id(const route_info_t *ri, cvr_http_resp_t *resp)
 {
     cvr_err_t e;
-    if (ri->id_too_long || cvr_request_check_id(ri->id, "id", &e)) {
+    if (ri->id_too_long || cvr_check_id(ri->id, "id", &e)) {
         fail(resp, CVR_EINVAL, "id", "grid id must be 1..%d characters of [A-Za-z0-9_.-]", CVR_ID_MAX);
         return 0;
     }
@@ -583,7 +545,7 @@ static void h_array_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *r
     int64_t n;
     int owned;
     cvr_err_t e;
-    if (field && (ri->name_too_long || cvr_request_check_field_name(ri->name, "name", &e))) {
+    if (field && (ri->name_too_long || cvr_check_field_name(ri->name, "name", &e))) {
         fail(resp, CVR_EINVAL, "name", "field name must be 1..%d characters of [A-Za-z0-9_.-]",
              CVR_FIELD_NAME_MAX - 1);
         return;
@@ -735,7 +697,7 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
              a->cfg.max_queue);
         return;
     }
-    double t0 = now_ms();
+    double t0 = cvr_now_ms();
     cvr_store_ref_t ref;
     cvr_render_opts_t opts;
     int rc;
@@ -777,7 +739,7 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
             req->status = 499;
             return;
         }
-        if (cvr_api_http_status(rc) >= 500) cvr_metrics_render_failed(a->cfg.metrics, 0);
+        if (cvr_error_status(rc) >= 500) cvr_metrics_render_failed(a->cfg.metrics, 0);
         if (!e.code) e.code = rc;
         error_resp(resp, &e);
         return;
@@ -792,7 +754,7 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
         return;
     }
     uint64_t tiles = (uint64_t)((r->width + tile - 1) / tile) * (uint64_t)((r->height + tile - 1) / tile);
-    cvr_metrics_render(a->cfg.metrics, now_ms() - t0, st.entry_ms, st.traversal_ms, st.composite_ms,
+    cvr_metrics_render(a->cfg.metrics, cvr_now_ms() - t0, st.entry_ms, st.traversal_ms, st.composite_ms,
                        st.total_ms, png.encode_ms, tiles);
     resp->status = 200;
     resp->content_type = "image/png";
@@ -809,107 +771,6 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
                          "X-Cvr-Generation, X-Cvr-Time-Entry, X-Cvr-Time-Traversal, X-Cvr-Time-Composite, X-Cvr-Time-Render, X-Cvr-Time-Encode");
 }
 
-/* multipart/form-data render bodies: part "request" is the JSON render
- * request, optional part "vertices" the new positions as little-endian
- * float32 (3N) - deformation and render in one round trip without
- * decimal numbers, which jansson needs ~25 ms to parse for Blunt Fin.
- * The parts are split by libmicrohttpd's post processor. */
-typedef struct mp_part {
-    char  *p;
-    size_t n, cap;
-} mp_part_t;
-
-typedef struct mp_ctx {
-    mp_part_t request, vertices;
-    char      unknown[64];
-    int       oom;
-} mp_ctx_t;
-
-static enum MHD_Result mp_iter(void *cls, enum MHD_ValueKind kind, const char *key, const char *filename,
-                               const char *content_type, const char *transfer_encoding, const char *data,
-                               uint64_t off, size_t size)
-{
-    (void)kind, (void)filename, (void)content_type, (void)transfer_encoding, (void)off;
-    mp_ctx_t *c = cls;
-    mp_part_t *part = !strcmp(key, "request") ? &c->request : !strcmp(key, "vertices") ? &c->vertices : NULL;
-    if (!part) {
-        snprintf(c->unknown, sizeof c->unknown, "%.60s", key);
-        return MHD_NO;
-    }
-    if (part->n + size + 1 > part->cap) {
-        size_t cap = part->cap ? part->cap * 2 : 65536;
-        while (cap < part->n + size + 1) cap *= 2;
-        char *np = realloc(part->p, cap);
-        if (!np) {
-            c->oom = 1;
-            return MHD_NO;
-        }
-        part->p = np;
-        part->cap = cap;
-    }
-    memcpy(part->p + part->n, data, size);
-    part->n += size;
-    part->p[part->n] = '\0';
-    return MHD_YES;
-}
-
-static int parse_multipart(cvr_http_req_t *req, cvr_req_mode_t mode, cvr_render_request_t *r, cvr_err_t *e)
-{
-    mp_ctx_t c;
-    memset(&c, 0, sizeof c);
-    cvr_request_init(r);
-    struct MHD_PostProcessor *pp = MHD_create_post_processor(req->conn, 65536, mp_iter, &c);
-    int rc = 0;
-    if (!pp) {
-        rc = cvr_err_set(e, CVR_EINVAL, "", "multipart/form-data body without a usable boundary");
-        goto out;
-    }
-    int ok = MHD_post_process(pp, req->body, req->body_len) == MHD_YES;
-    ok &= MHD_destroy_post_processor(pp) == MHD_YES;
-    if (c.unknown[0]) {
-        rc = cvr_err_set(e, CVR_EUNKNOWN, c.unknown, "unknown part '%s' (allowed: request, vertices)", c.unknown);
-        goto out;
-    }
-    if (c.oom) {
-        rc = cvr_err_set(e, CVR_ENOMEM, "", "out of memory reading the multipart body");
-        goto out;
-    }
-    if (!ok) {
-        rc = cvr_err_set(e, CVR_EINVAL, "", "malformed multipart/form-data body");
-        goto out;
-    }
-    if (!c.request.p) {
-        rc = cvr_err_set(e, CVR_EMISSING, "request", "a multipart render needs a part named 'request' (the JSON)");
-        goto out;
-    }
-    if ((rc = cvr_request_parse(c.request.p, c.request.n, mode, r, e))) goto out;
-    if (c.vertices.p) {
-        if (r->vertices) {
-            rc = cvr_err_set(e, CVR_EINVAL, "vertices", "vertices given both in the JSON and as a part");
-        } else if (c.vertices.n == 0 || c.vertices.n % 12) {
-            rc = cvr_err_set(e, CVR_ESIZE, "vertices",
-                             "vertices part of %zu bytes is not a whole number of float32 xyz triples", c.vertices.n);
-        } else {
-            int64_t bad;
-            const float *v = (const float *)(void *)c.vertices.p;   /* malloc'ed: aligned */
-            if (!cvr_all_finite(v, (int64_t)(c.vertices.n / 4), &bad)) {
-                char f[48];
-                snprintf(f, sizeof f, "vertices[%lld]", (long long)bad);
-                rc = cvr_err_set(e, CVR_ENONFINITE, f, "%s is not finite (NaN or Inf)", f);
-            } else {
-                r->vertices = (float *)(void *)c.vertices.p;
-                r->n_vertex_floats = (int64_t)(c.vertices.n / 4);
-                c.vertices.p = NULL;   /* moved into the request */
-            }
-        }
-        if (rc) cvr_request_free(r);
-    }
-out:
-    free(c.request.p);
-    free(c.vertices.p);
-    return rc;
-}
-
 static void h_render_post(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
                           cvr_http_resp_t *resp)
 {
@@ -920,7 +781,7 @@ static void h_render_post(cvr_api_t *a, cvr_http_req_t *req, const route_info_t 
     char mt[80];
     media_type(req, mt, sizeof mt);
     if (!strcmp(mt, "multipart/form-data")) {
-        if (parse_multipart(req, mode, &r, &e)) {
+        if (cvr_form_parse_multipart(req, mode, &r, &e)) {
             error_resp(resp, &e);
             return;
         }
@@ -935,93 +796,12 @@ static void h_render_post(cvr_api_t *a, cvr_http_req_t *req, const route_info_t 
     cvr_request_free(&r);
 }
 
-/* The GET form: query parameters -> the same JSON request object, so that
- * one parser validates both.  Numbers must parse completely. */
-typedef struct get_args {
-    json_t *root, *camera, *tf;
-    char    bad[64];
-    int     code;
-    char    msg[200];
-} get_args_t;
-
-static int get_param(void *arg, const char *k, const char *v)
-{
-    get_args_t *g = arg;
-    static const char *const ints[] = { "width", "height", "png_compression", NULL };
-    static const char *const cams[] = { "azimuth", "elevation", "zoom", NULL };
-    snprintf(g->bad, sizeof g->bad, "%.60s", k);
-    json_t *target = g->root;
-    const char *key = k;
-    for (const char *const *c = cams; *c; c++)
-        if (!strcmp(k, *c)) target = g->camera;
-    if (!strcmp(k, "preset")) target = g->tf, key = "preset";
-    if (json_object_get(target, key)) {
-        g->code = CVR_EINVAL;
-        snprintf(g->msg, sizeof g->msg, "query parameter '%.60s' is given twice", k);
-        return 1;
-    }
-    int is_int = 0, is_num = target == g->camera;
-    for (const char *const *c = ints; *c; c++)
-        if (!strcmp(k, *c)) is_int = 1;
-    if (is_int) {
-        char *end;
-        errno = 0;
-        long long x = strtoll(v, &end, 10);
-        if (errno || !*v || *end) {
-            g->code = CVR_ETYPE;
-            snprintf(g->msg, sizeof g->msg, "%.60s must be an integer, not '%.60s'", k, v);
-            return 1;
-        }
-        json_object_set_new(target, key, json_integer(x));
-    } else if (is_num) {
-        char *end;
-        double d = strtod(v, &end);
-        if (!*v || *end || !isfinite(d)) {
-            g->code = CVR_ETYPE;
-            snprintf(g->msg, sizeof g->msg, "%.60s must be a finite number, not '%.60s'", k, v);
-            return 1;
-        }
-        json_object_set_new(target, key, json_real(d));
-    } else if (!strcmp(k, "grid") || !strcmp(k, "field") || !strcmp(k, "preset")) {
-        json_t *s = json_string(v);
-        if (!s) {
-            g->code = CVR_EINVAL;
-            snprintf(g->msg, sizeof g->msg, "%.60s is not valid UTF-8", k);
-            return 1;
-        }
-        json_object_set_new(target, key, s);
-    } else {
-        g->code = CVR_EUNKNOWN;
-        snprintf(g->msg, sizeof g->msg,
-                 "unknown query parameter '%.60s' (allowed: grid, width, height, field, azimuth, "
-                 "elevation, zoom, preset, png_compression)", k);
-        return 1;
-    }
-    return 0;
-}
-
 static void h_render_get(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *resp)
 {
-    get_args_t g = { json_object(), json_object(), json_object(), "", 0, "" };
-    if (cvr_http_query_each(req, get_param, &g)) {
-        fail(resp, g.code, g.bad, "%s", g.msg);
-        json_decref(g.root), json_decref(g.camera), json_decref(g.tf);
-        return;
-    }
-    if (json_object_size(g.camera)) json_object_set(g.root, "camera", g.camera);
-    if (json_object_size(g.tf)) json_object_set(g.root, "transfer_function", g.tf);
-    json_decref(g.camera);
-    json_decref(g.tf);
     cvr_render_request_t r;
     cvr_err_t e;
     cvr_err_clear(&e);
-    int rc = cvr_request_parse_value(g.root, CVR_REQ_BY_ID, &r, &e);
-    json_decref(g.root);
-    if (rc) {
-        /* Name the query parameter, not the JSON path it became. */
-        const char *dot = strchr(e.field, '.');
-        if (dot && (!strncmp(e.field, "camera.", 7) || !strncmp(e.field, "transfer_function.", 18)))
-            memmove(e.field, dot + 1, strlen(dot + 1) + 1);
+    if (cvr_form_parse_query(req, &r, &e)) {
         error_resp(resp, &e);
         return;
     }
@@ -1090,7 +870,7 @@ void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
 void cvr_api_done(void *ctx, cvr_http_req_t *req)
 {
     cvr_api_t *a = ctx;
-    double ms = now_ms() - req->t0_ms;
+    double ms = cvr_now_ms() - req->t0_ms;
     int status = req->status ? req->status : 499;
     cvr_log_request(req->method, req->path, status, (unsigned long long)req->bytes, ms);
     cvr_metrics_request(a->cfg.metrics, req->endpoint ? req->endpoint : "unknown", status);

@@ -5,7 +5,12 @@
 #   -> png.c -> http.c; metrics.c, log.c and hangup.c observe from the side.
 # libcvrserve holds everything but main/commands, so tests link it too.
 serve_src = files(
-  'request.c',     # render request / grid source JSON -> structs -> render opts
+  'jsonval.c',     # typed jansson accessors, float32 arrays (JSON / base64)
+  'ident.c',       # grid ids and field names
+  'confine.c',     # path confinement to --data-dir (security boundary)
+  'gridsrc.c',     # grid sources: PLOT3D / generator / empty -> cvr_grid_t
+  'request.c',     # render request JSON -> structs -> render opts
+  'form.c',        # multipart and GET-query forms of a render request
   'png.c',         # libpng encoder to memory
   'http.c',        # libmicrohttpd transport: bodies, limits, responses
   'hangup.c',      # client hang-up watcher -> render cancel flags

@@ -25,7 +25,7 @@
 
 #include "cvr_shm.h"
 #include "log.h"
-#include "request.h"
+#include "ident.h"
 
 _Static_assert(CVR_SHM_MAX_FIELDS == CVR_MAX_FIELDS, "shm and core agree on the field count");
 _Static_assert(CVR_SHM_NAME_MAX == CVR_FIELD_NAME_MAX, "shm and core agree on field names");
@@ -138,7 +138,7 @@ static void attach_all(cvr_store_t *st)
         char name[CVR_SHM_MSG_MAX + 8];
         snprintf(name, sizeof name, "/%s", de->d_name);
         cvr_err_t e;
-        if (cvr_request_check_id(id, "id", &e) != 0) {
+        if (cvr_check_id(id, "id", &e) != 0) {
             cvr_log(CVR_LOG_WARN, "ignoring shared-memory object %s: '%s' is not a grid id", name, id);
             continue;
         }
