@@ -217,7 +217,7 @@ void cvr_bin_job(void *ctx, int job, int worker)
 {
     cvr_rctx_t *rc = ctx;
     cvr_binjob_t *bj = &rc->bj[job];
-    double t0 = cvr_now();
+    double t0 = cvr_now_ms();
     pairs_t tri = { 0 }, cap = { 0 };
     int rcode = 0;
     for (int i = bj->item0; i < bj->item1 && !rcode; i++) {
@@ -229,7 +229,7 @@ void cvr_bin_job(void *ctx, int job, int worker)
     pairs_free(&tri);
     pairs_free(&cap);
     bj->rc = rcode;
-    rc->wst[worker].t_entry += cvr_now() - t0;
+    rc->wst[worker].t_entry += cvr_now_ms() - t0;
 }
 
 /* ---- per-tile buckets ---------------------------------------------------- */

@@ -15,9 +15,9 @@
 
 #include <stdint.h>
 #include <stdio.h>
-#include <time.h>
 
 #include "cell.h"
+#include "cvr_clock.h"
 #include "project.h"
 #include "render.h"
 
@@ -29,7 +29,7 @@ struct cvr_binjob;
 struct cvr_seg;
 
 typedef struct cvr_wstats {
-    double   t_entry, t_trav, t_comp;   /* seconds */
+    double   t_entry, t_trav, t_comp;   /* ms (cvr_clock.h) */
     uint64_t rays_hit, cells, tests, lost, reentries, entries, segs;
     int      lost_x, lost_y;   /* the last lost pixel of this worker, -1 if none */
     char     pad[64];
@@ -85,13 +85,6 @@ static inline int cvr_cell_live(const cvr_rctx_t *rc, int64_t base)
     const uint8_t *b = rc->blank + base;
     return b[0] & b[1] & b[rc->sj] & b[rc->sj + 1] & b[rc->sk] & b[rc->sk + 1] &
            b[rc->sk + rc->sj] & b[rc->sk + rc->sj + 1];
-}
-
-static inline double cvr_now(void)
-{
-    struct timespec t;
-    clock_gettime(CLOCK_MONOTONIC, &t);
-    return (double)t.tv_sec + 1e-9 * (double)t.tv_nsec;
 }
 
 #endif

@@ -87,12 +87,12 @@ static void project_job(void *ctx, int job, int worker)
 {
     proj_ctx_t *pc = ctx;
     cvr_rctx_t *rc = pc->rc;
-    double t0 = cvr_now();
+    double t0 = cvr_now_ms();
     int64_t first = job * pc->chunk, count = pc->chunk;
     if (first + count > rc->n) count = rc->n - first;
     const float *field = rc->o->field >= 0 ? rc->g->fields[rc->o->field].values : NULL;
     pc->behind[job] = cvr_project_range(&rc->view, rc->g, field, first, count, rc->pv);
-    rc->wst[worker].t_entry += cvr_now() - t0;
+    rc->wst[worker].t_entry += cvr_now_ms() - t0;
 }
 
 static void tile_job(void *ctx, int tile, int worker)
@@ -107,12 +107,12 @@ static void tile_job(void *ctx, int tile, int worker)
     int x0 = (tile % rc->tx) * rc->ts, y0 = (tile / rc->tx) * rc->ts;
     int w = rc->view.width - x0 < rc->ts ? rc->view.width - x0 : rc->ts;
     int h = rc->view.height - y0 < rc->ts ? rc->view.height - y0 : rc->ts;
-    double t0 = cvr_now();
+    double t0 = cvr_now_ms();
     if (cvr_tile_buckets(rc, ws, tile, x0, y0, w, h)) {
         rc->fail = 1;
         return;
     }
-    double t1 = cvr_now();
+    double t1 = cvr_now_ms();
     st->t_entry += t1 - t0;
     st->entries += ws->nent;
     /* accumulators: premultiplied colour 0, transmittance 1 */
@@ -120,10 +120,10 @@ static void tile_job(void *ctx, int tile, int worker)
         ws->acc[4 * p] = ws->acc[4 * p + 1] = ws->acc[4 * p + 2] = 0.0f, ws->acc[4 * p + 3] = 1.0f;
     double comp0 = st->t_comp;
     cvr_trace_tile(rc, ws, st, x0, y0, w, h);
-    double t2 = cvr_now();
+    double t2 = cvr_now_ms();
     st->t_trav += (t2 - t1) - (st->t_comp - comp0);
     cvr_compose_tile(rc, ws, x0, y0, w, h);
-    st->t_comp += cvr_now() - t2;
+    st->t_comp += cvr_now_ms() - t2;
 }
 
 /* ---- the bin work list ------------------------------------------------------- */
@@ -218,7 +218,7 @@ static int check_opts(const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_err_t
 int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_image_t *image,
                cvr_render_stats_t *stats, cvr_err_t *err)
 {
-    double t_start = cvr_now();
+    double t_start = cvr_now_ms();
     memset(image, 0, sizeof *image);
     int rcode = check_opts(g, o, err);
     if (rcode) return rcode;
@@ -324,13 +324,13 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
             if (ws && w < workers) scratch += ws->bytes;
         }
         stats->workers = workers;
-        stats->entry_ms = 1e3 * te / workers;
-        stats->traversal_ms = 1e3 * tt / workers;
-        stats->composite_ms = 1e3 * tc / workers;
+        stats->entry_ms = te / workers;
+        stats->traversal_ms = tt / workers;
+        stats->composite_ms = tc / workers;
         stats->rays = (uint64_t)o->width * o->height;
         stats->bytes = (uint64_t)rc.n * sizeof *rc.pv + bins + scratch +
                        (uint64_t)o->width * o->height * 4 * (o->keep_float ? 5 : 1);
-        stats->total_ms = 1e3 * (cvr_now() - t_start);
+        stats->total_ms = cvr_now_ms() - t_start;
     }
     goto done;
 canceled:

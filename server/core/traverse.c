@@ -389,9 +389,9 @@ static void tile_ctx_init(tile_ctx_t *tc, const cvr_rctx_t *rc, cvr_wscratch_t *
 /* Composite buffered segments; their time counts as compositing. */
 static void compose_timed(tile_ctx_t *tc, const cvr_seg_t *segs, size_t n)
 {
-    double t = cvr_now();
+    double t = cvr_now_ms();
     cvr_compose_segs(tc->rc, tc->ws, segs, n);
-    tc->st->t_comp += cvr_now() - t;
+    tc->st->t_comp += cvr_now_ms() - t;
 }
 
 /* Composite a walk's full segment buffer. */
