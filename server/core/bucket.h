@@ -25,6 +25,10 @@ typedef struct cvr_bentry {
     uint16_t pix;     /* pixel within the tile */
 } cvr_bentry_t;
 #define CVR_ENTRY_CAP 12   /* entry through a near-plane cap, not a triangle */
+/* The entry's types bound two limits of cvr_limits.h. */
+_Static_assert((uint64_t)CVR_TILE_SIZE_MAX * CVR_TILE_SIZE_MAX - 1 <= UINT16_MAX,
+               "pix (uint16_t) indexes every pixel of the largest tile");
+_Static_assert(CVR_RENDER_MAX_VERTICES <= UINT32_MAX, "base (uint32_t) names every cell");
 
 /* Bin refs: exterior triangle (base << 4 | local), or cap cell base. */
 typedef struct cvr_binjob {

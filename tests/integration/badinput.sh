@@ -93,6 +93,7 @@ table=$(cat <<EOF
 400|invalid_argument|sample_distance|POST|/v1/render|$T|{"grid":"box","sample_distance":0}
 400|invalid_argument|png_compression|POST|/v1/render|$T|{"grid":"box","png_compression":11}
 400|invalid_argument|tile_size|POST|/v1/render|$T|{"grid":"box","tile_size":1}
+400|invalid_argument|tile_size|POST|/v1/render|$T|{"grid":"box","tile_size":300}
 400|unknown_key|grid|POST|/v1/grids/box/render|$T|{"grid":"box"}
 400|bad_json||POST|/v1/render|$T|@$WORK/deep.json
 400|bad_json||POST|/v1/render|$T|@$WORK/badutf8.json

@@ -31,6 +31,7 @@ static const case_t CASES[] = {
     { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":{\"Name\":\"x\",\"ColorSpace\":\"Diverging\",\"RGBPoints\":[0,0,0,1,1,1,0,0]}}}", 0, NULL },
     { CVR_REQ_NO_GRID, "{\"transfer_function\":{\"preset\":[{\"RGBPoints\":[0,0,0,1,1,1,0,0]}]}}", 0, NULL },
     { CVR_REQ_NO_GRID, "{\"sample_distance\":null,\"background\":[1,1,1],\"png_compression\":9,\"tile_size\":16}", 0, NULL },
+    { CVR_REQ_NO_GRID, "{\"tile_size\":256}", 0, NULL },
     { CVR_REQ_NO_GRID, "{\"vertices\":[0,0,0,1,1,1]}", 0, NULL },
     { CVR_REQ_NO_GRID, "{\"vertices\":\"AACAPwAAgD8AAIA/\"}", 0, NULL },
     { CVR_REQ_NO_GRID, "{\"vertices\":\"AACAPwAAgD8AAIA\"}", CVR_ESIZE, "vertices" },
@@ -86,6 +87,7 @@ static const case_t CASES[] = {
     { CVR_REQ_NO_GRID, "{\"sample_distance\":-1}", CVR_EINVAL, "sample_distance" },
     { CVR_REQ_NO_GRID, "{\"png_compression\":10}", CVR_EINVAL, "png_compression" },
     { CVR_REQ_NO_GRID, "{\"tile_size\":2}", CVR_EINVAL, "tile_size" },
+    { CVR_REQ_NO_GRID, "{\"tile_size\":257}", CVR_EINVAL, "tile_size" },   /* bucket pixels are uint16_t */
     { CVR_REQ_NO_GRID, "{\"vertices\":[0,0]}", CVR_ESIZE, "vertices" },
     { CVR_REQ_NO_GRID, "{\"vertices\":[]}", CVR_ESIZE, "vertices" },
     { CVR_REQ_NO_GRID, "{\"vertices\":[0,0,1e39]}", CVR_ENONFINITE, "vertices[2]" },
