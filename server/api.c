@@ -26,6 +26,7 @@
 #include "ident.h"
 #include "log.h"
 #include "png.h"
+#include "presets.h"
 #include "render.h"
 #include "request.h"
 #include "static.h"
@@ -127,7 +128,7 @@ static void fail(cvr_http_resp_t *resp, int code, const char *field, const char 
 
 typedef enum {
     R_STATIC = 0, R_HEALTHZ, R_METRICS, R_GRIDS, R_GRID, R_VERTICES, R_FIELD, R_HISTOGRAM,
-    R_GRID_RENDER, R_RENDER, R_UNKNOWN,
+    R_GRID_RENDER, R_RENDER, R_PRESETS, R_UNKNOWN,
 } route_t;
 
 typedef struct route_info {
@@ -141,7 +142,8 @@ static const char *const ALLOWED[] = {
     [R_STATIC] = "GET, HEAD",       [R_HEALTHZ] = "GET, HEAD",   [R_METRICS] = "GET, HEAD",
     [R_GRIDS] = "GET, HEAD, POST",  [R_GRID] = "GET, HEAD, DELETE",
     [R_VERTICES] = "GET, HEAD, PUT", [R_FIELD] = "GET, HEAD, PUT", [R_HISTOGRAM] = "GET, HEAD",
-    [R_GRID_RENDER] = "POST",       [R_RENDER] = "GET, HEAD, POST", [R_UNKNOWN] = "",
+    [R_GRID_RENDER] = "POST",       [R_RENDER] = "GET, HEAD, POST", [R_PRESETS] = "GET, HEAD",
+    [R_UNKNOWN] = "",
 };
 
 /* Copy segment [s, s+n) into out (size outsz), flagging truncation. */
@@ -192,6 +194,10 @@ static void parse_route(const char *path, route_info_t *ri)
         ri->route = R_RENDER;
         return;
     }
+    if (n == 2 && SEG_IS(1, "presets")) {
+        ri->route = R_PRESETS;
+        return;
+    }
     if (n < 2 || !SEG_IS(1, "grids")) return;
     if (n == 2) {
         ri->route = R_GRIDS;
@@ -236,6 +242,7 @@ static const char *endpoint_name(route_t r, const char *method)
     case R_HISTOGRAM: return "histogram";
     case R_GRID_RENDER: return "grid_render";
     case R_RENDER: return get ? "render_get" : "render";
+    case R_PRESETS: return "presets";
     default: return "unknown";
     }
 }
@@ -399,6 +406,23 @@ static void h_healthz(cvr_api_t *a, cvr_http_resp_t *resp)
 {
     (void)a;
     json_resp(resp, 200, json_pack("{ss}", "status", "ok"));
+}
+
+/* The built-in colour presets (server/core/presets.c), for clients that
+ * draw a colour bar: the page's only source of them. */
+static void h_presets(cvr_http_resp_t *resp)
+{
+    static const char *const SPACE[] = { [CVR_CS_RGB] = "RGB", [CVR_CS_DIVERGING] = "Diverging",
+                                         [CVR_CS_LAB] = "Lab" };
+    json_t *arr = json_array();
+    for (int i = 0; i < cvr_npresets; i++) {
+        const cvr_preset_t *p = &cvr_presets[i];
+        json_t *pts = json_array();
+        for (int k = 0; k < 4 * p->npoints; k++) json_array_append_new(pts, json_real(p->rgb[k]));
+        json_array_append_new(arr, json_pack("{s:s, s:s, s:o}", "name", p->name, "color_space",
+                                             SPACE[p->space], "rgb_points", pts));
+    }
+    json_resp(resp, 200, json_pack("{s:o}", "presets", arr));
 }
 
 static void h_metrics(cvr_api_t *a, cvr_http_resp_t *resp)
@@ -832,6 +856,7 @@ void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
     int get = method_is(req, "GET") || method_is(req, "HEAD");
     switch (ri.route) {
     case R_HEALTHZ: h_healthz(a, resp); return;
+    case R_PRESETS: h_presets(resp); return;
     case R_METRICS: h_metrics(a, resp); return;
     case R_STATIC: h_static(a, req, resp); return;
     case R_RENDER:

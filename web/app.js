@@ -7,14 +7,16 @@
  * stale frames.  While the pointer moves the page asks for 1/LOW_DIV of the
  * view's resolution; IDLE_MS after it stops, for full resolution.
  * Follow mode polls GET /v1/grids/{id} (one poll at a time) and re-renders
- * when the generation differs from the one on screen.
+ * when the generation differs from the one on screen.  The colour presets
+ * (names for the menu, points for the colour bar) come from GET /v1/presets
+ * before the grids are listed.
  * Test hooks: window.cvr (state, editor, requestRender) and the image's
  * data-seq / data-generation / data-res attributes.
  */
 "use strict";
 (function () {
   var LOW_DIV = 4, IDLE_MS = 200, POLL_MS = 250;
-  var PRESETS = CvrPresets;   /* presets.js: PROTOCOL §3 names, for the colour bar */
+  var PRESETS = null;   /* name -> [[s, r, g, b], ...], s in [0,1]: GET /v1/presets */
   var DEFAULT_POINTS = [{ x: 0, y: 0 }, { x: 1, y: 0.5 }];
 
   var $ = function (id) { return document.getElementById(id); };
@@ -90,6 +92,28 @@
     if (!state.grid) return;
     history.replaceState(null, "", "#grid=" + encodeURIComponent(state.grid.id) +
                          "&field=" + encodeURIComponent(state.field));
+  }
+
+  /* The daemon's presets into the menu (once; kept across token changes). */
+  function loadPresets() {
+    if (PRESETS) return Promise.resolve(true);
+    return api("GET", "/v1/presets").then(function (r) { return r.json(); }).then(function (j) {
+      var map = {};
+      el.preset.innerHTML = "";
+      (j.presets || []).forEach(function (p) {
+        var v = p.rgb_points, n = v.length / 4, s0 = v[0], s1 = v[v.length - 4], stops = [];
+        for (var i = 0; i < n; i++)   /* the colour bar spans the preset's own s range */
+          stops.push([(v[4 * i] - s0) / ((s1 - s0) || 1), v[4 * i + 1], v[4 * i + 2], v[4 * i + 3]]);
+        map[p.name] = stops;
+        var o = document.createElement("option");
+        o.value = o.textContent = p.name;
+        el.preset.appendChild(o);
+      });
+      PRESETS = map;
+      el.preset.dataset.source = "/v1/presets";
+      editor.setColours(PRESETS[el.preset.value]);
+      return true;
+    }).catch(function (e) { showError(e, "list presets"); return false; });
   }
 
   function loadGrids(prefer) {
@@ -348,12 +372,6 @@
 
   /* ---- wiring ------------------------------------------------------------ */
 
-  Object.keys(PRESETS).forEach(function (name) {
-    var o = document.createElement("option");
-    o.value = o.textContent = name;
-    el.preset.appendChild(o);
-  });
-  editor.setColours(PRESETS[el.preset.value]);
   el.preset.addEventListener("change", function () {
     editor.setColours(PRESETS[el.preset.value]);
     requestRender("full");
@@ -393,7 +411,8 @@
     if (state.token) sessionStorage.setItem("cvr.token", state.token);
     else sessionStorage.removeItem("cvr.token");
     clearError();
-    loadGrids({ grid: state.grid ? state.grid.id : hashParams().grid, field: state.field || hashParams().field });
+    var prefer = { grid: state.grid ? state.grid.id : hashParams().grid, field: state.field || hashParams().field };
+    loadPresets().then(function (ok) { if (ok) loadGrids(prefer); });
   }
   $("token-set").addEventListener("click", useToken);
   el.token.addEventListener("keydown", function (e) { if (e.key === "Enter") useToken(); });
@@ -406,7 +425,7 @@
   fetch("/healthz", { cache: "no-store" }).then(function (r) {
     el.conn.textContent = r.ok ? "connected" : "HTTP " + r.status;
   }, function () { el.conn.textContent = "unreachable"; });
-  loadGrids(hashParams());
+  loadPresets().then(function (ok) { if (ok) loadGrids(hashParams()); });
 
   window.cvr = { state: state, editor: editor, requestRender: requestRender, camera: CvrCamera,
                  resetCamera: resetCamera };

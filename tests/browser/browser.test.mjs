@@ -115,6 +115,7 @@ before(async () => {
   // Nothing may be fetched from anywhere but the daemon.
   await context.route("**/*", (route) => {
     const u = route.request().url();
+    if (u.endsWith("/v1/presets")) presetFetches++;
     if (u.startsWith(base) || u.startsWith("blob:") || u.startsWith("data:") || daemons.some((x) => u.startsWith(x.url)))
       return route.continue();
     foreign.push(u);
@@ -122,6 +123,7 @@ before(async () => {
   });
 });
 const pageErrors = [], foreign = [];
+let presetFetches = 0;
 
 after(async () => {
   if (browser) await browser.close().catch(() => {});
@@ -146,6 +148,16 @@ test("the page loads and shows a rendered image of the grid", async () => {
   assert.match(await page.textContent("#s-traversal"), /ms/);
   assert.equal(await page.inputValue("#grid"), GRID);
   assert.equal(await page.inputValue("#field"), "scalar");
+  // The colour presets are the daemon's: menu and colour bar from GET /v1/presets.
+  const pr = (await (await fetch(`${base}/v1/presets`)).json()).presets;
+  assert.ok(pr.length >= 6, "the daemon lists its presets");
+  assert.ok(presetFetches >= 1, "the page fetched GET /v1/presets");
+  assert.deepEqual(await page.$$eval("#preset option", (os) => os.map((o) => o.value)),
+                   pr.map((p) => p.name), "the preset menu is the daemon's list, in its order");
+  const bar = await page.evaluate(() => window.cvr.editor.colours);
+  const first = pr[0];   // the menu starts on the first preset
+  assert.equal(bar.length, first.rgb_points.length / 4, "the colour bar has the preset's points");
+  assert.deepEqual(bar[bar.length - 1].slice(1), first.rgb_points.slice(-3), "and its colours");
   // The page's first camera is VTK's ResetCamera on the bounds, as the daemon's
   // default: the same request without a camera must give the same image.
   const body = await page.evaluate(() => window.cvr.state.lastBody);

@@ -75,6 +75,27 @@ done
 ok "X-Cvr-Time-{Entry,Traversal,Composite,Render,Encode} present"
 save demo.png
 
+# The colour presets: the page's only source of them; each one renders.
+http GET /v1/presets
+expect_status "GET /v1/presets" 200
+np=$(jget presets.#)
+check "  at least the six of PROTOCOL §3 ($np)" test "${np:-0}" -ge 6
+check "  Cool to Warm first: Diverging, 3 points of s r g b" \
+    test "$(jget presets.0.name)" = "Cool to Warm" -a "$(jget presets.0.color_space)" = Diverging \
+    -a "$(jget presets.0.rgb_points.#)" = 12
+cp "$WORK/body" "$WORK/presets.json"
+for i in $(seq 0 $((np - 1))); do
+    name=$("$CVRT" json "$WORK/presets.json" "presets.$i.name")
+    n=$("$CVRT" json "$WORK/presets.json" "presets.$i.rgb_points.#")
+    [ $((n % 4)) -eq 0 ] && [ "$n" -ge 8 ] || bad "preset '$name' has s r g b points ($n numbers)"
+    code=$(curl -s -m 60 -o /dev/null -w '%{http_code}' -G --data-urlencode "preset=$name" \
+           "$URL/v1/render?grid=box&width=16&height=16")
+    [ "$code" = 200 ] || bad "listed preset '$name' renders (got $code)"
+done
+ok "every listed preset renders by its name"
+http POST /v1/presets -d '{}'
+expect_error "POST /v1/presets" 405 method_not_allowed
+
 http GET /v1/grids/demo
 expect_status "GET /v1/grids/demo" 200
 for k in id dims fields field_ranges bounds generation bytes; do jget "$k" >/dev/null || bad "GRID has $k"; done
@@ -399,6 +420,8 @@ http GET /v1/grids -H 'Authorization: Basic c2Vrcml0'
 expect_error "auth: wrong scheme" 401 unauthorized
 http GET /metrics
 expect_error "auth: /metrics needs the token" 401 unauthorized
+http GET /v1/presets
+expect_error "auth: /v1/presets needs the token" 401 unauthorized
 http GET /v1/grids -H 'Authorization: Bearer sekrit-token-123'
 expect_status "auth: right token" 200
 http GET "/v1/render?grid=box&width=32&height=32" -H 'Authorization: bearer sekrit-token-123'
