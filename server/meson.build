@@ -28,6 +28,7 @@ libcvrserve = static_library('cvrserve', serve_src,
   implicit_include_directories : false)
 serve_inc = include_directories('.')
 serve_dep = declare_dependency(link_with : libcvrserve,
+  include_directories : serve_inc,
   dependencies : [core_dep, mhd_dep, jansson_dep, png_dep, rt_dep, thread_dep, m_dep])
 
 cvrd_src = files(

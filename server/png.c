@@ -83,7 +83,7 @@ static void configure(png_structp png, int level)
 int cvr_png_encode(const cvr_image_t *im, int level_in, cvr_png_t *out, cvr_err_t *err)
 {
     memset(out, 0, sizeof *out);
-    volatile int level = (level_in < 0 || level_in > 9) ? CVR_PNG_DEFAULT_LEVEL : level_in;
+    volatile int level = (level_in < 0 || level_in > CVR_PNG_LEVEL_MAX) ? CVR_PNG_DEFAULT_LEVEL : level_in;
     if (!im || !im->rgba8 || im->width < 1 || im->height < 1)
         return cvr_err_set(err, CVR_EINVAL, "", "no image to encode");
     double t0 = cvr_now_ms();
@@ -133,30 +133,4 @@ void cvr_png_free(cvr_png_t *p)
     free(p->data);
     p->data = NULL;
     p->len = 0;
-}
-
-int cvr_png_decode(const void *data, size_t len, cvr_image_t *im, cvr_err_t *err)
-{
-    png_image pi;
-    memset(&pi, 0, sizeof pi);
-    memset(im, 0, sizeof *im);
-    pi.version = PNG_IMAGE_VERSION;
-    if (!png_image_begin_read_from_memory(&pi, data, len))
-        return cvr_err_set(err, CVR_EFORMAT, "", "not a PNG: %s", pi.message);
-    pi.format = PNG_FORMAT_RGBA;
-    if (pi.width < 1 || pi.height < 1 || pi.width > 65536 || pi.height > 65536 ||
-        (uint64_t)pi.width * pi.height > (1u << 28)) {
-        png_image_free(&pi);
-        return cvr_err_set(err, CVR_EFORMAT, "", "PNG of %ux%u is too large", pi.width, pi.height);
-    }
-    int rc = cvr_image_init(im, (int)pi.width, (int)pi.height, 0, err);
-    if (rc) {
-        png_image_free(&pi);
-        return rc;
-    }
-    if (!png_image_finish_read(&pi, NULL, im->rgba8, 0, NULL)) {
-        cvr_image_free(im);
-        return cvr_err_set(err, CVR_EFORMAT, "", "bad PNG: %s", pi.message);
-    }
-    return 0;
 }

@@ -13,9 +13,8 @@
 #include <stdint.h>
 
 #include "cvr_error.h"
+#include "cvr_limits.h"   /* CVR_PNG_DEFAULT_LEVEL, CVR_PNG_LEVEL_MAX */
 #include "image.h"
-
-#define CVR_PNG_DEFAULT_LEVEL 1
 
 typedef struct cvr_png {
     uint8_t *data;       /* malloc'ed; caller frees with cvr_png_free (or free()) */
@@ -27,9 +26,5 @@ typedef struct cvr_png {
  * Returns 0 and *out, or CVR_ENOMEM / CVR_EINTERNAL with *out empty. */
 int  cvr_png_encode(const cvr_image_t *im, int level, cvr_png_t *out, cvr_err_t *err);
 void cvr_png_free(cvr_png_t *p);   /* frees data; NULL and empty are no-ops */
-
-/* Decode a PNG from memory into 8-bit RGBA (tests and tools).  Returns 0 and
- * *im (free with cvr_image_free), or CVR_EFORMAT. */
-int  cvr_png_decode(const void *data, size_t len, cvr_image_t *im, cvr_err_t *err);
 
 #endif

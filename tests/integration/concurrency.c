@@ -21,7 +21,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
-#include "../../server/png.h"
+#include "pngdec.h"
 #include "cvr_shm.h"
 #include "httpc.h"
 
@@ -63,7 +63,7 @@ static uint64_t png_hash(const httpc_reply_t *r)
 {
     cvr_image_t im;
     cvr_err_t e;
-    if (cvr_png_decode(r->body.p, r->body.n, &im, &e)) return 0;
+    if (tu_png_decode(r->body.p, r->body.n, &im, &e)) return 0;
     uint64_t h = 1469598103934665603ull;
     for (size_t i = 0; i < (size_t)im.width * im.height * 4; i++) h = (h ^ im.rgba8[i]) * 1099511628211ull;
     cvr_image_free(&im);

@@ -20,7 +20,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "../../server/png.h"
+#include "pngdec.h"
 
 static void *slurp(const char *path, size_t *len)
 {
@@ -89,7 +89,7 @@ static int load_png(const char *file, cvr_image_t *im)
         return 1;
     }
     cvr_err_t e;
-    int rc = cvr_png_decode(data, len, im, &e);
+    int rc = tu_png_decode(data, len, im, &e);
     free(data);
     if (rc) fprintf(stderr, "cvrt: %s: %s\n", file, e.msg);
     return rc ? 1 : 0;

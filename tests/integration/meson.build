@@ -2,17 +2,25 @@
 # shared-memory protocol in C, then cvrd itself on 127.0.0.1 driven by curl
 # (smoke.sh, badinput.sh) and by C clients (concurrency).  Every daemon the
 # tests start uses a private --shm-prefix, removed at the end.
+# PNG decoding for the tests (the product only encodes); no server/ on its
+# include path, so <png.h> is libpng's.
+libpngdec = static_library('pngdec', 'pngdec.c', dependencies : [core_dep, png_dep],
+  implicit_include_directories : false)
+pngdec_dep = declare_dependency(link_with : libpngdec, dependencies : [core_dep, png_dep])
+
 test_request = executable('test_request', 'test_request.c',
-  dependencies : [serve_dep], implicit_include_directories : false)
+  dependencies : [serve_dep, pngdec_dep], include_directories : tests_inc,
+  implicit_include_directories : false)
 test('request', test_request, suite : 'integration', env : test_env, timeout : 60)
 
 test_shm = executable('test_shm', 'test_shm.c',
-  dependencies : [serve_dep], include_directories : proto_inc,
+  dependencies : [serve_dep], include_directories : [proto_inc, tests_inc],
   implicit_include_directories : false)
 test('shm', test_shm, suite : 'integration', env : test_env, timeout : 120)
 
 cvrt = executable('cvrt', 'cvrt.c',
-  dependencies : [serve_dep], implicit_include_directories : false)
+  dependencies : [serve_dep, pngdec_dep], include_directories : tests_inc,
+  implicit_include_directories : false)
 
 bash = find_program('bash')
 curl_prog = find_program('curl')   # the scripts drive cvrd with curl: required
@@ -30,7 +38,7 @@ libhttpc = static_library('httpc', 'httpc.c',
 httpc_dep = declare_dependency(link_with : libhttpc, dependencies : [curl_dep],
   include_directories : include_directories('.'))
 concurrency = executable('concurrency', 'concurrency.c',
-  dependencies : [serve_dep, httpc_dep], include_directories : proto_inc,
+  dependencies : [serve_dep, httpc_dep, pngdec_dep], include_directories : [proto_inc, tests_inc],
   implicit_include_directories : false)
 test('concurrency', concurrency,
   args : [cvrd, meson.current_build_dir() / 'concurrency.work'],

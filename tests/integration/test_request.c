@@ -9,9 +9,10 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "../../server/png.h"
-#include "../../server/request.h"
-#include "../unit/testutil.h"
+#include "png.h"
+#include "pngdec.h"
+#include "request.h"
+#include "testutil.h"
 
 typedef struct {
     cvr_req_mode_t mode;
@@ -275,14 +276,14 @@ static void test_png(void)
         TU_CHECK(cvr_png_encode(&im, level, &png, &err) == 0, "encode level %d: %s", level, err.msg);
         TU_CHECK(png.len > 8 && !memcmp(png.data, "\x89PNG\r\n\x1a\n", 8), "PNG signature");
         cvr_image_t back;
-        TU_CHECK(cvr_png_decode(png.data, png.len, &back, &err) == 0, "decode: %s", err.msg);
+        TU_CHECK(tu_png_decode(png.data, png.len, &back, &err) == 0, "decode: %s", err.msg);
         TU_CHECK(back.width == 37 && back.height == 23 && !memcmp(back.rgba8, im.rgba8, 37 * 23 * 4),
                  "round trip level %d (row 0 top, straight RGBA)", level);
         cvr_image_free(&back);
         cvr_png_free(&png);
     }
     cvr_image_t bad;
-    TU_CHECK(cvr_png_decode("not a png", 9, &bad, &err) == CVR_EFORMAT, "decode garbage");
+    TU_CHECK(tu_png_decode("not a png", 9, &bad, &err) == CVR_EFORMAT, "decode garbage");
     cvr_image_free(&im);
 }
 

@@ -20,7 +20,7 @@
 #include <unistd.h>
 
 #include "cvr_shm.h"
-#include "../unit/testutil.h"
+#include "testutil.h"
 
 static char g_prefix[64];
 static char *name_of(const char *id)

@@ -6,7 +6,8 @@ test('render_realdata', test_realdata, env : test_env, suite : 'unit', timeout :
 
 # The PLOT3D reader against the NASA data ($CVR_DATA_DIR), every synthetic encoding
 # and malformed files; then a bounded deterministic mutation fuzz run.
-test_plot3d = executable('test_plot3d', 'test_plot3d.c', dependencies : core_dep)
+test_plot3d = executable('test_plot3d', 'test_plot3d.c', dependencies : core_dep,
+  include_directories : tests_inc)
 test('plot3d', test_plot3d, env : test_env, suite : 'unit', timeout : 300,
   depends : cvrd)   # it also runs `cvrd info`
 fuzz_plot3d = executable('fuzz_plot3d', files('../fuzz/fuzz_plot3d.c'),

@@ -25,7 +25,7 @@
 
 #include "plot3d.h"
 #include "testutil.h"
-#include "../fuzz/p3d_synth.h"
+#include "p3d_synth.h"
 
 static char tmpdir[256];
 
