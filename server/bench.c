@@ -21,6 +21,7 @@
 
 #include "commands.h"
 #include "gen.h"
+#include "opt.h"
 #include "plot3d.h"
 #include "render.h"
 
@@ -137,22 +138,20 @@ int cvrd_cmd_bench(int argc, char **argv)
         switch (c) {
         case 'd': data = optarg; break;
         case 's':
-            if (sscanf(optarg, "%dx%d", &sizes[0][0], &sizes[0][1]) != 2 || sizes[0][0] < 1 ||
-                sizes[0][1] < 1 || sizes[0][0] > 8192 || sizes[0][1] > 8192) {
-                fprintf(stderr, "cvrd bench: --size needs WxH within 1..8192, got '%s'\n", optarg);
+            if (cvrd_opt_size("bench", "--size", optarg, 1, CVR_MAX_IMAGE_SIDE, &sizes[0][0], &sizes[0][1]))
                 return 2;
-            }
             nsizes = 1;
             break;
         case 't':
-            if (cvrd_opt_int("bench", "--threads", optarg, 1, 256, &threads)) return 2;
+            if (cvrd_opt_int("bench", "--threads", optarg, 1, CVR_MAX_THREADS, &threads)) return 2;
             break;
         case 'v':
-            if (cvrd_opt_int("bench", "--views", optarg, 1, 64, &views)) return 2;
+            if (cvrd_opt_int("bench", "--views", optarg, 1, CVR_BENCH_MAX_VIEWS, &views)) return 2;
             break;
         case 'o': only = optarg; break;
         case 'T':
-            if (cvrd_opt_int("bench", "--tile", optarg, 4, 256, &bench_tile)) return 2;
+            if (cvrd_opt_int("bench", "--tile", optarg, CVR_TILE_SIZE_MIN, CVR_TILE_SIZE_MAX, &bench_tile))
+                return 2;
             break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return 2;

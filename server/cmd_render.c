@@ -13,6 +13,7 @@
 
 #include "commands.h"
 #include "cvr_file.h"
+#include "opt.h"
 #include "png.h"
 #include "render.h"
 #include "request.h"
@@ -55,17 +56,14 @@ int cvrd_cmd_render(int argc, char **argv)
         switch (c) {
         case 'o': out = optarg; break;
         case 't':
-            if (cvrd_opt_int("render", "--threads", optarg, 1, 256, &threads)) return 2;
+            if (cvrd_opt_int("render", "--threads", optarg, 1, CVR_MAX_THREADS, &threads)) return 2;
             break;
         case 'T':
-            if (cvrd_opt_int("render", "--tile", optarg, 4, 256, &tile)) return 2;
+            if (cvrd_opt_int("render", "--tile", optarg, CVR_TILE_SIZE_MIN, CVR_TILE_SIZE_MAX, &tile)) return 2;
             break;
         case 's': stats = 1; break;
         case 'x':
-            if (sscanf(optarg, "%d,%d", &tx, &ty) != 2 || tx < 0 || ty < 0) {
-                fprintf(stderr, "cvrd render: --trace needs X,Y pixel coordinates, got '%s'\n", optarg);
-                return 2;
-            }
+            if (cvrd_opt_xy("render", "--trace", optarg, 0, CVR_MAX_IMAGE_SIDE - 1, &tx, &ty)) return 2;
             break;
         case 'h': usage(stdout); return 0;
         default: usage(stderr); return 2;

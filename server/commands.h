@@ -9,10 +9,4 @@ int cvrd_cmd_info(int argc, char **argv);    /* cmd_info.c */
 int cvrd_cmd_bench(int argc, char **argv);   /* bench.c */
 
 
-/* Option values (main.c).  cvrd_parse_ll: a whole decimal number in lo..hi,
- * 0 and *out, or -1.  cvrd_opt_int: the same for option opt of command cmd,
- * printing "cvrd CMD: OPT needs a number in LO..HI, got 'S'" on error. */
-int cvrd_parse_ll(const char *s, long long lo, long long hi, long long *out);
-int cvrd_opt_int(const char *cmd, const char *opt, const char *s, int lo, int hi, int *out);
-
 #endif

@@ -5,33 +5,10 @@
  *   cvrd info    ...   what a PLOT3D file holds (cmd_info.c)
  *   cvrd bench   ...   the paper's benchmark tables (bench.c)
  */
-#include <errno.h>
 #include <stdio.h>
-#include <stdlib.h>
 #include <string.h>
 
 #include "commands.h"
-
-int cvrd_parse_ll(const char *s, long long lo, long long hi, long long *out)
-{
-    char *end;
-    errno = 0;
-    long long v = strtoll(s, &end, 10);
-    if (errno || !*s || *end || v < lo || v > hi) return -1;
-    *out = v;
-    return 0;
-}
-
-int cvrd_opt_int(const char *cmd, const char *opt, const char *s, int lo, int hi, int *out)
-{
-    long long v;
-    if (cvrd_parse_ll(s, lo, hi, &v)) {
-        fprintf(stderr, "cvrd %s: %s needs a number in %d..%d, got '%s'\n", cmd, opt, lo, hi, s);
-        return -1;
-    }
-    *out = (int)v;
-    return 0;
-}
 
 static void usage(FILE *f)
 {

@@ -31,6 +31,7 @@ serve_dep = declare_dependency(link_with : libcvrserve,
   include_directories : serve_inc,
   dependencies : [core_dep, mhd_dep, jansson_dep, png_dep, rt_dep, thread_dep, m_dep])
 
+opt_src = files('opt.c')   # strict option values: whole numbers, WxH, X,Y
 cvrd_src = files(
   'main.c',        # subcommand dispatch
   'cmd_render.c',  # cvrd render: request file -> PNG
@@ -38,7 +39,7 @@ cvrd_src = files(
   'bench.c',       # cvrd bench: paper tables
   'serve.c',       # cvrd serve: options, startup, signals, shutdown
 )
-cvrd = executable('cvrd', cvrd_src,
+cvrd = executable('cvrd', cvrd_src + opt_src,
   dependencies : [serve_dep],
   # The page where meson install puts it (top-level meson.build); runs from
   # the build tree pass --web-dir.

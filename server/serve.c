@@ -26,6 +26,7 @@
 #include "http.h"
 #include "log.h"
 #include "metrics.h"
+#include "opt.h"
 #include "pool.h"
 #include "store.h"
 
@@ -76,12 +77,12 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
         { "help", no_argument, 0, 'h' },                 { 0, 0, 0, 0 },
     };
     *o = (serve_opts_t){ .listen = "127.0.0.1:8080", .shm_prefix = "/cvrd-", .log_level = "info",
-                         .max_queue = 16, .max_connections = 64, .timeout_s = 30,
-                         .max_body = 64LL << 20, .max_vertices = 4LL << 20 };
+                         .max_queue = CVR_MAX_QUEUE_DEFAULT, .max_connections = CVR_MAX_CONNECTIONS_DEFAULT,
+                         .timeout_s = CVR_TIMEOUT_DEFAULT_S, .max_body = CVR_MAX_BODY_DEFAULT,
+                         .max_vertices = CVR_SERVE_MAX_VERTICES };
     optind = 1;
     opterr = 0;
     int c;
-    long long v;
     while ((c = getopt_long(argc, argv, "h", longopts, NULL)) != -1) {
         switch (c) {
         case 'l': o->listen = optarg; break;
@@ -93,26 +94,26 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
         case 'I': o->insecure = 1; break;
         case 'N': o->no_demo = 1; break;
         case 't':
-            if (cvrd_parse_ll(optarg, 1, 256, &v)) goto bad;
-            o->threads = (int)v;
+            if (cvrd_opt_int("serve", "--threads", optarg, 1, CVR_MAX_THREADS, &o->threads)) return 2;
             break;
         case 'q':
-            if (cvrd_parse_ll(optarg, 1, 100000, &v)) goto bad;
-            o->max_queue = (int)v;
+            if (cvrd_opt_int("serve", "--max-queue", optarg, 1, CVR_MAX_QUEUE_HARD, &o->max_queue)) return 2;
             break;
         case 'c':
-            if (cvrd_parse_ll(optarg, 1, 1000, &v)) goto bad;
-            o->max_connections = (int)v;
+            if (cvrd_opt_int("serve", "--max-connections", optarg, 1, CVR_MAX_CONNECTIONS_HARD,
+                             &o->max_connections))
+                return 2;
             break;
         case 'T':
-            if (cvrd_parse_ll(optarg, 1, 86400, &v)) goto bad;
-            o->timeout_s = (int)v;
+            if (cvrd_opt_int("serve", "--timeout", optarg, 1, CVR_TIMEOUT_MAX_S, &o->timeout_s)) return 2;
             break;
         case 'b':
-            if (cvrd_parse_ll(optarg, 1024, 1LL << 34, &o->max_body)) goto bad;
+            if (cvrd_opt_ll("serve", "--max-body", optarg, CVR_MAX_BODY_MIN, CVR_MAX_BODY_HARD, &o->max_body))
+                return 2;
             break;
         case 'v':
-            if (cvrd_parse_ll(optarg, 8, CVR_DEFAULT_MAX_VERTICES * 4, &o->max_vertices)) goto bad;
+            if (cvrd_opt_ll("serve", "--max-vertices", optarg, 8, CVR_MAX_VERTICES_HARD, &o->max_vertices))
+                return 2;
             break;
         case 'h': usage(stdout); return 1;
         case '?':
@@ -123,11 +124,6 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
             else fprintf(stderr, "cvrd serve: unknown option '%s' (try --help)\n", argv[optind - 1]);
             return 2;
         }
-        continue;
-    bad:
-        for (const struct option *lo = longopts; lo->name; lo++)
-            if (lo->val == c) fprintf(stderr, "cvrd serve: bad value '%s' for --%s (try --help)\n", optarg, lo->name);
-        return 2;
     }
     if (optind < argc) {
         fprintf(stderr, "cvrd serve: unexpected argument '%s' (try --help)\n", argv[optind]);

@@ -13,6 +13,11 @@ test_request = executable('test_request', 'test_request.c',
   implicit_include_directories : false)
 test('request', test_request, suite : 'integration', env : test_env, timeout : 60)
 
+test_opt = executable('test_opt', 'test_opt.c', opt_src,
+  dependencies : [core_dep], include_directories : [serve_inc, tests_inc],
+  implicit_include_directories : false)
+test('opt', test_opt, suite : 'integration', env : test_env, timeout : 30)
+
 test_shm = executable('test_shm', 'test_shm.c',
   dependencies : [serve_dep], include_directories : [proto_inc, tests_inc],
   implicit_include_directories : false)

@@ -24,7 +24,19 @@ rc=$?
 check "non-loopback without token refused (exit 2, names --insecure)" \
     test $rc -eq 2 -a -n "$(grep -- '--insecure' "$WORK/err")"
 "$CVRD" serve --threads 0 >"$WORK/err" 2>&1
-check "--threads 0 refused" test $? -eq 2
+check "--threads 0 refused (exit 2, one line)" test $? -eq 2 -a "$(wc -l <"$WORK/err")" -eq 1
+# Strict option values: trailing junk is refused with one line, never cut off.
+"$CVRD" bench --size 500x500junk >"$WORK/err" 2>&1
+check "bench --size 500x500junk: exit 2, one line" test $? -eq 2 -a "$(wc -l <"$WORK/err")" -eq 1
+"$CVRD" bench --views 2x >"$WORK/err" 2>&1
+check "bench --views 2x: exit 2, one line" test $? -eq 2 -a "$(wc -l <"$WORK/err")" -eq 1
+echo '{"grid":{"generator":{"name":"box","dims":[4,4,4]}},"width":8,"height":8}' >"$WORK/tiny.json"
+"$CVRD" render "$WORK/tiny.json" -o "$WORK/tiny.png" --trace 1,2x >"$WORK/err" 2>&1
+check "render --trace 1,2x: exit 2, one line" test $? -eq 2 -a "$(wc -l <"$WORK/err")" -eq 1
+"$CVRD" render "$WORK/tiny.json" -o "$WORK/tiny.png" --tile 300 >"$WORK/err" 2>&1
+check "render --tile 300: exit 2, one line" test $? -eq 2 -a "$(wc -l <"$WORK/err")" -eq 1
+"$CVRD" render "$WORK/tiny.json" -o "$WORK/tiny.png" --trace 1,2 >"$WORK/out" 2>"$WORK/err"
+check "render --trace 1,2: exit 0, a PNG and a trace" test $? -eq 0 -a -s "$WORK/tiny.png" -a -s "$WORK/err"
 
 # ---- proto/: the schemas are JSON, and name every error code of the table --------
 SRC=${CVR_SOURCE_ROOT:-$(dirname "$0")/../..}
