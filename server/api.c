@@ -727,21 +727,20 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     int rc;
     memset(&ref, 0, sizeof ref);
     memset(&opts, 0, sizeof opts);
-    if (r->vertices) {
-        /* Check the whole request against the current generation first: a
-         * render that would fail must not leave its vertices applied. */
-        rc = cvr_store_acquire(a->cfg.store, id, &ref, &e);
-        if (!rc) {
-            rc = cvr_request_resolve(r, &ref.grid, &opts, &e);
-            cvr_store_release(&ref);
-        }
-        uint64_t gen;
-        if (!rc) rc = cvr_store_put_vertices(a->cfg.store, id, r->vertices, r->n_vertex_floats, &ref, &gen, &e);
-        if (!rc) cvr_metrics_update(a->cfg.metrics);
-    } else {
-        rc = cvr_store_acquire(a->cfg.store, id, &ref, &e);
-    }
+    /* One resolve, on the current generation - with inline vertices, as it
+     * will be once they are applied - so a request that would fail is
+     * refused before its vertices are published. */
+    rc = cvr_store_acquire(a->cfg.store, id, &ref, &e);
     if (!rc) rc = cvr_request_resolve(r, &ref.grid, &opts, &e);
+    if (!rc && r->vertices) {
+        uint64_t checked = ref.grid.generation, gen;
+        cvr_store_release(&ref);
+        rc = cvr_store_put_vertices(a->cfg.store, id, r->vertices, r->n_vertex_floats, &ref, &gen, &e);
+        if (!rc) cvr_metrics_update(a->cfg.metrics);
+        /* Another update (a field) landed between the check and ours: the
+         * options must describe the generation that is rendered. */
+        if (!rc && gen != checked + 1) rc = cvr_request_resolve(r, &ref.grid, &opts, &e);
+    }
     cvr_image_t img;
     cvr_render_stats_t st;
     memset(&img, 0, sizeof img);

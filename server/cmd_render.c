@@ -93,17 +93,13 @@ int cvrd_cmd_render(int argc, char **argv)
         goto done;
     }
     cvr_render_opts_t opts;
-    if (cvr_request_resolve(&req, g, &opts, &err)) {
+    if (cvr_request_resolve(&req, g, &opts, &err)) {   /* with the vertices applied */
         fail(req_path, &err);
         goto done;
     }
-    if (req.vertices) { /* deformation: new positions for every vertex */
+    if (req.vertices) { /* deformation: new positions for every vertex (count checked) */
         memcpy(g->xyz, req.vertices, sizeof(float) * (size_t)req.n_vertex_floats);
         cvr_grid_update_bounds(g);
-        if (cvr_request_resolve(&req, g, &opts, &err)) { /* default camera from the new bounds */
-            fail(req_path, &err);
-            goto done;
-        }
     }
     if (tile) opts.tile_size = tile;
     opts.trace_x = tx, opts.trace_y = ty;

@@ -459,6 +459,16 @@ int cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render
                            "vertices has %lld numbers; the grid needs 3 x %lld = %lld",
                            (long long)r->n_vertex_floats, (long long)g->n_vertices,
                            (long long)(3 * g->n_vertices));
+    /* With inline vertices, g is taken as it will be once they replace its
+     * positions: the default camera frames their bounds (fields, ranges and
+     * dims do not change with positions).  So a caller can resolve, and
+     * refuse a bad request, before it publishes anything. */
+    const float *bounds = g->bounds;
+    cvr_grid_t moved = { .xyz = r->vertices, .n_vertices = g->n_vertices };
+    if (r->vertices) {
+        cvr_grid_update_bounds(&moved);
+        bounds = moved.bounds;
+    }
 
     cvr_render_opts_t o;
     cvr_render_opts_init(&o);
@@ -483,7 +493,7 @@ int cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render
         cam->parallel_scale = c->has_parallel_scale ? c->parallel_scale : 1.0;
     } else {
         if (c->has_view_up) memcpy(cam->view_up, c->view_up, sizeof cam->view_up);
-        cvr_camera_reset(cam, g->bounds, (double)r->width / r->height);
+        cvr_camera_reset(cam, bounds, (double)r->width / r->height);
         if (c->has_parallel_scale) cam->parallel_scale = c->parallel_scale;
     }
     if (c->has_azimuth) cvr_camera_azimuth(cam, c->azimuth);

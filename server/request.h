@@ -72,9 +72,12 @@ void cvr_request_free(cvr_render_request_t *r);   /* NULL-safe, idempotent */
 
 /* Resolve against grid g: field index, camera (explicit, or ResetCamera on
  * g's bounds then azimuth/elevation/zoom), compile r->tf on the field's
- * range, and fill *opts (opts->tf points into r->tf).  Checks the vertex
- * count of r->vertices against g.  Returns 0 or a negative code (field
- * unknown -> CVR_ENOTFOUND "field", degenerate camera -> CVR_ECAMERA). */
+ * range, and fill *opts (opts->tf points into r->tf).  With r->vertices,
+ * their count must fit g (CVR_ESIZE) and g is taken with them applied:
+ * the default camera frames their bounds, so resolving before the
+ * vertices are published or copied gives the options of the result.
+ * Returns 0 or a negative code (field unknown -> CVR_ENOTFOUND "field",
+ * degenerate camera -> CVR_ECAMERA). */
 int  cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render_opts_t *opts,
                          cvr_err_t *err);
 

@@ -242,6 +242,31 @@ expect_error "multipart with an unknown part" 400 unknown_key colour
 http GET /v1/grids/box
 check "  ... changed nothing (generation 6)" test "$(jget generation)" = 6
 
+# Inline vertices resolve once, before anything is published: the default
+# camera frames the new positions (same image as PUT, then render), and a
+# request that fails with them applies nothing.
+http POST /v1/grids -d '{"id":"once","generator":{"name":"warped_box","dims":[10,9,8]}}'
+expect_status "POST /v1/grids once" 201
+curl -s "$URL/v1/grids/once/vertices" -o "$WORK/once.bin"
+"$CVRT" shift "$WORK/once.bin" "$WORK/once_far.bin" 3 1 0
+"$CVRT" tojson "$WORK/once_far.bin" vertices "$WORK/once_far.json"
+http PUT /v1/grids/once/vertices -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/once_far.bin"
+http POST /v1/grids/once/render -d '{"width":64,"height":64,"camera":{"azimuth":30}}'; save once_put.png
+http PUT /v1/grids/once/vertices -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/once.bin"
+{ printf '{"width":64,"height":64,"camera":{"azimuth":30},'; tail -c +2 "$WORK/once_far.json"; } >"$WORK/once_inline.json"
+http POST /v1/grids/once/render --data-binary @"$WORK/once_inline.json"
+check "inline vertices, default camera: generation 4, the image of PUT then render" \
+    test "$CODE" = 200 -a "$(hdr X-Cvr-Generation)" = 4 -a "$("$CVRT" pngdiff "$WORK/once_put.png" "$WORK/body")" = 0
+{ printf '{"width":64,"height":64,"camera":{"elevation":90},'; tail -c +2 "$WORK/once_far.json"; } >"$WORK/once_badcam.json"
+http POST /v1/grids/once/render --data-binary @"$WORK/once_badcam.json"
+expect_error "inline vertices with a degenerate camera" 400 bad_camera camera.view_up
+{ printf '{"width":64,"height":64,"transfer_function":{"range":[2,1]},'; tail -c +2 "$WORK/once_far.json"; } >"$WORK/once_badtf.json"
+http POST /v1/grids/once/render --data-binary @"$WORK/once_badtf.json"
+expect_error "inline vertices with a bad transfer function" 400 bad_transfer_function transfer_function.range
+http GET /v1/grids/once
+check "  ... applied nothing (still generation 4)" test "$(jget generation)" = 4
+http DELETE /v1/grids/once
+
 "$CVRT" floats 4096 2.5 "$WORK/f.bin"
 http PUT /v1/grids/box/fields/scalar -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/f.bin"
 check "PUT fields/scalar (replace) -> generation 7" test "$CODE" = 200 -a "$(jget generation)" = 7

@@ -243,6 +243,51 @@ static void test_resolve(void)
              "vertex count: %s", err.msg);
     cvr_request_free(&r);
     cvr_request_free(&r); /* idempotent */
+    /* Inline vertices: one resolve gives the camera of the grid with them
+     * applied (the default camera frames the new bounds), and leaves g as
+     * it is. */
+    {
+        int64_t n = g->n_vertices;
+        cvr_render_request_t rv;
+        j = "{\"camera\":{\"azimuth\":30},\"vertices\":[0,0,0]}";
+        TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &rv, &err) == 0, "parse: %s", err.msg);
+        float *moved = malloc(sizeof(float) * 3 * (size_t)n), *orig = malloc(sizeof(float) * 3 * (size_t)n);
+        TU_CHECK(moved && orig, "alloc");
+        if (moved && orig) {
+            for (int64_t i = 0; i < 3 * n; i++) moved[i] = 2.0f * g->xyz[i] + (i % 3 == 0 ? 5.0f : 0.0f);
+            memcpy(orig, g->xyz, sizeof(float) * 3 * (size_t)n);
+            float b0[6];
+            memcpy(b0, g->bounds, sizeof b0);
+            free(rv.vertices);
+            rv.vertices = moved;
+            rv.n_vertex_floats = 3 * n;
+            moved = NULL;
+            cvr_render_opts_t ov, oa;
+            TU_CHECK(cvr_request_resolve(&rv, g, &ov, &err) == 0, "resolve with vertices: %s", err.msg);
+            TU_CHECK(!memcmp(g->xyz, orig, sizeof(float) * 3 * (size_t)n) && !memcmp(g->bounds, b0, sizeof b0),
+                     "resolve leaves the grid alone");
+            memcpy(g->xyz, rv.vertices, sizeof(float) * 3 * (size_t)n);   /* applied, as cvrd render does */
+            cvr_grid_update_bounds(g);
+            float *keep = rv.vertices;
+            rv.vertices = NULL;
+            TU_CHECK(cvr_request_resolve(&rv, g, &oa, &err) == 0, "resolve after: %s", err.msg);
+            TU_CHECK(dist(ov.camera.position, oa.camera.position) == 0 &&
+                     dist(ov.camera.focal_point, oa.camera.focal_point) == 0 &&
+                     ov.camera.parallel_scale == oa.camera.parallel_scale,
+                     "camera from the new bounds: (%g %g %g) vs applied (%g %g %g)", ov.camera.position[0],
+                     ov.camera.position[1], ov.camera.position[2], oa.camera.position[0],
+                     oa.camera.position[1], oa.camera.position[2]);
+            TU_CHECK(dist(ov.camera.focal_point, (double[3]){ 0.5 * (b0[0] + b0[1]), 0.5 * (b0[2] + b0[3]),
+                                                             0.5 * (b0[4] + b0[5]) }) > 1,
+                     "and not the camera of the old bounds");
+            memcpy(g->xyz, orig, sizeof(float) * 3 * (size_t)n);
+            cvr_grid_update_bounds(g);
+            free(keep);
+        }
+        free(moved);
+        free(orig);
+        cvr_request_free(&rv);
+    }
     /* ParaView ColorSpace selects the interpolation space */
     j = "{\"transfer_function\":{\"preset\":{\"ColorSpace\":\"Lab\",\"RGBPoints\":[0,0,0,0,1,1,1,1]}}}";
     TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0 && r.tf->lab == 1 &&
