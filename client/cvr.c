@@ -228,7 +228,8 @@ static int render_opt(render_opts_t *r, int c)
         x = strchr(optarg, 'x');
         if (!x) { usage_error("--size: '%s' is not WxH", optarg); return -1; }
         *x = 0;
-        if (parse_int(optarg, 1, 8192, &w, "--size width") || parse_int(x + 1, 1, 8192, &h, "--size height"))
+        if (parse_int(optarg, 1, CVR_MAX_IMAGE_SIDE, &w, "--size width") ||
+            parse_int(x + 1, 1, CVR_MAX_IMAGE_SIDE, &h, "--size height"))
             return -1;
         r->p.width = (int)w, r->p.height = (int)h;
         return 1;

@@ -644,7 +644,7 @@ static int hist_param(void *arg, const char *k, const char *v)
     char *end;
     errno = 0;
     long b = strtol(v, &end, 10);
-    if (errno || !*v || *end || b < 1 || b > 1024) {
+    if (errno || !*v || *end || b < 1 || b > CVR_HIST_BINS_MAX) {
         snprintf(h->bad, sizeof h->bad, "bins");
         return 2;
     }
@@ -655,14 +655,14 @@ static int hist_param(void *arg, const char *k, const char *v)
 static void h_histogram(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri,
                         cvr_http_resp_t *resp)
 {
-    hist_args_t ha = { .bins = 64 };
+    hist_args_t ha = { .bins = CVR_HIST_BINS_DEFAULT };
     int q = cvr_http_query_each(req, hist_param, &ha);
     if (q == 1) {
         fail(resp, CVR_EUNKNOWN, ha.bad, "unknown query parameter '%s' (allowed: bins)", ha.bad);
         return;
     }
     if (q == 2) {
-        fail(resp, CVR_EINVAL, "bins", "bins must be an integer in [1, 1024]");
+        fail(resp, CVR_EINVAL, "bins", "bins must be an integer in [1, %d]", CVR_HIST_BINS_MAX);
         return;
     }
     cvr_store_ref_t ref;

@@ -18,6 +18,11 @@ test_opt = executable('test_opt', 'test_opt.c', opt_src,
   implicit_include_directories : false)
 test('opt', test_opt, suite : 'integration', env : test_env, timeout : 30)
 
+test_proto = executable('test_proto', 'test_proto.c',
+  dependencies : [core_dep, jansson_dep], include_directories : tests_inc,
+  implicit_include_directories : false)
+test('proto', test_proto, suite : 'integration', env : test_env, timeout : 30)
+
 test_shm = executable('test_shm', 'test_shm.c',
   dependencies : [serve_dep], include_directories : [proto_inc, tests_inc],
   implicit_include_directories : false)
