@@ -176,16 +176,34 @@ enum { OPT_FIELD = 2000, OPT_SIZE, OPT_AZ, OPT_EL, OPT_ZOOM, OPT_PRESET, OPT_TF,
     { "range", required_argument, NULL, OPT_RANGE },                    \
     { "unit-distance", required_argument, NULL, OPT_UNIT }
 
-#define RENDER_HELP                                                                      \
-    "  --field F            field to render (default: the grid's first)\n"               \
-    "  --size WxH           image size (default: the server's, 512x512)\n"               \
-    "  --azimuth A --elevation E --zoom Z\n"                                             \
-    "                       orbit the default camera (degrees; zoom factor)\n"            \
-    "  --preset P           colour preset, e.g. 'Cool to Warm', 'Viridis (matplotlib)'\n" \
-    "  --tf FILE.json       transfer function object (PROTOCOL §3), or a ParaView\n"      \
-    "                       preset file (object or array with RGBPoints)\n"              \
-    "  --range LO,HI        rescale the transfer function to [LO, HI]\n"                 \
-    "  --unit-distance U    opacity unit distance (world units)\n"
+#define STR_(x) #x
+#define STR(x)  STR_(x)
+#define RENDER_HELP                                                                       \
+    "  --field F            field to render (default: the grid's first)\n"                \
+    "  --size WxH           image size, each side 1.." STR(CVR_MAX_IMAGE_SIDE)              \
+    " (default: the daemon's, 512x512)\n"                                                 \
+    "  --azimuth A, --elevation E, --zoom Z\n"                                            \
+    "                       orbit the daemon's default camera: degrees, degrees, a\n"     \
+    "                       factor > 0 (default: 0, 0, 1)\n"                              \
+    "  --preset P           colour preset, a name of GET /v1/presets (default: the\n"     \
+    "                       daemon's, 'Cool to Warm')\n"                                  \
+    "  --tf FILE.json       transfer function object (PROTOCOL §3), or a ParaView\n"       \
+    "                       preset file (object or array with RGBPoints)\n"               \
+    "  --range LO,HI        map the transfer function onto [LO, HI] (default: the\n"      \
+    "                       field's range)\n"                                             \
+    "  --unit-distance U    opacity unit distance in world units (default 1)\n"
+
+/* What every subcommand's help ends with. */
+#define GLOBAL_HELP                                                                       \
+    "  --server URL         the daemon (default $CVR_SERVER, else " CVR_CLIENT_DEFAULT_URL ")\n" \
+    "  --token-file F       send 'Authorization: Bearer TOKEN', TOKEN = F's first line\n" \
+    "  -h, --help           this text\n"
+#define EXIT_HELP                                                                         \
+    "\nExit status:\n"                                                                    \
+    "  0  success\n"                                                                       \
+    "  1  the request failed: one line naming the command, the daemon's error code,\n"    \
+    "     HTTP status and message (or why the daemon could not be reached)\n"            \
+    "  2  bad command line\n"
 
 /* A --tf file: a transfer_function object as is; a ParaView preset (object
  * with RGBPoints, or the exported array of them) becomes {"preset": {...}}. */
@@ -294,9 +312,15 @@ static int cmd_grids(globals_t *g, int argc, char **argv)
     while ((c = getopt_long(argc, argv, ":h", lo, NULL)) != -1) {
         if (global_opt(g, c)) continue;
         if (c == 'h') {
-            printf("usage: cvr grids [ID]\n"
-                   "List the daemon's grids (id, dims, generation, bytes, fields);\n"
-                   "with ID, show that grid with its bounds and field ranges.\n");
+            printf("usage: cvr grids [ID] [--server URL] [--token-file F]\n"
+                   "\n"
+                   "List the daemon's grids, one line each: id, dims, generation, shared\n"
+                   "memory bytes, fields.  With ID, show that grid with its bounds, its\n"
+                   "shared-memory segment and its field ranges.\n"
+                   "\n"
+                   "Options:\n" GLOBAL_HELP EXIT_HELP
+                   "\nExample:\n"
+                   "  cvr grids bluntfin\n");
             return 0;
         }
         return bad_opt(argv, c);
@@ -336,9 +360,19 @@ static int cmd_load(globals_t *g, int argc, char **argv)
         if (c == OPT_PLOT3D) xyz = optarg;
         else if (c == OPT_Q) q = optarg;
         else if (c == 'h') {
-            printf("usage: cvr load ID --plot3d XYZ [--q Q]\n"
-                   "Load a PLOT3D grid (and its Q fields) into the daemon as grid ID.\n"
-                   "Paths are read by the daemon, relative to its --data-dir.\n");
+            printf("usage: cvr load ID --plot3d XYZ [--q Q] [--server URL] [--token-file F]\n"
+                   "\n"
+                   "Load a PLOT3D grid (and the fields of its Q file) into the daemon as grid\n"
+                   "ID (1..%d characters of [A-Za-z0-9_.-]).  The daemon reads the files:\n"
+                   "paths are relative to its --data-dir and may not leave it.\n"
+                   "\n"
+                   "Options:\n"
+                   "  --plot3d XYZ         the grid file (required)\n"
+                   "  --q Q                the solution file (default: none, a grid without fields)\n"
+                   GLOBAL_HELP EXIT_HELP
+                   "\nExample:\n"
+                   "  cvr load bluntfin --plot3d bluntfin/bluntfinxyz.bin --q bluntfin/bluntfinq.bin\n",
+                   CVR_ID_MAX);
             return 0;
         } else return bad_opt(argv, c);
     }
@@ -366,7 +400,14 @@ static int cmd_delete(globals_t *g, int argc, char **argv)
     while ((c = getopt_long(argc, argv, ":h", lo, NULL)) != -1) {
         if (global_opt(g, c)) continue;
         if (c == 'h') {
-            printf("usage: cvr delete ID\nRemove grid ID from the daemon (and its shared memory).\n");
+            printf("usage: cvr delete ID [--server URL] [--token-file F]\n"
+                   "\n"
+                   "Remove grid ID from the daemon and unlink its shared-memory segment\n"
+                   "(renders in progress finish on their own mapping).\n"
+                   "\n"
+                   "Options:\n" GLOBAL_HELP EXIT_HELP
+                   "\nExample:\n"
+                   "  cvr delete bluntfin\n");
             return 0;
         }
         return bad_opt(argv, c);
@@ -411,12 +452,20 @@ static int cmd_render(globals_t *g, int argc, char **argv)
         if (c == 'o') out = optarg;
         else if (c == OPT_REQUEST) r.request = optarg;
         else if (c == 'h') {
-            printf("usage: cvr render ID -o OUT.png [options]\n"
-                   "Render grid ID and write the PNG; prints the generation and phase times.\n"
+            printf("usage: cvr render ID -o OUT.png [OPTIONS]\n"
+                   "\n"
+                   "Render grid ID on the daemon and write the PNG; print its size, the\n"
+                   "generation rendered and the phase times (the daemon's X-Cvr-Time-*\n"
+                   "headers) and the round trip.\n"
+                   "\n"
+                   "Options:\n"
                    "  -o, --output FILE    the PNG to write (required)\n" RENDER_HELP
-                   "  --request FILE.json  send this render request body as is\n"
-                   "                       (PROTOCOL §5, without \"grid\"); other render options\n"
-                   "                       are then ignored\n");
+                   "  --request FILE.json  send this render request body as is (PROTOCOL §5,\n"
+                   "                       without \"grid\"); the other render options are then\n"
+                   "                       ignored (default: a body built from the options)\n"
+                   GLOBAL_HELP EXIT_HELP
+                   "\nExample:\n"
+                   "  cvr render bluntfin -o fin.png --field density --size 800x600 --azimuth 30\n");
             goto done;
         } else { rc = bad_opt(argv, c); goto done; }
     }
@@ -507,24 +556,31 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         case OPT_INLINE: use_inline = 1; break;
         case 'v': verbose = 1; break;
         case 'h':
-            printf("usage: cvr stream ID --frames N [--fps F] [--shm] [--out DIR] [options]\n"
+            printf("usage: cvr stream ID --frames N [--fps F] [--shm | --inline] [--out DIR] [OPTIONS]\n"
+                   "\n"
                    "Toy simulation: bend and twist grid ID about its bounding box, frame by\n"
                    "frame; push each frame's vertices (HTTP PUT, or shared memory with --shm),\n"
                    "render it, and report frames per second and latency percentiles\n"
                    "(latency = push + render round trip).  The grid's shape at the start is\n"
                    "the rest shape; it is put back at the end unless --keep.\n"
+                   "\n"
+                   "Options:\n"
                    "  --frames N           number of frames (required)\n"
                    "  --fps F              pace the frames at F per second (default: flat out)\n"
                    "  --shm                publish through the grid's shared-memory segment\n"
+                   "                       (default: a binary PUT per frame)\n"
                    "  --inline             send the vertices with the render request (multipart: one\n"
                    "                       round trip per frame) instead of a binary PUT\n"
                    "  --shm-prefix P       the daemon's --shm-prefix (default: the segment the\n"
                    "                       daemon names for the grid, else $CVR_SHM_PREFIX or /cvrd-)\n"
-                   "  --out DIR            write frame-NNNN.png into DIR (created if missing)\n"
+                   "  --out DIR            write frame-NNNN.png into DIR, created if missing\n"
+                   "                       (default: the PNGs are not kept)\n"
                    "  --period N           frames per deformation cycle (default 48)\n"
                    "  --keep               leave the last frame's shape on the grid\n"
                    "  -v, --verbose        one line per frame (generation, push, render times)\n"
-                   RENDER_HELP);
+                   RENDER_HELP GLOBAL_HELP EXIT_HELP
+                   "\nExample:\n"
+                   "  cvr stream bluntfin --frames 600 --fps 10 --shm --keep\n");
             goto done;
         default: rc = bad_opt(argv, c); goto done;
         }
@@ -664,17 +720,31 @@ done:
 
 static void usage(FILE *f)
 {
-    fputs("usage: cvr [--server URL] [--token-file F] COMMAND [options]\n"
+    fputs("usage: cvr [--server URL] [--token-file F] COMMAND [OPTIONS]\n"
+          "\n"
+          "Drive a cvrd daemon from the shell through libcvrclient: list, load and delete\n"
+          "grids, render them to PNG, and stream a deforming grid in (over HTTP or the\n"
+          "grid's shared memory).  The global options may also follow the command name.\n"
+          "\n"
+          "Options:\n"
           "  --server URL       the daemon (default $CVR_SERVER, else " CVR_CLIENT_DEFAULT_URL ")\n"
-          "  --token-file F     send the Bearer token in F (first line)\n"
-          "commands:\n"
+          "  --token-file F     send 'Authorization: Bearer TOKEN', TOKEN = F's first line\n"
+          "                     (default: no token)\n"
+          "  -h, --help         this text\n"
+          "\n"
+          "Commands:\n"
           "  grids [ID]                           list grids, or show one\n"
           "  load ID --plot3d XYZ [--q Q]         load a PLOT3D grid (daemon-relative paths)\n"
-          "  render ID -o OUT.png [options]       render to a PNG\n"
+          "  render ID -o OUT.png [OPTIONS]       render to a PNG\n"
           "  delete ID                            remove a grid\n"
           "  stream ID --frames N [--fps F] [--shm] [--out DIR]\n"
           "                                       deform + render loop, reports frames/s\n"
-          "Run 'cvr COMMAND --help' for a command's options.\n",
+          "  help                                 this text\n"
+          "Run 'cvr COMMAND --help' for a command's options.\n"
+          EXIT_HELP
+          "\n"
+          "Example:\n"
+          "  cvr --server http://127.0.0.1:8080 render demo -o demo.png --azimuth 30\n",
           f);
 }
 

@@ -109,17 +109,34 @@ static int run_orbit(cvr_pool_t *pool, int workers, const cvr_grid_t *g, int fie
 
 static void usage(FILE *f)
 {
-    fputs("usage: cvrd bench --data DIR [--size WxH] [--threads N] [--views N] [--only NAME] [--tile N]\n"
-          "  Renders Blunt Fin, LOX Post, the Delta Wing stand-in and Combustor over an orbit of\n"
-          "  36 views (azimuth step 10 deg, elevation 20) at 500x500 and 300x300 and prints the\n"
-          "  paper's tables: per-phase median times, memory, and 1 thread vs all threads.\n"
-          "  --data DIR     the NASA PLOT3D sets (bluntfin/, lox-post/, combustor/; see README);\n"
-          "                 required unless --only delta\n"
-          "  --size WxH     only this image size\n"
-          "  --threads N    threads for the 'all threads' runs (default: one per core)\n"
-          "  --views N      views in the orbit (default 36)\n"
-          "  --only NAME    one data set: bluntfin, loxpost, delta, combustor\n"
-          "  --tile N       tile size in pixels (default 32)\n", f);
+    fprintf(f,
+            "usage: cvrd bench --data DIR [--size WxH] [--threads N] [--views N]\n"
+            "                  [--only NAME] [--tile N]\n"
+            "\n"
+            "Render Blunt Fin, LOX Post, the Delta Wing stand-in and Combustor over an orbit\n"
+            "of views (elevation 20, azimuth in equal steps) at 500x500 and 300x300 and print\n"
+            "the paper's tables beside Hong & Kaufman's figures: per-phase median times,\n"
+            "memory, and 1 thread vs all threads.  A benchmark, not a test: it prints.\n"
+            "\n"
+            "Options:\n"
+            "  --data DIR     the NASA PLOT3D sets (bluntfin/, lox-post/, combustor/; see\n"
+            "                 README); required unless --only delta\n"
+            "  --size WxH     only this image size, each side 1..%d (default: both)\n"
+            "  --threads N    threads of the 'all threads' runs, 1..%d (default: one per core)\n"
+            "  --views N      views in the orbit, 1..%d (default 36)\n"
+            "  --only NAME    one data set: bluntfin, loxpost, delta, combustor (default: all)\n"
+            "  --tile N       tile size in pixels, %d..%d (default %d)\n"
+            "  -h, --help     this text\n"
+            "\n"
+            "Exit status:\n"
+            "  0  every table was printed\n"
+            "  1  a data set could not be loaded or rendered (one line)\n"
+            "  2  bad command line (no --data), or unknown data set\n"
+            "\n"
+            "Example:\n"
+            "  cvrd bench --data ../shared/data --only bluntfin --size 500x500 --views 12\n",
+            CVR_MAX_IMAGE_SIDE, CVR_MAX_THREADS, CVR_BENCH_MAX_VIEWS, CVR_TILE_SIZE_MIN,
+            CVR_TILE_SIZE_MAX, CVR_TILE_SIZE_DEFAULT);
 }
 
 int cvrd_cmd_bench(int argc, char **argv)

@@ -15,11 +15,20 @@
 static void usage(FILE *f)
 {
     fputs("usage: cvrd info FILE...\n"
+          "\n"
           "Describe PLOT3D whole-grid binary files (XYZ or Q, detected): dims of every\n"
-          "block, byte order, record markers, precision, IBLANK counts, Q header\n"
-          "(mach, alpha, re, time), value ranges, file size and trailing bytes.\n"
-          "Exit status: 0 if every file was read, 1 if one was not, 2 for usage errors.\n",
-          f);
+          "block, byte order, record markers, precision, IBLANK counts, the Q header\n"
+          "(mach, alpha, re, time), value ranges, file size and trailing bytes.  Each\n"
+          "file is probed on its own; one that cannot be read gives one line on stderr\n"
+          "and the others are still described.  No options but -h, --help.\n"
+          "\n"
+          "Exit status:\n"
+          "  0  every file was read\n"
+          "  1  a file could not be read or is not PLOT3D\n"
+          "  2  bad command line (no FILE)\n"
+          "\n"
+          "Example:\n"
+          "  cvrd info bluntfin/bluntfinxyz.bin bluntfin/bluntfinq.bin\n", f);
 }
 
 /* argv[i] is a file operand (not an option) given that options end at "--". */

@@ -20,17 +20,40 @@
 
 static void usage(FILE *f)
 {
-    fputs("usage: cvrd render REQUEST.json -o OUT.png [--threads N] [--tile N] [--stats] [--trace X,Y]\n"
-          "  Renders one render request (PROTOCOL section 5) whose \"grid\" is an inline source:\n"
-          "  {\"plot3d\": {\"xyz\": PATH, \"q\": PATH}} (paths relative to the current directory)\n"
-          "  or {\"generator\": {\"name\": NAME, \"dims\": [ni, nj, nk]}}.\n"
-          "  -o, --output FILE   PNG to write (required)\n"
-          "  --threads N         worker threads (default: one per core)\n"
-          "  --tile N            tile size in pixels (default: the request's, else 32)\n"
-          "  --stats             print one JSON line: entry_ms traversal_ms composite_ms total_ms\n"
-          "                      encode_ms rays rays_hit cells_visited triangle_tests lost_rays\n"
-          "                      reentries bytes\n"
-          "  --trace X,Y         print the ray traversal of pixel (X, Y) to stderr\n", f);
+    fprintf(f,
+            "usage: cvrd render REQUEST.json -o OUT.png [--threads N] [--tile N] [--stats]\n"
+            "                   [--trace X,Y]\n"
+            "\n"
+            "Render one render request (proto/API.md section 3) on this machine and write\n"
+            "the PNG.  The request's \"grid\" is an inline source: {\"plot3d\": {\"xyz\": PATH,\n"
+            "\"q\": PATH}} (paths relative to the current directory) or {\"generator\":\n"
+            "{\"name\": NAME, \"dims\": [ni, nj, nk]}}.  Inline \"vertices\" replace the\n"
+            "grid's positions before the render.  The file may be at most %lld MiB.\n"
+            "\n"
+            "Options:\n"
+            "  -o, --output FILE   the PNG to write (required)\n"
+            "  --threads N         worker threads, 1..%d (default: one per core)\n"
+            "  --tile N            tile size in pixels, %d..%d (default: the request's\n"
+            "                      tile_size, else %d); the image is the same for any\n"
+            "  --stats             print one JSON line: entry_ms traversal_ms composite_ms\n"
+            "                      total_ms encode_ms rays rays_hit cells_visited\n"
+            "                      triangle_tests lost_rays reentries bucket_entries\n"
+            "                      exterior_triangles threads bytes (lost_pixel if any)\n"
+            "  --trace X,Y         print the traversal of pixel (X, Y) to stderr (0-based,\n"
+            "                      row 0 at the top; default: no trace)\n"
+            "  -h, --help          this text\n"
+            "\n"
+            "Exit status:\n"
+            "  0  the PNG was written\n"
+            "  1  the request, the grid, the render or the output failed (one line)\n"
+            "  2  bad command line\n"
+            "\n"
+            "Example:\n"
+            "  echo '{\"grid\": {\"generator\": {\"name\": \"blunt_fin\"}}, \"width\": 300,\n"
+            "        \"height\": 300, \"camera\": {\"azimuth\": 30}}' >fin.json\n"
+            "  cvrd render fin.json -o fin.png --stats --trace 150,150\n",
+            CVR_REQUEST_FILE_MAX >> 20, CVR_MAX_THREADS, CVR_TILE_SIZE_MIN, CVR_TILE_SIZE_MAX,
+            CVR_TILE_SIZE_DEFAULT);
 }
 
 static int fail(const char *what, const cvr_err_t *e)

@@ -12,12 +12,29 @@
 
 static void usage(FILE *f)
 {
-    fputs("usage: cvrd COMMAND [options]\n"
+    fputs("usage: cvrd COMMAND [OPTIONS]\n"
+          "\n"
+          "Direct volume rendering of structured curvilinear grids by Hong & Kaufman ray\n"
+          "casting.  As a daemon, cvrd keeps grids in POSIX shared memory and answers JSON\n"
+          "render requests over HTTP with PNG images; offline it renders one request file,\n"
+          "describes PLOT3D files and runs the paper's benchmark.\n"
+          "\n"
+          "Commands:\n"
           "  serve    run the HTTP daemon (default 127.0.0.1:8080, demo grids loaded)\n"
-          "  render   render one image: cvrd render REQUEST.json -o OUT.png\n"
+          "  render   render one request file: cvrd render REQUEST.json -o OUT.png\n"
           "  info     describe PLOT3D files: cvrd info FILE...\n"
-          "  bench    benchmark tables on the NASA data sets\n"
-          "Run 'cvrd COMMAND --help' for the options of a command.\n", f);
+          "  bench    the paper's benchmark tables on the NASA data sets\n"
+          "  help     this text (also -h, --help)\n"
+          "Run 'cvrd COMMAND --help' for the options of a command.\n"
+          "\n"
+          "Exit status:\n"
+          "  0  success\n"
+          "  1  failure (one line on stderr says why)\n"
+          "  2  bad command line\n"
+          "\n"
+          "Example:\n"
+          "  cvrd serve &\n"
+          "  curl -o demo.png 'http://127.0.0.1:8080/v1/render?grid=demo'\n", f);
 }
 
 int main(int argc, char **argv)

@@ -42,26 +42,49 @@ typedef struct serve_opts {
 
 static void usage(FILE *f)
 {
-    fputs("usage: cvrd serve [options]\n"
-          "Serve the HTTP/JSON API of PROTOCOL v1 (proto/API.md); renders PNGs of grids kept in\n"
-          "POSIX shared memory.  Built-in demo grids are loaded at start (GET /v1/grids).\n"
-          "  --listen HOST:PORT    address to bind (default 127.0.0.1:8080; port 0 = any free port)\n"
-          "  --data-dir DIR        PLOT3D files for POST /v1/grids, paths confined to DIR\n"
-          "                        (default: none, PLOT3D loading refused)\n"
-          "  --web-dir DIR         static web page served at / (default: " CVR_DEFAULT_WEB_DIR ")\n"
-          "  --threads N           render worker threads (default: one per core)\n"
-          "  --shm-prefix P        shared-memory object prefix (default /cvrd-)\n"
-          "  --token-file F        require 'Authorization: Bearer TOKEN' (TOKEN = F's first line)\n"
-          "  --max-queue N         renders running or waiting before 503 (default 16)\n"
-          "  --max-body BYTES      largest request body (default 67108864 = 64 MiB)\n"
-          "  --max-vertices N      largest grid (default 4194304)\n"
-          "  --max-connections N   open connections before 503 (default 64)\n"
-          "  --timeout S           idle connection timeout, seconds (default 30)\n"
-          "  --insecure            allow a non-loopback --listen without --token-file\n"
-          "  --no-demo             do not create the demo grids\n"
-          "  --log-level L         error, warn, info (default; one line per request), debug\n"
-          "  --help                this text\n",
-          f);
+    fprintf(f,
+            "usage: cvrd serve [OPTIONS]\n"
+            "\n"
+            "Serve the HTTP/JSON API of PROTOCOL v1 (proto/API.md): grids kept in POSIX\n"
+            "shared memory, deformed by PUT or by a co-located simulator, rendered to PNG on\n"
+            "one worker pool.  The built-in demo grids are created at start (those already in\n"
+            "shared memory are kept); the web page is served at /.  Logs one line per request\n"
+            "on stderr.  SIGTERM or SIGINT stops accepting connections, lets requests in\n"
+            "progress finish (at most 60 s; a second signal cuts it short) and exits; the\n"
+            "grids stay in shared memory for the next start.\n"
+            "\n"
+            "Options:\n"
+            "  --listen HOST:PORT    address to bind (default 127.0.0.1:8080; port 0: any\n"
+            "                        free port, the log names it)\n"
+            "  --data-dir DIR        PLOT3D files for POST /v1/grids, paths confined to DIR\n"
+            "                        (default: none, PLOT3D loading refused)\n"
+            "  --web-dir DIR         the web page served at / (default: " CVR_DEFAULT_WEB_DIR ")\n"
+            "  --threads N           render worker threads, 1..%d (default: one per core)\n"
+            "  --shm-prefix P        shared-memory object prefix (default /cvrd-)\n"
+            "  --token-file F        require 'Authorization: Bearer TOKEN', TOKEN = F's first\n"
+            "                        line (default: no auth; then only loopback addresses)\n"
+            "  --max-queue N         renders running or waiting before 503, 1..%d (default %d)\n"
+            "  --max-body BYTES      largest request body, %lld..%lld (default %lld = %lld MiB)\n"
+            "  --max-vertices N      largest grid, 8..%lld (default %lld)\n"
+            "  --max-connections N   open connections before 503, 1..%d (default %d)\n"
+            "  --timeout S           idle connection timeout in seconds, 1..%d (default %d)\n"
+            "  --insecure            allow a non-loopback --listen without --token-file\n"
+            "  --no-demo             do not create the demo grids\n"
+            "  --log-level L         error, warn, info (one line per request), debug\n"
+            "                        (default info)\n"
+            "  -h, --help            this text\n"
+            "\n"
+            "Exit status:\n"
+            "  0  stopped by a signal (or --help)\n"
+            "  1  start-up failed: address in use, shared memory, another daemon on the prefix\n"
+            "  2  bad command line, token file or listen policy\n"
+            "\n"
+            "Example:\n"
+            "  cvrd serve --data-dir /srv/plot3d --threads 8 &\n"
+            "  curl -o demo.png 'http://127.0.0.1:8080/v1/render?grid=demo&azimuth=30'\n",
+            CVR_MAX_THREADS, CVR_MAX_QUEUE_HARD, CVR_MAX_QUEUE_DEFAULT, (long long)CVR_MAX_BODY_MIN, CVR_MAX_BODY_HARD,
+            CVR_MAX_BODY_DEFAULT, CVR_MAX_BODY_DEFAULT >> 20, CVR_MAX_VERTICES_HARD, CVR_SERVE_MAX_VERTICES,
+            CVR_MAX_CONNECTIONS_HARD, CVR_MAX_CONNECTIONS_DEFAULT, CVR_TIMEOUT_MAX_S, CVR_TIMEOUT_DEFAULT_S);
 }
 
 static int parse_args(int argc, char **argv, serve_opts_t *o)

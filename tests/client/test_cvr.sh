@@ -49,6 +49,10 @@ DEAD="http://127.0.0.1:$(free_port)"
 for sub in "" grids load render delete stream; do
     run "$CVR" $sub --help
     check "cvr $sub --help exits 0 with usage" test $RC -eq 0 -a -n "$(grep -i usage <<<"$OUT")"
+    # man-page sections: synopsis, options (each with its default), exit status, an example
+    for sec in "^usage: cvr" "^Options:" "^Exit status:" "^Example:" "--server URL"; do
+        grep -q -- "$sec" <<<"$OUT" || bad "cvr $sub --help has '$sec'"
+    done
 done
 run "$CVR";                         check "no command: exit 2, one line" test $RC -eq 2 -a -n "$ERR"
 run "$CVR" frobnicate;              check "unknown command: exit 2, one line" eval '[ $RC -eq 2 ] && one_line'

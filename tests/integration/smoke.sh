@@ -17,6 +17,16 @@ for opt in --listen --data-dir --web-dir --threads --shm-prefix --token-file --m
     grep -q -- "$opt" "$WORK/help" || bad "--help lists $opt"
 done
 ok "--help lists every option"
+# Every --help reads like a man page: synopsis, description, options, exit status, example.
+for sub in "" serve render info bench; do
+    "$CVRD" $sub --help >"$WORK/help" 2>&1
+    rc=$?
+    for sec in "^usage: cvrd" "^Exit status:" "^Example:"; do
+        grep -q -- "$sec" "$WORK/help" || bad "cvrd $sub --help has '$sec'"
+    done
+    [ $rc -eq 0 ] || bad "cvrd $sub --help exits 0"
+done
+ok "cvrd, serve, render, info and bench --help: usage, exit status, example"
 "$CVRD" serve --bogus >"$WORK/err" 2>&1
 check "unknown option exits 2 with one line" test $? -eq 2 -a "$(wc -l <"$WORK/err")" -eq 1
 "$CVRD" serve --listen 0.0.0.0:0 --shm-prefix "${PREFIX}x-" >"$WORK/err" 2>&1

@@ -191,6 +191,9 @@ static void test_docs(void)
     says("API.md", api, "| `tile_size` | integer | %d | %d..%d pixels", CVR_TILE_SIZE_DEFAULT, CVR_TILE_SIZE_MIN,
          CVR_TILE_SIZE_MAX);
     says("API.md", api, "at most %d points", CVR_TF_MAX_POINTS);
+    says("API.md", api, "[--max-queue %d] [--max-body %lld]", CVR_MAX_QUEUE_DEFAULT, CVR_MAX_BODY_DEFAULT);
+    says("API.md", api, "[--max-vertices %lld] [--max-connections %d] [--timeout %d]", CVR_SERVE_MAX_VERTICES,
+         CVR_MAX_CONNECTIONS_DEFAULT, CVR_TIMEOUT_DEFAULT_S);
     says("DECISIONS.md", dec, "`--max-body` %lld MiB", CVR_MAX_BODY_DEFAULT >> 20);
     says("DECISIONS.md", dec, "`--max-connections` (default %d)", CVR_MAX_CONNECTIONS_DEFAULT);
     says("DECISIONS.md", dec, "`--timeout` %d s", CVR_TIMEOUT_DEFAULT_S);
