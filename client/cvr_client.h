@@ -1,16 +1,13 @@
-/* cvr_client.h - libcvrclient: drive a cvrd daemon from C (PROTOCOL-v1 §5-7).
- *
- * One cvr_client_t owns one libcurl easy handle, so consecutive calls reuse
- * the same keep-alive connection; a client is not thread-safe (one per thread).
- * Every call returns 0 or a negative CVR_E* code (proto/cvr_error.h) and, on
- * failure, fills the caller's cvr_client_error_t: the HTTP status, the
- * server's JSON error ("code", "message", "field") when there was one, or a
- * local message (curl's text when the server cannot be reached: CVR_EIO,
- * http_status 0).  Outputs are untouched on failure unless stated.
- * Arrays go up as little-endian float32 (application/octet-stream), vertex
- * order i fastest (PROTOCOL §1), positions xyz interleaved.
- * The shared-memory writer (bottom) needs no HTTP: a co-located simulator maps
- * the grid's segment and publishes new positions in place.
+/* cvr_client.h - libcvrclient, the public API a simulator or tool links to
+ * drive a cvrd daemon from C (PROTOCOL-v1 §5-7): grids, uploads and renders
+ * over HTTP, and (bottom) the shared-memory writer of a co-located
+ * simulator.  One cvr_client_t owns one libcurl handle (keep-alive across
+ * calls) and is not thread-safe: one per thread.  Every call returns 0 or a
+ * negative CVR_E* code (proto/cvr_error.h) and fills the caller's
+ * cvr_client_error_t: HTTP status and the daemon's code, message and field,
+ * or a local message (CVR_EIO, status 0, when the daemon cannot be reached).
+ * Outputs are untouched on failure unless stated.  Arrays travel as
+ * little-endian float32, vertex order i fastest, positions xyz interleaved.
  */
 #ifndef CVR_CLIENT_H
 #define CVR_CLIENT_H

@@ -4,7 +4,7 @@
  * options, libcvrclient, the shared-memory layout and the --help texts take
  * their numbers from here; the JSON Schemas in proto/schema/, proto/API.md and
  * proto/DECISIONS.md state the same numbers, and tests/integration/
- * test_limits.c reads the schemas (jansson) and checks them against this
+ * test_proto.c reads the schemas (jansson) and checks them against this
  * header.  Where a type bounds a limit, a _Static_assert sits beside the
  * type (bucket.h, cvr_shm.h) or below.  Header only; anyone may include it.
  */

@@ -3,8 +3,9 @@
  * cvr_render on the shared pool -> PNG), and the JSON error bodies (a
  * code's HTTP status is the protocol's table, proto/cvr_error.h).
  *
- * The API plugs into the transport (http.h) through cvr_api_early /
- * cvr_api_handle / cvr_api_done, with the cvr_api_t as context.
+ * serve.c creates and stops it; the transport (http.h) calls it through
+ * cvr_api_early / cvr_api_handle / cvr_api_done, with the cvr_api_t as
+ * context.  Request parsing lives in request.c, form.c and gridsrc.c.
  */
 #ifndef CVR_API_H
 #define CVR_API_H

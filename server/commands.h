@@ -1,5 +1,6 @@
-/* commands.h - the cvrd subcommands; each takes argv starting at its own
- * name and returns the process exit status (0 ok, 1 failure, 2 usage). */
+/* commands.h - the cvrd subcommands, called by main.c only; each takes argv
+ * starting at its own name and returns the process exit status (0 ok,
+ * 1 failure, 2 usage).  Their option values go through opt.h. */
 #ifndef CVRD_COMMANDS_H
 #define CVRD_COMMANDS_H
 

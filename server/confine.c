@@ -5,7 +5,7 @@
  * below it at a '/' boundary ("/data2" is not inside "/data").  A path that
  * does not resolve is normalised lexically only to choose between 403 and
  * 404.  The file could change between this check and its open (the daemon
- * trusts its data directory's owner, not its requests).
+ * trusts whoever may write its data directory, not its requests).
  */
 #include "confine.h"
 

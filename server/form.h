@@ -13,8 +13,8 @@
 #include "request.h"
 
 /* Decode req's multipart body into *r (free with cvr_request_free).
- * Returns 0, or a negative code with *r empty: CVR_EUNKNOWN (another part,
- * field = its name), CVR_EMISSING (no "request" part), CVR_ESIZE /
+ * Returns 0, or a negative code with *r empty: CVR_EUNKNOWN (a part of another
+ * name, field = that name), CVR_EMISSING (no "request" part), CVR_ESIZE /
  * CVR_ENONFINITE (vertices part), CVR_EINVAL (malformed body, or vertices
  * given twice), or the request parser's code. */
 int cvr_form_parse_multipart(cvr_http_req_t *req, cvr_req_mode_t mode, cvr_render_request_t *r,

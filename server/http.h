@@ -5,6 +5,7 @@
  * watches for hang-ups, and turns cvr_http_resp_t into MHD responses; what
  * a request means is the API's business (api.c), reached through three
  * callbacks: early (headers only), handle (body complete), done (logged).
+ * serve.c starts and stops it; api.c and form.c read requests through it.
  */
 #ifndef CVR_HTTP_H
 #define CVR_HTTP_H

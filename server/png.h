@@ -4,7 +4,8 @@
  * PROTOCOL §5 image format.  Compression level 0..9 (zlib); level 1 is the
  * daemon's default because the encode sits on every request's latency path
  * (see png.c for the filter/strategy choice and its measurement).
- * A 500x500 frame is 1 MB raw and typically 50..300 KB encoded.
+ * A 500x500 frame is 1 MB raw and typically 50..300 KB encoded.  Called by
+ * api.c and cmd_render.c (the tests decode with tests/integration/pngdec.h).
  */
 #ifndef CVR_PNG_H
 #define CVR_PNG_H

@@ -4,7 +4,7 @@
  * or hidden (".name") segment, or one whose resolved form (symlinks
  * included) leaves the web root, is not served.  Content types come from
  * the extension (html, js, mjs, css, json, svg, png, jpg, ico, wasm, txt,
- * map, woff2); anything else is application/octet-stream.
+ * map, woff2); anything else is application/octet-stream.  Called by api.c.
  */
 #ifndef CVR_STATIC_H
 #define CVR_STATIC_H

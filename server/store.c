@@ -46,7 +46,7 @@ struct cvr_store {
     entry_t        *head;
 };
 
-/* ---- helpers ----------------------------------------------------------- */
+/* ---- codes, entries, names --------------------------------------------- */
 
 static int map_shm_error(int rc)
 {

@@ -4,7 +4,8 @@
  * parallel projection with parallel_scale = half the view height.  The
  * default camera is VTK's ResetCamera on bounds; azimuth, elevation and zoom
  * act exactly as vtkCamera::Azimuth/Elevation/Zoom (view up is not
- * re-orthogonalised by Elevation, as in VTK).
+ * re-orthogonalised by Elevation, as in VTK).  Used by request.c (resolve),
+ * the renderer, cvrd bench and the tests.
  */
 #ifndef CVR_CAMERA_H
 #define CVR_CAMERA_H

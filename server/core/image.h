@@ -1,6 +1,7 @@
 /* image.h - an RGBA image: 8-bit straight alpha (what the PNG holds) and,
  * on request, the float premultiplied values before quantisation (tests).
  * Row 0 is the top row.  A 500x500 image is 1 MB (8-bit) + 4 MB (float).
+ * cvr_render fills one; png.c encodes it; its caller frees it.
  */
 #ifndef CVR_IMAGE_H
 #define CVR_IMAGE_H
