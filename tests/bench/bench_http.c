@@ -113,9 +113,9 @@ static int deform(httpc_t *h, const char *id, const char *tf, const float *base,
     char *big = malloc(cap), path[256];
     snprintf(path, sizeof path, "/v1/grids/%s/render", id);
     int rc = 0;
-    double wall0 = httpc_now_ms();
+    double wall0 = cvr_now_ms();
     for (int f = 0; f < frames; f++) {
-        double t0 = httpc_now_ms(), ph = 2 * M_PI * f / 36.0;
+        double t0 = cvr_now_ms(), ph = 2 * M_PI * f / 36.0;
         for (int64_t v = 0; v < nf / 3; v++) {
             float x = base[3 * v], y = base[3 * v + 1], z = base[3 * v + 2];
             xyz[3 * v] = x;
@@ -134,18 +134,18 @@ static int deform(httpc_t *h, const char *id, const char *tf, const float *base,
             n += b64 ? put_vertices_b64(big + n, xyz, nf) : put_vertices(big + n, xyz, nf);
             n += (size_t)snprintf(big + n, cap - n, b64 ? "}" : "]}");
         }
-        double t1 = httpc_now_ms();
+        double t1 = cvr_now_ms();
         int bad = request(h, "POST", path, big, n, mime, &r);
         curl_mime_free(mime);
         if (bad) {
             rc = -1;
             break;
         }
-        double t2 = httpc_now_ms();
+        double t2 = cvr_now_ms();
         build[f] = t1 - t0, rt[f] = t2 - t1, core[f] = r.render_ms, enc[f] = r.encode_ms, ovh[f] = rt[f] - r.render_ms;
         res->mb = n / 1e6;
     }
-    double wall = httpc_now_ms() - wall0;
+    double wall = cvr_now_ms() - wall0;
     if (!rc) {
         stats(rt, frames, &res->rt[0], &res->rt[1]);
         stats(core, frames, &res->core[0], &res->core[1]);
@@ -247,9 +247,9 @@ int main(int argc, char **argv)
     for (int pass = 0; pass < 2; pass++)   /* pass 0 warms caches and connections */
         for (int v = 0; v < VIEWS; v++) {
             snprintf(body, sizeof body, "{\"grid\":\"%s\",%s,\"camera\":{\"azimuth\":%d,\"elevation\":20}}", id, tf, v * 10);
-            double t0 = httpc_now_ms();
+            double t0 = cvr_now_ms();
             if (request(h, "POST", "/v1/render", body, strlen(body), NULL, &r)) goto out;
-            double t = httpc_now_ms() - t0;
+            double t = cvr_now_ms() - t0;
             if (pass == 0 && v >= 3) break;
             if (pass == 1) rt[v] = t, core[v] = r.render_ms, enc[v] = r.encode_ms, ovh[v] = t - r.render_ms;
         }

@@ -290,8 +290,8 @@ int main(int argc, char **argv)
     for (int i = 0; i < READERS; i++) pthread_create(&rt[i], NULL, reader_main, &ra[i]);
     pthread_create(&wt, NULL, writer_main, &wa);
     pthread_create(&it, NULL, inline_main, &ia);
-    double t0 = httpc_now_ms();
-    while (httpc_now_ms() - t0 < RUN_S * 1e3) usleep(50000);
+    double t0 = cvr_now_ms();
+    while (cvr_now_ms() - t0 < RUN_S * 1e3) usleep(50000);
     atomic_store(&g_stop, 1);
     for (int i = 0; i < READERS; i++) pthread_join(rt[i], NULL);
     pthread_join(wt, NULL);

@@ -172,13 +172,6 @@ int httpc_request_mime(httpc_t *h, const char *path, curl_mime *mime, httpc_repl
     return rc;
 }
 
-double httpc_now_ms(void)
-{
-    struct timespec ts;
-    clock_gettime(CLOCK_MONOTONIC, &ts);
-    return ts.tv_sec * 1e3 + ts.tv_nsec * 1e-6;
-}
-
 /* ---- the daemon ------------------------------------------------------------ */
 
 /* The port of cvrd's "listening on http://127.0.0.1:PORT" line in log, or 0. */

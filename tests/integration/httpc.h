@@ -14,6 +14,8 @@
 #include <stdint.h>
 #include <sys/types.h>
 
+#include "cvr_clock.h"   /* cvr_now_ms(), for the callers' timings */
+
 typedef struct httpc httpc_t;
 
 typedef struct httpc_buf {
@@ -50,9 +52,6 @@ curl_mime *httpc_mime_render(httpc_t *h, const char *json, size_t json_len, cons
 
 /* POST base+path with a multipart body (not freed).  Returns as httpc_request. */
 int httpc_request_mime(httpc_t *h, const char *path, curl_mime *mime, httpc_reply_t *r);
-
-/* CLOCK_MONOTONIC in milliseconds. */
-double httpc_now_ms(void);
 
 /* ---- a cvrd of the test's own ------------------------------------------ */
 

@@ -44,9 +44,9 @@ test('badinput', bash,
   is_parallel : false)
 # The libcurl client and cvrd launcher of the C clients (concurrency, bench_http).
 libhttpc = static_library('httpc', 'httpc.c',
-  dependencies : [curl_dep], implicit_include_directories : false)
+  dependencies : [curl_dep], include_directories : proto_inc, implicit_include_directories : false)
 httpc_dep = declare_dependency(link_with : libhttpc, dependencies : [curl_dep],
-  include_directories : include_directories('.'))
+  include_directories : [include_directories('.'), proto_inc])
 concurrency = executable('concurrency', 'concurrency.c',
   dependencies : [serve_dep, httpc_dep, pngdec_dep], include_directories : [proto_inc, tests_inc],
   implicit_include_directories : false)
