@@ -1,9 +1,10 @@
 # cvrd: the daemon (serve) and the offline tools (render, info, bench).
 # The daemon's files follow one request:
-#   http.c (libmicrohttpd) -> api.c (routing, JSON, errors) -> request.c
-#   -> store.c (grids in shared memory, proto/cvr_shm.c) -> core render
-#   -> png.c -> http.c; metrics.c, log.c and hangup.c observe from the side.
-# libcvrserve holds everything but main/commands, so tests link it too.
+#   http.c (libmicrohttpd) -> api.c (routing, errors) -> request.c (form.c:
+#   multipart / GET; gridsrc.c, confine.c for POST /v1/grids) -> store.c
+#   (grids in shared memory, proto/cvr_shm.c) -> core render -> png.c ->
+#   http.c; metrics.c, log.c and hangup.c observe from the side.
+# libcvrserve holds everything but main/commands/opt, so tests link it too.
 serve_src = files(
   'jsonval.c',     # typed jansson accessors, float32 arrays (JSON / base64)
   'ident.c',       # grid ids and field names
