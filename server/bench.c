@@ -7,10 +7,12 @@
  * function (low values green, high red, opacity 0 -> 0.5 over the field
  * range) and prints, as medians over the orbit: per-phase seconds beside
  * Hong & Kaufman's Tables 1-3, memory beside Tables 4-6, and 1 thread vs
- * all threads per phase beside Tables 7-9.  One warm-up render per case
- * fills the worker scratch first.  The NASA sets come from --data DIR (no
- * default: `ninja -C build bench` passes the meson option data_dir); only
- * the stand-in runs without it.
+ * all threads per phase beside Tables 7-9, and the time per (ray, cell)
+ * step and per ray on one thread (about 10 cycles per step is the bound of
+ * a 16-wide SIMD step, see proto/RENDERING.md).  One warm-up render per
+ * case fills the worker scratch first.  The NASA sets come from --data DIR
+ * (no default: `ninja -C build bench` passes the meson option data_dir);
+ * only the stand-in runs without it.
  */
 #include <getopt.h>
 #include <math.h>
@@ -48,7 +50,9 @@ static const dataset_t DATASETS[] = {
 typedef struct phase_med {
     double entry, trav, comp, total;
     double cells, rays_hit, bytes, lost;
+    double ns_cell_trav, ns_cell_total, us_ray_total;   /* per view, then the median */
 } phase_med_t;
+#define NCOL 11
 
 static int dcmp(const void *a, const void *b)
 {
@@ -68,7 +72,7 @@ static int bench_tile = 32;
 static int run_orbit(cvr_pool_t *pool, int workers, const cvr_grid_t *g, int field, const cvr_tf_t *tf,
                      int W, int H, int views, phase_med_t *m, cvr_err_t *err)
 {
-    double *e = calloc((size_t)views * 8, sizeof *e);
+    double *e = calloc((size_t)views * NCOL, sizeof *e);
     if (!e) return cvr_err_set(err, CVR_ENOMEM, "", "out of memory");
     int rc = 0;
     for (int v = -1; v < views && !rc; v++) {   /* v = -1: warm-up */
@@ -86,19 +90,26 @@ static int run_orbit(cvr_pool_t *pool, int workers, const cvr_grid_t *g, int fie
         if (rc) break;
         cvr_image_free(&im);
         if (v < 0) continue;
-        double *r = e + 8 * v;
+        double *r = e + NCOL * v;
         r[0] = st.entry_ms, r[1] = st.traversal_ms, r[2] = st.composite_ms, r[3] = st.total_ms;
         r[4] = (double)st.cells_visited, r[5] = (double)st.rays_hit, r[6] = (double)st.bytes;
         r[7] = (double)st.lost_rays;
+        /* time per (ray, cell) step and per ray, as if on one worker */
+        const double cells = st.cells_visited ? (double)st.cells_visited : 1, rays = st.rays_hit ? (double)st.rays_hit : 1;
+        r[8] = 1e6 * st.traversal_ms * st.workers / cells;
+        r[9] = 1e6 * st.total_ms * st.workers / cells;
+        r[10] = 1e3 * st.total_ms * st.workers / rays;
     }
     if (!rc) {
-        double col[8][64];
+        double col[NCOL][64];
         int n = views > 64 ? 64 : views;
-        for (int c = 0; c < 8; c++)
-            for (int v = 0; v < n; v++) col[c][v] = e[8 * v + c];
+        for (int c = 0; c < NCOL; c++)
+            for (int v = 0; v < n; v++) col[c][v] = e[NCOL * v + c];
         m->entry = median(col[0], n), m->trav = median(col[1], n), m->comp = median(col[2], n);
         m->total = median(col[3], n), m->cells = median(col[4], n), m->rays_hit = median(col[5], n);
         m->bytes = median(col[6], n);
+        m->ns_cell_trav = median(col[8], n), m->ns_cell_total = median(col[9], n);
+        m->us_ray_total = median(col[10], n);
         double lost = 0;
         for (int v = 0; v < n; v++) lost += col[7][v];
         m->lost = lost;
@@ -262,6 +273,8 @@ int cvrd_cmd_bench(int argc, char **argv)
                        a->cells, a->lost);
                 printf("  speedup 1 -> %d threads: entry %.2fx, traversal %.2fx, compositing %.2fx, total %.2fx\n",
                        threads, o->entry / a->entry, o->trav / a->trav, o->comp / a->comp, o->total / a->total);
+                printf("  1 thread, per (ray, cell) step: traversal %.1f ns, whole render %.1f ns; per hitting ray "
+                       "%.2f us\n", o->ns_cell_trav, o->ns_cell_total, o->us_ray_total);
             }
             printf("\n  memory (MB)                  grid   per render%s\n",
                    ds->paper_300_mb > 0 ? "   paper total (300x300)" : "");

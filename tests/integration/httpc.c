@@ -86,6 +86,9 @@ static size_t on_header(char *d, size_t sz, size_t nm, void *u)
     if ((v = header_value(d, n, "X-Cvr-Generation:"))) r->generation = strtoull(v, NULL, 10);
     else if ((v = header_value(d, n, "X-Cvr-Time-Render:"))) r->render_ms = atof(v);
     else if ((v = header_value(d, n, "X-Cvr-Time-Encode:"))) r->encode_ms = atof(v);
+    else if ((v = header_value(d, n, "X-Cvr-Time-Entry:"))) r->entry_ms = atof(v);
+    else if ((v = header_value(d, n, "X-Cvr-Time-Traversal:"))) r->traversal_ms = atof(v);
+    else if ((v = header_value(d, n, "X-Cvr-Time-Composite:"))) r->composite_ms = atof(v);
     return n;
 }
 
@@ -100,7 +103,7 @@ static int perform(httpc_t *h, const char *method, const char *path, struct curl
     r->body.n = 0;
     if (r->body.p) r->body.p[0] = '\0';
     r->generation = 0;
-    r->render_ms = r->encode_ms = 0;
+    r->render_ms = r->encode_ms = r->entry_ms = r->traversal_ms = r->composite_ms = 0;
     hdr = curl_slist_append(hdr, "Expect:");
     curl_easy_setopt(c, CURLOPT_URL, url);
     curl_easy_setopt(c, CURLOPT_HTTPHEADER, hdr);

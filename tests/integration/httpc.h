@@ -1,6 +1,6 @@
 /* httpc.h - the C test clients' side of cvrd (concurrency, bench_http): a
  * libcurl easy handle bound to a base URL, requests whose reply (status,
- * body, X-Cvr-Generation, X-Cvr-Time-Render/-Encode) lands in a
+ * body, X-Cvr-Generation, X-Cvr-Time-*) lands in a
  * caller-owned httpc_reply_t, multipart render bodies, a monotonic clock,
  * and a cvrd started on a free 127.0.0.1 port with a private shm prefix.
  * One httpc_t per thread (libcurl handles are not shared); it keeps its
@@ -30,6 +30,7 @@ typedef struct httpc_reply {
     uint64_t    generation;   /* X-Cvr-Generation, 0 when absent */
     double      render_ms;    /* X-Cvr-Time-Render (the core render), 0 when absent */
     double      encode_ms;    /* X-Cvr-Time-Encode (PNG), 0 when absent */
+    double      entry_ms, traversal_ms, composite_ms;   /* X-Cvr-Time-Entry/-Traversal/-Composite */
 } httpc_reply_t;
 
 /* A client of base ("http://127.0.0.1:PORT", copied) whose every request

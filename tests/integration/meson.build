@@ -59,6 +59,10 @@ test('concurrency', concurrency,
 # because tests/meson.build does not descend into tests/bench.
 bench_http = executable('bench_http', '../bench/bench_http.c',
   dependencies : [httpc_dep, jansson_dep, m_dep], implicit_include_directories : false)
+# Two builds side by side through their daemons (not a test):
+#   build/tests/integration/bench_compare --cvrd build/server/cvrd --compare OLD/server/cvrd
+bench_compare = executable('bench_compare', '../bench/bench_compare.c',
+  dependencies : [httpc_dep, jansson_dep, m_dep], implicit_include_directories : false)
 # The benchmarks on the NASA data of the option data_dir (tables on stdout):
 #   ninja -C build bench        cvrd bench --data DATA_DIR
 #   ninja -C build bench-http   bench_http --cvrd build/server/cvrd --data DATA_DIR
