@@ -16,6 +16,7 @@
 #include "traverse.h"
 
 #include <math.h>
+#include <stddef.h>
 
 #include "bucket.h"
 #include "clip.h"
@@ -351,6 +352,12 @@ static inline float seg_tau(const cvr_tf_t *tf, float sdist, float s0, float s1,
     return tau;
 }
 
+/* A segment buffer: segments in ray order per pixel, composited when full
+ * and at the end of the tile. */
+typedef struct segbuf {
+    cvr_seg_t *seg, *seg0, *end;
+} segbuf_t;
+
 /* One ray's walk: its pixel, its bucket entries, where it is. */
 typedef struct walk {
     ray_t               ry;
@@ -361,7 +368,7 @@ typedef struct walk {
     uint64_t            pos;
     int                 prev_exit, prev2_exit;
     float               z_in, z0, s_in, tau, zcur;
-    cvr_seg_t          *seg, *seg0, *seg_end;   /* this walk's segment buffer */
+    struct segbuf      *sb;   /* where its segments go (shared by the 16-lane walk) */
 #if CVR_SIMD
     __m256i             pxv, pyv;
 #endif
@@ -394,11 +401,11 @@ static void compose_timed(tile_ctx_t *tc, const cvr_seg_t *segs, size_t n)
     tc->st->t_comp += cvr_now_ms() - t;
 }
 
-/* Composite a walk's full segment buffer. */
-static void walk_flush(tile_ctx_t *tc, walk_t *w)
+/* Composite a segment buffer and empty it. */
+static void sb_flush(tile_ctx_t *tc, segbuf_t *sb)
 {
-    compose_timed(tc, w->seg0, (size_t)(w->seg - w->seg0));
-    w->seg = w->seg0;
+    if (sb->seg > sb->seg0) compose_timed(tc, sb->seg0, (size_t)(sb->seg - sb->seg0));
+    sb->seg = sb->seg0;
 }
 
 /* Start at the next bucket entry at or beyond where the ray left the grid.
@@ -435,7 +442,7 @@ static int walk_enter(tile_ctx_t *tc, walk_t *w)
 }
 
 /* Set up the ray of pixel (x, y), tile index pix.  Returns 0 if it misses. */
-static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, cvr_seg_t *seg0, size_t nseg)
+static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, segbuf_t *sb)
 {
     const cvr_rctx_t *rc = tc->rc;
     const uint32_t a = tc->ws->pix_start[pix], b = tc->ws->pix_start[pix + 1];
@@ -449,7 +456,7 @@ static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, cvr_seg_
     w->fast = CVR_SIMD && !rc->scalar && !rc->need_clip && !w->traced;
     w->e = tc->ws->sorted + a, w->ne = (int)(b - a), w->cur = 0, w->used = 0;
     w->tau = 0, w->zcur = -INFINITY;
-    w->seg0 = seg0, w->seg = seg0 + nseg, w->seg_end = seg0 + tc->ws->seg_cap;
+    w->sb = sb;
 #if CVR_SIMD
     w->pxv = _mm256_set1_epi32(w->ry.px), w->pyv = _mm256_set1_epi32(w->ry.py);
 #endif
@@ -474,8 +481,8 @@ static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, wa
         if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, w->z0, ex->z, w->s_in, ex->s);
     }
     if (len > 0) {
-        if (CVR_UNLIKELY(w->seg == w->seg_end)) walk_flush(tc, w);   /* buffer full */
-        cvr_seg_t *sg = w->seg++;
+        if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);   /* buffer full */
+        cvr_seg_t *sg = w->sb->seg++;
         if (CVR_LIKELY(rc->sdist <= 0)) {   /* one sample, at the midpoint scalar */
             float frac;
             const int i = cvr_tf_pos(tf, 0.5f * (w->s_in + ex->s), &frac);
@@ -555,39 +562,461 @@ static inline __attribute__((always_inline)) int walk_step(tile_ctx_t *tc, walk_
 
 /* Give a lane the tile's next pixel whose ray hits the grid: 1, or 0 when
  * the tile has none left. */
-static int lane_take(tile_ctx_t *tc, walk_t *w, cvr_seg_t *seg0, size_t nseg, int *next, int x0, int y0, int tw,
-                     int npix)
+static int lane_take(tile_ctx_t *tc, walk_t *w, segbuf_t *sb, int *next, int x0, int y0, int tw, int npix)
 {
     while (*next < npix) {
         const int p = (*next)++;
-        if (walk_begin(tc, w, x0 + p % tw, y0 + p / tw, p, seg0, nseg)) return 1;
+        if (walk_begin(tc, w, x0 + p % tw, y0 + p / tw, p, sb)) return 1;
     }
     return 0;
 }
 
-void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x0, int y0, int w, int h)
+/* The rays of a tile, CVR_LANES walks side by side (independent dependency
+ * chains the CPU overlaps), each with its own segment buffer; a finished
+ * walk takes the tile's next pixel. */
+static void trace_tile_walks(tile_ctx_t *tc, int x0, int y0, int w, int h)
 {
-    tile_ctx_t tc;
-    tile_ctx_init(&tc, rc, ws, st);
+    cvr_wscratch_t *ws = tc->ws;
     walk_t walks[CVR_LANES];
-    size_t nseg[CVR_LANES] = { 0 };
+    segbuf_t sb[CVR_LANES];
     int active[CVR_LANES], next = 0, npix = w * h;
-    for (int k = 0; k < CVR_LANES; k++)
-        active[k] = lane_take(&tc, &walks[k], ws->seg + (size_t)k * ws->seg_cap, 0, &next, x0, y0, w, npix);
-    /* Step the walks side by side (independent dependency chains the CPU
-     * overlaps); a finished walk takes the tile's next pixel. */
+    for (int k = 0; k < CVR_LANES; k++) {
+        sb[k].seg = sb[k].seg0 = ws->seg + (size_t)k * ws->seg_cap;
+        sb[k].end = sb[k].seg0 + ws->seg_cap;
+        active[k] = lane_take(tc, &walks[k], &sb[k], &next, x0, y0, w, npix);
+    }
     for (int busy = 1; busy;) {
         busy = 0;
         for (int k = 0; k < CVR_LANES; k++) {
             if (!active[k]) continue;
             busy = 1;
-            if (CVR_LIKELY(walk_step(&tc, &walks[k]))) continue;
-            nseg[k] = (size_t)(walks[k].seg - walks[k].seg0);
-            active[k] = lane_take(&tc, &walks[k], walks[k].seg0, nseg[k], &next, x0, y0, w, npix);
+            if (CVR_LIKELY(walk_step(tc, &walks[k]))) continue;
+            active[k] = lane_take(tc, &walks[k], &sb[k], &next, x0, y0, w, npix);
         }
     }
-    for (int k = 0; k < CVR_LANES; k++)
-        if (nseg[k]) compose_timed(&tc, ws->seg + (size_t)k * ws->seg_cap, nseg[k]);
+    for (int k = 0; k < CVR_LANES; k++) sb_flush(tc, &sb[k]);
+}
+
+#if CVR_SIMD512
+/* ==== sixteen rays a vector ==============================================
+ *
+ * The AVX-512 walk: 16 rays of the tile, each in a cell of its own, step
+ * together, one lane each.  A step gathers the 8 corners' (X, Y) of every
+ * lane's cell, evaluates the 18 edge functions of all 16 lanes at once
+ * (the same float formula as cvr_edge_eval, the same error bound), finds
+ * each lane's triangle of exit orientation from the edge signs, gathers
+ * that triangle's corners' depth terms and scalars and interpolates exactly
+ * as cvr_interp, samples the transfer function, writes the segments and
+ * crosses the face - all in vector form.  A lane the fast test cannot
+ * decide alone (an edge within its float error bound of zero, none or
+ * several exits, a ray back in the cell of two steps ago, the step bound)
+ * takes one step of the scalar walk above (walk_step) and rejoins; so do
+ * entries, re-entries and finished rays, which go through walk_begin /
+ * walk_enter.  Every decision is the exact one and every float is computed
+ * by the same operations in the same order, so the images are bit for bit
+ * those of the scalar walk; only the order in which pixels' segments
+ * interleave in the (shared) segment buffer differs, which compositing,
+ * per pixel, does not see. */
+
+#define NL 16
+
+typedef union { __m512i v; int32_t i[NL]; } v16i_t;
+typedef union { __m512 v; float f[NL]; } v16f_t;
+
+/* The lanes' hot state, one vector per field; walks[l] holds the rest of
+ * lane l's ray (its bucket entries) and is brought up to date (spill)
+ * before any scalar step of that lane, and read back (fill) after. */
+typedef struct lanes {
+    v16i_t base, ci, cj, ck, entry, oneg, px, py, pix, steps, prev_base, prev2_base, prev_exit, prev2_exit;
+    v16f_t zin, sin, tau, kray;
+    walk_t walks[NL];
+} lanes_t;
+
+#define LB(b) { 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), \
+               1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b) }
+/* bit b in every lane (memory operands, not 18 registers) */
+static const int32_t LANE_BIT[18][NL] __attribute__((aligned(64))) = {
+    LB(0), LB(1), LB(2), LB(3), LB(4), LB(5), LB(6), LB(7), LB(8), LB(9), LB(10), LB(11), LB(12), LB(13), LB(14),
+    LB(15), LB(16), LB(17),
+};
+#undef LB
+static const int32_t EVEN32[NL] __attribute__((aligned(64))) = { 0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30 };
+static const int32_t ODD32[NL] __attribute__((aligned(64))) = { 1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31 };
+
+static void lane_fill(lanes_t *L, int l)
+{
+    const walk_t *w = &L->walks[l];
+    L->base.i[l] = (int32_t)w->base;
+    L->ci.i[l] = POS_I(w->pos), L->cj.i[l] = POS_J(w->pos), L->ck.i[l] = POS_K(w->pos);
+    L->entry.i[l] = w->entry, L->oneg.i[l] = w->o_in < 0 ? 0x3ffff : 0;
+    L->px.i[l] = w->ry.px, L->py.i[l] = w->ry.py, L->pix.i[l] = w->pix, L->steps.i[l] = w->steps;
+    L->prev_base.i[l] = (int32_t)w->prev_base, L->prev2_base.i[l] = (int32_t)w->prev2_base;
+    L->prev_exit.i[l] = w->prev_exit, L->prev2_exit.i[l] = w->prev2_exit;
+    L->zin.f[l] = w->z_in, L->sin.f[l] = w->s_in, L->tau.f[l] = w->tau, L->kray.f[l] = w->kray;
+}
+
+static void lane_spill(lanes_t *L, int l)
+{
+    walk_t *w = &L->walks[l];
+    w->base = L->base.i[l];
+    w->pos = (uint64_t)L->ci.i[l] | (uint64_t)L->cj.i[l] << 21 | (uint64_t)L->ck.i[l] << 42;
+    w->entry = L->entry.i[l];
+    w->steps = L->steps.i[l];
+    w->prev_base = L->prev_base.i[l], w->prev2_base = L->prev2_base.i[l];
+    w->prev_exit = L->prev_exit.i[l], w->prev2_exit = L->prev2_exit.i[l];
+    w->z_in = w->z0 = L->zin.f[l], w->s_in = L->sin.f[l], w->tau = L->tau.f[l];
+}
+
+/* Lane l's ray goes on (fill) or the lane takes the tile's next ray; the
+ * lane's bit in *act is cleared when the tile has none left. */
+static void lane_next(tile_ctx_t *tc, lanes_t *L, int l, int alive, __mmask16 *act, segbuf_t *sb, int *next, int x0,
+                      int y0, int tw, int npix)
+{
+    if (alive || lane_take(tc, &L->walks[l], sb, next, x0, y0, tw, npix)) lane_fill(L, l);
+    else *act &= (__mmask16) ~(1u << l);
+}
+
+/* Per-tile constants of the vector step. */
+typedef struct lane_consts {
+    __m512i toff2[3];                /* by triangle: its corners' offsets (qwords of the projected vertices) */
+    __m512i fstride, di, dj, dk;     /* by face */
+    __m512i lim_i, lim_j, lim_k;     /* last cell index per axis */
+    __m512i tmask[12], tpat[12];     /* edge set and exit sign pattern of each triangle */
+    __m512  flo, finv, tmax, half, one_m6, opq, tau_max;
+} lane_consts_t;
+
+static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
+{
+    int32_t to[3][NL] = { { 0 } };
+    for (int t = 0; t < 12; t++)
+        for (int k = 0; k < 3; k++) to[k][t] = (int32_t)(2 * rc->toff[t][k]);
+    for (int k = 0; k < 3; k++) K->toff2[k] = _mm512_loadu_si512(to[k]);
+    const int32_t fs[NL] = { -1, 1, (int32_t)-rc->sj, (int32_t)rc->sj, (int32_t)-rc->sk, (int32_t)rc->sk };
+    const int32_t di[NL] = { -1, 1 }, dj[NL] = { 0, 0, -1, 1 }, dk[NL] = { 0, 0, 0, 0, -1, 1 };
+    K->fstride = _mm512_loadu_si512(fs), K->di = _mm512_loadu_si512(di), K->dj = _mm512_loadu_si512(dj);
+    K->dk = _mm512_loadu_si512(dk);
+    K->lim_i = _mm512_set1_epi32(rc->ni - 2), K->lim_j = _mm512_set1_epi32(rc->nj - 2);
+    K->lim_k = _mm512_set1_epi32(rc->nk - 2);
+    for (int t = 0; t < 12; t++) {
+        /* exit of a ray entered with o_in = +1: o2d = -winding; lanes with
+         * o_in = -1 flip every edge sign first (oneg), which flips o2d */
+        const uint32_t pos = CVR_TRI_EPOS[t], neg = CVR_TRI_EMASK[t] ^ pos;
+        K->tmask[t] = _mm512_set1_epi32((int32_t)CVR_TRI_EMASK[t]);
+        K->tpat[t] = _mm512_set1_epi32((int32_t)((CVR_TRI_OUTWARD >> t) & 1 ? neg : pos));
+    }
+    K->flo = _mm512_set1_ps(rc->tf->flo), K->finv = _mm512_set1_ps(rc->tf->finv);
+    K->tmax = _mm512_set1_ps((float)(CVR_TF_SAMPLES - 1)), K->half = _mm512_set1_ps(0.5f);
+    K->one_m6 = _mm512_set1_ps(1e-6f), K->opq = _mm512_set1_ps(CVR_SIGMA_OPAQUE);
+    K->tau_max = _mm512_set1_ps(rc->tau_max);
+}
+
+/* The two floats of every lane's qword at float index idx (lanes in m). */
+static inline __attribute__((always_inline)) void lane_pair(const void *base, __m512i idx, int scale, __mmask16 m,
+                                                            __m512 *a, __m512 *b)
+{
+    __m512i lo, hi;
+    if (scale == 8) {
+        lo = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)m, _mm512_castsi512_si256(idx), base, 8);
+        hi = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)(m >> 8),
+                                         _mm512_extracti64x4_epi64(idx, 1), base, 8);
+    } else {
+        lo = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)m, _mm512_castsi512_si256(idx), base, 4);
+        hi = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)(m >> 8),
+                                         _mm512_extracti64x4_epi64(idx, 1), base, 4);
+    }
+    *a = _mm512_castsi512_ps(_mm512_permutex2var_epi32(lo, _mm512_load_si512(EVEN32), hi));
+    *b = _mm512_castsi512_ps(_mm512_permutex2var_epi32(lo, _mm512_load_si512(ODD32), hi));
+}
+
+/* Append the segments {x, frac, idx, pix} of the lanes in m, in lane
+ * order, to the buffer (which has room for 16 more). */
+static inline __attribute__((always_inline)) void lane_emit(segbuf_t *sb, __mmask16 m, __m512 x, __m512 frac,
+                                                            __m512i idx, __m512i pix)
+{
+    _Static_assert(sizeof(cvr_seg_t) == 16 && offsetof(cvr_seg_t, x) == 0 && offsetof(cvr_seg_t, frac) == 4 &&
+                       offsetof(cvr_seg_t, idx) == 8 && offsetof(cvr_seg_t, pix) == 12,
+                   "lane_emit writes cvr_seg_t as four dwords {x, frac, idx, pix}");
+    const __m512i a = _mm512_maskz_compress_epi32(m, _mm512_castps_si512(x));
+    const __m512i b = _mm512_maskz_compress_epi32(m, _mm512_castps_si512(frac));
+    const __m512i c = _mm512_maskz_compress_epi32(m, idx), d = _mm512_maskz_compress_epi32(m, pix);
+    const __m512i t0 = _mm512_unpacklo_epi32(a, b), t1 = _mm512_unpackhi_epi32(a, b);
+    const __m512i t2 = _mm512_unpacklo_epi32(c, d), t3 = _mm512_unpackhi_epi32(c, d);
+    const __m512i u0 = _mm512_unpacklo_epi64(t0, t2), u1 = _mm512_unpackhi_epi64(t0, t2);   /* 0 4 8 12, 1 5 9 13 */
+    const __m512i u2 = _mm512_unpacklo_epi64(t1, t3), u3 = _mm512_unpackhi_epi64(t1, t3);   /* 2 6 10 14, 3 7 11 15 */
+    const __m512i v0 = _mm512_shuffle_i32x4(u0, u1, 0x44), v1 = _mm512_shuffle_i32x4(u2, u3, 0x44);
+    const __m512i w0 = _mm512_shuffle_i32x4(u0, u1, 0xee), w1 = _mm512_shuffle_i32x4(u2, u3, 0xee);
+    __m512i *o = (__m512i *)sb->seg;
+    _mm512_storeu_si512(o, _mm512_shuffle_i32x4(v0, v1, 0x88));
+    _mm512_storeu_si512(o + 1, _mm512_shuffle_i32x4(v0, v1, 0xdd));
+    _mm512_storeu_si512(o + 2, _mm512_shuffle_i32x4(w0, w1, 0x88));
+    _mm512_storeu_si512(o + 3, _mm512_shuffle_i32x4(w0, w1, 0xdd));
+    sb->seg += __builtin_popcount(m);
+}
+
+/* The corners' (X, Y) of every active lane's cell, gathered one group
+ * ahead of their use (the gathers' latency overlaps the other group's
+ * step); F: the lanes the vector step may take. */
+typedef struct lane_corners {
+    __m512i   X[8], Y[8];
+    __mmask16 F;
+} lane_corners_t;
+
+static const int32_t XY_IDX_V[2][NL] __attribute__((aligned(64))) = {
+    { 0, 2, 16, 18, 8, 10, 24, 26, 1, 3, 17, 19, 9, 11, 25, 27 },   /* X, Y of corner a of a pair, 8 lanes */
+    { 4, 6, 20, 22, 12, 14, 28, 30, 5, 7, 21, 23, 13, 15, 29, 31 },   /* the same of corner b */
+};
+static const int32_t XY_IDX_F[2][NL] __attribute__((aligned(64))) = {
+    { 0, 1, 2, 3, 16, 17, 18, 19, 4, 5, 6, 7, 20, 21, 22, 23 },       /* X of 16 lanes in lane order */
+    { 8, 9, 10, 11, 24, 25, 26, 27, 12, 13, 14, 15, 28, 29, 30, 31 }, /* Y */
+};
+
+/* Why loads and a transpose, not gathers: a gather costs about a cycle per
+ * element; the 32 bytes of a corner pair (i, i+1) are one load per lane,
+ * and 12 shuffles turn a pair's 16 loads into its 4 vectors. */
+static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t *rc, const lanes_t *L,
+                                                               __mmask16 act, lane_corners_t *C)
+{
+    /* scalar steps: back in the cell of two steps ago, or the step bound */
+    const __mmask16 s0 = _mm512_cmpeq_epi32_mask(L->base.v, L->prev2_base.v) |
+                         _mm512_cmpge_epi32_mask(L->steps.v, _mm512_set1_epi32(rc->max_steps));
+    C->F = act & (__mmask16)~s0;
+    const cvr_pvert_t *pv = rc->pv;
+    const int64_t poff[4] = { 0, rc->sj, rc->sk, rc->sk + rc->sj };   /* corners 0, 2, 4, 6 */
+    const __m512i va = _mm512_load_si512(XY_IDX_V[0]), vb = _mm512_load_si512(XY_IDX_V[1]);
+    const __m512i fx = _mm512_load_si512(XY_IDX_F[0]), fy = _mm512_load_si512(XY_IDX_F[1]);
+    for (int j = 0; j < 4; j++) {
+        __m512i U[4];
+        for (int m = 0; m < 4; m++) {
+            __m512i Z[2];
+            for (int h = 0; h < 2; h++) {
+                const int l = 2 * m + h;   /* lanes l and l + 8 */
+                const __m256i lo = _mm256_loadu_si256((const __m256i *)(pv + L->base.i[l] + poff[j]));
+                const __m256i hi = _mm256_loadu_si256((const __m256i *)(pv + L->base.i[l + 8] + poff[j]));
+                Z[h] = _mm512_inserti64x4(_mm512_castsi256_si512(lo), hi, 1);
+            }
+            U[m] = _mm512_unpacklo_epi64(Z[0], Z[1]);   /* the (X, Y) qwords of lanes l, l+1, l+8, l+9 */
+        }
+        const __m512i a01 = _mm512_permutex2var_epi32(U[0], va, U[1]), a23 = _mm512_permutex2var_epi32(U[2], va, U[3]);
+        const __m512i b01 = _mm512_permutex2var_epi32(U[0], vb, U[1]), b23 = _mm512_permutex2var_epi32(U[2], vb, U[3]);
+        C->X[2 * j] = _mm512_permutex2var_epi32(a01, fx, a23), C->Y[2 * j] = _mm512_permutex2var_epi32(a01, fy, a23);
+        C->X[2 * j + 1] = _mm512_permutex2var_epi32(b01, fx, b23);
+        C->Y[2 * j + 1] = _mm512_permutex2var_epi32(b01, fy, b23);
+    }
+}
+
+/* One step of every active lane (act), from its gathered corners C.
+ * Returns the masks of lanes that need a scalar step (*slow), leave the
+ * grid (*leave, with their exit depth in zout) or are finished (*done). */
+static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
+                                                             const lane_corners_t *C, segbuf_t *sb, __mmask16 act,
+                                                             int parallel, __mmask16 *slow, __mmask16 *leave,
+                                                             __mmask16 *done, v16f_t *zout)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    const long long *pv64 = (const long long *)rc->pv;
+    const __m512i base = L->base.v, base2 = _mm512_add_epi32(base, base);
+    const __m512i steps = L->steps.v;
+    const __mmask16 F = C->F, s0 = act & (__mmask16)~F;
+    /* corners relative to the pixel centres, and the per-lane float bound
+     * 2^-20 max_c(|dx|+|dy|)^2 of cell_corners */
+    __m512 fx[8], fy[8], n1[8];
+    for (int c = 0; c < 8; c++) {
+        fx[c] = _mm512_cvtepi32_ps(_mm512_sub_epi32(C->X[c], L->px.v));
+        fy[c] = _mm512_cvtepi32_ps(_mm512_sub_epi32(C->Y[c], L->py.v));
+        n1[c] = _mm512_add_ps(_mm512_abs_ps(fx[c]), _mm512_abs_ps(fy[c]));
+    }
+    /* (reductions as trees: short dependency chains) */
+    for (int w = 4; w > 0; w >>= 1)
+        for (int c = 0; c < w; c++) n1[c] = _mm512_max_ps(n1[c], n1[c + w]);
+    const __m512 S = _mm512_mul_ps(_mm512_mul_ps(n1[0], n1[0]), _mm512_set1_ps(0x1p-20f));
+    /* the 18 edge functions: signs into epos (bit e), the smallest |E| */
+    /* (E lives in memory: the weights below read three of the 18 per
+     * lane with masked loads; registers hold the corners meanwhile) */
+    float E[18][NL] __attribute__((aligned(64)));
+    __m512i ep3[3] = { _mm512_setzero_si512(), _mm512_setzero_si512(), _mm512_setzero_si512() };
+    __m512 em3[3] = { _mm512_set1_ps(INFINITY), _mm512_set1_ps(INFINITY), _mm512_set1_ps(INFINITY) };
+    for (int e = 0; e < 18; e++) {
+        const int a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
+        const __m512 Ee = _mm512_fmsub_ps(fx[a], fy[b], _mm512_mul_ps(fy[a], fx[b]));
+        _mm512_store_ps(E[e], Ee);
+        em3[e % 3] = _mm512_range_ps(em3[e % 3], Ee, 0x0a);   /* min(|.|, |.|) */
+        ep3[e % 3] = _mm512_mask_or_epi32(ep3[e % 3], _mm512_cmp_ps_mask(Ee, _mm512_setzero_ps(), _CMP_GT_OQ),
+                                          ep3[e % 3], _mm512_load_si512(LANE_BIT[e]));
+    }
+    const __m512 emin = _mm512_range_ps(_mm512_range_ps(em3[0], em3[1], 0x0a), em3[2], 0x0a);
+    const __mmask16 unsure = _mm512_cmp_ps_mask(emin, S, _CMP_LE_OQ);
+    const __m512i epos = _mm512_ternarylogic_epi32(ep3[0], ep3[1], ep3[2], 0xfe);   /* a | b | c */
+    /* triangles of exit orientation, less the entry: exactly one is the
+     * common case */
+    const __m512i ep = _mm512_xor_si512(epos, L->oneg.v);
+    __m512i hw2[2] = { _mm512_setzero_si512(), _mm512_setzero_si512() };
+    for (int t = 0; t < 12; t++) {
+        const __m512i d = _mm512_ternarylogic_epi32(ep, K->tmask[t], K->tpat[t], 0x6a);   /* (a & b) ^ c */
+        hw2[t & 1] = _mm512_mask_or_epi32(hw2[t & 1], _mm512_testn_epi32_mask(d, d), hw2[t & 1],
+                                          _mm512_load_si512(LANE_BIT[t]));
+    }
+    __m512i hw = _mm512_or_si512(hw2[0], hw2[1]);
+    hw = _mm512_andnot_si512(_mm512_sllv_epi32(_mm512_set1_epi32(1), L->entry.v), hw);
+    const __mmask16 one = _mm512_test_epi32_mask(hw, hw) &
+                          _mm512_testn_epi32_mask(hw, _mm512_and_si512(hw, _mm512_sub_epi32(hw, _mm512_set1_epi32(1))));
+    const __mmask16 G = F & one & (__mmask16)~unsure;
+    *slow = s0 | (F & (__mmask16)~G);
+    const __m512i t = _mm512_sub_epi32(_mm512_set1_epi32(31), _mm512_lzcnt_epi32(hw));
+    /* depth and scalar at the exit, as cvr_interp */
+    __m512 q[3], sc[3], l[3] = { _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps() };
+    for (int k = 0; k < 3; k++) {
+        const __m512i v2 = _mm512_add_epi32(base2, _mm512_permutexvar_epi32(t, K->toff2[k]));
+        lane_pair((const char *)pv64 + 8, v2, 8, G, &q[k], &sc[k]);
+    }
+    /* the weights: |E| of the exit triangle's edges, picked per lane */
+    for (int tt = 0; tt < 12; tt++) {
+        const __mmask16 mt = _mm512_test_epi32_mask(hw, _mm512_load_si512(LANE_BIT[tt]));
+        const uint8_t *te = CVR_TRI_EDGE[tt];
+        l[0] = _mm512_mask_load_ps(l[0], mt, E[te[1]]);
+        l[1] = _mm512_mask_load_ps(l[1], mt, E[te[2]]);
+        l[2] = _mm512_mask_load_ps(l[2], mt, E[te[0]]);
+    }
+    for (int k = 0; k < 3; k++) l[k] = _mm512_abs_ps(l[k]);
+    __m512 z, s;
+    if (parallel) {
+        const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(l[0], l[1]), l[2]));
+        s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l[0], sc[0]), _mm512_mul_ps(l[1], sc[1])),
+                                        _mm512_mul_ps(l[2], sc[2])), inv);
+        z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l[0], q[0]), _mm512_mul_ps(l[1], q[1])),
+                                        _mm512_mul_ps(l[2], q[2])), inv);
+    } else {
+        const __m512 w0 = _mm512_mul_ps(l[0], q[0]), w1 = _mm512_mul_ps(l[1], q[1]), w2 = _mm512_mul_ps(l[2], q[2]);
+        const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(w0, w1), w2));
+        s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(w0, sc[0]), _mm512_mul_ps(w1, sc[1])),
+                                        _mm512_mul_ps(w2, sc[2])), inv);
+        z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(l[0], l[1]), l[2]), inv);
+    }
+    const __m512 zin = L->zin.v;
+    const __m512 zlo = _mm512_sub_ps(zin, _mm512_mul_ps(K->one_m6, _mm512_abs_ps(zin)));
+    z = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(z, zlo, _CMP_GE_OQ), zin, z);   /* a hair behind: zero length */
+    /* the segment: transfer function at the midpoint scalar (cvr_tf_pos,
+     * cvr_tf_sigma_at), optical depth, early termination */
+    const __m512 len = _mm512_mul_ps(_mm512_sub_ps(z, zin), L->kray.v);
+    const __mmask16 seg = G & _mm512_cmp_ps_mask(len, _mm512_setzero_ps(), _CMP_GT_OQ);
+    __m512 u = _mm512_mul_ps(_mm512_sub_ps(_mm512_mul_ps(K->half, _mm512_add_ps(L->sin.v, s)), K->flo), K->finv);
+    u = _mm512_min_ps(_mm512_max_ps(u, _mm512_setzero_ps()), K->tmax);
+    const __m512i ti = _mm512_cvttps_epi32(u);
+    const __m512 frac = _mm512_sub_ps(u, _mm512_cvtepi32_ps(ti));
+    __m512 sa, sb_;
+    lane_pair(rc->tf->sigma, ti, 4, seg, &sa, &sb_);
+    const __m512 lerp = _mm512_add_ps(sa, _mm512_mul_ps(frac, _mm512_sub_ps(sb_, sa)));
+    const __mmask16 opq = _mm512_cmp_ps_mask(sa, K->opq, _CMP_GT_OQ) | _mm512_cmp_ps_mask(sb_, K->opq, _CMP_GT_OQ);
+    const __m512 near = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(frac, K->half, _CMP_LT_OQ), sb_, sa);
+    const __m512 x = _mm512_mul_ps(_mm512_mask_blend_ps(opq, lerp, near), len);
+    if (CVR_UNLIKELY(sb->end - sb->seg < 2 * NL)) sb_flush(tc, sb);
+    lane_emit(sb, seg, x, frac, ti, L->pix.v);
+    const __m512 tau = _mm512_mask_add_ps(L->tau.v, seg, L->tau.v, x);
+    L->tau.v = tau;
+    L->steps.v = _mm512_mask_add_epi32(steps, G, steps, _mm512_set1_epi32(1));
+    tc->cells += (uint64_t)__builtin_popcount(G);
+    const __mmask16 fin = seg & _mm512_cmp_ps_mask(tau, K->tau_max, _CMP_GE_OQ);
+    /* cross the exit face */
+    const __mmask16 go = G & (__mmask16)~fin;
+    const __m512i f = _mm512_srli_epi32(t, 1);
+    const __m512i nb = _mm512_add_epi32(base, _mm512_permutexvar_epi32(f, K->fstride));
+    const __m512i ni = _mm512_add_epi32(L->ci.v, _mm512_permutexvar_epi32(f, K->di));
+    const __m512i nj = _mm512_add_epi32(L->cj.v, _mm512_permutexvar_epi32(f, K->dj));
+    const __m512i nk = _mm512_add_epi32(L->ck.v, _mm512_permutexvar_epi32(f, K->dk));
+    __mmask16 out = go & (_mm512_cmpgt_epu32_mask(ni, K->lim_i) | _mm512_cmpgt_epu32_mask(nj, K->lim_j) |
+                          _mm512_cmpgt_epu32_mask(nk, K->lim_k));
+    if (CVR_UNLIKELY(rc->blank != NULL)) {
+        int32_t nbv[NL];
+        _mm512_storeu_si512(nbv, nb);
+        for (unsigned m = go & (__mmask16)~out; m; m &= m - 1) {
+            const int k = __builtin_ctz(m);
+            if (!cvr_cell_live(rc, nbv[k])) out |= (__mmask16)(1u << k);
+        }
+    }
+    const __mmask16 cont = go & (__mmask16)~out;
+    L->prev2_base.v = _mm512_mask_mov_epi32(L->prev2_base.v, cont, L->prev_base.v);
+    L->prev2_exit.v = _mm512_mask_mov_epi32(L->prev2_exit.v, cont, L->prev_exit.v);
+    L->prev_base.v = _mm512_mask_mov_epi32(L->prev_base.v, cont, base);
+    L->prev_exit.v = _mm512_mask_mov_epi32(L->prev_exit.v, cont, t);
+    L->base.v = _mm512_mask_mov_epi32(base, cont, nb);
+    L->ci.v = _mm512_mask_mov_epi32(L->ci.v, cont, ni);
+    L->cj.v = _mm512_mask_mov_epi32(L->cj.v, cont, nj);
+    L->ck.v = _mm512_mask_mov_epi32(L->ck.v, cont, nk);
+    L->entry.v = _mm512_mask_xor_epi32(L->entry.v, cont, t, _mm512_set1_epi32(2));   /* ((f ^ 1) << 1) | (t & 1) */
+    L->zin.v = _mm512_mask_mov_ps(zin, cont, z);
+    L->sin.v = _mm512_mask_mov_ps(L->sin.v, cont, s);
+    zout->v = z;
+    *leave = out;
+    *done = fin;
+}
+
+/* Two groups of 16 lanes, stepped in turn: each group's corner gathers
+ * are issued before the other group's step, so their latency is hidden. */
+typedef struct lane_group {
+    lanes_t        L;
+    lane_corners_t C;
+    __mmask16      act;
+} lane_group_t;
+
+/* The rays of a tile, 16 lanes at a time (see the banner above). */
+static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    cvr_wscratch_t *ws = tc->ws;
+    lane_consts_t K;
+    lane_consts_init(&K, rc);
+    lane_group_t grp[2];
+    segbuf_t sb = { ws->seg, ws->seg, ws->seg + (size_t)CVR_LANES * ws->seg_cap };
+    int next = 0, npix = w * h;
+    for (int k = 0; k < 2; k++) {
+        grp[k].act = 0xffff;
+        grp[k].L.base.v = _mm512_setzero_si512();   /* idle lanes read cell 0 */
+        for (int l = 0; l < NL; l++) lane_next(tc, &grp[k].L, l, 0, &grp[k].act, &sb, &next, x0, y0, w, npix);
+    }
+    const int parallel = rc->view.parallel;
+    lanes_gather(rc, &grp[0].L, grp[0].act, &grp[0].C);
+    while (grp[0].act | grp[1].act) {
+        for (int k = 0; k < 2; k++) {
+            lane_group_t *g = &grp[k], *o = &grp[k ^ 1];
+            if (o->act) lanes_gather(rc, &o->L, o->act, &o->C);
+            if (!g->act) continue;
+            lanes_t *L = &g->L;
+            __mmask16 slow, leave, done;
+            v16f_t zout;
+            if (parallel) lanes_step(tc, L, &K, &g->C, &sb, g->act, 1, &slow, &leave, &done, &zout);
+            else lanes_step(tc, L, &K, &g->C, &sb, g->act, 0, &slow, &leave, &done, &zout);
+            if (CVR_LIKELY(!(slow | leave | done))) continue;
+            for (unsigned m = slow; m; m &= m - 1) {
+                const int l = __builtin_ctz(m);
+                lane_spill(L, l);
+                lane_next(tc, L, l, walk_step(tc, &L->walks[l]), &g->act, &sb, &next, x0, y0, w, npix);
+            }
+            for (unsigned m = leave; m; m &= m - 1) {
+                const int l = __builtin_ctz(m);
+                lane_spill(L, l);
+                L->walks[l].zcur = zout.f[l];
+                lane_next(tc, L, l, walk_enter(tc, &L->walks[l]), &g->act, &sb, &next, x0, y0, w, npix);
+            }
+            for (unsigned m = done; m; m &= m - 1)
+                lane_next(tc, L, __builtin_ctz(m), 0, &g->act, &sb, &next, x0, y0, w, npix);
+        }
+    }
+    sb_flush(tc, &sb);
+}
+#endif
+
+void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int x0, int y0, int w, int h)
+{
+    tile_ctx_t tc;
+    tile_ctx_init(&tc, rc, ws, st);
+#if CVR_SIMD512
+    /* the 16-lane walk covers the common case: no near-plane clipping, no
+     * sub-steps, no traced pixel, vertex indices within its 32-bit gathers */
+    const int traced = rc->trace_x >= x0 && rc->trace_x < x0 + w && rc->trace_y >= y0 && rc->trace_y < y0 + h;
+    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30)) {
+        trace_tile_lanes(&tc, x0, y0, w, h);
+    } else
+#endif
+    trace_tile_walks(&tc, x0, y0, w, h);
     st->cells += tc.cells, st->lost += tc.lost, st->reentries += tc.reentries;
     st->tests += 11 * tc.cells;   /* every step tests the cell's 11 other triangles */
 }
