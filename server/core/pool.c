@@ -36,6 +36,8 @@ struct cvr_pool {
     int             nthreads, started, stop;
     batch_t        *rr;         /* NULL when no batch is active */
     worker_t       *workers;
+    void           *spare;      /* cvr_pool_buf_take/give, guarded by mu */
+    size_t          spare_cap;
 };
 
 static void unlink_batch(cvr_pool_t *p, batch_t *b)
@@ -144,8 +146,42 @@ void cvr_pool_destroy(cvr_pool_t *p)
         }
     pthread_cond_destroy(&p->work_cv);
     pthread_mutex_destroy(&p->mu);
+    free(p->spare);
     free(p->workers);
     free(p);
+}
+
+void *cvr_pool_buf_take(cvr_pool_t *p, size_t bytes, size_t *cap)
+{
+    void *buf = NULL, *drop = NULL;
+    pthread_mutex_lock(&p->mu);
+    if (p->spare && p->spare_cap >= bytes && p->spare_cap / 4 <= bytes) {
+        buf = p->spare, *cap = p->spare_cap;
+        p->spare = NULL;
+    } else if (p->spare && p->spare_cap < bytes) {   /* too small for this grid: make room for a bigger one */
+        drop = p->spare;
+        p->spare = NULL;
+    }
+    pthread_mutex_unlock(&p->mu);
+    free(drop);
+    if (buf) return buf;
+    const size_t n = (bytes + 63) / 64 * 64;
+    buf = aligned_alloc(64, n ? n : 64);
+    *cap = n;
+    return buf;
+}
+
+void cvr_pool_buf_give(cvr_pool_t *p, void *buf, size_t cap)
+{
+    if (!buf) return;
+    pthread_mutex_lock(&p->mu);
+    if (!p->spare || p->spare_cap < cap) {
+        void *t = p->spare;
+        p->spare = buf, p->spare_cap = cap;
+        buf = t;
+    }
+    pthread_mutex_unlock(&p->mu);
+    free(buf);
 }
 
 int cvr_pool_size(const cvr_pool_t *p) { return p->nthreads; }

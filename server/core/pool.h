@@ -12,6 +12,8 @@
 #ifndef CVR_POOL_H
 #define CVR_POOL_H
 
+#include <stddef.h>
+
 #include "cvr_error.h"
 
 typedef struct cvr_pool cvr_pool_t;
@@ -31,6 +33,19 @@ int  cvr_pool_size(const cvr_pool_t *p);
  * and CVR_ECANCELED is returned; otherwise 0. */
 int  cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
                   const volatile int *cancel);
+
+/* The pool's spare buffer, for a render's big per-frame array (the
+ * projected vertices: 16 bytes a vertex, 268 MB for 16.7M vertices).  Why:
+ * a fresh allocation that size is fresh pages every frame, and their faults
+ * and zeroing cost a large part of a big grid's entry phase.
+ * cvr_pool_buf_take returns a 64-byte aligned buffer of at least `bytes`
+ * (the spare when it fits and is not more than 4 times too big, else a new
+ * one; NULL when out of memory) and its capacity in *cap;
+ * cvr_pool_buf_give takes it back (kept as the spare if larger than the one
+ * kept, else freed; NULL is a no-op).  Renders running at once each get
+ * their own buffer; at most one spare is kept, and freed with the pool. */
+void *cvr_pool_buf_take(cvr_pool_t *p, size_t bytes, size_t *cap);
+void  cvr_pool_buf_give(cvr_pool_t *p, void *buf, size_t cap);
 
 /* Per-worker scratch slots for job code.  A slot holds a pointer and the
  * function that frees it when the pool is destroyed. */

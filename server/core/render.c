@@ -251,9 +251,11 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
     int nproj = (int)((rc.n + 16383) / 16384);
     if (nproj > 8 * workers) nproj = 8 * workers;
     if (nproj < 1) nproj = 1;
-    proj_ctx_t pc = { .rc = &rc, .chunk = (rc.n + nproj - 1) / nproj };
+    /* chunks of whole cache lines (4 vertices), for the streaming stores */
+    proj_ctx_t pc = { .rc = &rc, .chunk = ((rc.n + nproj - 1) / nproj + 7) / 8 * 8 };
     nproj = (int)((rc.n + pc.chunk - 1) / pc.chunk);
-    rc.pv = malloc((size_t)rc.n * sizeof *rc.pv);
+    size_t pv_cap = 0;
+    rc.pv = cvr_pool_buf_take(pool, (size_t)rc.n * sizeof *rc.pv, &pv_cap);
     rc.wst = calloc((size_t)cvr_pool_size(pool), sizeof *rc.wst);
     for (int w = 0; rc.wst && w < cvr_pool_size(pool); w++) rc.wst[w].lost_x = rc.wst[w].lost_y = -1;
     pc.behind = calloc((size_t)nproj, sizeof *pc.behind);
@@ -328,7 +330,7 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
         stats->traversal_ms = tt / workers;
         stats->composite_ms = tc / workers;
         stats->rays = (uint64_t)o->width * o->height;
-        stats->bytes = (uint64_t)rc.n * sizeof *rc.pv + bins + scratch +
+        stats->bytes = (uint64_t)pv_cap + bins + scratch +
                        (uint64_t)o->width * o->height * 4 * (o->keep_float ? 5 : 1);
         stats->total_ms = cvr_now_ms() - t_start;
     }
@@ -337,7 +339,7 @@ canceled:
     rcode = cvr_err_set(err, CVR_ECANCELED, "", "render canceled");
 done:
     if (rc.bj) free_bins(&rc);
-    free(rc.pv);
+    cvr_pool_buf_give(pool, rc.pv, pv_cap);
     free(rc.wst);
     free(pc.behind);
     if (rcode) cvr_image_free(image);

@@ -408,6 +408,32 @@ static void sb_flush(tile_ctx_t *tc, segbuf_t *sb)
     sb->seg = sb->seg0;
 }
 
+/* ---- the segment hook -------------------------------------------------------
+ * Where a ray's segment - front scalar s0, back scalar s1, world length len,
+ * tile pixel pix - goes into the segment buffer, and its optical depth into
+ * the ray's tau (for early termination).  seg_record is its one scalar form,
+ * used by every walk; lanes_segments (AVX-512, below) does the same
+ * arithmetic for 16 lanes at once. */
+static inline __attribute__((always_inline)) void seg_record(tile_ctx_t *tc, segbuf_t *sb, float *tau, uint32_t pix,
+                                                             float s0, float s1, float len)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    const cvr_tf_t *tf = rc->tf;
+    if (CVR_UNLIKELY(sb->seg == sb->end)) sb_flush(tc, sb);   /* buffer full */
+    cvr_seg_t *sg = sb->seg++;
+    if (CVR_LIKELY(rc->sdist <= 0)) {   /* one sample, at the midpoint scalar */
+        float frac;
+        const int i = cvr_tf_pos(tf, 0.5f * (s0 + s1), &frac);
+        const float x = cvr_tf_sigma_at(tf, i, frac) * len;
+        sg->x = x, sg->frac = frac, sg->idx = i;
+        *tau += x;
+    } else {
+        sg->s0 = s0, sg->s1 = s1, sg->len = len;
+        *tau += seg_tau(tf, rc->sdist, s0, s1, len);
+    }
+    sg->pix = pix;
+}
+
 /* Start at the next bucket entry at or beyond where the ray left the grid.
  * Returns 0 when the ray has no entry left. */
 static int walk_enter(tile_ctx_t *tc, walk_t *w)
@@ -471,7 +497,6 @@ static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, segbuf_t
 static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, walk_t *w, const cell_exit_t *ex)
 {
     const cvr_rctx_t *rc = tc->rc;
-    const cvr_tf_t *tf = rc->tf;
     tc->cells++;
     const float len = (ex->z - w->z0) * w->kray;
     if (CVR_UNLIKELY(w->traced)) {
@@ -481,19 +506,7 @@ static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, wa
         if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, w->z0, ex->z, w->s_in, ex->s);
     }
     if (len > 0) {
-        if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);   /* buffer full */
-        cvr_seg_t *sg = w->sb->seg++;
-        if (CVR_LIKELY(rc->sdist <= 0)) {   /* one sample, at the midpoint scalar */
-            float frac;
-            const int i = cvr_tf_pos(tf, 0.5f * (w->s_in + ex->s), &frac);
-            const float x = cvr_tf_sigma_at(tf, i, frac) * len;
-            sg->x = x, sg->frac = frac, sg->idx = i;
-            w->tau += x;
-        } else {
-            sg->s0 = w->s_in, sg->s1 = ex->s, sg->len = len;
-            w->tau += seg_tau(tf, rc->sdist, w->s_in, ex->s, len);
-        }
-        sg->pix = (uint32_t)w->pix;
+        seg_record(tc, w->sb, &w->tau, (uint32_t)w->pix, w->s_in, ex->s, len);
         if (w->tau >= rc->tau_max) {
             if (w->trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", w->tau);
             return 0;
@@ -804,6 +817,43 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
     }
 }
 
+/* The segment hook for the lanes in m (seg_record's arithmetic, 16 at a
+ * time): front scalars L->sin, back scalars s1, lengths len; adds to
+ * L->tau.  The buffer has room for 16 more.  A segment model without a
+ * vector form yet can take LANES_SEG_EACH: every lane through seg_record. */
+#ifndef LANES_SEG_EACH
+#define LANES_SEG_EACH 0
+#endif
+static inline __attribute__((always_inline)) void lanes_segments(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
+                                                                 segbuf_t *sb, __mmask16 m, __m512 s1, __m512 len)
+{
+#if LANES_SEG_EACH
+    (void)K;
+    v16f_t b, d;
+    b.v = s1, d.v = len;
+    for (unsigned k = m; k; k &= k - 1) {
+        const int l = __builtin_ctz(k);
+        seg_record(tc, sb, &L->tau.f[l], (uint32_t)L->pix.i[l], L->sin.f[l], b.f[l], d.f[l]);
+    }
+#else
+    /* the transfer function at the midpoint scalar (cvr_tf_pos,
+     * cvr_tf_sigma_at), the optical depth */
+    (void)tc;
+    __m512 u = _mm512_mul_ps(_mm512_sub_ps(_mm512_mul_ps(K->half, _mm512_add_ps(L->sin.v, s1)), K->flo), K->finv);
+    u = _mm512_min_ps(_mm512_max_ps(u, _mm512_setzero_ps()), K->tmax);
+    const __m512i ti = _mm512_cvttps_epi32(u);
+    const __m512 frac = _mm512_sub_ps(u, _mm512_cvtepi32_ps(ti));
+    __m512 sa, sb_;
+    lane_pair(tc->rc->tf->sigma, ti, 4, m, &sa, &sb_);
+    const __m512 lerp = _mm512_add_ps(sa, _mm512_mul_ps(frac, _mm512_sub_ps(sb_, sa)));
+    const __mmask16 opq = _mm512_cmp_ps_mask(sa, K->opq, _CMP_GT_OQ) | _mm512_cmp_ps_mask(sb_, K->opq, _CMP_GT_OQ);
+    const __m512 near = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(frac, K->half, _CMP_LT_OQ), sb_, sa);
+    const __m512 x = _mm512_mul_ps(_mm512_mask_blend_ps(opq, lerp, near), len);
+    lane_emit(sb, m, x, frac, ti, L->pix.v);
+    L->tau.v = _mm512_mask_add_ps(L->tau.v, m, L->tau.v, x);
+#endif
+}
+
 /* One step of every active lane (act), from its gathered corners C.
  * Returns the masks of lanes that need a scalar step (*slow), leave the
  * grid (*leave, with their exit depth in zout) or are finished (*done). */
@@ -894,24 +944,11 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     const __m512 zin = L->zin.v;
     const __m512 zlo = _mm512_sub_ps(zin, _mm512_mul_ps(K->one_m6, _mm512_abs_ps(zin)));
     z = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(z, zlo, _CMP_GE_OQ), zin, z);   /* a hair behind: zero length */
-    /* the segment: transfer function at the midpoint scalar (cvr_tf_pos,
-     * cvr_tf_sigma_at), optical depth, early termination */
     const __m512 len = _mm512_mul_ps(_mm512_sub_ps(z, zin), L->kray.v);
     const __mmask16 seg = G & _mm512_cmp_ps_mask(len, _mm512_setzero_ps(), _CMP_GT_OQ);
-    __m512 u = _mm512_mul_ps(_mm512_sub_ps(_mm512_mul_ps(K->half, _mm512_add_ps(L->sin.v, s)), K->flo), K->finv);
-    u = _mm512_min_ps(_mm512_max_ps(u, _mm512_setzero_ps()), K->tmax);
-    const __m512i ti = _mm512_cvttps_epi32(u);
-    const __m512 frac = _mm512_sub_ps(u, _mm512_cvtepi32_ps(ti));
-    __m512 sa, sb_;
-    lane_pair(rc->tf->sigma, ti, 4, seg, &sa, &sb_);
-    const __m512 lerp = _mm512_add_ps(sa, _mm512_mul_ps(frac, _mm512_sub_ps(sb_, sa)));
-    const __mmask16 opq = _mm512_cmp_ps_mask(sa, K->opq, _CMP_GT_OQ) | _mm512_cmp_ps_mask(sb_, K->opq, _CMP_GT_OQ);
-    const __m512 near = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(frac, K->half, _CMP_LT_OQ), sb_, sa);
-    const __m512 x = _mm512_mul_ps(_mm512_mask_blend_ps(opq, lerp, near), len);
     if (CVR_UNLIKELY(sb->end - sb->seg < 2 * NL)) sb_flush(tc, sb);
-    lane_emit(sb, seg, x, frac, ti, L->pix.v);
-    const __m512 tau = _mm512_mask_add_ps(L->tau.v, seg, L->tau.v, x);
-    L->tau.v = tau;
+    lanes_segments(tc, L, K, sb, seg, s, len);
+    const __m512 tau = L->tau.v;
     L->steps.v = _mm512_mask_add_epi32(steps, G, steps, _mm512_set1_epi32(1));
     tc->cells += (uint64_t)__builtin_popcount(G);
     const __mmask16 fin = seg & _mm512_cmp_ps_mask(tau, K->tau_max, _CMP_GE_OQ);
