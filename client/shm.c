@@ -35,6 +35,7 @@ static int code_of(int shm_rc)
     case CVR_SHM_ELIMIT:     return CVR_ELIMIT;
     case CVR_SHM_EINVAL:     return CVR_EINVAL;
     case CVR_SHM_ENOSPC:     return CVR_ENOMEM;
+    case CVR_SHM_EPERM:      return CVR_EFORBIDDEN;
     default:                 return CVR_EIO;
     }
 }
@@ -82,10 +83,10 @@ void cvr_shm_writer_detach(cvr_shm_writer_t *w)
 
 void cvr_shm_writer_dims(const cvr_shm_writer_t *w, int32_t dims[3])
 {
-    for (int a = 0; a < 3; a++) dims[a] = w->shm->hdr->dims[a];
+    for (int a = 0; a < 3; a++) dims[a] = w->shm->dims[a];
 }
 
-int64_t cvr_shm_writer_n_vertices(const cvr_shm_writer_t *w) { return w->shm->hdr->n_vertices; }
+int64_t cvr_shm_writer_n_vertices(const cvr_shm_writer_t *w) { return w->shm->n_vertices; }
 uint64_t cvr_shm_writer_generation(const cvr_shm_writer_t *w) { return cvr_shm_generation(w->shm); }
 
 int cvr_shm_writer_read_vertices(cvr_shm_writer_t *w, float *xyz, cvr_client_error_t *err)
@@ -93,7 +94,7 @@ int cvr_shm_writer_read_vertices(cvr_shm_writer_t *w, float *xyz, cvr_client_err
     (void)err;
     uint64_t g;
     int slot = cvr_shm_read_begin(w->shm, &g);   /* a reader reference: the slot cannot change under us */
-    memcpy(xyz, cvr_shm_slot_xyz(w->shm, slot), (size_t)w->shm->hdr->n_vertices * 12);
+    memcpy(xyz, cvr_shm_slot_xyz(w->shm, slot), (size_t)w->shm->n_vertices * 12);
     cvr_shm_read_end(w->shm, slot);
     return 0;
 }
@@ -134,7 +135,7 @@ int cvr_shm_writer_publish(cvr_shm_writer_t *w, const float *xyz, uint64_t *gene
     if (w->writing) return cvrc_set_err(err, CVR_EINVAL, 0, "a write is already in progress");
     char msg[CVR_SHM_MSG_MAX] = "";
     uint64_t g = 0;
-    int rc = cvr_shm_publish_vertices(w->shm, xyz, 3 * w->shm->hdr->n_vertices, WRITE_TIMEOUT_MS, &g,
+    int rc = cvr_shm_publish_vertices(w->shm, xyz, 3 * w->shm->n_vertices, WRITE_TIMEOUT_MS, &g,
                                       msg, sizeof msg);
     if (rc) return cvrc_set_err(err, code_of(rc), 0, "shared memory %s: %s", w->shm->name, msg);
     if (generation) *generation = g;

@@ -71,6 +71,13 @@ static int pid_dead(uint32_t pid)
 
 /* ---- validation and mapping ---------------------------------------------- */
 
+/* 1 if [off, off + len) lies inside [CVR_SHM_HEADER_BYTES, size) and off is
+ * page-aligned; written so that no sum can wrap (off may be anything). */
+static int array_fits(uint64_t off, uint64_t len, uint64_t size)
+{
+    return off % CVR_SHM_ALIGN == 0 && off >= CVR_SHM_HEADER_BYTES && off <= size && len <= size - off;
+}
+
 int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, size_t msgsz)
 {
     if (file_bytes < CVR_SHM_HEADER_BYTES)
@@ -90,8 +97,10 @@ int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, 
         if (h->dims[a] < 2 || h->dims[a] > (1 << 20))
             return fail(CVR_SHM_EFORMAT, msg, msgsz, "dimension %d = %d is implausible", a, h->dims[a]);
         n *= h->dims[a];
+        if (n > (INT64_C(1) << 40))
+            return fail(CVR_SHM_EFORMAT, msg, msgsz, "dims multiply to more than 2^40 vertices");
     }
-    if (n != h->n_vertices || n > (INT64_C(1) << 40))
+    if (n != h->n_vertices)
         return fail(CVR_SHM_EFORMAT, msg, msgsz, "vertex count %lld does not match the dims",
                     (long long)h->n_vertices);
     uint64_t want = cvr_shm_segment_bytes(n, h->blank_offset != 0);
@@ -103,38 +112,70 @@ int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, 
         const cvr_shm_slot_t *sl = &h->slot[s];
         if (sl->nfields > CVR_SHM_MAX_FIELDS)
             return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d has %u fields", s, sl->nfields);
-        if (sl->xyz_offset % CVR_SHM_ALIGN || sl->xyz_offset < CVR_SHM_HEADER_BYTES ||
-            sl->xyz_offset + (uint64_t)n * 12 > want)
-            return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d xyz offset out of range", s);
+        if (!array_fits(sl->xyz_offset, (uint64_t)n * 12, want))
+            return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d xyz offset %llu out of range", s,
+                        (unsigned long long)sl->xyz_offset);
         for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++)
-            if (sl->field_offset[f] % CVR_SHM_ALIGN || sl->field_offset[f] < CVR_SHM_HEADER_BYTES ||
-                sl->field_offset[f] + (uint64_t)n * 4 > want)
-                return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d field %d offset out of range", s, f);
+            if (!array_fits(sl->field_offset[f], (uint64_t)n * 4, want))
+                return fail(CVR_SHM_EFORMAT, msg, msgsz, "slot %d field %d offset %llu out of range", s, f,
+                            (unsigned long long)sl->field_offset[f]);
     }
-    if (h->blank_offset && (h->blank_offset % CVR_SHM_ALIGN || h->blank_offset + (uint64_t)n > want))
-        return fail(CVR_SHM_EFORMAT, msg, msgsz, "blank mask offset out of range");
+    if (h->blank_offset && !array_fits(h->blank_offset, (uint64_t)n, want))
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "blank mask offset %llu out of range",
+                    (unsigned long long)h->blank_offset);
     uint64_t g = atomic_load(&((cvr_shm_header_t *)h)->generation);
     if (g == 0 || h->slot[g & 1].generation != g)
         return fail(CVR_SHM_EFORMAT, msg, msgsz, "published generation %llu has no complete slot",
                     (unsigned long long)g);
     if (memchr(h->id, 0, sizeof h->id) == NULL)
         return fail(CVR_SHM_EFORMAT, msg, msgsz, "grid id is not terminated");
+    if (memchr(h->prefix, 0, sizeof h->prefix) == NULL)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "prefix is not terminated");
     for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++)
         if (memchr(h->field_names[f], 0, CVR_SHM_NAME_MAX) == NULL)
             return fail(CVR_SHM_EFORMAT, msg, msgsz, "field name %d is not terminated", f);
     return 0;
 }
 
-static cvr_shm_t *handle_new(const char *name, int fd, void *base, size_t size)
+int cvr_shm_is_named(const cvr_shm_header_t *h, const char *prefix, const char *id)
+{
+    return memchr(h->prefix, 0, sizeof h->prefix) && memchr(h->id, 0, sizeof h->id) &&
+           !strcmp(h->prefix, prefix) && !strcmp(h->id, id);
+}
+
+/* A handle on a mapping whose header `h` (a private copy, already
+ * validated) describes it: the geometry is taken from h, never again from
+ * the shared header. */
+static cvr_shm_t *handle_new(const char *name, int fd, void *base, size_t size, const cvr_shm_header_t *h)
 {
     cvr_shm_t *s = calloc(1, sizeof *s);
     if (!s) return NULL;
     s->hdr = base;
     s->size = size;
     s->fd = fd;
+    s->n_vertices = h->n_vertices;
+    memcpy(s->dims, h->dims, sizeof s->dims);
+    for (int sl = 0; sl < 2; sl++) {
+        s->xyz_off[sl] = h->slot[sl].xyz_offset;
+        for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++) s->field_off[sl][f] = h->slot[sl].field_offset[f];
+    }
+    s->blank_off = h->blank_offset;
     pthread_mutex_init(&s->write_mu, NULL);
     snprintf(s->name, sizeof s->name, "%s", name);
     return s;
+}
+
+/* The object must be this user's and writable by nobody else: a segment
+ * another user can write could be changed under the daemon at any time. */
+static int check_owner(const struct stat *st, char *msg, size_t msgsz)
+{
+    if (st->st_uid != geteuid())
+        return fail(CVR_SHM_EPERM, msg, msgsz, "owned by uid %u, not this process's uid %u",
+                    (unsigned)st->st_uid, (unsigned)geteuid());
+    if (st->st_mode & (S_IWGRP | S_IWOTH))
+        return fail(CVR_SHM_EPERM, msg, msgsz, "mode %03o lets other users write it",
+                    (unsigned)(st->st_mode & 0777));
+    return 0;
 }
 
 int cvr_shm_map(const char *name, cvr_shm_t **out, char *msg, size_t msgsz)
@@ -149,15 +190,20 @@ int cvr_shm_map(const char *name, cvr_shm_t **out, char *msg, size_t msgsz)
         close(fd);
         return fail(CVR_SHM_ESYS, msg, msgsz, "%s: fstat: %s", name, strerror(e));
     }
+    char why[CVR_SHM_MSG_MAX];
+    int rc = check_owner(&st, why, sizeof why);
+    if (rc) {
+        close(fd);
+        return fail(rc, msg, msgsz, "%s: %s", name, why);
+    }
     /* Look at the header alone first: a foreign or truncated file is never
      * mapped in full. */
     cvr_shm_header_t probe;
     ssize_t got = st.st_size >= (off_t)sizeof probe ? pread(fd, &probe, sizeof probe, 0) : 0;
-    char why[CVR_SHM_MSG_MAX];
-    int rc = got == (ssize_t)sizeof probe
-                 ? cvr_shm_validate(&probe, (uint64_t)st.st_size, why, sizeof why)
-                 : fail(CVR_SHM_EFORMAT, why, sizeof why, "%lld bytes is smaller than a cvr header",
-                        (long long)st.st_size);
+    rc = got == (ssize_t)sizeof probe
+             ? cvr_shm_validate(&probe, (uint64_t)st.st_size, why, sizeof why)
+             : fail(CVR_SHM_EFORMAT, why, sizeof why, "%lld bytes is smaller than a cvr header",
+                    (long long)st.st_size);
     if (rc) {
         close(fd);
         return fail(rc, msg, msgsz, "%s: %s", name, why);
@@ -168,19 +214,35 @@ int cvr_shm_map(const char *name, cvr_shm_t **out, char *msg, size_t msgsz)
         close(fd);
         return fail(CVR_SHM_ESYS, msg, msgsz, "%s: mmap: %s", name, strerror(e));
     }
-    /* Validate again on the live mapping (the file may have changed). */
-    if ((rc = cvr_shm_validate(base, (uint64_t)st.st_size, why, sizeof why))) {
+    /* Validate once more, a private copy of the live header (the file may
+     * have changed since the pread); the handle keeps that copy's geometry,
+     * so later writes to the shared header cannot redirect any access. */
+    memcpy(&probe, base, sizeof probe);
+    if ((rc = cvr_shm_validate(&probe, (uint64_t)st.st_size, why, sizeof why))) {
         munmap(base, (size_t)st.st_size);
         close(fd);
         return fail(rc, msg, msgsz, "%s: %s", name, why);
     }
-    cvr_shm_t *s = handle_new(name, fd, base, (size_t)st.st_size);
+    cvr_shm_t *s = handle_new(name, fd, base, (size_t)st.st_size, &probe);
     if (!s) {
         munmap(base, (size_t)st.st_size);
         close(fd);
         return fail(CVR_SHM_ESYS, msg, msgsz, "%s: out of memory", name);
     }
     *out = s;
+    return 0;
+}
+
+int cvr_shm_peek(const char *name, cvr_shm_header_t *out, char *msg, size_t msgsz)
+{
+    int fd = shm_open(name, O_RDONLY, 0);
+    if (fd < 0)
+        return fail(errno == ENOENT ? CVR_SHM_ENOTFOUND : CVR_SHM_ESYS, msg, msgsz, "%s: %s", name,
+                    strerror(errno));
+    ssize_t got = pread(fd, out, sizeof *out, 0);
+    close(fd);
+    if (got != (ssize_t)sizeof *out)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "%s: smaller than a cvr header", name);
     return 0;
 }
 
@@ -236,7 +298,31 @@ static int64_t first_nonfinite(const float *v, int64_t n)
     return -1;
 }
 
-int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int nfields,
+/* "{prefix}@new.{id}": where a segment is built before it gets its name.
+ * '@' is in neither prefixes nor ids, so this is no grid's name, and it
+ * starts with the exact prefix followed by '@', so no other prefix's. */
+static void temp_name(const char *prefix, const char *id, char *out, size_t n)
+{
+    snprintf(out, n, "%s@new.%s", prefix, id);
+}
+
+/* Give the complete object `tmp` the name `name`: a hard link in the shm
+ * directory, which fails if `name` exists, so two creators (or a creator
+ * and an existing grid) never clobber one another.  The temporary name is
+ * unlinked either way. */
+static int link_into_place(const char *tmp, const char *name, char *msg, size_t msgsz)
+{
+    char from[256], to[256];
+    snprintf(from, sizeof from, "%s%s", CVR_SHM_DIR, tmp);
+    snprintf(to, sizeof to, "%s%s", CVR_SHM_DIR, name);
+    int rc = link(from, to) == 0 ? 0
+             : fail(errno == EEXIST ? CVR_SHM_EEXIST : CVR_SHM_ESYS, msg, msgsz, "%s: %s", name,
+                    strerror(errno));
+    shm_unlink(tmp);
+    return rc;
+}
+
+int cvr_shm_create(const char *prefix, const char *id, const int32_t dims[3], int nfields,
                    const char (*names)[CVR_SHM_NAME_MAX], const float *xyz,
                    const float *const *fields, const uint8_t *blank, cvr_shm_t **out,
                    char *msg, size_t msgsz)
@@ -244,8 +330,11 @@ int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int 
     if (nfields < 0 || nfields > CVR_SHM_MAX_FIELDS)
         return fail(CVR_SHM_ELIMIT, msg, msgsz, "%d fields exceeds the limit max_fields=%d", nfields,
                     CVR_SHM_MAX_FIELDS);
-    if (strlen(id) == 0 || strlen(id) > CVR_SHM_ID_MAX)
+    if (strlen(id) == 0 || strlen(id) > CVR_SHM_ID_MAX || strchr(id, '/') || strchr(id, '@'))
         return fail(CVR_SHM_EINVAL, msg, msgsz, "bad grid id");
+    if (prefix[0] != '/' || strlen(prefix) > CVR_SHM_PREFIX_MAX || strchr(prefix + 1, '/') ||
+        strchr(prefix, '@'))
+        return fail(CVR_SHM_EINVAL, msg, msgsz, "bad prefix");
     int64_t n = 1;
     for (int a = 0; a < 3; a++) {
         if (dims[a] < 2 || dims[a] > (1 << 20)) return fail(CVR_SHM_EINVAL, msg, msgsz, "bad dims");
@@ -256,11 +345,20 @@ int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int 
         if (names[f][0] == '\0' || memchr(names[f], 0, CVR_SHM_NAME_MAX) == NULL)
             return fail(CVR_SHM_EINVAL, msg, msgsz, "bad field name %d", f);
 
+    char name[160], tmp[176];
+    snprintf(name, sizeof name, "%s%s", prefix, id);
+    temp_name(prefix, id, tmp, sizeof tmp);
+    /* The name taken already: say so before building anything. */
+    struct stat est;
+    char path[200];
+    snprintf(path, sizeof path, "%s%s", CVR_SHM_DIR, name);
+    if (lstat(path, &est) == 0) return fail(CVR_SHM_EEXIST, msg, msgsz, "%s: %s", name, strerror(EEXIST));
     uint64_t size = cvr_shm_segment_bytes(n, blank != NULL);
-    int fd = shm_open(name, O_RDWR | O_CREAT | O_EXCL, 0600);
-    if (fd < 0)
-        return fail(errno == EEXIST ? CVR_SHM_EEXIST : CVR_SHM_ESYS, msg, msgsz, "%s: %s", name,
-                    strerror(errno));
+    /* A "@new." object left by a creator that died is stale: the caller
+     * serialises creations of one id, so it is never another's work. */
+    shm_unlink(tmp);
+    int fd = shm_open(tmp, O_RDWR | O_CREAT | O_EXCL, 0600);
+    if (fd < 0) return fail(CVR_SHM_ESYS, msg, msgsz, "%s: %s", tmp, strerror(errno));
     int rc = CVR_SHM_ESYS;
     void *base = MAP_FAILED;
     if (ftruncate(fd, (off_t)size) != 0) {
@@ -299,6 +397,8 @@ int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int 
     clock_gettime(CLOCK_REALTIME, &ts);
     h->created_unix_ms = (uint64_t)ts.tv_sec * 1000u + (uint64_t)ts.tv_nsec / 1000000u;
     snprintf(h->id, sizeof h->id, "%s", id);
+    snprintf(h->prefix, sizeof h->prefix, "%s", prefix);
+    h->creator_pid = (uint32_t)getpid();
     for (int f = 0; f < nfields; f++) memcpy(h->field_names[f], names[f], CVR_SHM_NAME_MAX);
     for (int s = 0; s < 2; s++) {
         h->slot[s].xyz_offset = off[s][0];
@@ -324,18 +424,31 @@ int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int 
     atomic_store(&h->reader_pid, (uint32_t)getpid());
     /* The magic goes last: a segment caught half-made is refused, not used. */
     __atomic_store_n(&h->magic, CVR_SHM_MAGIC, __ATOMIC_SEQ_CST);
-    cvr_shm_t *s = handle_new(name, fd, base, size);
+    cvr_shm_header_t copy;
+    memcpy(&copy, h, sizeof copy);
+    cvr_shm_t *s = handle_new(name, fd, base, size, &copy);
     if (!s) {
         rc = fail(CVR_SHM_ESYS, msg, msgsz, "out of memory");
         goto fail;
+    }
+    if ((rc = link_into_place(tmp, name, msg, msgsz))) {
+        cvr_shm_unmap(s);
+        return rc;
     }
     *out = s;
     return 0;
 fail:
     if (base != MAP_FAILED) munmap(base, size);
     close(fd);
-    shm_unlink(name);
+    shm_unlink(tmp);
     return rc;
+}
+
+int cvr_shm_reclaim(const char *prefix, const char *name)
+{
+    size_t n = strlen(prefix);
+    if (strncmp(name, prefix, n) != 0 || strncmp(name + n, "@new.", 5) != 0) return 0;
+    return shm_unlink(name) == 0;
 }
 
 /* ---- readers ------------------------------------------------------------- */
@@ -421,7 +534,7 @@ int cvr_shm_write_begin(cvr_shm_t *s, cvr_shm_write_t *w, int timeout_ms, char *
     w->shm = s;
     w->back = back;
     w->base_generation = g;
-    w->nfields = h->slot[g & 1].nfields;
+    w->nfields = cvr_shm_slot_nfields(s, (int)(g & 1));
     return 0;
 }
 
@@ -452,9 +565,9 @@ int cvr_shm_write_add_field(cvr_shm_write_t *w, const char *name, char *msg, siz
         return fail(CVR_SHM_ELIMIT, msg, msgsz, "the grid has %d fields, the limit max_fields=%d",
                     CVR_SHM_MAX_FIELDS, CVR_SHM_MAX_FIELDS);
     int f = (int)w->nfields;
-    uint64_t len_bytes = field_bytes(h->n_vertices);
+    uint64_t len_bytes = field_bytes(s->n_vertices);
     for (int sl = 0; sl < 2; sl++) {
-        int rc = reserve(s->fd, h->slot[sl].field_offset[f], len_bytes, msg, msgsz);
+        int rc = reserve(s->fd, s->field_off[sl][f], len_bytes, msg, msgsz);
         if (rc) return rc;
     }
     /* Name index f is read only by generations with nfields > f, none yet. */
@@ -484,7 +597,7 @@ static int publish(cvr_shm_write_t *w, uint64_t *generation, int *read_slot, cha
 {
     cvr_shm_t *s = w->shm;
     cvr_shm_header_t *h = s->hdr;
-    int64_t n = h->n_vertices;
+    int64_t n = s->n_vertices;
     int back = w->back, front = back ^ 1;
     cvr_shm_slot_t *B = &h->slot[back], *F = &h->slot[front];
     /* 4a. validate what was written: a failed publish changes nothing. */
@@ -560,7 +673,7 @@ int cvr_shm_write_publish_read(cvr_shm_write_t *w, uint64_t *generation, int *sl
 int cvr_shm_publish_vertices(cvr_shm_t *s, const float *xyz, int64_t n_floats, int timeout_ms,
                              uint64_t *generation, char *msg, size_t msgsz)
 {
-    int64_t n = s->hdr->n_vertices;
+    int64_t n = s->n_vertices;
     if (n_floats != 3 * n)
         return fail(CVR_SHM_ESIZE, msg, msgsz, "%lld floats given, the grid needs 3 x %lld = %lld",
                     (long long)n_floats, (long long)n, (long long)(3 * n));

@@ -20,12 +20,14 @@
 #include "cvr_limits.h"
 
 #define CVR_SHM_MAGIC        0x0064697267727663ull  /* "cvrgrid\0" as a little-endian u64 */
-#define CVR_SHM_VERSION      1u                     /* layout version; bump on any change */
+#define CVR_SHM_VERSION      2u                     /* layout version; bump on any change */
 #define CVR_SHM_HEADER_BYTES 4096u                  /* sizeof(cvr_shm_header_t) */
 #define CVR_SHM_ALIGN        4096u                  /* every array starts on a page */
 #define CVR_SHM_MAX_FIELDS   16                     /* fields per grid */
 #define CVR_SHM_NAME_MAX     32                     /* field name bytes incl. NUL */
 #define CVR_SHM_ID_MAX       64                     /* grid id chars, [A-Za-z0-9_.-] */
+#define CVR_SHM_PREFIX_MAX   64                     /* object prefix chars, "/cvrd-" */
+#define CVR_SHM_DIR          "/dev/shm"             /* where shm_open's objects live (Linux) */
 /* The layout holds exactly the protocol's limits; changing a limit changes
  * the layout (and CVR_SHM_VERSION). */
 _Static_assert(CVR_SHM_MAX_FIELDS == CVR_MAX_FIELDS, "shm field slots = the field limit");
@@ -69,7 +71,11 @@ typedef struct cvr_shm_header {
     _Atomic uint32_t reader_pid;              /*  724 pid of the daemon whose renders are readers */
     uint8_t  pad1[40];                        /*  728 zero */
     cvr_shm_slot_t slot[2];                   /*  768 */
-    uint8_t  reserved[CVR_SHM_HEADER_BYTES - 1792]; /* 1792 zero */
+    char     prefix[72];                      /* 1792 object prefix it was created under, NUL-terminated:
+                                                        the segment is {prefix}{id} and nothing else */
+    uint32_t creator_pid;                     /* 1864 the daemon that created it (diagnostics) */
+    uint8_t  pad2[4];                         /* 1868 zero */
+    uint8_t  reserved[CVR_SHM_HEADER_BYTES - 1872]; /* 1872 zero */
 } cvr_shm_header_t;                           /* 4096 bytes */
 
 _Static_assert(sizeof(cvr_shm_slot_t) == 512, "slot layout");
@@ -84,6 +90,8 @@ _Static_assert(offsetof(cvr_shm_header_t, writer) == 712, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, readers) == 716, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, reader_pid) == 724, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, slot) == 768, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, prefix) == 1792, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, creator_pid) == 1864, "header layout");
 _Static_assert(sizeof(cvr_shm_header_t) == CVR_SHM_HEADER_BYTES, "header layout");
 _Static_assert(ATOMIC_LLONG_LOCK_FREE == 2 && ATOMIC_INT_LOCK_FREE == 2,
                "the protocol needs lock-free 32- and 64-bit atomics in shared memory");
@@ -126,17 +134,27 @@ enum {
     CVR_SHM_ELIMIT     = -8,  /* too many fields */
     CVR_SHM_ENOSPC     = -9,  /* shared memory (/dev/shm) full */
     CVR_SHM_EINVAL     = -10, /* bad argument */
+    CVR_SHM_EPERM      = -11, /* owned by another user, or writable by others */
 };
 
 #define CVR_SHM_MSG_MAX 256
 
-/* A process-local handle on a mapped segment. */
+/* A process-local handle on a mapped segment.  The geometry (vertex count,
+ * dims, array offsets) is copied out of the header once, when the segment
+ * is validated: every array access goes through these copies, so another
+ * process writing the header later cannot point reads or writes outside
+ * the mapping. */
 typedef struct cvr_shm {
     cvr_shm_header_t *hdr;        /* the mapping (segment start) */
     size_t            size;       /* mapped bytes == hdr->segment_bytes */
     int               fd;         /* kept open for fallocate (new fields) */
     pthread_mutex_t   write_mu;   /* serialises this process's writers */
     char              name[128];  /* shm object name, "/cvrd-bluntfin" */
+    int64_t           n_vertices; /* validated copies of the header's geometry */
+    int32_t           dims[3];
+    uint64_t          xyz_off[2];
+    uint64_t          field_off[2][CVR_SHM_MAX_FIELDS];
+    uint64_t          blank_off;  /* 0: no mask */
 } cvr_shm_t;
 
 /* A write in progress (between cvr_shm_write_begin and publish/abort). */
@@ -155,22 +173,39 @@ typedef struct cvr_shm_write {
 uint64_t cvr_shm_segment_bytes(int64_t n_vertices, int with_blank);
 
 /* Check a header against the size of its file: magic, version, header size,
- * dims, offsets inside the segment.  0 or CVR_SHM_EFORMAT with msg. */
+ * dims, every array inside the segment (no arithmetic that can wrap),
+ * terminated strings.  0 or CVR_SHM_EFORMAT with msg. */
 int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, size_t msgsz);
 
 /* Map an existing segment read-write after validating it (a wrong magic,
- * version or size is refused before the full mapping is made).  Returns 0
- * and *out (cvr_shm_unmap frees), or a negative CVR_SHM_E* with msg. */
+ * version or size is refused before the full mapping is made).  The object
+ * must belong to this process's user and be writable by nobody else
+ * (CVR_SHM_EPERM otherwise).  Returns 0 and *out (cvr_shm_unmap frees), or
+ * a negative CVR_SHM_E* with msg. */
 int cvr_shm_map(const char *name, cvr_shm_t **out, char *msg, size_t msgsz);
 void cvr_shm_unmap(cvr_shm_t *s);   /* NULL is a no-op; the segment stays */
 
-/* Create segment `name` (O_EXCL) for a grid and publish generation 1 from
+/* Read the header of segment `name` without mapping or validating it (the
+ * daemon asks whose a refused segment is).  0, or CVR_SHM_ENOTFOUND /
+ * CVR_SHM_EFORMAT (shorter than a header) / CVR_SHM_ESYS. */
+int cvr_shm_peek(const char *name, cvr_shm_header_t *out, char *msg, size_t msgsz);
+
+/* 1 if h says it was created as {prefix}{id} (both NUL-terminated in the
+ * header and equal), else 0.  How a daemon tells its own segments from
+ * another daemon's whose prefix extends its own ("/cvrd-" vs "/cvrd-x-"). */
+int cvr_shm_is_named(const cvr_shm_header_t *h, const char *prefix, const char *id);
+
+/* Create the segment {prefix}{id} for a grid and publish generation 1 from
  * xyz (3n floats; NULL: zeros), fields[f] (n floats each; NULL or a NULL
  * entry: zeros) and blank (n bytes; NULL: no mask).  The sparse file is
  * sized for all fields; pages for the arrays in use are reserved with
  * fallocate so a full /dev/shm is CVR_SHM_ENOSPC here, never SIGBUS later.
- * On failure nothing is left behind. */
-int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int nfields,
+ * The segment is built whole under the name {prefix}@new.{id} and then
+ * hard-linked to its own name (which fails if that exists: CVR_SHM_EEXIST),
+ * so the name never shows a half-made grid; a creator killed midway leaves
+ * only the "@new." object, which cvr_shm_reclaim removes.  On failure
+ * nothing is left behind. */
+int cvr_shm_create(const char *prefix, const char *id, const int32_t dims[3], int nfields,
                    const char (*names)[CVR_SHM_NAME_MAX], const float *xyz,
                    const float *const *fields, const uint8_t *blank, cvr_shm_t **out,
                    char *msg, size_t msgsz);
@@ -182,17 +217,25 @@ int cvr_shm_create(const char *name, const char *id, const int32_t dims[3], int 
 int  cvr_shm_read_begin(cvr_shm_t *s, uint64_t *generation);
 void cvr_shm_read_end(cvr_shm_t *s, int slot);
 
+/* Arrays of a slot, at the offsets validated when the segment was mapped. */
 static inline float *cvr_shm_slot_xyz(const cvr_shm_t *s, int slot)
 {
-    return (float *)((char *)s->hdr + s->hdr->slot[slot].xyz_offset);
+    return (float *)((char *)s->hdr + s->xyz_off[slot & 1]);
 }
 static inline float *cvr_shm_slot_field(const cvr_shm_t *s, int slot, int f)
 {
-    return (float *)((char *)s->hdr + s->hdr->slot[slot].field_offset[f]);
+    return (float *)((char *)s->hdr + s->field_off[slot & 1][(unsigned)f % CVR_SHM_MAX_FIELDS]);
 }
 static inline const uint8_t *cvr_shm_blank(const cvr_shm_t *s)
 {
-    return s->hdr->blank_offset ? (const uint8_t *)s->hdr + s->hdr->blank_offset : NULL;
+    return s->blank_off ? (const uint8_t *)s->hdr + s->blank_off : NULL;
+}
+/* A slot's field count, never more than the arrays there are (the header
+ * is shared memory: another process may have written anything there). */
+static inline uint32_t cvr_shm_slot_nfields(const cvr_shm_t *s, int slot)
+{
+    uint32_t n = s->hdr->slot[slot & 1].nfields;
+    return n < CVR_SHM_MAX_FIELDS ? n : CVR_SHM_MAX_FIELDS;
 }
 static inline uint64_t cvr_shm_generation(const cvr_shm_t *s)
 {
@@ -238,5 +281,10 @@ int cvr_shm_publish_vertices(cvr_shm_t *s, const float *xyz, int64_t n_floats, i
 /* Daemon start-up: clear reader counts left by a crashed daemon and a lock
  * held by a dead process; record this process as the reader owner. */
 void cvr_shm_recover(cvr_shm_t *s);
+
+/* Daemon start-up (holding the prefix lock): if `name` is a "@new." object
+ * of `prefix` (a creation that never finished), unlink it and return 1;
+ * else 0. */
+int cvr_shm_reclaim(const char *prefix, const char *name);
 
 #endif

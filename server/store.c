@@ -60,6 +60,7 @@ static int map_shm_error(int rc)
     case CVR_SHM_ELIMIT: return CVR_ELIMIT;
     case CVR_SHM_ENOSPC: return CVR_ENOMEM;
     case CVR_SHM_EINVAL: return CVR_EINVAL;
+    case CVR_SHM_EPERM: return CVR_EFORBIDDEN;
     default: return CVR_EIO;
     }
 }
@@ -121,11 +122,21 @@ static entry_t *entry_new(const char *id, cvr_shm_t *shm)
 
 /* ---- open / close ------------------------------------------------------ */
 
+/* Whether the segment `name` (prefix + id) belongs to this store: only a
+ * header that says it was created as {our prefix}{id} does.  A daemon
+ * whose prefix extends ours ("/cvrd-x-" vs our "/cvrd-") names its grid
+ * "foo" "/cvrd-x-foo", which we would otherwise take for our grid "x-foo". */
+static int peek_is_ours(const cvr_store_t *st, const char *name, const char *id)
+{
+    cvr_shm_header_t h;
+    return cvr_shm_peek(name, &h, NULL, 0) == 0 && cvr_shm_is_named(&h, st->prefix, id);
+}
+
 static void attach_all(cvr_store_t *st)
 {
-    DIR *d = opendir("/dev/shm");
+    DIR *d = opendir(CVR_SHM_DIR);
     if (!d) {
-        cvr_log(CVR_LOG_WARN, "cannot scan /dev/shm for grids: %s", strerror(errno));
+        cvr_log(CVR_LOG_WARN, "cannot scan %s for grids: %s", CVR_SHM_DIR, strerror(errno));
         return;
     }
     const char *pfx = st->prefix + 1;   /* without the leading '/' */
@@ -134,22 +145,31 @@ static void attach_all(cvr_store_t *st)
     while ((de = readdir(d))) {
         if (strncmp(de->d_name, pfx, plen) != 0) continue;
         const char *id = de->d_name + plen;
-        if (!strcmp(id, "@lock")) continue;
         char name[CVR_SHM_MSG_MAX + 8];
         snprintf(name, sizeof name, "/%s", de->d_name);
+        if (!strcmp(id, "@lock")) continue;
+        if (cvr_shm_reclaim(st->prefix, name)) {
+            cvr_log(CVR_LOG_WARN, "removed %s: a grid creation that never finished (daemon killed)", name);
+            continue;
+        }
         cvr_err_t e;
         if (cvr_check_id(id, "id", &e) != 0) {
-            cvr_log(CVR_LOG_WARN, "ignoring shared-memory object %s: '%s' is not a grid id", name, id);
+            cvr_log(CVR_LOG_DEBUG, "ignoring shared-memory object %s: '%s' is not a grid id", name, id);
             continue;
         }
         cvr_shm_t *shm = NULL;
         char why[CVR_SHM_MSG_MAX];
         int rc = cvr_shm_map(name, &shm, why, sizeof why);
-        if (rc == 0 && strcmp(shm->hdr->id, id) != 0) {
-            snprintf(why, sizeof why, "%.80s: header names grid '%.64s', not '%.64s'", name, shm->hdr->id, id);
+        int ours = rc == 0 ? cvr_shm_is_named(shm->hdr, st->prefix, id)
+                           : rc == CVR_SHM_EFORMAT && peek_is_ours(st, name, id);
+        if (!ours) {
+            /* Another daemon's grid, or nothing we can tell is ours: it is
+             * neither listed nor ever deleted. */
+            cvr_log(rc == 0 ? CVR_LOG_DEBUG : CVR_LOG_WARN,
+                    "ignoring shared-memory object %s: not a grid of prefix %s%s%s", name, st->prefix,
+                    rc ? " - " : "", rc ? why : "");
             cvr_shm_unmap(shm);
-            shm = NULL;
-            rc = CVR_SHM_EFORMAT;
+            continue;
         }
         entry_t *en = entry_new(id, rc == 0 ? shm : NULL);
         if (!en) {
@@ -202,6 +222,9 @@ int cvr_store_open(const char *prefix, int write_timeout_ms, cvr_store_t **out, 
         return cvr_err_set(err, CVR_EBUSY, "shm-prefix",
                            "another cvrd already serves the shared-memory prefix %s", prefix);
     }
+    /* The lock object holds the pid of the daemon serving the prefix
+     * (for a person looking at /dev/shm; the flock is what counts). */
+    if (ftruncate(st->lock_fd, 0) == 0) dprintf(st->lock_fd, "%d\n", (int)getpid());
     attach_all(st);
     *out = st;
     return 0;
@@ -255,7 +278,7 @@ static int create_common(cvr_store_t *st, const char *id, const int32_t dims[3],
     /* Creation happens under the table lock: two POSTs of one id cannot
      * race, and a grid is visible only once complete. */
     cvr_shm_t *shm = NULL;
-    int rc = cvr_shm_create(name, id, dims, nfields, (const char (*)[CVR_SHM_NAME_MAX])names, xyz,
+    int rc = cvr_shm_create(st->prefix, id, dims, nfields, (const char (*)[CVR_SHM_NAME_MAX])names, xyz,
                             fields, blank, &shm, why, sizeof why);
     if (rc) {
         pthread_mutex_unlock(&st->mu);
@@ -302,6 +325,15 @@ int cvr_store_create_empty(cvr_store_t *st, const char *id, const int32_t dims[3
     return create_common(st, id, dims, nfields, names, NULL, NULL, NULL, err);
 }
 
+/* 1 if the object called `name` is the file open as fd. */
+static int same_object(const char *name, int fd)
+{
+    char path[256];
+    struct stat a, b;
+    snprintf(path, sizeof path, "%s%s", CVR_SHM_DIR, name);
+    return stat(path, &a) == 0 && fstat(fd, &b) == 0 && a.st_dev == b.st_dev && a.st_ino == b.st_ino;
+}
+
 int cvr_store_delete(cvr_store_t *st, const char *id, cvr_err_t *err)
 {
     char name[200];
@@ -315,8 +347,14 @@ int cvr_store_delete(cvr_store_t *st, const char *id, cvr_err_t *err)
         return not_found(id, err);
     }
     *p = e->next;
-    int rc = shm_unlink(name);
-    int saved = errno;
+    /* Unlink the name only while it still is this grid's object: one that
+     * replaced it behind our back (removed and re-created by someone else)
+     * is not ours to remove. */
+    int rc = 0, saved = 0;
+    if (e->shm ? same_object(name, e->shm->fd) : peek_is_ours(st, name, id)) {
+        rc = shm_unlink(name);
+        saved = errno;
+    }
     pthread_mutex_unlock(&st->mu);
     entry_unref(e);   /* unmapped now, or when the last render releases it */
     if (rc != 0 && saved != ENOENT)
@@ -333,15 +371,15 @@ static void fill_info(cvr_store_t *st, entry_t *e, cvr_store_info_t *o)
     memset(o, 0, sizeof *o);
     snprintf(o->id, sizeof o->id, "%s", e->id);
     shm_name(st, e->id, o->shm, sizeof o->shm);
-    memcpy(o->dims, h->dims, sizeof o->dims);
-    o->n_vertices = h->n_vertices;
-    o->has_blank = h->blank_offset != 0;
+    memcpy(o->dims, s->dims, sizeof o->dims);
+    o->n_vertices = s->n_vertices;
+    o->has_blank = s->blank_off != 0;
     /* Pin the slot while copying its metadata so it is one generation. */
     uint64_t g;
     int slot = cvr_shm_read_begin(s, &g);
     const cvr_shm_slot_t *sl = &h->slot[slot];
     o->generation = g;
-    o->nfields = (int)sl->nfields;
+    o->nfields = (int)cvr_shm_slot_nfields(s, slot);
     for (int f = 0; f < o->nfields; f++) {
         memcpy(o->names[f], h->field_names[f], CVR_FIELD_NAME_MAX);
         o->names[f][CVR_FIELD_NAME_MAX - 1] = '\0';
@@ -416,11 +454,11 @@ static void build_view(entry_t *e, int slot, uint64_t gen, cvr_grid_t *g)
     cvr_shm_header_t *h = s->hdr;
     const cvr_shm_slot_t *sl = &h->slot[slot];
     memset(g, 0, sizeof *g);
-    memcpy(g->dims, h->dims, sizeof g->dims);
-    g->n_vertices = h->n_vertices;
+    memcpy(g->dims, s->dims, sizeof g->dims);
+    g->n_vertices = s->n_vertices;
     g->xyz = cvr_shm_slot_xyz(s, slot);
     g->blank = (uint8_t *)cvr_shm_blank(s);
-    g->nfields = (int)sl->nfields;
+    g->nfields = (int)cvr_shm_slot_nfields(s, slot);
     for (int f = 0; f < g->nfields; f++) {
         memcpy(g->fields[f].name, h->field_names[f], CVR_FIELD_NAME_MAX);
         g->fields[f].name[CVR_FIELD_NAME_MAX - 1] = '\0';
@@ -463,7 +501,7 @@ int cvr_store_put_vertices(cvr_store_t *st, const char *id, const float *xyz, in
     entry_t *e = get(st, id);
     if (!e) return not_found(id, err);
     cvr_shm_t *s = e->shm;
-    int64_t n = s->hdr->n_vertices;
+    int64_t n = s->n_vertices;
     int rc = 0;
     int64_t bad;
     char why[CVR_SHM_MSG_MAX];
@@ -512,7 +550,7 @@ int cvr_store_put_field(cvr_store_t *st, const char *id, const char *name, const
     entry_t *e = get(st, id);
     if (!e) return not_found(id, err);
     cvr_shm_t *s = e->shm;
-    int64_t n = s->hdr->n_vertices;
+    int64_t n = s->n_vertices;
     int rc = 0;
     int64_t bad;
     char why[CVR_SHM_MSG_MAX];

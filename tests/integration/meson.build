@@ -42,6 +42,12 @@ test('badinput', bash,
   args : [files('badinput.sh'), cvrd, cvrt, meson.current_build_dir() / 'badinput.work'],
   depends : [cvrd, cvrt], suite : 'integration', env : test_env, timeout : 300,
   is_parallel : false)
+# Crashes (kill -9 mid-POST, mid-PUT, mid-publish), overlapping prefixes,
+# SIGTERM under load.
+test('faults', bash,
+  args : [files('faults.sh'), cvrd, cvrt, cvr, meson.current_build_dir() / 'faults.work'],
+  depends : [cvrd, cvrt, cvr], suite : 'integration', env : test_env, timeout : 300,
+  is_parallel : false)
 # The libcurl client and cvrd launcher of the C clients (concurrency, bench_http).
 libhttpc = static_library('httpc', 'httpc.c',
   dependencies : [curl_dep], include_directories : proto_inc, implicit_include_directories : false)

@@ -422,17 +422,26 @@ expect_status "  renders after restart" 200
 check "second daemon on the same prefix refused" test $? -ne 0 -a -n "$(grep 'another cvrd' "$WORK/second.log")"
 
 # crash: kill -9 in the middle of a render, then restart
+http POST /v1/grids -d '{"id":"victim","generator":{"name":"box"}}'
+expect_status "a grid to damage while the daemon is down" 201
 curl -s -m 60 -o /dev/null -X POST "$URL/v1/render" -d "$slow" &
 cpid=$!
 for _ in $(seq 200); do curl -s "$URL/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
 kill -9 "$DPID"; wait "$DPID" 2>/dev/null; wait "$cpid" 2>/dev/null
 printf 'not a cvr segment, just some bytes' >"/dev/shm/${PREFIX#/}foreign"
+# one of our own segments damaged while no daemon ran: header intact, size wrong
+truncate -s 8192 "/dev/shm/${PREFIX#/}victim"
 start_daemon crash || { bad "restart after kill -9"; finish; }
 check "after kill -9: grids re-attached" grep -q "re-attached grid 'delta_wing'" "$LOG"
-check "  the foreign segment is refused with one log line" test "$(grep -c "refusing shared-memory segment /${PREFIX#/}foreign" "$LOG")" = 1
+check "  the foreign object is left alone with one log line" test "$(grep -c "ignoring shared-memory object /${PREFIX#/}foreign" "$LOG")" = 1
+check "  our damaged segment is refused with one log line" test "$(grep -c "refusing shared-memory segment /${PREFIX#/}victim" "$LOG")" = 1
 http GET /v1/grids/foreign
+expect_error "  GET the foreign id" 404 not_found
+http GET /v1/grids/victim
 expect_error "  GET the refused id" 404 not_found
 http POST /v1/grids -d '{"id":"foreign","generator":{"name":"box"}}'
+expect_error "  POST over the foreign object" 409 already_exists id
+http POST /v1/grids -d '{"id":"victim","generator":{"name":"box"}}'
 expect_error "  POST over the refused segment" 409 already_exists id
 # The render killed above held a reader reference on delta_wing's front
 # slot; the second update writes exactly that slot, so it would wait for
@@ -447,8 +456,10 @@ check "  second PUT (the slot of the killed render): generation 3 in $(((t1 - t0
     test "$CODE" = 200 -a "$(jget generation)" = 3 -a $(((t1 - t0) / 1000000)) -lt 2000
 http GET /v1/grids/box
 check "  box still generation 8" test "$(jget generation)" = 8
+http DELETE /v1/grids/victim
+check "  DELETE removes the refused segment" test "$CODE" = 204 -a ! -e "/dev/shm/${PREFIX#/}victim"
 http DELETE /v1/grids/foreign
-check "  DELETE removes the refused segment" test "$CODE" = 204 -a ! -e "/dev/shm/${PREFIX#/}foreign"
+check "  DELETE leaves the foreign object alone (404)" test "$CODE" = 404 -a -e "/dev/shm/${PREFIX#/}foreign"
 stop_daemon
 
 # ---- auth ------------------------------------------------------------------------

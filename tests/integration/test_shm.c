@@ -15,6 +15,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <sys/mman.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <time.h>
 #include <unistd.h>
@@ -44,7 +45,7 @@ static cvr_shm_t *make(const char *id, float xyz_val, float f0, float f1)
     const float *fields[2] = { a, b };
     cvr_shm_t *s = NULL;
     char msg[256];
-    int rc = cvr_shm_create(name_of(id), id, DIMS, 2, (const char (*)[CVR_SHM_NAME_MAX])NAMES, xyz,
+    int rc = cvr_shm_create(g_prefix, id, DIMS, 2, (const char (*)[CVR_SHM_NAME_MAX])NAMES, xyz,
                             fields, NULL, &s, msg, sizeof msg);
     TU_CHECK(rc == 0, "create %s: %s", id, msg);
     return s;
@@ -56,7 +57,7 @@ static void test_create_and_validate(void)
     if (!s) return;
     char msg[256];
     cvr_shm_t *dup = NULL;
-    TU_CHECK(cvr_shm_create(name_of("a"), "a", DIMS, 0, NULL, NULL, NULL, NULL, &dup, msg, sizeof msg) ==
+    TU_CHECK(cvr_shm_create(g_prefix, "a", DIMS, 0, NULL, NULL, NULL, NULL, &dup, msg, sizeof msg) ==
               CVR_SHM_EEXIST, "create twice -> EEXIST");
     cvr_shm_t *m = NULL;
     TU_CHECK(cvr_shm_map(name_of("a"), &m, msg, sizeof msg) == 0, "map: %s", msg);
@@ -257,11 +258,18 @@ typedef struct torture {
     cvr_shm_t  *s;
     atomic_int  stop;
     atomic_long reads, torn, backwards;
+    atomic_long per_reader[3];
 } torture_t;
+
+typedef struct reader_arg {
+    torture_t *t;
+    int        k;
+} reader_arg_t;
 
 static void *reader(void *arg)
 {
-    torture_t *t = arg;
+    reader_arg_t *ra = arg;
+    torture_t *t = ra->t;
     uint64_t last = 0;
     while (!atomic_load(&t->stop)) {
         uint64_t g;
@@ -278,9 +286,25 @@ static void *reader(void *arg)
         if (g < last) atomic_fetch_add(&t->backwards, 1);
         last = g;
         atomic_fetch_add(&t->reads, 1);
+        atomic_fetch_add(&t->per_reader[ra->k], 1);
     }
     return NULL;
 }
+
+static double mono_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + ts.tv_nsec * 1e-9;
+}
+
+/* The writer publishes until it has done MIN_PUBLISHES and every reader
+ * has made MIN_READS whole reads while it was publishing - however the
+ * machine schedules the threads - or until TORTURE_MAX_S passes (a
+ * failure: the readers never ran). */
+#define MIN_PUBLISHES 3000
+#define MIN_READS     300
+#define TORTURE_MAX_S 60.0
 
 static void test_torture(void)
 {
@@ -301,29 +325,189 @@ static void test_torture(void)
     for (int i = 0; i < 3 * NV; i++) cvr_shm_write_xyz(&w)[i] = 3;
     TU_CHECK(cvr_shm_write_publish(&w, &g, msg, sizeof msg) == 0 && g == 3, "gen 3");
     pthread_t th[3];
-    for (int i = 0; i < 3; i++) pthread_create(&th[i], NULL, reader, &t);
+    reader_arg_t ra[3];
+    for (int i = 0; i < 3; i++) {
+        ra[i] = (reader_arg_t){ &t, i };
+        pthread_create(&th[i], NULL, reader, &ra[i]);
+    }
     int busy = 0, n = 0;
-    for (n = 0; n < 3000; n++) {
+    double t0 = mono_s();
+    for (;;) {
+        long least = atomic_load(&t.per_reader[0]);
+        for (int i = 1; i < 3; i++)
+            if (atomic_load(&t.per_reader[i]) < least) least = atomic_load(&t.per_reader[i]);
+        if (n >= MIN_PUBLISHES && least >= MIN_READS) break;
+        if (mono_s() - t0 > TORTURE_MAX_S) break;
         cvr_shm_write_t ww;
         if (cvr_shm_write_begin(t.s, &ww, 2000, msg, sizeof msg) != 0) {
             busy++;
+            n++;
             continue;
         }
         float v = (float)(ww.base_generation + 1);
         float *x = cvr_shm_write_xyz(&ww);
         for (int i = 0; i < 3 * NV; i++) x[i] = v;
         if (cvr_shm_write_publish(&ww, &g, msg, sizeof msg) != 0) busy++;
+        n++;
     }
     atomic_store(&t.stop, 1);
     for (int i = 0; i < 3; i++) pthread_join(th[i], NULL);
     TU_CHECK(busy == 0, "writer never timed out (%d)", busy);
-    TU_CHECK(g == 3 + 3000, "3000 generations published (at %llu)", (unsigned long long)g);
-    TU_CHECK(atomic_load(&t.reads) > 1000, "readers ran (%ld reads)", atomic_load(&t.reads));
+    TU_CHECK(g == 3 + (uint64_t)n && n >= MIN_PUBLISHES, "%d generations published (at %llu)", n,
+             (unsigned long long)g);
+    for (int i = 0; i < 3; i++)
+        TU_CHECK(atomic_load(&t.per_reader[i]) >= MIN_READS,
+                 "reader %d made %ld whole reads during the publishing (>= %d within %.0f s)", i,
+                 atomic_load(&t.per_reader[i]), MIN_READS, TORTURE_MAX_S);
     TU_CHECK(atomic_load(&t.torn) == 0, "no torn snapshot (%ld)", atomic_load(&t.torn));
     TU_CHECK(atomic_load(&t.backwards) == 0, "generations never go backwards (%ld)", atomic_load(&t.backwards));
     TU_CHECK(atomic_load(&t.s->hdr->readers[0]) == 0 && atomic_load(&t.s->hdr->readers[1]) == 0, "no reader left");
-    printf("torture: %d publishes, %ld whole reads\n", n, atomic_load(&t.reads));
+    printf("torture: %d publishes, %ld whole reads in %.1f s\n", n, atomic_load(&t.reads), mono_s() - t0);
     cvr_shm_unmap(t.s);
+}
+
+/* ---- hostile segments: a neighbour that wrote the header ---------------- */
+
+/* Map segment `id` writable behind the library's back, as another process
+ * of the same user would (the "hostile neighbour"). */
+static cvr_shm_header_t *raw_map(const char *id, size_t *size)
+{
+    int fd = shm_open(name_of(id), O_RDWR, 0);
+    if (fd < 0) return NULL;
+    struct stat st;
+    fstat(fd, &st);
+    void *p = mmap(NULL, (size_t)st.st_size, PROT_READ | PROT_WRITE, MAP_SHARED, fd, 0);
+    close(fd);
+    *size = (size_t)st.st_size;
+    return p == MAP_FAILED ? NULL : p;
+}
+
+static void test_hostile(void)
+{
+    char msg[256];
+    /* Offsets chosen so that offset + length wraps past 2^64 to a small
+     * number (a 16^3 grid: xyz is 48 KiB, so 2^64 - 4096 + 48 Ki = 44 Ki):
+     * each must be refused, never mapped - the pointer would be 4 KiB
+     * before the mapping. */
+    const uint64_t wrap = UINT64_MAX - 4095;   /* page-aligned, 2^64 - 4096 */
+    const int32_t big[3] = { 16, 16, 16 };
+    for (int what = 0; what < 4; what++) {
+        cvr_shm_t *t = NULL;
+        shm_unlink(name_of("wrap"));
+        TU_CHECK(cvr_shm_create(g_prefix, "wrap", big, 1, (const char (*)[CVR_SHM_NAME_MAX])NAMES, NULL, NULL,
+                                NULL, &t, msg, sizeof msg) == 0, "create wrap: %s", msg);
+        if (!t) return;
+        if (what == 0) t->hdr->slot[0].xyz_offset = wrap;
+        if (what == 1) t->hdr->slot[1].field_offset[3] = wrap;
+        if (what == 2) t->hdr->slot[1].xyz_offset = t->size;   /* at the end: no room for the array */
+        if (what == 3) t->hdr->slot[0].field_offset[0] = wrap - 4096;
+        cvr_shm_unmap(t);
+        cvr_shm_t *r = NULL;
+        int rc = cvr_shm_map(name_of("wrap"), &r, msg, sizeof msg);
+        TU_CHECK(rc == CVR_SHM_EFORMAT && r == NULL && strstr(msg, "out of range"),
+                 "array offset case %d (wraps or overruns) refused (rc %d: %s)", what, rc, msg);
+        cvr_shm_unmap(r);
+        shm_unlink(name_of("wrap"));
+    }
+
+    /* After validation, rewriting the header changes nothing the handle
+     * reads or writes through: offsets and vertex count were copied. */
+    cvr_shm_t *s = make("snap", 0, 3, 4);
+    if (!s) return;
+    cvr_shm_t *m = NULL;
+    TU_CHECK(cvr_shm_map(name_of("snap"), &m, msg, sizeof msg) == 0, "map: %s", msg);
+    size_t sz = 0;
+    cvr_shm_header_t *h = raw_map("snap", &sz);
+    TU_CHECK(m && h, "raw mapping");
+    if (m && h) {
+        const float *x0 = cvr_shm_slot_xyz(m, 1), *f0 = cvr_shm_slot_field(m, 1, 0);
+        h->slot[1].xyz_offset = wrap;
+        h->slot[1].field_offset[0] = wrap;
+        h->slot[1].nfields = 1000;
+        h->n_vertices = INT64_C(1) << 40;
+        h->dims[0] = 1 << 20;
+        TU_CHECK(cvr_shm_slot_xyz(m, 1) == x0 && cvr_shm_slot_field(m, 1, 0) == f0,
+                 "array pointers are the validated ones after the header was rewritten");
+        TU_CHECK(m->n_vertices == NV && m->dims[0] == DIMS[0], "vertex count and dims are the validated ones");
+        TU_CHECK(cvr_shm_slot_nfields(m, 1) == CVR_SHM_MAX_FIELDS, "a field count over 16 is read as 16");
+        TU_CHECK(cvr_shm_slot_xyz(m, 1)[3] == 0 && cvr_shm_slot_field(m, 1, 0)[2] == 5,
+                 "reads still see this segment's own data");
+        float xyz[3 * NV] = { 0 };
+        uint64_t g;
+        TU_CHECK(cvr_shm_publish_vertices(m, xyz, 3 * NV, 1000, &g, msg, sizeof msg) == 0,
+                 "a publish writes inside the mapping: %s", msg);
+        munmap(h, sz);
+    }
+    cvr_shm_unmap(m);
+    cvr_shm_unmap(s);
+
+    /* Owner and mode: writable by others, or another user's, is refused. */
+    s = make("perm", 0, 0, 0);
+    if (!s) return;
+    TU_CHECK(fchmod(s->fd, 0622) == 0, "chmod");
+    cvr_shm_t *r = NULL;
+    int rc = cvr_shm_map(name_of("perm"), &r, msg, sizeof msg);
+    TU_CHECK(rc == CVR_SHM_EPERM && !r && strstr(msg, "other users"), "group/other-writable refused (rc %d: %s)",
+             rc, msg);
+    cvr_shm_unmap(r);
+    r = NULL;
+    TU_CHECK(fchmod(s->fd, 0600) == 0, "chmod back");
+    if (geteuid() == 0) {
+        TU_CHECK(fchown(s->fd, 65534, 65534) == 0, "chown to nobody");
+        rc = cvr_shm_map(name_of("perm"), &r, msg, sizeof msg);
+        TU_CHECK(rc == CVR_SHM_EPERM && !r && strstr(msg, "owned by uid 65534"), "another user's refused (rc %d: %s)",
+                 rc, msg);
+        cvr_shm_unmap(r);
+    } else {
+        printf("note: not root, the other-owner case needs chown and is checked under root (CI)\n");
+    }
+    cvr_shm_unmap(s);
+    shm_unlink(name_of("perm"));
+}
+
+/* ---- names: whose segment is it, and creation never shows half a grid ---- */
+
+static void test_names(void)
+{
+    char msg[256], p2[96];
+    /* A neighbour whose prefix extends ours: its grid "foo" is our "x-foo"
+     * by name, but not by header. */
+    snprintf(p2, sizeof p2, "%sx-", g_prefix);
+    cvr_shm_t *s = NULL;
+    int rc = cvr_shm_create(p2, "foo", DIMS, 0, NULL, NULL, NULL, NULL, &s, msg, sizeof msg);
+    TU_CHECK(rc == 0, "create %sfoo: %s", p2, msg);
+    if (!s) return;
+    TU_CHECK(!strcmp(s->name, name_of("x-foo")), "the same object name as our x-foo");
+    TU_CHECK(cvr_shm_is_named(s->hdr, p2, "foo") && !cvr_shm_is_named(s->hdr, g_prefix, "x-foo"),
+             "the header tells the two apart");
+    cvr_shm_header_t h;
+    TU_CHECK(cvr_shm_peek(name_of("x-foo"), &h, msg, sizeof msg) == 0 && !strcmp(h.prefix, p2) &&
+              h.creator_pid == (uint32_t)getpid(),
+             "peek reads prefix and creator");
+    cvr_shm_unmap(s);
+    shm_unlink(name_of("x-foo"));
+
+    /* A creator killed midway left its "@new." object: creation of that
+     * id still works, and start-up reclaims it. */
+    char tmp[128];
+    snprintf(tmp, sizeof tmp, "%s@new.half", g_prefix);
+    int fd = shm_open(tmp, O_RDWR | O_CREAT | O_EXCL, 0600);
+    TU_CHECK(fd >= 0 && ftruncate(fd, 4096) == 0, "a leftover half-made object");
+    if (fd >= 0) close(fd);
+    TU_CHECK(cvr_shm_reclaim(p2, tmp) == 0, "not reclaimed by another prefix");
+    TU_CHECK(cvr_shm_reclaim(g_prefix, name_of("half")) == 0, "a grid's own name is never reclaimed");
+    TU_CHECK(cvr_shm_reclaim(g_prefix, tmp) == 1 && shm_open(tmp, O_RDONLY, 0) < 0, "reclaimed by its prefix");
+    fd = shm_open(tmp, O_RDWR | O_CREAT | O_EXCL, 0600);
+    if (fd >= 0) close(fd);
+    s = make("half", 0, 0, 0);
+    TU_CHECK(s != NULL && shm_open(tmp, O_RDONLY, 0) < 0, "creation over a stale @new. object");
+    cvr_shm_unmap(s);
+    /* The name shows a segment only when it is whole: during creation it
+     * does not exist; after, it validates. */
+    cvr_shm_t *m = NULL;
+    TU_CHECK(cvr_shm_map(name_of("half"), &m, msg, sizeof msg) == 0, "whole after creation: %s", msg);
+    cvr_shm_unmap(m);
+    shm_unlink(name_of("half"));
 }
 
 int main(void)
@@ -332,8 +516,10 @@ int main(void)
     test_create_and_validate();
     test_publish();
     test_pinning();
+    test_hostile();
+    test_names();
     test_torture();
-    const char *ids[] = { "a", "p", "pin", "tort", "magic", "version", "size", "tiny", "half" };
+    const char *ids[] = { "a", "p", "pin", "tort", "magic", "version", "size", "tiny", "half", "wrap", "snap", "perm", "x-foo" };
     for (size_t i = 0; i < sizeof ids / sizeof ids[0]; i++) shm_unlink(name_of(ids[i]));
     return tu_summary("test_shm");
 }
