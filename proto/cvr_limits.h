@@ -48,8 +48,11 @@
 #define CVR_MAX_QUEUE_HARD        100000
 #define CVR_MAX_CONNECTIONS_DEFAULT 64        /* --max-connections: 1..1000 */
 #define CVR_MAX_CONNECTIONS_HARD  1000
+#define CVR_MAX_PER_IP_DEFAULT    32          /* --max-connections-per-ip: 0 (no limit)..1000 */
 #define CVR_TIMEOUT_DEFAULT_S     30          /* --timeout: 1..86400 seconds */
 #define CVR_TIMEOUT_MAX_S         86400
+#define CVR_HEADER_TIMEOUT_DEFAULT_S 10       /* --header-timeout: 1..86400 seconds */
+#define CVR_BODY_TIMEOUT_DEFAULT_S   60       /* --body-timeout: 1..86400 seconds */
 #define CVR_MAX_THREADS           256         /* --threads: 1..256 */
 #define CVR_REQUEST_FILE_MAX      (1LL << 30) /* cvrd render REQUEST.json: at most 1 GiB */
 #define CVR_BENCH_MAX_VIEWS       64          /* cvrd bench --views: 1..64 */

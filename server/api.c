@@ -37,7 +37,6 @@
 
 struct cvr_api {
     cvr_api_config_t cfg;
-    cvr_http_t      *http;
     atomic_int       queue;     /* renders admitted */
     atomic_int       stopping;  /* shutdown: refuse new requests on open connections */
 };
@@ -289,15 +288,27 @@ int cvr_api_early(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
     route_info_t ri;
     parse_route(req->path, &ri);
     req->endpoint = endpoint_name(ri.route, req->method);
-    if (a->http && cvr_http_connections(a->http) > a->cfg.max_connections) {
+    /* Only a connection that opened over a limit is refused: requests on
+     * connections already open are served whatever opened since. */
+    if (req->conn_limit == CVR_CONN_OVER_TOTAL) {
         fail(resp, CVR_EBUSY, "", "too many connections: the limit max_connections=%d is reached",
              a->cfg.max_connections);
+        resp->close = 1;
+        return 1;
+    }
+    if (req->conn_limit == CVR_CONN_OVER_ADDRESS) {
+        fail(resp, CVR_EBUSY, "", "too many connections from your address: the limit max_connections_per_ip=%d is reached",
+             a->cfg.max_connections_per_ip);
         resp->close = 1;
         return 1;
     }
     if (atomic_load(&a->stopping)) {
         fail(resp, CVR_EBUSY, "", "the daemon is shutting down");
         resp->close = 1;
+        return 1;
+    }
+    if (req->nul_in_url) {
+        fail(resp, CVR_EINVAL, "", "the URL holds a percent-encoded NUL (%%00), which no path or parameter may contain");
         return 1;
     }
     int exempt = ri.route == R_HEALTHZ || ri.route == R_STATIC;
@@ -425,11 +436,11 @@ static void h_presets(cvr_http_resp_t *resp)
     json_resp(resp, 200, json_pack("{s:o}", "presets", arr));
 }
 
-static void h_metrics(cvr_api_t *a, cvr_http_resp_t *resp)
+static void h_metrics(cvr_api_t *a, const cvr_http_req_t *req, cvr_http_resp_t *resp)
 {
     cvr_metrics_gauges_t g = { .queue_depth = atomic_load(&a->queue),
                                .queue_capacity = a->cfg.max_queue,
-                               .connections = cvr_http_connections(a->http),
+                               .connections = req->connections,
                                .pool_threads = cvr_pool_size(a->cfg.pool) };
     cvr_store_totals(a->cfg.store, &g.grids, &g.shm_bytes);
     size_t len = 0;
@@ -748,7 +759,7 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     if (!rc) {
         opts.cancel = &req->cancel;
         rc = cvr_render(a->cfg.pool, &ref.grid, &opts, &img, &st, &e);
-        if (!rc && req->cancel) rc = CVR_ECANCELED;
+        if (!rc && atomic_load(&req->cancel)) rc = CVR_ECANCELED;
     }
     uint64_t gen = ref.grid.generation;
     int tile = opts.tile_size > 0 ? opts.tile_size : 32;
@@ -856,7 +867,7 @@ void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
     switch (ri.route) {
     case R_HEALTHZ: h_healthz(a, resp); return;
     case R_PRESETS: h_presets(resp); return;
-    case R_METRICS: h_metrics(a, resp); return;
+    case R_METRICS: h_metrics(a, req, resp); return;
     case R_STATIC: h_static(a, req, resp); return;
     case R_RENDER:
         if (get) h_render_get(a, req, resp);
@@ -913,5 +924,4 @@ int cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err)
 }
 
 void cvr_api_destroy(cvr_api_t *a) { free(a); }
-void cvr_api_set_http(cvr_api_t *a, cvr_http_t *h) { a->http = h; }
 void cvr_api_stop(cvr_api_t *a) { atomic_store(&a->stopping, 1); }

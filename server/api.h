@@ -30,12 +30,12 @@ typedef struct cvr_api_config {
     int            max_queue;       /* renders admitted before 503 */
     size_t         max_body;        /* bytes */
     int64_t        max_vertices;    /* per grid */
-    int            max_connections;
+    int            max_connections; /* the transport's limits, named in its 503s */
+    int            max_connections_per_ip;
 } cvr_api_config_t;
 
 int  cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err);
 void cvr_api_destroy(cvr_api_t *a);            /* NULL no-op */
-void cvr_api_set_http(cvr_api_t *a, cvr_http_t *h);   /* for the connection gauge/limit */
 /* Shutdown: from now on new requests (on connections still open) get 503
  * and Connection: close; requests in progress finish. */
 void cvr_api_stop(cvr_api_t *a);

@@ -19,7 +19,7 @@
 
 typedef struct slot {
     int           fd;           /* -1: free */
-    volatile int *flag;
+    atomic_int   *flag;
     uint64_t      seq;
     int           fired;
 } slot_t;
@@ -78,7 +78,7 @@ static void *watcher(void *arg)
             slot_t *s = &h->slots[idx[k]];
             if (s->fd >= 0 && s->seq == seq[k] && !s->fired) {
                 s->fired = 1;
-                *s->flag = 1;
+                atomic_store(s->flag, 1);
             }
         }
         pthread_mutex_unlock(&h->mu);
@@ -120,7 +120,7 @@ void cvr_hangup_destroy(cvr_hangup_t *h)
     free(h);
 }
 
-int cvr_hangup_watch(cvr_hangup_t *h, int fd, volatile int *flag)
+int cvr_hangup_watch(cvr_hangup_t *h, int fd, atomic_int *flag)
 {
     if (fd < 0) return -1;
     pthread_mutex_lock(&h->mu);

@@ -11,6 +11,8 @@
 #ifndef CVR_HANGUP_H
 #define CVR_HANGUP_H
 
+#include <stdatomic.h>
+
 typedef struct cvr_hangup cvr_hangup_t;
 
 int  cvr_hangup_create(cvr_hangup_t **out);      /* 0 or -1 */
@@ -18,7 +20,7 @@ void cvr_hangup_destroy(cvr_hangup_t *h);        /* NULL no-op; joins the watche
 
 /* Watch socket fd; on hang-up *flag becomes 1.  Returns a handle >= 0 or -1
  * (table full: the request then simply is not cancellable). */
-int  cvr_hangup_watch(cvr_hangup_t *h, int fd, volatile int *flag);
+int  cvr_hangup_watch(cvr_hangup_t *h, int fd, atomic_int *flag);
 /* Stop watching; after return the watcher never touches the flag again. */
 void cvr_hangup_unwatch(cvr_hangup_t *h, int handle);
 

@@ -2,12 +2,13 @@
  * collection, response building, request accounting.
  *
  * Threading: MHD_USE_THREAD_PER_CONNECTION, so the access handler may block
- * (a render waits for its tiles) without stalling other clients; the
- * connection count is bounded (--max-connections) and idle connections time
- * out (--timeout).  A request's life: first handler call (headers) -> early
- * callback -> body chunks appended up to max_body -> last call -> handle
- * callback -> response queued -> request-completed notification -> done
- * callback (log line, metrics) -> context freed.
+ * (a render waits for its tiles) without stalling other clients.  Idle
+ * connections time out (--timeout, libmicrohttpd's own); the connection
+ * table (conns.c) bounds the connections in total and per address and the
+ * time a request head and body may take.  A request's life: first handler
+ * call (headers) -> early callback -> body chunks appended up to max_body
+ * -> last call -> handle callback -> response queued -> request-completed
+ * notification -> done callback (log line, metrics) -> context freed.
  */
 #include "http.h"
 
@@ -24,19 +25,40 @@
 #include <sys/socket.h>
 #include <unistd.h>
 
+#include "conns.h"
 #include "cvr_clock.h"
 #include "hangup.h"
 #include "log.h"
+
+/* Connections over the limit that libmicrohttpd still accepts, so that a
+ * newcomer can take the place of a slow connection or be told 503 with the
+ * limit named, instead of a silent reset. */
+#define CONNECTION_RESERVE 8
+/* A connection that waited less than this for its request head is never
+ * displaced by a newcomer: a client that just connected is sending it. */
+#define DISPLACE_GRACE_MS 1000
 
 struct cvr_http {
     cvr_http_config_t  cfg;
     struct MHD_Daemon *mhd;
     cvr_hangup_t      *hangup;
+    cvr_conns_t       *conns;
     int                listen_fd;
     char               address[80];
     atomic_int         inflight;
-    atomic_int         connections;
 };
+
+/* Per connection (libmicrohttpd's socket context). */
+typedef struct http_conn {
+    cvr_conn_t *entry;        /* in h->conns */
+    int         nul_in_url;   /* the current request's URL decoded a NUL (%00) */
+} http_conn_t;
+
+static http_conn_t *conn_of(struct MHD_Connection *conn)
+{
+    const union MHD_ConnectionInfo *ci = MHD_get_connection_info(conn, MHD_CONNECTION_INFO_SOCKET_CONTEXT);
+    return ci ? ci->socket_context : NULL;
+}
 
 void cvr_http_resp_header(cvr_http_resp_t *resp, const char *name, const char *fmt, ...)
 {
@@ -169,6 +191,12 @@ static enum MHD_Result access_cb(void *cls, struct MHD_Connection *conn, const c
         req->method = req->method_buf;
         req->path = req->path_copy;
         req->t0_ms = cvr_now_ms();
+        http_conn_t *hc = conn_of(conn);
+        if (hc) {
+            req->conn_limit = cvr_conns_limit(hc->entry);
+            req->nul_in_url = hc->nul_in_url;
+        }
+        req->connections = cvr_conns_count(h->conns);
         req->hangup_handle = -1;
         req->content_length = -1;
         const char *cl = MHD_lookup_connection_value(conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_CONTENT_LENGTH);
@@ -185,8 +213,14 @@ static enum MHD_Result access_cb(void *cls, struct MHD_Connection *conn, const c
         if (h->cfg.early && h->cfg.early(h->cfg.ctx, req, &resp)) {
             /* Answered from the headers; MHD closes the connection if a
              * body was announced and not read. */
+            if (hc) cvr_conns_phase(h->conns, hc->entry, CVR_CONN_BUSY);
             return send_resp(req, &resp);
         }
+        /* The head is in; a body (announced, or chunked) now has its own
+         * deadline. */
+        int body = req->content_length > 0 ||
+                   MHD_lookup_connection_value(conn, MHD_HEADER_KIND, MHD_HTTP_HEADER_TRANSFER_ENCODING);
+        if (hc) cvr_conns_phase(h->conns, hc->entry, body ? CVR_CONN_BODY : CVR_CONN_BUSY);
         /* Pre-size from Content-Length, but only up to 4 MiB: a client that
          * announces a big body and sends nothing should not pin memory. */
         if (req->content_length > 0 && (size_t)req->content_length <= h->cfg.max_body) {
@@ -208,6 +242,8 @@ static enum MHD_Result access_cb(void *cls, struct MHD_Connection *conn, const c
         req->body[0] = '\0';
         req->body_cap = 1;
     }
+    http_conn_t *hc = conn_of(conn);
+    if (hc) cvr_conns_phase(h->conns, hc->entry, CVR_CONN_BUSY);
     /* Watch the socket while the request is processed: a render cancels
      * its tiles when the client goes away. */
     const union MHD_ConnectionInfo *ci = MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CONNECTION_FD);
@@ -223,8 +259,13 @@ static enum MHD_Result access_cb(void *cls, struct MHD_Connection *conn, const c
 static void completed_cb(void *cls, struct MHD_Connection *conn, void **con_cls,
                          enum MHD_RequestTerminationCode toe)
 {
-    (void)conn;
     cvr_http_t *h = cls;
+    http_conn_t *hc = conn_of(conn);
+    if (hc) {
+        /* The connection waits for its next request from now on. */
+        cvr_conns_phase(h->conns, hc->entry, CVR_CONN_WAITING);
+        hc->nul_in_url = 0;
+    }
     cvr_http_req_t *req = *con_cls;
     if (!req) return;
     if (toe != MHD_REQUEST_TERMINATED_COMPLETED_OK && req->status == 0) req->status = 499;
@@ -239,11 +280,40 @@ static void completed_cb(void *cls, struct MHD_Connection *conn, void **con_cls,
 static void connection_cb(void *cls, struct MHD_Connection *conn, void **socket_context,
                           enum MHD_ConnectionNotificationCode toe)
 {
-    (void)conn;
-    (void)socket_context;
     cvr_http_t *h = cls;
-    if (toe == MHD_CONNECTION_NOTIFY_STARTED) atomic_fetch_add(&h->connections, 1);
-    else atomic_fetch_sub(&h->connections, 1);
+    if (toe == MHD_CONNECTION_NOTIFY_STARTED) {
+        http_conn_t *hc = calloc(1, sizeof *hc);
+        const union MHD_ConnectionInfo *fd = MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CONNECTION_FD);
+        const union MHD_ConnectionInfo *ad = MHD_get_connection_info(conn, MHD_CONNECTION_INFO_CLIENT_ADDRESS);
+        if (hc && fd) hc->entry = cvr_conns_open(h->conns, fd->connect_fd, ad ? ad->client_addr : NULL);
+        if (hc && !hc->entry) {
+            free(hc);
+            hc = NULL;   /* out of memory: the connection goes unaccounted */
+        }
+        *socket_context = hc;
+    } else {
+        http_conn_t *hc = *socket_context;
+        if (hc) cvr_conns_close(h->conns, hc->entry);
+        free(hc);
+        *socket_context = NULL;
+    }
+}
+
+/* libmicrohttpd's unescaping of the URL and the query, with one change: a
+ * decoded NUL would silently cut the string short ("/v1/grids/a%00b" would
+ * name grid "a"), so the string is left undecoded and the request is marked
+ * for a 400. */
+static size_t unescape_cb(void *cls, struct MHD_Connection *conn, char *s)
+{
+    (void)cls;
+    size_t len = strlen(s);
+    for (const char *p = s; (p = strchr(p, '%')); p++)
+        if (p[1] == '0' && p[2] == '0') {
+            http_conn_t *hc = conn_of(conn);
+            if (hc) hc->nul_in_url = 1;
+            return len;
+        }
+    return MHD_http_unescape(s);
 }
 
 static void mhd_logger(void *cls, const char *fmt, va_list ap)
@@ -376,14 +446,20 @@ int cvr_http_start(const cvr_http_config_t *cfg, cvr_http_t **out, cvr_err_t *er
         rc = cvr_err_set(err, CVR_EINTERNAL, "", "cannot start the hang-up watcher");
         goto fail;
     }
+    cvr_conns_config_t cc = { .max_connections = cfg->max_connections, .max_per_ip = cfg->max_per_ip,
+                              .header_timeout_ms = cfg->header_timeout_s * 1000u,
+                              .body_timeout_ms = cfg->body_timeout_s * 1000u,
+                              .grace_ms = DISPLACE_GRACE_MS };
+    if (cvr_conns_create(&cc, &h->conns) != 0) {
+        rc = cvr_err_set(err, CVR_EINTERNAL, "", "cannot start the connection watcher");
+        goto fail;
+    }
     unsigned flags = MHD_USE_THREAD_PER_CONNECTION | MHD_USE_INTERNAL_POLLING_THREAD | MHD_USE_POLL |
                      MHD_USE_ERROR_LOG | MHD_USE_ITC | (v6 ? MHD_USE_IPv6 : 0);
-    /* MHD's own limit sits a little above ours so that the API can answer
-     * the first few connections over --max-connections with a 503 that
-     * names the limit instead of a silent reset. */
     h->mhd = MHD_start_daemon(flags, 0, NULL, NULL, access_cb, h,
                               MHD_OPTION_LISTEN_SOCKET, h->listen_fd,
-                              MHD_OPTION_CONNECTION_LIMIT, cfg->max_connections + 8,
+                              MHD_OPTION_CONNECTION_LIMIT, cfg->max_connections + CONNECTION_RESERVE,
+                              MHD_OPTION_UNESCAPE_CALLBACK, unescape_cb, h,
                               MHD_OPTION_CONNECTION_TIMEOUT, cfg->timeout_s,
                               MHD_OPTION_NOTIFY_COMPLETED, completed_cb, h,
                               MHD_OPTION_NOTIFY_CONNECTION, connection_cb, h,
@@ -397,6 +473,7 @@ int cvr_http_start(const cvr_http_config_t *cfg, cvr_http_t **out, cvr_err_t *er
     *out = h;
     return 0;
 fail:
+    cvr_conns_destroy(h->conns);
     cvr_hangup_destroy(h->hangup);
     if (h->listen_fd >= 0) close(h->listen_fd);
     free(h);
@@ -405,7 +482,6 @@ fail:
 
 const char *cvr_http_address(const cvr_http_t *h) { return h->address; }
 int cvr_http_inflight(cvr_http_t *h) { return atomic_load(&h->inflight); }
-int cvr_http_connections(cvr_http_t *h) { return h ? atomic_load(&h->connections) : 0; }
 
 void cvr_http_quiesce(cvr_http_t *h)
 {
@@ -419,7 +495,8 @@ void cvr_http_stop(cvr_http_t *h)
 {
     if (!h) return;
     cvr_http_quiesce(h);
-    MHD_stop_daemon(h->mhd);
+    MHD_stop_daemon(h->mhd);   /* every connection reported closed */
+    cvr_conns_destroy(h->conns);
     cvr_hangup_destroy(h->hangup);
     free(h);
 }

@@ -13,6 +13,9 @@
 #include <stddef.h>
 #include <stdint.h>
 
+#include <stdatomic.h>
+
+#include "conns.h"
 #include "cvr_error.h"
 
 struct MHD_Connection;
@@ -26,7 +29,10 @@ typedef struct cvr_http_req {
     char        *body;            /* NUL-terminated; body_len bytes */
     size_t       body_len, body_cap;
     int          body_overflow;   /* more than max_body arrived (chunked) */
-    volatile int cancel;          /* 1 once the client hung up */
+    atomic_int   cancel;          /* 1 once the client hung up (set by the hang-up watcher) */
+    cvr_conn_limit_t conn_limit;  /* the connection opened over a limit: answer 503 */
+    int          connections;     /* connections open when the head arrived */
+    int          nul_in_url;      /* the URL or query held %00: answer 400 */
     const char  *endpoint;        /* route name for metrics, set by the API */
     int          status;          /* set when a response is queued; 499 = client gone */
     uint64_t     bytes;           /* response body bytes */
@@ -55,7 +61,10 @@ typedef struct cvr_http_resp {
 typedef struct cvr_http_config {
     const char *listen;           /* "127.0.0.1:8080", "[::1]:0", ":8080" */
     unsigned    max_connections;
-    unsigned    timeout_s;        /* idle timeout per connection */
+    unsigned    max_per_ip;       /* connections from one address; 0: no limit */
+    unsigned    timeout_s;        /* idle timeout per connection (libmicrohttpd's) */
+    unsigned    header_timeout_s; /* a whole request head, from the connection's opening or previous response */
+    unsigned    body_timeout_s;   /* a whole request body, from its head */
     size_t      max_body;
     /* After the headers: fill resp and return 1 to answer without reading
      * the body (auth, limits), else 0. */
@@ -76,7 +85,6 @@ int  cvr_http_start(const cvr_http_config_t *cfg, cvr_http_t **out, cvr_err_t *e
 const char *cvr_http_address(const cvr_http_t *h);   /* "127.0.0.1:8080" as bound */
 void cvr_http_quiesce(cvr_http_t *h);                 /* stop accepting connections */
 int  cvr_http_inflight(cvr_http_t *h);                /* requests begun, not completed */
-int  cvr_http_connections(cvr_http_t *h);             /* open connections */
 void cvr_http_stop(cvr_http_t *h);                    /* close all, join threads; NULL no-op */
 
 /* Request accessors (valid during the callbacks). */

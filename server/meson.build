@@ -14,6 +14,7 @@ serve_src = files(
   'form.c',        # multipart and GET-query forms of a render request
   'png.c',         # libpng encoder to memory
   'http.c',        # libmicrohttpd transport: bodies, limits, responses
+  'conns.c',       # open connections: limits per total/address, head and body deadlines
   'hangup.c',      # client hang-up watcher -> render cancel flags
   'api.c',         # routes, auth, errors (the one status table), handlers
   'static.c',      # the web page from --web-dir

@@ -36,7 +36,8 @@
 
 typedef struct serve_opts {
     const char *listen, *data_dir, *web_dir, *shm_prefix, *token_file, *log_level;
-    int         threads, max_queue, max_connections, timeout_s, insecure, no_demo;
+    int         threads, max_queue, max_connections, max_per_ip, timeout_s, header_timeout_s,
+                body_timeout_s, insecure, no_demo;
     long long   max_body, max_vertices;
 } serve_opts_t;
 
@@ -66,8 +67,17 @@ static void usage(FILE *f)
             "  --max-queue N         renders running or waiting before 503, 1..%d (default %d)\n"
             "  --max-body BYTES      largest request body, %lld..%lld (default %lld = %lld MiB)\n"
             "  --max-vertices N      largest grid, 8..%lld (default %lld)\n"
-            "  --max-connections N   open connections before 503, 1..%d (default %d)\n"
+            "  --max-connections N   open connections, 1..%d (default %d); a new one over the\n"
+            "                        limit takes the place of one that waited over 1 s for a\n"
+            "                        request, else its requests get 503\n"
+            "  --max-connections-per-ip N\n"
+            "                        the same per client address, 0..%d (default %d; 0: none)\n"
             "  --timeout S           idle connection timeout in seconds, 1..%d (default %d)\n"
+            "  --header-timeout S    a request head must be whole S seconds after the connection\n"
+            "                        opened or its previous response, else the connection is\n"
+            "                        closed; 1..%d (default %d)\n"
+            "  --body-timeout S      a request body must be whole S seconds after its head,\n"
+            "                        1..%d (default %d)\n"
             "  --insecure            allow a non-loopback --listen without --token-file\n"
             "  --no-demo             do not create the demo grids\n"
             "  --log-level L         error, warn, info (one line per request), debug\n"
@@ -84,7 +94,9 @@ static void usage(FILE *f)
             "  curl -o demo.png 'http://127.0.0.1:8080/v1/render?grid=demo&azimuth=30'\n",
             CVR_MAX_THREADS, CVR_MAX_QUEUE_HARD, CVR_MAX_QUEUE_DEFAULT, (long long)CVR_MAX_BODY_MIN, CVR_MAX_BODY_HARD,
             CVR_MAX_BODY_DEFAULT, CVR_MAX_BODY_DEFAULT >> 20, CVR_MAX_VERTICES_HARD, CVR_SERVE_MAX_VERTICES,
-            CVR_MAX_CONNECTIONS_HARD, CVR_MAX_CONNECTIONS_DEFAULT, CVR_TIMEOUT_MAX_S, CVR_TIMEOUT_DEFAULT_S);
+            CVR_MAX_CONNECTIONS_HARD, CVR_MAX_CONNECTIONS_DEFAULT, CVR_MAX_CONNECTIONS_HARD, CVR_MAX_PER_IP_DEFAULT,
+            CVR_TIMEOUT_MAX_S, CVR_TIMEOUT_DEFAULT_S, CVR_TIMEOUT_MAX_S, CVR_HEADER_TIMEOUT_DEFAULT_S,
+            CVR_TIMEOUT_MAX_S, CVR_BODY_TIMEOUT_DEFAULT_S);
 }
 
 static int parse_args(int argc, char **argv, serve_opts_t *o)
@@ -96,12 +108,16 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
         { "max-queue", required_argument, 0, 'q' },      { "max-body", required_argument, 0, 'b' },
         { "max-vertices", required_argument, 0, 'v' },   { "max-connections", required_argument, 0, 'c' },
         { "timeout", required_argument, 0, 'T' },        { "insecure", no_argument, 0, 'I' },
+        { "max-connections-per-ip", required_argument, 0, 'P' },
+        { "header-timeout", required_argument, 0, 'H' }, { "body-timeout", required_argument, 0, 'B' },
         { "log-level", required_argument, 0, 'L' },      { "no-demo", no_argument, 0, 'N' },
         { "help", no_argument, 0, 'h' },                 { 0, 0, 0, 0 },
     };
     *o = (serve_opts_t){ .listen = "127.0.0.1:8080", .shm_prefix = "/cvrd-", .log_level = "info",
                          .max_queue = CVR_MAX_QUEUE_DEFAULT, .max_connections = CVR_MAX_CONNECTIONS_DEFAULT,
-                         .timeout_s = CVR_TIMEOUT_DEFAULT_S, .max_body = CVR_MAX_BODY_DEFAULT,
+                         .max_per_ip = CVR_MAX_PER_IP_DEFAULT, .timeout_s = CVR_TIMEOUT_DEFAULT_S,
+                         .header_timeout_s = CVR_HEADER_TIMEOUT_DEFAULT_S,
+                         .body_timeout_s = CVR_BODY_TIMEOUT_DEFAULT_S, .max_body = CVR_MAX_BODY_DEFAULT,
                          .max_vertices = CVR_SERVE_MAX_VERTICES };
     optind = 1;
     opterr = 0;
@@ -129,6 +145,19 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
             break;
         case 'T':
             if (cvrd_opt_int("serve", "--timeout", optarg, 1, CVR_TIMEOUT_MAX_S, &o->timeout_s)) return 2;
+            break;
+        case 'P':
+            if (cvrd_opt_int("serve", "--max-connections-per-ip", optarg, 0, CVR_MAX_CONNECTIONS_HARD,
+                             &o->max_per_ip))
+                return 2;
+            break;
+        case 'H':
+            if (cvrd_opt_int("serve", "--header-timeout", optarg, 1, CVR_TIMEOUT_MAX_S, &o->header_timeout_s))
+                return 2;
+            break;
+        case 'B':
+            if (cvrd_opt_int("serve", "--body-timeout", optarg, 1, CVR_TIMEOUT_MAX_S, &o->body_timeout_s))
+                return 2;
             break;
         case 'b':
             if (cvrd_opt_ll("serve", "--max-body", optarg, CVR_MAX_BODY_MIN, CVR_MAX_BODY_HARD, &o->max_body))
@@ -291,20 +320,21 @@ int cvrd_cmd_serve(int argc, char **argv)
     cvr_api_config_t ac = { .store = store, .pool = pool, .metrics = metrics, .data_dir = data_dir,
                             .web_dir = web_dir, .token = token, .max_queue = o.max_queue,
                             .max_body = (size_t)o.max_body, .max_vertices = o.max_vertices,
-                            .max_connections = o.max_connections };
+                            .max_connections = o.max_connections, .max_connections_per_ip = o.max_per_ip };
     if (cvr_api_create(&ac, &api, &e)) {
         fprintf(stderr, "cvrd serve: %s\n", e.msg);
         goto out;
     }
     cvr_http_config_t hc = { .listen = o.listen, .max_connections = (unsigned)o.max_connections,
-                             .timeout_s = (unsigned)o.timeout_s, .max_body = (size_t)o.max_body,
+                             .max_per_ip = (unsigned)o.max_per_ip, .timeout_s = (unsigned)o.timeout_s,
+                             .header_timeout_s = (unsigned)o.header_timeout_s,
+                             .body_timeout_s = (unsigned)o.body_timeout_s, .max_body = (size_t)o.max_body,
                              .early = cvr_api_early, .handle = cvr_api_handle, .done = cvr_api_done,
                              .ctx = api };
     if (cvr_http_start(&hc, &http, &e)) {
         fprintf(stderr, "cvrd serve: %s\n", e.msg);
         goto out;
     }
-    cvr_api_set_http(api, http);
     cvr_log(CVR_LOG_INFO, "listening on http://%s (%d render threads, shm prefix %s, auth %s, data %s, web %s)",
             cvr_http_address(http), cvr_pool_size(pool), o.shm_prefix, token ? "on" : "off",
             data_dir ? data_dir : "-", web_dir ? web_dir : "-");

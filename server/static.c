@@ -1,7 +1,8 @@
 /* static.c - read-only file serving for the web page (see static.h).
- * The file is opened once, checked with fstat on the open descriptor (so
- * what is checked is what is sent), and handed to libmicrohttpd, which
- * sends it with sendfile where it can. */
+ * The file is opened once without blocking, checked with fstat on the open
+ * descriptor (so what is checked is what is sent: a regular file, never a
+ * FIFO, device or directory), and handed to libmicrohttpd, which sends it
+ * with sendfile where it can. */
 #include "static.h"
 
 #include <errno.h>
@@ -63,7 +64,9 @@ int cvr_static_serve(const char *web_root, const char *url_path, cvr_http_resp_t
     size_t n = strlen(web_root);
     if (strncmp(real, web_root, n) != 0 || real[n] != '/')
         return cvr_err_set(err, CVR_ENOTFOUND, "", "no such file: %.200s", url_path);
-    int fd = open(real, O_RDONLY | O_CLOEXEC);
+    /* O_NONBLOCK: opening a FIFO (or a device) must not wait for a writer;
+     * fstat below then refuses everything but a regular file. */
+    int fd = open(real, O_RDONLY | O_CLOEXEC | O_NONBLOCK | O_NOCTTY);
     if (fd < 0) return cvr_err_set(err, CVR_ENOTFOUND, "", "no such file: %.200s", url_path);
     struct stat st;
     if (fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {

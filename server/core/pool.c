@@ -18,7 +18,7 @@ typedef struct batch {
     cvr_job_fn          fn;
     void               *ctx;
     int                 njobs, next, done, running, max_workers, canceled;
-    const volatile int *cancel;
+    const atomic_int   *cancel;
     pthread_cond_t      cv;
     struct batch       *prev, *nextb;
 } batch_t;
@@ -78,7 +78,7 @@ static void *worker_main(void *arg)
             pthread_cond_wait(&p->work_cv, &p->mu);
             continue;
         }
-        if (b->cancel && *b->cancel) {
+        if (b->cancel && atomic_load_explicit(b->cancel, memory_order_relaxed)) {
             /* Skip what is not started; running jobs finish on their own. */
             b->canceled = 1;
             b->done += b->njobs - b->next;
@@ -187,7 +187,7 @@ void cvr_pool_buf_give(cvr_pool_t *p, void *buf, size_t cap)
 int cvr_pool_size(const cvr_pool_t *p) { return p->nthreads; }
 
 int cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
-                 const volatile int *cancel)
+                 const atomic_int *cancel)
 {
     if (njobs <= 0) return 0;
     batch_t b = { .fn = fn, .ctx = ctx, .njobs = njobs, .cancel = cancel,

@@ -12,6 +12,7 @@
 #ifndef CVR_POOL_H
 #define CVR_POOL_H
 
+#include <stdatomic.h>
 #include <stddef.h>
 
 #include "cvr_error.h"
@@ -32,7 +33,7 @@ int  cvr_pool_size(const cvr_pool_t *p);
  * and wait.  When *cancel becomes non-zero, jobs not yet started are skipped
  * and CVR_ECANCELED is returned; otherwise 0. */
 int  cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
-                  const volatile int *cancel);
+                  const atomic_int *cancel);
 
 /* The pool's spare buffer, for a render's big per-frame array (the
  * projected vertices: 16 bytes a vertex, 268 MB for 16.7M vertices).  Why:

@@ -13,6 +13,7 @@
 #ifndef CVR_RENDER_H
 #define CVR_RENDER_H
 
+#include <stdatomic.h>
 #include <stdint.h>
 #include <stdio.h>
 
@@ -34,7 +35,7 @@ typedef struct cvr_render_opts {
     int          max_workers;         /* 0: the whole pool */
     int          keep_float;          /* also fill image->rgbaf */
     int          scalar;              /* force the scalar cell test (tests compare it to SIMD) */
-    const volatile int *cancel;       /* optional: non-zero cancels */
+    const atomic_int *cancel;         /* optional: non-zero cancels (set by another thread) */
     int          trace_x, trace_y;    /* pixel to trace, or -1 */
     FILE        *trace;               /* trace output (stderr if NULL) */
     /* Tests: called for every segment of the traced pixel's ray (depths

@@ -149,6 +149,11 @@ table=$(cat <<EOF
 400|unknown_key|color|GET|/v1/render?grid=box&color=red|-|
 400|invalid_argument|width|GET|/v1/render?grid=box&width=1&width=2|-|
 400|unknown_key|size|GET|/v1/grids/box/fields/scalar/histogram?size=3|-|
+400|invalid_argument||GET|/v1/grids/box%00b|-|
+400|invalid_argument||DELETE|/v1/grids/box%00|-|
+400|invalid_argument||PUT|/v1/grids/box%00x/vertices|$B|@$WORK/short.bin
+400|invalid_argument||GET|/v1/render?grid=box%00x|-|
+400|invalid_argument||GET|/index.html%00.png|-|
 EOF
 )
 n=0
@@ -166,6 +171,35 @@ while IFS='|' read -r st code field method path ct body; do
     fi
 done <<<"$table"
 check "at least 40 malformed requests ($n)" test "$n" -ge 40
+
+# ---- what libmicrohttpd answers itself (its own short HTML bodies) ---------------
+raw() {   # raw REQUEST-TEXT: the status line of the reply (bounded: 5 s)
+    exec 7<>/dev/tcp/127.0.0.1/"$PORT"
+    ( printf '%b' "$1" >&7 ) 2>/dev/null
+    RAW=$(timeout 5 head -1 <&7 | tr -d '\r')
+    exec 7<&-
+}
+raw 'POST /v1/render HTTP/1.1\r\nHost: x\r\nContent-Length: 12abc\r\n\r\n'
+check "malformed Content-Length -> 400 from libmicrohttpd ($RAW)" grep -q ' 400' <<<"$RAW"
+raw "GET /healthz HTTP/1.1\r\nHost: x\r\nX-Big: $(head -c 40000 /dev/zero | tr '\0' a)\r\n\r\n"
+check "a 40 KB header -> 431 from libmicrohttpd ($RAW)" grep -q ' 431' <<<"$RAW"
+raw 'GET /healthz HTTP/2.0\r\nHost: x\r\n\r\n'
+check "HTTP/2.0 request line -> 505 from libmicrohttpd ($RAW)" grep -q ' 505' <<<"$RAW"
+
+# ---- a FIFO or a directory in --web-dir is no file to serve ----------------------
+mkdir -p "$WORK/web/sub"
+echo '<p>hi</p>' >"$WORK/web/index.html"
+mkfifo "$WORK/web/pipe.html"
+keep_dpid=$DPID keep_url=$URL keep_port=$PORT
+start_daemon web --no-demo --shm-prefix "${PREFIX}web-" --web-dir "$WORK/web" || { bad "start"; finish; }
+http GET /pipe.html
+expect_error "GET a FIFO in --web-dir (answered, not hung in open())" 404 not_found
+http GET /sub
+expect_error "GET a directory in --web-dir" 404 not_found
+http GET /
+expect_status "  the page itself" 200
+stop_daemon
+DPID=$keep_dpid URL=$keep_url PORT=$keep_port
 
 # ---- the daemon is fine and nothing changed ------------------------------------
 http GET /healthz

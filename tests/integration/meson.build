@@ -60,6 +60,14 @@ test('concurrency', concurrency,
   args : [cvrd, meson.current_build_dir() / 'concurrency.work'],
   depends : [cvrd], suite : 'integration', env : test_env, timeout : 120,
   is_parallel : false)
+# Slow clients: 100 connections trickling a head, 8 a body; /healthz and a
+# render still answered, every slow connection closed within its deadline.
+slowclients = executable('slowclients', 'slowclients.c',
+  dependencies : [httpc_dep], implicit_include_directories : false)
+test('slowclients', slowclients,
+  args : [cvrd, meson.current_build_dir() / 'slowclients.work'],
+  depends : [cvrd], suite : 'integration', env : test_env, timeout : 120,
+  is_parallel : false)
 
 # The HTTP benchmark (not a test): tests/bench/bench_http.c, built here
 # because tests/meson.build does not descend into tests/bench.

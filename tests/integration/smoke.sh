@@ -13,7 +13,8 @@ need_data
 "$CVRD" serve --help >"$WORK/help" 2>&1
 check "serve --help exits 0" test $? -eq 0
 for opt in --listen --data-dir --web-dir --threads --shm-prefix --token-file --max-queue \
-           --max-body --max-vertices --max-connections --timeout --insecure --log-level; do
+           --max-body --max-vertices --max-connections --max-connections-per-ip --timeout \
+           --header-timeout --body-timeout --insecure --log-level; do
     grep -q -- "$opt" "$WORK/help" || bad "--help lists $opt"
 done
 ok "--help lists every option"
@@ -359,7 +360,7 @@ check "  shm bytes > 1 MB" test "$(m cvrd_shm_bytes)" -gt 1000000
 slow='{"grid":"delta_wing","width":1000,"height":1000,"sample_distance":0.01}'
 stop_daemon; check "SIGTERM: exit 0" test $? -eq 0
 check "  log says the grids stay" grep -q "grids stay in shared memory" "$LOG"
-start_daemon limits --threads 1 --max-queue 1 --max-connections 3 --timeout 1 --max-body 4096 || { bad "start"; finish; }
+start_daemon limits --threads 1 --max-queue 1 --max-connections 3 --timeout 2 --max-body 4096 || { bad "start"; finish; }
 curl -s -m 60 -o "$WORK/slow.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/slow.code" &
 cpid=$!
 for _ in $(seq 200); do curl -s "$URL/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
@@ -383,15 +384,25 @@ exec 3<>/dev/tcp/127.0.0.1/"$PORT"; exec 4<>/dev/tcp/127.0.0.1/"$PORT"; exec 5<>
 # fd 3 never finishes its headers (a subshell: a write to a socket the
 # daemon already closed must not SIGPIPE this script)
 ( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n' >&3 ) 2>/dev/null
+# a 5th connection kept open over the limit: requests on the three opened
+# before it are still served, only its own get 503
+exec 6<>/dev/tcp/127.0.0.1/"$PORT"
 sleep 0.2
 http GET /v1/grids
 expect_error "4th connection over --max-connections 3" 503 overloaded
 check "  names the limit max_connections" test "$(jget error.limit)" = max_connections
+( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n' >&4 ) 2>/dev/null
+st=$(timeout 5 head -1 <&4 | tr -d '\r')
+check "  a request on a connection opened within the limit -> 200 ($st)" grep -q ' 200' <<<"$st"
+( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n' >&6 ) 2>/dev/null
+st=$(timeout 5 head -1 <&6 | tr -d '\r')
+check "  a request on a connection opened over it -> 503 ($st)" grep -q ' 503' <<<"$st"
+exec 6<&-
 timeout 10 cat <&3 >/dev/null
 t1=$(date +%s%N)
-check "a stalled client is dropped by --timeout 1 (took $(((t1 - t0) / 1000000)) ms)" test $(((t1 - t0) / 1000000)) -lt 5000
+check "a stalled client is dropped by --timeout 2 (took $(((t1 - t0) / 1000000)) ms)" test $(((t1 - t0) / 1000000)) -lt 5000
 exec 3<&- 4<&- 5<&-
-sleep 1.5
+sleep 2.5
 http GET /healthz
 expect_status "connections free again" 200
 # graceful shutdown: a render in flight completes
