@@ -188,7 +188,8 @@ fi
 if cvrd_up busy --max-queue 1 --threads 1; then
     curl -s -o /dev/null -X POST "$URL_busy/v1/grids/delta_wing/render" -d '{"width":4000,"height":4000}' &
     BIG=$!
-    sleep 0.5
+    # the big render must hold the queue before the next one is sent (bounded wait)
+    for _ in $(seq 1500); do curl -s "$URL_busy/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
     run "$CVR" --server "$URL_busy" render box -o "$WORK/busy.png" --size 30x30
     check "queue full: exit 1, one line naming the overload" eval '[ $RC -eq 1 ] && one_line && grep -q "overloaded (HTTP 503)" <<<"$ERR"'
     n503=$(grep -c "POST /v1/grids/box/render 503" "$WORK/cvrd-busy.log")

@@ -27,7 +27,8 @@
 
 #define K        4          /* vertex sets */
 #define READERS  3
-#define RUN_S    4.0
+#define RUN_S    4.0        /* at least; then on until every client made progress ... */
+#define MAX_S    60.0       /* ... or this passes (the checks below then fail) */
 #define MAXGEN   200000
 #define W        64
 
@@ -81,6 +82,23 @@ static uint64_t json_u64(const httpc_reply_t *r, const char *key)
 
 /* ---- the requests ---------------------------------------------------------- */
 
+/* What the clients have done so far, for the main thread to watch. */
+static struct {
+    atomic_long renders, http, shm, frames;
+} g_progress;
+
+/* The progress the checks below ask for. */
+#define MIN_RENDERS 30
+#define MIN_HTTP    10
+#define MIN_SHM     5
+#define MIN_FRAMES  5
+
+static int enough_progress(void)
+{
+    return atomic_load(&g_progress.renders) >= MIN_RENDERS && atomic_load(&g_progress.http) >= MIN_HTTP &&
+           atomic_load(&g_progress.shm) >= MIN_SHM && atomic_load(&g_progress.frames) >= MIN_FRAMES;
+}
+
 typedef struct obs {
     uint64_t gen, hash;
 } obs_t;
@@ -133,6 +151,7 @@ static void *reader_main(void *arg)
         }
         if (a->n == a->cap) a->obs = realloc(a->obs, (size_t)(a->cap = a->cap * 2 + 64) * sizeof *a->obs);
         a->obs[a->n++] = o;
+        atomic_fetch_add(&g_progress.renders, 1);
     }
     httpc_reply_free(&r);
     httpc_destroy(h);
@@ -166,12 +185,14 @@ static void *writer_main(void *arg)
                 continue;
             }
             a->shm_updates++;
+            atomic_fetch_add(&g_progress.shm, 1);
         } else {
             if (put_set(h, &r, k, &g)) {
                 a->errors++;
                 continue;
             }
             a->http_updates++;
+            atomic_fetch_add(&g_progress.http, 1);
         }
         if (g > 0 && g < MAXGEN) atomic_store(&g_set_of[g], k);
         usleep(2000);
@@ -205,6 +226,7 @@ static void *inline_main(void *arg)
         if (o.hash != g_ref[k] || o.gen <= last) a->mismatches++;
         last = o.gen;
         a->frames++;
+        atomic_fetch_add(&g_progress.frames, 1);
     }
     httpc_reply_free(&r);
     httpc_destroy(h);
@@ -291,7 +313,10 @@ int main(int argc, char **argv)
     pthread_create(&wt, NULL, writer_main, &wa);
     pthread_create(&it, NULL, inline_main, &ia);
     double t0 = cvr_now_ms();
-    while (cvr_now_ms() - t0 < RUN_S * 1e3) usleep(50000);
+    /* A fixed time is no guarantee that every thread ran on a busy machine:
+     * go on until each has made its share of progress (bounded). */
+    while (cvr_now_ms() - t0 < RUN_S * 1e3 || (!enough_progress() && cvr_now_ms() - t0 < MAX_S * 1e3))
+        usleep(50000);
     atomic_store(&g_stop, 1);
     for (int i = 0; i < READERS; i++) pthread_join(rt[i], NULL);
     pthread_join(wt, NULL);
@@ -316,13 +341,13 @@ int main(int argc, char **argv)
            renders, (unsigned long long)gmin, (unsigned long long)gmax, wa.http_updates, wa.shm_updates, ia.frames);
     CHECK(errors == 0 && wa.errors == 0 && ia.errors == 0, "no request failed (%ld readers, %d writer, %d inline)",
           errors, wa.errors, ia.errors);
-    CHECK(renders >= 30, "enough renders (%ld)", renders);
-    CHECK(wa.http_updates >= 10 && wa.shm_updates >= 5, "the writer streamed (%d HTTP, %d shm)", wa.http_updates,
-          wa.shm_updates);
+    CHECK(renders >= MIN_RENDERS, "enough renders (%ld)", renders);
+    CHECK(wa.http_updates >= MIN_HTTP && wa.shm_updates >= MIN_SHM, "the writer streamed (%d HTTP, %d shm)",
+          wa.http_updates, wa.shm_updates);
     CHECK(gmax > gmin + 5, "renders saw many generations (%llu..%llu)", (unsigned long long)gmin, (unsigned long long)gmax);
     CHECK(unknown == 0, "every rendered generation was published by someone (%ld unknown)", unknown);
     CHECK(wrong == 0, "every image is exactly its generation's reference (%ld of %ld wrong)", wrong, renders);
-    CHECK(ia.frames >= 5 && ia.mismatches == 0,
+    CHECK(ia.frames >= MIN_FRAMES && ia.mismatches == 0,
           "deform-and-render: each image shows exactly the vertices sent, generations increase (%d of %d wrong)",
           ia.mismatches, ia.frames);
 

@@ -42,7 +42,6 @@ check "  and nothing of A's" test "$(grep -c "re-attached" "$LOG")" = 1
 stop_daemon
 DPID=$DPID_A; stop_daemon
 
-echo "# $(date +%T.%N | cut -c1-12)"
 # ---- 2. kill -9 during POST /v1/grids ---------------------------------------
 # A 1M-vertex grid takes a few hundred ms to create: the kill lands before,
 # during and after the segment is written.
@@ -76,7 +75,6 @@ check "kill -9 mid-POST x$N_POST: every id whole or absent-and-creatable ($whole
 check "  no object of an unfinished creation left" test -z "$(ls /dev/shm | grep -F "${PREFIX#/}@new.")"
 check "  nothing refused at start-up" test -z "$(grep -h "refusing" "$WORK"/post*.log)"
 
-echo "# $(date +%T.%N | cut -c1-12)"
 # ---- 3. kill -9 mid-publish (writer) and mid-PUT (daemon) ---------------------
 http POST /v1/grids -d '{"id":"s","generator":{"name":"warped_box","dims":[60,60,60]}}'
 check "a grid to stream into" test "$CODE" = 201
@@ -84,11 +82,10 @@ for round in 1 2 3; do
     "$CVR" --server "$URL" stream s --shm --frames 100000 --keep --size 16x16 -v >"$WORK/stream$round.out" 2>&1 &
     spid=$!
     ALL_PIDS+=("$spid")
-    for _ in $(seq 200); do [ "$(wc -l <"$WORK/stream$round.out")" -ge 3 ] && break; sleep 0.02; done
+    for _ in $(seq 1500); do [ "$(wc -l <"$WORK/stream$round.out")" -ge 3 ] && break; sleep 0.02; done
     sleep "0.0$round"
     kill -9 "$spid"; wait "$spid" 2>/dev/null
 done
-echo "# $(date +%T.%N | cut -c1-12) streams done"
 http GET /v1/grids/s
 g=$("$CVRT" json "$WORK/body" generation)
 check "after 3 writers killed mid-stream: the grid is at a published generation ($g)" test "$CODE" = 200 -a "${g:-0}" -gt 1
@@ -106,7 +103,6 @@ for k in (1, 2):
     with open(f"{sys.argv[1]}/v{k}.bin", "wb") as f:
         f.write(struct.pack(f"<{3*n}f", *([float(k)] * (3 * n))))
 EOF
-echo "# $(date +%T.%N | cut -c1-12) puts"
 for round in 1 2 3 4 5; do
     ( for j in $(seq 1 200); do
         curl -s -o /dev/null -X PUT "$URL/v1/grids/s/vertices" -H 'Content-Type: application/octet-stream' \
@@ -125,7 +121,6 @@ for round in 1 2 3 4 5; do
     fi
 done
 
-echo "# $(date +%T.%N | cut -c1-12)"
 # ---- 4. SIGTERM under load -------------------------------------------------------
 http POST /v1/grids -d '{"id":"load","generator":{"name":"warped_box","dims":[40,40,40]}}'
 slow='{"grid":"load","width":400,"height":400,"sample_distance":0.004}'
@@ -138,7 +133,7 @@ done
 curl -s -m 60 --limit-rate 1M -o "$WORK/termput.json" -w '%{http_code}' -X PUT "$URL/v1/grids/s/vertices" \
     -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/v1.bin" >"$WORK/termput.code" &
 pids+=($!)
-for _ in $(seq 500); do curl -s "$URL/metrics" | grep -q '^cvrd_render_queue_depth 4' && break; sleep 0.02; done
+wait_metric '^cvrd_render_queue_depth 4'
 sleep 0.3
 kill -TERM "$DPID"
 wait_daemon; rc=$?

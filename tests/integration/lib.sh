@@ -96,6 +96,12 @@ http() {
     [ "$m" = HEAD ] && mflag=(-I)
     CODE=$(curl -s -m 60 -o "$WORK/body" -D "$WORK/hdrs" -w '%{http_code}' "${mflag[@]}" "$@" "$URL$p")
 }
+# wait_metric REGEX: until a line of /metrics matches (bounded: ~30 s; the
+# check that follows fails if it never does).
+wait_metric() {
+    for _ in $(seq 1000); do curl -s -m 5 "$URL/metrics" | grep -q -- "$1" && return 0; sleep 0.02; done
+    return 1
+}
 jget() { "${CVRT:?jget needs CVRT}" json "$WORK/body" "$1" 2>/dev/null; }
 hdr()  { grep -i "^$1:" "$WORK/hdrs" | head -1 | cut -d' ' -f2- | tr -d '\r'; }
 save() { cp "$WORK/body" "$WORK/$1"; }

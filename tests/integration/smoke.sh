@@ -363,13 +363,13 @@ check "  log says the grids stay" grep -q "grids stay in shared memory" "$LOG"
 start_daemon limits --threads 1 --max-queue 1 --max-connections 3 --timeout 2 --max-body 4096 || { bad "start"; finish; }
 curl -s -m 60 -o "$WORK/slow.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/slow.code" &
 cpid=$!
-for _ in $(seq 200); do curl -s "$URL/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
+wait_metric '^cvrd_render_queue_depth 1'
 http POST /v1/render -d '{"grid":"box","width":8,"height":8}'
 expect_error "second render while the queue (max 1) is full" 503 overloaded
 check "  Retry-After" test -n "$(hdr Retry-After)"
 check "  names the limit max_queue" test "$(jget error.limit)" = max_queue
 kill "$cpid" 2>/dev/null; wait "$cpid" 2>/dev/null   # the client hangs up mid-render
-for _ in $(seq 300); do curl -s "$URL/metrics" | grep -q '^cvrd_renders_total{result="canceled"} 1' && break; sleep 0.05; done
+wait_metric '^cvrd_renders_total{result="canceled"} 1'
 check "client hang-up cancels the render" curl -s "$URL/metrics" -o "$WORK/m2"
 check "  counted as canceled" grep -q '^cvrd_renders_total{result="canceled"} 1' "$WORK/m2"
 check "  logged as 499" grep -q 'POST /v1/render 499' "$LOG"
@@ -408,10 +408,14 @@ expect_status "connections free again" 200
 # graceful shutdown: a render in flight completes
 curl -s -m 60 -o "$WORK/slow.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/slow.code" &
 cpid=$!
-for _ in $(seq 200); do curl -s "$URL/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
+wait_metric '^cvrd_render_queue_depth 1'
 kill -TERM "$DPID"
-sleep 0.3
-code=$(curl -s -m 5 -o /dev/null -w '%{http_code}' "$URL/healthz")
+# the listening socket closes once the signal is taken: wait for that (bounded)
+for _ in $(seq 100); do
+    code=$(curl -s -m 5 -o /dev/null -w '%{http_code}' "$URL/healthz")
+    [ "$code" = 000 ] && break
+    sleep 0.1
+done
 check "during shutdown new connections are refused (got '$code')" test "$code" = 000
 wait_daemon; rc=$?
 wait "$cpid"
@@ -437,7 +441,7 @@ http POST /v1/grids -d '{"id":"victim","generator":{"name":"box"}}'
 expect_status "a grid to damage while the daemon is down" 201
 curl -s -m 60 -o /dev/null -X POST "$URL/v1/render" -d "$slow" &
 cpid=$!
-for _ in $(seq 200); do curl -s "$URL/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
+wait_metric '^cvrd_render_queue_depth 1'
 kill -9 "$DPID"; wait "$DPID" 2>/dev/null; wait "$cpid" 2>/dev/null
 printf 'not a cvr segment, just some bytes' >"/dev/shm/${PREFIX#/}foreign"
 # one of our own segments damaged while no daemon ran: header intact, size wrong
