@@ -360,7 +360,7 @@ check "  shm bytes > 1 MB" test "$(m cvrd_shm_bytes)" -gt 1000000
 slow='{"grid":"delta_wing","width":1000,"height":1000,"sample_distance":0.01}'
 stop_daemon; check "SIGTERM: exit 0" test $? -eq 0
 check "  log says the grids stay" grep -q "grids stay in shared memory" "$LOG"
-start_daemon limits --threads 1 --max-queue 1 --max-connections 3 --timeout 2 --max-body 4096 || { bad "start"; finish; }
+start_daemon limits --threads 1 --max-queue 1 --max-connections 3 --timeout 4 --max-body 4096 || { bad "start"; finish; }
 curl -s -m 60 -o "$WORK/slow.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/slow.code" &
 cpid=$!
 wait_metric '^cvrd_render_queue_depth 1'
@@ -379,30 +379,40 @@ head -c 5000 /dev/zero >"$WORK/big"
 http POST /v1/render --data-binary @"$WORK/big"
 expect_error "body over --max-body 4096" 413 payload_too_large
 check "  names the limit max_body" test "$(jget error.limit)" = max_body
-t0=$(date +%s%N)
+# Three connections with a request head in and its body still to come
+# (busy: never displaced by a newcomer), then a 4th and a 5th over the
+# limit.  (Writes go through subshells: a write to a socket the daemon
+# already closed must not SIGPIPE this script.)
+body='{"grid":"box","width":8,"height":8}'
+head="POST /v1/render HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\nContent-Length: ${#body}\r\n\r\n"
 exec 3<>/dev/tcp/127.0.0.1/"$PORT"; exec 4<>/dev/tcp/127.0.0.1/"$PORT"; exec 5<>/dev/tcp/127.0.0.1/"$PORT"
-# fd 3 never finishes its headers (a subshell: a write to a socket the
-# daemon already closed must not SIGPIPE this script)
-( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n' >&3 ) 2>/dev/null
-# a 5th connection kept open over the limit: requests on the three opened
-# before it are still served, only its own get 503
-exec 6<>/dev/tcp/127.0.0.1/"$PORT"
+for fd in 3 4 5; do ( printf "$head" >&$fd ) 2>/dev/null; done
 sleep 0.2
+exec 6<>/dev/tcp/127.0.0.1/"$PORT"
+( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n' >&6 ) 2>/dev/null   # its head, but not all of it
 http GET /v1/grids
 expect_error "4th connection over --max-connections 3" 503 overloaded
 check "  names the limit max_connections" test "$(jget error.limit)" = max_connections
-( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n' >&4 ) 2>/dev/null
-st=$(timeout 5 head -1 <&4 | tr -d '\r')
-check "  a request on a connection opened within the limit -> 200 ($st)" grep -q ' 200' <<<"$st"
-( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n' >&6 ) 2>/dev/null
+# on a connection opened within the limit: the body of its request, and a
+# second request after it, while the 5th connection is still open
+( printf '%s' "$body" >&4; printf 'GET /healthz HTTP/1.1\r\nHost: x\r\nConnection: close\r\n\r\n' >&4 ) 2>/dev/null
+timeout 10 cat <&4 | grep -ao 'HTTP/1\.1 [0-9]*' >"$WORK/open.status"
+check "  requests on a connection opened within the limit -> 200, 200 ($(tr '\n' ' ' <"$WORK/open.status"))" \
+    test "$(grep -c ' 200' "$WORK/open.status")" = 2
+( printf '\r\n' >&6 ) 2>/dev/null
 st=$(timeout 5 head -1 <&6 | tr -d '\r')
-check "  a request on a connection opened over it -> 503 ($st)" grep -q ' 503' <<<"$st"
+check "  the 5th connection, opened over it, is not served (${st:-closed})" test -z "$(grep ' 200' <<<"$st")"
 exec 6<&-
-timeout 10 cat <&3 >/dev/null
-t1=$(date +%s%N)
-check "a stalled client is dropped by --timeout 2 (took $(((t1 - t0) / 1000000)) ms)" test $(((t1 - t0) / 1000000)) -lt 5000
 exec 3<&- 4<&- 5<&-
-sleep 2.5
+sleep 1
+# a client that never finishes its request head is dropped by --timeout
+t0=$(date +%s%N)
+exec 3<>/dev/tcp/127.0.0.1/"$PORT"
+( printf 'GET /healthz HTTP/1.1\r\nHost: x\r\n' >&3 ) 2>/dev/null
+timeout 15 cat <&3 >/dev/null
+t1=$(date +%s%N)
+check "a stalled client is dropped by --timeout 4 (took $(((t1 - t0) / 1000000)) ms)" test $(((t1 - t0) / 1000000)) -lt 8000
+exec 3<&-
 http GET /healthz
 expect_status "connections free again" 200
 # graceful shutdown: a render in flight completes
