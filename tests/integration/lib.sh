@@ -29,7 +29,7 @@ trap cleanup EXIT
 # otherwise only print and carry on).
 export UBSAN_OPTIONS=${UBSAN_OPTIONS:-print_stacktrace=1:halt_on_error=1}
 finish() {
-    if grep -l -E "runtime error:|AddressSanitizer|LeakSanitizer" "$WORK"/*.log 2>/dev/null; then
+    if grep -l -E "runtime error:|AddressSanitizer|LeakSanitizer|ThreadSanitizer" "$WORK"/*.log 2>/dev/null; then
         bad "sanitizer report in a daemon log (above)"
     fi
     echo "$pass passed, $fail failed"

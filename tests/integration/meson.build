@@ -82,3 +82,12 @@ bench_compare = executable('bench_compare', '../bench/bench_compare.c',
 #   ninja -C build bench-http   bench_http --cvrd build/server/cvrd --data DATA_DIR
 run_target('bench', command : [cvrd, 'bench', '--data', data_dir])
 run_target('bench-http', command : [bench_http, '--cvrd', cvrd, '--data', data_dir])
+# The load test (tests/bench/load.c): 8 clients, a mixed load with slow
+# clients and hang-ups, for 60 s when run by hand:
+#   build/tests/integration/load --cvrd build/server/cvrd
+# and for 8 s here, checked (every answer as expected, fds not growing).
+load = executable('load', '../bench/load.c',
+  dependencies : [httpc_dep, m_dep, thread_dep], implicit_include_directories : false)
+test('load', load,
+  args : ['--cvrd', cvrd, '--seconds', '8', '--work', meson.current_build_dir() / 'load.work', '--check'],
+  depends : [cvrd], suite : 'integration', env : test_env, timeout : 120, is_parallel : false)
