@@ -92,6 +92,20 @@ static cvr_conn_t *oldest_waiting(cvr_conns_t *t, const cvr_conn_t *c, int same_
     return best;
 }
 
+/* Under mu: close the connection that waited longest (from c's address if
+ * same_only) to make room for newcomer c.  1 if one was closed. */
+static int make_room(cvr_conns_t *t, const cvr_conn_t *c, int same_only, double now)
+{
+    cvr_conn_t *v = oldest_waiting(t, c, same_only, now);
+    if (!v) return 0;
+    t->stats.displaced++;
+    shut(t, v, same_only ? "it waited longest for a request head while a new connection from its address "
+                           "was over the limit max_connections_per_ip"
+                         : "it waited longest for a request head while a new connection was over the limit "
+                           "max_connections");
+    return 1;
+}
+
 cvr_conn_t *cvr_conns_open(cvr_conns_t *t, int fd, const struct sockaddr *addr)
 {
     cvr_conn_t *c = calloc(1, sizeof *c);
@@ -108,27 +122,11 @@ cvr_conn_t *cvr_conns_open(cvr_conns_t *t, int fd, const struct sockaddr *addr)
     if (t->cfg.max_per_ip) {
         unsigned same = 0;
         for (cvr_conn_t *o = t->head; o; o = o->next) same += !o->closing && same_addr(o, c);
-        if (same > t->cfg.max_per_ip) {
-            cvr_conn_t *v = oldest_waiting(t, c, 1, now);
-            if (v) {
-                t->stats.displaced++;
-                shut(t, v, "it waited longest for a request head while a new connection from its address "
-                           "was over the limit max_connections_per_ip");
-            } else {
-                c->limit = CVR_CONN_OVER_ADDRESS;
-            }
-        }
+        if (same > t->cfg.max_per_ip && !make_room(t, c, 1, now))
+            c->limit = CVR_CONN_OVER_ADDRESS;
     }
-    if (!c->limit && (unsigned)t->live > t->cfg.max_connections) {
-        cvr_conn_t *v = oldest_waiting(t, c, 0, now);
-        if (v) {
-            t->stats.displaced++;
-            shut(t, v, "it waited longest for a request head while a new connection was over the limit "
-                       "max_connections");
-        } else {
-            c->limit = CVR_CONN_OVER_TOTAL;
-        }
-    }
+    if (!c->limit && (unsigned)t->live > t->cfg.max_connections && !make_room(t, c, 0, now))
+        c->limit = CVR_CONN_OVER_TOTAL;
     if (c->limit) t->stats.over_limit++;
     pthread_mutex_unlock(&t->mu);
     return c;
