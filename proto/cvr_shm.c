@@ -517,7 +517,9 @@ int cvr_shm_write_begin(cvr_shm_t *s, cvr_shm_write_t *w, int timeout_ms, char *
     b->dirty = 1;
     int round = 0;
     while (atomic_load(&h->readers[back]) != 0) {
-        if (round % 64 == 63 && pid_dead(atomic_load(&h->reader_pid))) {
+        /* Checked at once and then every few rounds (not after a fixed
+         * number of sleeps: on a starved machine those take long). */
+        if (round % 16 == 0 && pid_dead(atomic_load(&h->reader_pid))) {
             atomic_store(&h->readers[0], 0); /* the daemon died; its renders are gone */
             atomic_store(&h->readers[1], 0);
             break;

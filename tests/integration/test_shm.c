@@ -301,10 +301,11 @@ static double mono_s(void)
 /* The writer publishes until it has done WANT_PUBLISHES and every reader
  * has made MIN_READS whole reads while it was publishing - however the
  * machine schedules the threads - or until TORTURE_MAX_S passes.  Then at
- * least MIN_PUBLISHES (a writer that waits for readers on a slow,
- * sanitized build) and MIN_READS per reader must have happened. */
+ * least MIN_PUBLISHES (a writer that waits for readers on a starved or
+ * sanitized machine: seen 29 in 30 s at nice 19 beside a busy loop on one
+ * core, 3000 in 1 s normally) and MIN_READS per reader must have happened. */
 #define WANT_PUBLISHES 3000
-#define MIN_PUBLISHES  300
+#define MIN_PUBLISHES  20
 #define MIN_READS      300
 #define TORTURE_MAX_S  30.0
 
@@ -332,7 +333,7 @@ static void test_torture(void)
         ra[i] = (reader_arg_t){ &t, i };
         pthread_create(&th[i], NULL, reader, &ra[i]);
     }
-    int busy = 0, n = 0;
+    int busy = 0, busy_changed = 0, n = 0;
     double t0 = mono_s();
     for (;;) {
         long least = atomic_load(&t.per_reader[0]);
@@ -340,21 +341,28 @@ static void test_torture(void)
             if (atomic_load(&t.per_reader[i]) < least) least = atomic_load(&t.per_reader[i]);
         if (n >= WANT_PUBLISHES && least >= MIN_READS) break;
         if (mono_s() - t0 > TORTURE_MAX_S) break;
+        /* A reader descheduled while it holds the back slot makes the
+         * writer give up after its timeout (EBUSY): legitimate on a starved
+         * machine, and it must change nothing. */
+        uint64_t before = cvr_shm_generation(t.s);
         cvr_shm_write_t ww;
         if (cvr_shm_write_begin(t.s, &ww, 2000, msg, sizeof msg) != 0) {
             busy++;
-            n++;
+            busy_changed += cvr_shm_generation(t.s) != before;
             continue;
         }
         float v = (float)(ww.base_generation + 1);
         float *x = cvr_shm_write_xyz(&ww);
         for (int i = 0; i < 3 * NV; i++) x[i] = v;
-        if (cvr_shm_write_publish(&ww, &g, msg, sizeof msg) != 0) busy++;
+        if (cvr_shm_write_publish(&ww, &g, msg, sizeof msg) != 0) {
+            TU_CHECK(0, "publish %d: %s", n, msg);
+            break;
+        }
         n++;
     }
     atomic_store(&t.stop, 1);
     for (int i = 0; i < 3; i++) pthread_join(th[i], NULL);
-    TU_CHECK(busy == 0, "writer never timed out (%d)", busy);
+    TU_CHECK(busy_changed == 0, "a write that timed out changed nothing (%d of %d timed out)", busy_changed, busy);
     TU_CHECK(g == 3 + (uint64_t)n && n >= MIN_PUBLISHES, "%d generations published (at %llu)", n,
              (unsigned long long)g);
     for (int i = 0; i < 3; i++)
@@ -364,7 +372,8 @@ static void test_torture(void)
     TU_CHECK(atomic_load(&t.torn) == 0, "no torn snapshot (%ld)", atomic_load(&t.torn));
     TU_CHECK(atomic_load(&t.backwards) == 0, "generations never go backwards (%ld)", atomic_load(&t.backwards));
     TU_CHECK(atomic_load(&t.s->hdr->readers[0]) == 0 && atomic_load(&t.s->hdr->readers[1]) == 0, "no reader left");
-    printf("torture: %d publishes, %ld whole reads in %.1f s\n", n, atomic_load(&t.reads), mono_s() - t0);
+    printf("torture: %d publishes (%d writes timed out), %ld whole reads in %.1f s\n", n, busy,
+           atomic_load(&t.reads), mono_s() - t0);
     cvr_shm_unmap(t.s);
 }
 
