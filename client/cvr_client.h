@@ -175,7 +175,9 @@ typedef struct cvr_shm_writer cvr_shm_writer_t;
 
 /* Map the segment "{shm_prefix}{id}" (prefix NULL: $CVR_SHM_PREFIX, else
  * "/cvrd-") read-write and check its magic and version.  CVR_ENOTFOUND if
- * there is no such segment, CVR_EVERSION for another layout version. */
+ * there is no such segment, CVR_EVERSION for another layout version,
+ * CVR_EFORBIDDEN for a segment of another user or writable by others (the
+ * simulator must run as the daemon's user). */
 int  cvr_shm_writer_attach(const char *shm_prefix, const char *id, cvr_shm_writer_t **out,
                            cvr_client_error_t *err);
 /* Same, by the object's full name (GRID "shm", e.g. "/cvrd-bluntfin"). */
