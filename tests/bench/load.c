@@ -303,7 +303,7 @@ int main(int argc, char **argv)
         int m = 0;
         long st[MAXSTATUS] = { 0 };
         for (int k = 0; k < nclients; k++) {
-            memcpy(all + m, c[k].kinds[kind].ms, (size_t)c[k].kinds[kind].n * sizeof *all);
+            if (c[k].kinds[kind].n) memcpy(all + m, c[k].kinds[kind].ms, (size_t)c[k].kinds[kind].n * sizeof *all);
             m += c[k].kinds[kind].n;
             for (int s = 0; s < MAXSTATUS; s++) st[s] += c[k].status[kind][s];
         }

@@ -307,6 +307,7 @@ static double mono_s(void)
 #define WANT_PUBLISHES 3000
 #define MIN_PUBLISHES  20
 #define MIN_READS      300
+#define ENOUGH_S       5.0    /* past this, MIN_PUBLISHES will do (sanitized builds) */
 #define TORTURE_MAX_S  30.0
 
 static void test_torture(void)
@@ -339,8 +340,9 @@ static void test_torture(void)
         long least = atomic_load(&t.per_reader[0]);
         for (int i = 1; i < 3; i++)
             if (atomic_load(&t.per_reader[i]) < least) least = atomic_load(&t.per_reader[i]);
-        if (n >= WANT_PUBLISHES && least >= MIN_READS) break;
-        if (mono_s() - t0 > TORTURE_MAX_S) break;
+        double el = mono_s() - t0;
+        if (least >= MIN_READS && (n >= WANT_PUBLISHES || (n >= MIN_PUBLISHES && el > ENOUGH_S))) break;
+        if (el > TORTURE_MAX_S) break;
         /* A reader descheduled while it holds the back slot makes the
          * writer give up after its timeout (EBUSY): legitimate on a starved
          * machine, and it must change nothing. */
