@@ -123,7 +123,8 @@ done
 
 # ---- 4. SIGTERM under load -------------------------------------------------------
 http POST /v1/grids -d '{"id":"load","generator":{"name":"warped_box","dims":[40,40,40]}}'
-slow='{"grid":"load","width":400,"height":400,"sample_distance":0.004}'
+render_for_ms load 1500 ',"sample_distance":0.004'   # ~1.5 s alone, on any build
+slow=$RFM_JSON side=$RFM_SIDE
 pids=()
 for j in 1 2 3 4; do
     curl -s -m 60 -o "$WORK/term$j.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/term$j.code" &
@@ -133,7 +134,7 @@ done
 curl -s -m 60 --limit-rate 1M -o "$WORK/termput.json" -w '%{http_code}' -X PUT "$URL/v1/grids/s/vertices" \
     -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/v1.bin" >"$WORK/termput.code" &
 pids+=($!)
-wait_metric '^cvrd_render_queue_depth 4'
+check "4 renders in flight" wait_metric '^cvrd_render_queue_depth 4'
 sleep 0.3
 kill -TERM "$DPID"
 wait_daemon; rc=$?
@@ -141,7 +142,7 @@ for p in "${pids[@]}"; do wait "$p"; done
 check "SIGTERM with 4 renders and a PUT in flight: exit 0" test "$rc" -eq 0
 n200=0
 for j in 1 2 3 4; do
-    [ "$(cat "$WORK/term$j.code")" = 200 ] && [ "$("$CVRT" pnghash "$WORK/term$j.png" | cut -d' ' -f1)" = 400x400 ] && n200=$((n200 + 1))
+    [ "$(cat "$WORK/term$j.code")" = 200 ] && [ "$("$CVRT" pnghash "$WORK/term$j.png" | cut -d' ' -f1)" = "${side}x${side}" ] && n200=$((n200 + 1))
 done
 check "  every render in flight got its whole 200 PNG ($n200 of 4)" test "$n200" = 4
 check "  the PUT in flight got its 200 ($(cat "$WORK/termput.code"))" test "$(cat "$WORK/termput.code")" = 200

@@ -96,10 +96,26 @@ http() {
     [ "$m" = HEAD ] && mflag=(-I)
     CODE=$(curl -s -m 60 -o "$WORK/body" -D "$WORK/hdrs" -w '%{http_code}' "${mflag[@]}" "$@" "$URL$p")
 }
+# render_for_ms GRID MS [EXTRA]: sets RFM_JSON, a render request of GRID (EXTRA:
+# more members, ',"k":v') sized so that it takes about MS on this daemon -
+# measured with a 200x200 render first, so that a test that needs a render
+# in flight gets one as long on a sanitized build as on a release build
+# (RFM_SIDE: its width = height, 64..1600).
+render_for_ms() {
+    local g=$1 ms=$2 extra=${3:-} t0 t1
+    t0=$(date +%s%N)
+    curl -s -m 120 -o /dev/null -X POST "$URL/v1/render" -d "{\"grid\":\"$g\",\"width\":200,\"height\":200$extra}"
+    t1=$(date +%s%N)
+    RFM_SIDE=$(awk -v ms="$ms" -v d="$(( (t1 - t0) / 1000000 + 1 ))" \
+        'BEGIN { s = int(200 * sqrt(ms / d)); if (s < 64) s = 64; if (s > 1600) s = 1600; print s }')
+    RFM_JSON="{\"grid\":\"$g\",\"width\":$RFM_SIDE,\"height\":$RFM_SIDE$extra}"
+}
+
 # wait_metric REGEX: until a line of /metrics matches (bounded: ~30 s; the
 # check that follows fails if it never does).
 wait_metric() {
-    for _ in $(seq 1000); do curl -s -m 5 "$URL/metrics" | grep -q -- "$1" && return 0; sleep 0.02; done
+    local end=$((SECONDS + 30))
+    while [ $SECONDS -lt $end ]; do curl -s -m 5 "$URL/metrics" | grep -q -- "$1" && return 0; sleep 0.02; done
     return 1
 }
 jget() { "${CVRT:?jget needs CVRT}" json "$WORK/body" "$1" 2>/dev/null; }

@@ -355,12 +355,13 @@ check "  grids gauge = $ngr" test "$(m cvrd_grids)" = "$ngr"
 check "  shm bytes > 1 MB" test "$(m cvrd_shm_bytes)" -gt 1000000
 
 # ---- limits: queue, hang-up cancel, connections, timeout, body ------------------
-# ~2-4 s on the 2-core box: compositing sub-steps dominate, so it stays slow
-# however fast the traversal becomes.
-slow='{"grid":"delta_wing","width":1000,"height":1000,"sample_distance":0.01}'
+# A render of ~3 s on this daemon (one render thread): compositing sub-steps
+# dominate, so it stays slow however fast the traversal becomes.
 stop_daemon; check "SIGTERM: exit 0" test $? -eq 0
 check "  log says the grids stay" grep -q "grids stay in shared memory" "$LOG"
 start_daemon limits --threads 1 --max-queue 1 --max-connections 3 --timeout 4 --max-body 4096 || { bad "start"; finish; }
+render_for_ms delta_wing 3000 ',"sample_distance":0.01'
+slow=$RFM_JSON slow_side=$RFM_SIDE
 curl -s -m 60 -o "$WORK/slow.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/slow.code" &
 cpid=$!
 wait_metric '^cvrd_render_queue_depth 1'
@@ -430,7 +431,7 @@ check "during shutdown new connections are refused (got '$code')" test "$code" =
 wait_daemon; rc=$?
 wait "$cpid"
 check "SIGTERM during a render: exit 0" test $rc -eq 0
-check "  the render in flight still got its 200 PNG" test "$(cat "$WORK/slow.code")" = 200 -a "$("$CVRT" pnghash "$WORK/slow.png" | cut -d' ' -f1)" = 1000x1000
+check "  the render in flight still got its 200 PNG" test "$(cat "$WORK/slow.code")" = 200 -a "$("$CVRT" pnghash "$WORK/slow.png" | cut -d' ' -f1)" = "${slow_side}x${slow_side}"
 
 # ---- restart: the grids are found again -------------------------------------
 start_daemon again --data-dir "$DATA" || { bad "restart"; finish; }
