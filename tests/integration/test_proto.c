@@ -184,7 +184,11 @@ static void test_docs(void)
     says("API.md", api, "`--max-vertices` (%s per grid), %d per image side and %s pixels",
          grouped(CVR_SERVE_MAX_VERTICES), CVR_MAX_IMAGE_SIDE, grouped(CVR_MAX_IMAGE_PIXELS));
     says("API.md", api, "`--max-queue` (%d renders", CVR_MAX_QUEUE_DEFAULT);
-    says("API.md", api, "`--max-connections` (%d;", CVR_MAX_CONNECTIONS_DEFAULT);
+    says("API.md", api, "`--max-connections` (%d) in total and `--max-connections-per-ip` (%d from one client",
+         CVR_MAX_CONNECTIONS_DEFAULT, CVR_MAX_PER_IP_DEFAULT);
+    says("API.md", api, "`--header-timeout` (%d s)", CVR_HEADER_TIMEOUT_DEFAULT_S);
+    says("API.md", api, "`--body-timeout` (%d s)", CVR_BODY_TIMEOUT_DEFAULT_S);
+    says("API.md", api, "`--timeout` (%d s)", CVR_TIMEOUT_DEFAULT_S);
     says("API.md", api, "N 1..%d (default %d)", CVR_HIST_BINS_MAX, CVR_HIST_BINS_DEFAULT);
     says("API.md", api, "| %d | 1..%d, product <= %s", CVR_DEFAULT_IMAGE_SIDE, CVR_MAX_IMAGE_SIDE,
          grouped(CVR_MAX_IMAGE_PIXELS));
@@ -192,11 +196,16 @@ static void test_docs(void)
          CVR_TILE_SIZE_MAX);
     says("API.md", api, "at most %d points", CVR_TF_MAX_POINTS);
     says("API.md", api, "[--max-queue %d] [--max-body %lld]", CVR_MAX_QUEUE_DEFAULT, CVR_MAX_BODY_DEFAULT);
-    says("API.md", api, "[--max-vertices %lld] [--max-connections %d] [--timeout %d]", CVR_SERVE_MAX_VERTICES,
-         CVR_MAX_CONNECTIONS_DEFAULT, CVR_TIMEOUT_DEFAULT_S);
+    says("API.md", api, "[--max-vertices %lld] [--max-connections %d] [--max-connections-per-ip %d]",
+         CVR_SERVE_MAX_VERTICES, CVR_MAX_CONNECTIONS_DEFAULT, CVR_MAX_PER_IP_DEFAULT);
+    says("API.md", api, "[--timeout %d] [--header-timeout %d] [--body-timeout %d]", CVR_TIMEOUT_DEFAULT_S,
+         CVR_HEADER_TIMEOUT_DEFAULT_S, CVR_BODY_TIMEOUT_DEFAULT_S);
     says("DECISIONS.md", dec, "`--max-body` %lld MiB", CVR_MAX_BODY_DEFAULT >> 20);
     says("DECISIONS.md", dec, "`--max-connections` (default %d)", CVR_MAX_CONNECTIONS_DEFAULT);
     says("DECISIONS.md", dec, "`--timeout` %d s", CVR_TIMEOUT_DEFAULT_S);
+    says("DECISIONS.md", dec, "`--max-connections-per-ip`, default %d", CVR_MAX_PER_IP_DEFAULT);
+    says("DECISIONS.md", dec, "`--header-timeout` (%d s)", CVR_HEADER_TIMEOUT_DEFAULT_S);
+    says("DECISIONS.md", dec, "`--body-timeout` (%d s)", CVR_BODY_TIMEOUT_DEFAULT_S);
     says("DECISIONS.md", dec, "`--max-vertices` %s per grid", grouped(CVR_SERVE_MAX_VERTICES));
     says("DECISIONS.md", dec, "`--max-queue` %d", CVR_MAX_QUEUE_DEFAULT);
     says("DECISIONS.md", dec, "Room for %d fields", CVR_MAX_FIELDS);
