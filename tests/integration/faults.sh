@@ -109,6 +109,13 @@ for round in 1 2 3 4 5; do
              --data-binary @"$WORK/v$(( j % 2 + 1 )).bin" || break
       done ) &
     lpid=$!
+    # at least one PUT of this round completed (bounded), then a little more
+    g0=$(curl -s "$URL/v1/grids/s" | "$CVRT" json /dev/stdin generation 2>/dev/null)
+    for _ in $(seq 300); do
+        g1=$(curl -s "$URL/v1/grids/s" | "$CVRT" json /dev/stdin generation 2>/dev/null)
+        [ "${g1:-0}" -gt "${g0:-0}" ] && break
+        sleep 0.1
+    done
     sleep "0.$((round * 7))"
     kill -9 "$DPID"; wait "$DPID" 2>/dev/null; wait "$lpid" 2>/dev/null
     start_daemon "put$round" --no-demo || { bad "restart"; finish; }

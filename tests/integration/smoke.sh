@@ -355,21 +355,21 @@ check "  grids gauge = $ngr" test "$(m cvrd_grids)" = "$ngr"
 check "  shm bytes > 1 MB" test "$(m cvrd_shm_bytes)" -gt 1000000
 
 # ---- limits: queue, hang-up cancel, connections, timeout, body ------------------
-# A render of ~3 s on this daemon (one render thread): compositing sub-steps
+# A render of ~6 s on this daemon (one render thread): compositing sub-steps
 # dominate, so it stays slow however fast the traversal becomes.
 stop_daemon; check "SIGTERM: exit 0" test $? -eq 0
 check "  log says the grids stay" grep -q "grids stay in shared memory" "$LOG"
 start_daemon limits --threads 1 --max-queue 1 --max-connections 3 --timeout 4 --max-body 4096 || { bad "start"; finish; }
-render_for_ms delta_wing 3000 ',"sample_distance":0.01'
+render_for_ms delta_wing 6000 ',"sample_distance":0.01'
 slow=$RFM_JSON slow_side=$RFM_SIDE
 curl -s -m 60 -o "$WORK/slow.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$slow" >"$WORK/slow.code" &
 cpid=$!
 wait_metric '^cvrd_render_queue_depth 1'
 http POST /v1/render -d '{"grid":"box","width":8,"height":8}'
+kill "$cpid" 2>/dev/null; wait "$cpid" 2>/dev/null   # then the client hangs up mid-render
 expect_error "second render while the queue (max 1) is full" 503 overloaded
 check "  Retry-After" test -n "$(hdr Retry-After)"
 check "  names the limit max_queue" test "$(jget error.limit)" = max_queue
-kill "$cpid" 2>/dev/null; wait "$cpid" 2>/dev/null   # the client hangs up mid-render
 wait_metric '^cvrd_renders_total{result="canceled"} 1'
 check "client hang-up cancels the render" curl -s "$URL/metrics" -o "$WORK/m2"
 check "  counted as canceled" grep -q '^cvrd_renders_total{result="canceled"} 1' "$WORK/m2"
