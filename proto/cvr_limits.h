@@ -21,6 +21,7 @@
 #define CVR_MAX_DIM               (1 << 20)   /* vertices per axis, at most */
 #define CVR_PATH_LEN_MAX          1023        /* a PLOT3D path in a request, characters */
 #define CVR_PLOT3D_MAX_BLOCKS     4096        /* blocks of a multi-block file: "block" is 0..4095 */
+#define CVR_MAX_BLOCKS            256         /* blocks of one grid (a shared-memory segment each) */
 #define CVR_DEFAULT_MAX_VERTICES  (64LL << 20)  /* offline loads (cvrd render, info, bench): 67M */
 #define CVR_SERVE_MAX_VERTICES    (4LL << 20)   /* cvrd serve --max-vertices default: 4,194,304 */
 #define CVR_MAX_VERTICES_HARD     (256LL << 20) /* --max-vertices at most: 268,435,456 */
@@ -61,6 +62,8 @@ _Static_assert(CVR_MAX_IMAGE_PIXELS <= INT32_MAX, "pixel indices are int");
 _Static_assert((int64_t)CVR_MAX_IMAGE_SIDE * CVR_MAX_IMAGE_SIDE >= CVR_MAX_IMAGE_PIXELS,
                "the pixel limit is the binding one for square images");
 _Static_assert(CVR_MAX_DIM <= INT32_MAX, "grid dims are int32_t");
+_Static_assert(CVR_MAX_BLOCKS <= CVR_PLOT3D_MAX_BLOCKS && CVR_MAX_BLOCKS <= UINT16_MAX,
+               "a grid's blocks are a file's blocks; block indices fit 16 bits");
 _Static_assert(CVR_SERVE_MAX_VERTICES <= CVR_MAX_VERTICES_HARD &&
                CVR_DEFAULT_MAX_VERTICES <= CVR_MAX_VERTICES_HARD &&
                CVR_MAX_VERTICES_HARD <= CVR_RENDER_MAX_VERTICES,

@@ -7,7 +7,9 @@
  * ceil(d / sample_distance) equal sub-steps.  Each sample adds
  * C += T alpha c(s), T -= T alpha, alpha = 1 - exp(-x) = 1 - (1-a)^(d/unit).
  * Accumulators hold premultiplied colour and transmittance T = 1 - A; the
- * background goes under at the end and the PNG gets straight alpha.
+ * background goes under at the end and the PNG gets straight alpha.  In a
+ * multi-block render the buffers also carry run ends (cvr_seg_run_end):
+ * there the pixel's accumulator becomes a run (runs.h) and starts again.
  */
 #include "compose.h"
 
@@ -17,7 +19,10 @@
 
 #include <immintrin.h>
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
+
+#include "runs.h"
 
 #include "tfsample.h"
 
@@ -55,12 +60,43 @@ static inline __m256 seg_alpha8(__m256 x)
 }
 #endif
 
+/* A run ends (multi-block): the pixel's accumulator becomes a run record
+ * unless nothing was composited into it, and starts afresh. */
+static __attribute__((noinline)) void run_end(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *sg)
+{
+    const uint32_t pix = sg->pix & ~CVR_SEG_RUN_END;
+    float *acc = &ws->acc[4 * pix], z[2];
+    memcpy(z, sg, sizeof z);
+    if (acc[3] < 1.0f || acc[0] != 0.0f || acc[1] != 0.0f || acc[2] != 0.0f) {
+        if (ws->nruns == ws->runs_cap) {
+            size_t cap = ws->runs_cap ? 2 * ws->runs_cap : 4096;
+            cvr_run_t *r = realloc(ws->runs, cap * sizeof *r);
+            if (r) ws->runs = r;
+            cvr_run_t *t = r ? realloc(ws->runs_sorted, cap * sizeof *t) : NULL;
+            if (t) ws->runs_sorted = t;
+            if (!t) {
+                ws->runs_fail = 1;
+                goto reset;
+            }
+            ws->bytes += (cap - ws->runs_cap) * 2 * sizeof *r;
+            ws->runs_cap = cap;
+        }
+        ws->runs[ws->nruns++] = (cvr_run_t){ z[0], z[1], { acc[0], acc[1], acc[2], 1.0f - acc[3] }, rc->block, pix };
+    }
+reset:
+    acc[0] = acc[1] = acc[2] = 0.0f, acc[3] = 1.0f;
+}
+
 /* Sub-steps no longer than sample_distance: one segment at a time. */
-static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg)
+static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg, int runs)
 {
     const cvr_tf_t *tf = rc->tf;
     const float tmin = 1.0f - rc->et, sd = rc->sdist;
     for (const cvr_seg_t *sg = segs, *end = segs + nseg; sg < end; sg++) {
+        if (runs && (sg->pix & CVR_SEG_RUN_END)) {
+            run_end(rc, ws, sg);
+            continue;
+        }
         float *acc = &ws->acc[4 * sg->pix];
         int n = (int)ceilf(sg->len / sd);
         if (n < 1) n = 1;
@@ -79,13 +115,12 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_s
  * and transmittance T = 1 - A, kept as is so a flush changes nothing).
  * In chunks: first what each segment contributes on its own (transfer
  * function sample, opacity, 8 at a time), then the serial part per pixel:
- * C += T alpha c, T -= T alpha, until T falls to 1 - early_termination. */
-void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg)
+ * C += T alpha c, T -= T alpha, until T falls to 1 - early_termination.
+ * runs is a constant at both calls below: the single-block compositor has
+ * no run-end test. */
+static inline __attribute__((always_inline)) void compose_chunks(const cvr_rctx_t *rc, cvr_wscratch_t *ws,
+                                                                const cvr_seg_t *segs, size_t nseg, const int runs)
 {
-    if (rc->sdist > 0) {
-        flush_substeps(rc, ws, segs, nseg);
-        return;
-    }
     enum { CHUNK = 64 };
     const cvr_tf_t *tf = rc->tf;
     const float tmin = 1.0f - rc->et;
@@ -106,6 +141,10 @@ void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t 
 #endif
         for (int i = 0; i < n;) {
             const uint32_t pix = sg[i].pix;
+            if (runs && (pix & CVR_SEG_RUN_END)) {
+                run_end(rc, ws, &sg[i++]);
+                continue;
+            }
             float *acc = &ws->acc[4 * pix];
             __m128 C = _mm_loadu_ps(acc);   /* lane 3 (T) is recomputed below */
             float T = acc[3];
@@ -121,15 +160,23 @@ void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t 
     }
 }
 
-void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h)
+void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg)
 {
-    cvr_image_t *im = rc->img;
-    const __m128 bg = _mm_loadu_ps(rc->bg), one = _mm_set1_ps(1.0f), zero = _mm_setzero_ps();
+    if (rc->sdist > 0) flush_substeps(rc, ws, segs, nseg, rc->runs);
+    else if (CVR_UNLIKELY(rc->runs)) compose_chunks(rc, ws, segs, nseg, 1);
+    else compose_chunks(rc, ws, segs, nseg, 0);
+}
+
+/* Background under the accumulators, pixels out: one implementation for
+ * renders and for runs composited by cvr_runs_write_tile. */
+static void put_tile(cvr_image_t *im, const float bgp[4], const float *accs, int x0, int y0, int w, int h)
+{
+    const __m128 bg = _mm_loadu_ps(bgp), one = _mm_set1_ps(1.0f), zero = _mm_setzero_ps();
     const __m128 k255 = _mm_set1_ps(255.0f), half = _mm_set1_ps(0.5f);
     for (int y = 0; y < h; y++)
         for (int x = 0; x < w; x++) {
             /* premultiplied: C + T bg.rgb, A + T bg.a; then straight 8-bit */
-            const __m128 acc = _mm_loadu_ps(&ws->acc[4 * (y * w + x)]);
+            const __m128 acc = _mm_loadu_ps(&accs[4 * (y * w + x)]);
             const __m128 T = _mm_shuffle_ps(acc, acc, 0xff);
             const __m128 base = _mm_blend_ps(acc, _mm_sub_ps(one, T), 0x8);   /* r g b A */
             const __m128 pre = _mm_add_ps(base, _mm_mul_ps(T, bg));
@@ -144,4 +191,18 @@ void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, 
             const uint32_t px = (uint32_t)_mm_cvtsi128_si32(b8);
             memcpy(&im->rgba8[o], &px, 4);
         }
+}
+
+void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h)
+{
+    put_tile(rc->img, rc->bg, ws->acc, x0, y0, w, h);
+}
+
+void cvr_runs_write_tile(cvr_image_t *im, const float background[4], const float *acc, int x0, int y0, int w,
+                         int h)
+{
+    float bg[4];
+    for (int i = 0; i < 3; i++) bg[i] = background[i] * background[3];   /* as the render does */
+    bg[3] = background[3];
+    put_tile(im, bg, acc, x0, y0, w, h);
 }

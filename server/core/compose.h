@@ -28,7 +28,21 @@ typedef struct cvr_seg {
     uint32_t pix;
 } cvr_seg_t;
 
-/* Composites nseg segments into ws->acc. */
+/* The end of a run, in a segment buffer (multi-block grids, runs.h): pix
+ * has CVR_SEG_RUN_END set, the first two words are the run's depths z0, z1
+ * and the third is 0, so the per-segment colour and opacity code (which
+ * runs over every buffered entry) reads a harmless zero-length segment.
+ * The compositor turns the pixel's accumulator into a cvr_run_t in
+ * ws->runs and resets it to (0, 0, 0, 1). */
+#define CVR_SEG_RUN_END 0x80000000u
+static inline void cvr_seg_run_end(cvr_seg_t *sg, uint32_t pix, float z0, float z1)
+{
+    const float w[3] = { z0, z1, 0.0f };
+    __builtin_memcpy(sg, w, sizeof w);
+    sg->pix = pix | CVR_SEG_RUN_END;
+}
+
+/* Composites nseg segments (and run ends) into ws->acc. */
 void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg);
 
 /* Puts the background under the tile's accumulators and writes its pixels

@@ -232,3 +232,18 @@ int cvr_generate(const char *name, const cvr_gen_opts_t *opts, cvr_grid_t **out,
     *out = g;
     return 0;
 }
+
+int cvr_generate_blocks(const char *name, const cvr_gen_opts_t *opts, cvr_blocks_t *out, cvr_err_t *err)
+{
+    cvr_blocks_init(out);
+    cvr_grid_t *g;
+    int rc = cvr_generate(name, opts, &g, err);
+    if (rc) return rc;
+    int32_t parts[3] = { 1, 1, 1 };
+    for (int a = 0; opts && a < 3; a++)
+        if (opts->blocks[a] > 1) parts[a] = opts->blocks[a];
+    if (parts[0] == 1 && parts[1] == 1 && parts[2] == 1) return cvr_blocks_add(out, g, "generator", err);
+    rc = cvr_blocks_split(g, parts, "generator.blocks", out, err);
+    cvr_grid_destroy(g);
+    return rc;
+}

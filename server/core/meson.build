@@ -4,6 +4,7 @@ core_src = files(
   '../../proto/cvr_error.c',  # error codes (the protocol's X-macro table)
   '../../proto/cvr_file.c',   # bounded whole-file reads
   'grid.c',      # grid model, bounds, ranges
+  'blocks.c',    # multi-block grids: sets of blocks, splitting
   'plot3d.c',    # PLOT3D reader and probe
   'gen.c',       # built-in generators (demo grids, fixtures)
   'camera.c',    # VTK camera, ResetCamera, azimuth/elevation/zoom
@@ -14,6 +15,7 @@ core_src = files(
   'bucket.c',    # exterior triangles -> tiles -> per-pixel entry buckets
   'traverse.c',  # cell-to-cell ray traversal
   'compose.c',   # segment compositing
+  'runs.c',      # multi-block: runs sorted and merged per pixel
   'image.c',     # RGBA buffers
   'clip.c',      # near-plane clipping: clipped triangles, caps
   'render.c',    # stages, tiles, stats

@@ -443,30 +443,33 @@ static int detect(const uint8_t *buf, size_t len, const char *name, int kind, la
 /* Loading                                                                   */
 /* ------------------------------------------------------------------------ */
 
-typedef struct pick {
-    int         want;
-    block_loc_t loc;
-    int         found;
-} pick_t;
+/* Every block's location, in order (L->nblocks of them, known from detect). */
+typedef struct locs {
+    block_loc_t *loc;
+    int          n, cap;
+} locs_t;
 
-static int pick_visit(void *ctx, const layout_t *L, const uint8_t *buf, const block_loc_t *loc)
+static int locs_visit(void *ctx, const layout_t *L, const uint8_t *buf, const block_loc_t *loc)
 {
     (void)L;
     (void)buf;
-    pick_t *p = ctx;
-    if (loc->index != p->want) return 0;
-    p->loc = *loc;
-    p->found = 1;
-    return 1; /* stop: the rest was validated by detect() */
+    locs_t *p = ctx;
+    if (p->n < p->cap) p->loc[p->n++] = *loc;
+    return 0;
 }
 
-static int locate(const uint8_t *buf, size_t len, layout_t *L, int block, block_loc_t *loc)
+/* Locations of all L->nblocks blocks (the walk was validated by detect()).
+ * Returns a malloc'ed array, or NULL when out of memory or inconsistent. */
+static block_loc_t *locate_all(const uint8_t *buf, size_t len, layout_t *L)
 {
-    pick_t p = { .want = block };
+    locs_t p = { .loc = malloc((size_t)L->nblocks * sizeof *p.loc), .cap = L->nblocks };
+    if (!p.loc) return NULL;
     walk_t w = { .buf = buf, .len = len, .L = L };
-    walk(&w, pick_visit, &p);
-    *loc = p.loc;
-    return p.found ? 0 : -1;
+    if (walk(&w, locs_visit, &p) != 0 || p.n != L->nblocks) {
+        free(p.loc);
+        return NULL;
+    }
+    return p.loc;
 }
 
 /* float64 -> float32 for stored values: must stay finite. */
@@ -487,81 +490,41 @@ static inline float sat_f32(double v)
     return (float)v;
 }
 
-int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
-                        const void *q, size_t q_len, const char *q_name,
-                        const cvr_plot3d_opts_t *opts, cvr_grid_t **out, cvr_err_t *err)
+/* One block of the file into a new owning grid: xyz (and IBLANK) from
+ * block bx of the XYZ file, the Q arrays and derived fields from block bq
+ * of the Q file when qb is non-NULL.  Returns 0 and *out, or a code with a
+ * message naming the file and the block. */
+static int load_block(const uint8_t *xb, const layout_t *LX, const block_loc_t *bx, const char *xyz_name,
+                      const uint8_t *qb, const layout_t *LQ, const block_loc_t *bq, const char *q_name,
+                      int iblank, cvr_grid_t **out, cvr_err_t *err)
 {
-    cvr_plot3d_opts_t o = { 0, CVR_IBLANK_HONOR, 0 };
-    if (opts) o = *opts;
-    if (!xyz_name) xyz_name = "xyz";
-    if (!q_name) q_name = "q";
-    if (!xyz || !out)
-        return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load_mem: no XYZ buffer");
-    if (o.max_vertices <= 0) o.max_vertices = CVR_DEFAULT_MAX_VERTICES;
-    if (o.iblank != CVR_IBLANK_HONOR && o.iblank != CVR_IBLANK_IGNORE)
-        return cvr_err_set(err, CVR_EINVAL, "iblank", "%s: iblank mode %d is not honor or ignore",
-                           xyz_name, o.iblank);
-    if (o.block < 0)
-        return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d is negative", xyz_name, o.block);
-
-    const uint8_t *xb = xyz, *qb = q;
-    layout_t LX, LQ;
-    block_loc_t bx, bq;
-    int rc = detect(xb, xyz_len, xyz_name, 'X', &LX, err);
-    if (rc) return rc;
-    if (o.block >= LX.nblocks)
-        return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d does not exist (%d block%s)",
-                           xyz_name, o.block, LX.nblocks, LX.nblocks == 1 ? "" : "s");
-    if (locate(xb, xyz_len, &LX, o.block, &bx))
-        return cvr_err_set(err, CVR_EINTERNAL, xyz_name, "%s: block %d vanished", xyz_name, o.block);
-    int64_t d64[3] = { bx.dims[0], bx.dims[1], bx.dims[2] };
-    rc = cvr_grid_check_dims(d64, o.max_vertices, xyz_name, err);
-    if (rc) return rc;
-
-    if (qb) {
-        rc = detect(qb, q_len, q_name, 'Q', &LQ, err);
-        if (rc) return rc;
-        if (LQ.nblocks != LX.nblocks)
-            return cvr_err_set(err, CVR_EFORMAT, q_name, "%s: %d block%s but %s has %d",
-                               q_name, LQ.nblocks, LQ.nblocks == 1 ? "" : "s", xyz_name,
-                               LX.nblocks);
-        if (locate(qb, q_len, &LQ, o.block, &bq))
-            return cvr_err_set(err, CVR_EINTERNAL, q_name, "%s: block %d vanished", q_name, o.block);
-        if (memcmp(bq.dims, bx.dims, sizeof bx.dims))
-            return cvr_err_set(err, CVR_EFORMAT, q_name,
-                               "%s: block %d is %dx%dx%d but %dx%dx%d in %s", q_name, o.block,
-                               bq.dims[0], bq.dims[1], bq.dims[2], bx.dims[0], bx.dims[1],
-                               bx.dims[2], xyz_name);
-    }
-
     cvr_grid_t *g = NULL;
-    rc = cvr_grid_create(bx.dims, qb ? 7 : 0, q_names,
-                         LX.iblank && o.iblank == CVR_IBLANK_HONOR, &g, err);
+    int rc = cvr_grid_create(bx->dims, qb ? 7 : 0, q_names, LX->iblank && iblank == CVR_IBLANK_HONOR, &g, err);
     if (rc) return rc;
-
-    const int64_t n = bx.n;
-    const int px = LX.prec, bex = LX.be;
+    const int b = bx->index;
+    const int64_t n = bx->n;
+    const int px = LX->prec, bex = LX->be;
     for (int a = 0; a < 3; a++) {
-        const uint8_t *src = xb + bx.data + (size_t)a * (size_t)px * (size_t)n;
+        const uint8_t *src = xb + bx->data + (size_t)a * (size_t)px * (size_t)n;
         for (int64_t v = 0; v < n; v++)
             if (CVR_UNLIKELY(!to_f32(get_real(src + (size_t)px * (size_t)v, px, bex),
                                      &g->xyz[3 * v + a]))) {
                 rc = cvr_err_set(err, CVR_ENONFINITE, xyz_name,
                                  "%s: block %d: %c of vertex %lld is %g (not a finite float32)",
-                                 xyz_name, o.block, "xyz"[a], (long long)v,
+                                 xyz_name, b, "xyz"[a], (long long)v,
                                  get_real(src + (size_t)px * (size_t)v, px, bex));
                 goto fail;
             }
     }
     if (g->blank) {
-        const uint8_t *src = xb + bx.data + 3 * (size_t)px * (size_t)n;
+        const uint8_t *src = xb + bx->data + 3 * (size_t)px * (size_t)n;
         for (int64_t v = 0; v < n; v++) g->blank[v] = get_i32(src + 4 * (size_t)v, bex) > 0;
     }
 
     if (qb) {
-        const int pq = LQ.prec, beq = LQ.be;
+        const int pq = LQ->prec, beq = LQ->be;
         const size_t stride = (size_t)pq * (size_t)n;
-        const uint8_t *src = qb + bq.data;
+        const uint8_t *src = qb + bq->data;
         float *f[7];
         for (int i = 0; i < 7; i++) f[i] = g->fields[i].values;
         for (int64_t v = 0; v < n; v++) {
@@ -571,7 +534,7 @@ int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
                 if (CVR_UNLIKELY(!to_f32(d[i], &f[i][v]))) {
                     rc = cvr_err_set(err, CVR_ENONFINITE, q_name,
                                      "%s: block %d: %s of vertex %lld is %g (not a finite float32)",
-                                     q_name, o.block, q_names[i], (long long)v, d[i]);
+                                     q_name, b, q_names[i], (long long)v, d[i]);
                     goto fail;
                 }
             }
@@ -594,6 +557,103 @@ fail:
     return rc;
 }
 
+int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
+                               const void *q, size_t q_len, const char *q_name,
+                               const cvr_plot3d_opts_t *opts, cvr_blocks_t *out, cvr_err_t *err)
+{
+    cvr_plot3d_opts_t o = { 0, CVR_IBLANK_HONOR, 0 };
+    if (opts) o = *opts;
+    if (!xyz_name) xyz_name = "xyz";
+    if (!q_name) q_name = "q";
+    if (!xyz || !out)
+        return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load_blocks_mem: no XYZ buffer");
+    if (o.max_vertices <= 0) o.max_vertices = CVR_DEFAULT_MAX_VERTICES;
+    if (o.iblank != CVR_IBLANK_HONOR && o.iblank != CVR_IBLANK_IGNORE)
+        return cvr_err_set(err, CVR_EINVAL, "iblank", "%s: iblank mode %d is not honor or ignore",
+                           xyz_name, o.iblank);
+    if (o.block < CVR_PLOT3D_ALL_BLOCKS)
+        return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d is negative", xyz_name, o.block);
+
+    const uint8_t *xb = xyz, *qb = q;
+    layout_t LX, LQ;
+    int rc = detect(xb, xyz_len, xyz_name, 'X', &LX, err);
+    if (rc) return rc;
+    if (o.block >= LX.nblocks)
+        return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d does not exist (%d block%s)",
+                           xyz_name, o.block, LX.nblocks, LX.nblocks == 1 ? "" : "s");
+    const int first = o.block >= 0 ? o.block : 0, last = o.block >= 0 ? o.block : LX.nblocks - 1;
+    if (last - first + 1 > CVR_MAX_BLOCKS)
+        return cvr_err_set(err, CVR_ELIMIT, "block",
+                           "%s: %d blocks exceeds the limit max_blocks=%d (load one with \"block\")",
+                           xyz_name, LX.nblocks, CVR_MAX_BLOCKS);
+    if (qb) {
+        rc = detect(qb, q_len, q_name, 'Q', &LQ, err);
+        if (rc) return rc;
+        if (LQ.nblocks != LX.nblocks)
+            return cvr_err_set(err, CVR_EFORMAT, q_name, "%s: %d block%s but %s has %d",
+                               q_name, LQ.nblocks, LQ.nblocks == 1 ? "" : "s", xyz_name,
+                               LX.nblocks);
+    }
+    block_loc_t *lx = locate_all(xb, xyz_len, &LX), *lq = qb ? locate_all(qb, q_len, &LQ) : NULL;
+    if (!lx || (qb && !lq)) {
+        rc = cvr_err_set(err, CVR_ENOMEM, xyz_name, "%s: out of memory for the block table", xyz_name);
+        goto done;
+    }
+    /* Every size is checked before anything is allocated: the blocks
+     * loaded together are bounded by max_vertices as one grid. */
+    int64_t total = 0;
+    for (int b = first; b <= last; b++) {
+        int64_t d64[3] = { lx[b].dims[0], lx[b].dims[1], lx[b].dims[2] };
+        if ((rc = cvr_grid_check_dims(d64, o.max_vertices, xyz_name, err))) goto done;
+        total += lx[b].n;
+        if (total > o.max_vertices) {
+            rc = cvr_err_set(err, CVR_ELIMIT, xyz_name,
+                             "%s: blocks %d..%d hold more than the limit max_vertices=%lld vertices",
+                             xyz_name, first, b, (long long)o.max_vertices);
+            goto done;
+        }
+        if (qb && memcmp(lq[b].dims, lx[b].dims, sizeof lx[b].dims)) {
+            rc = cvr_err_set(err, CVR_EFORMAT, q_name,
+                             "%s: block %d is %dx%dx%d but %dx%dx%d in %s", q_name, b,
+                             lq[b].dims[0], lq[b].dims[1], lq[b].dims[2], lx[b].dims[0], lx[b].dims[1],
+                             lx[b].dims[2], xyz_name);
+            goto done;
+        }
+    }
+    cvr_blocks_t set;
+    cvr_blocks_init(&set);
+    for (int b = first; b <= last && !rc; b++) {
+        cvr_grid_t *g = NULL;
+        rc = load_block(xb, &LX, &lx[b], xyz_name, qb, &LQ, qb ? &lq[b] : NULL, q_name, o.iblank, &g, err);
+        if (!rc) rc = cvr_blocks_add(&set, g, xyz_name, err);
+    }
+    if (rc) cvr_blocks_free(&set);
+    else *out = set;
+done:
+    free(lx);
+    free(lq);
+    return rc;
+}
+
+int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
+                        const void *q, size_t q_len, const char *q_name,
+                        const cvr_plot3d_opts_t *opts, cvr_grid_t **out, cvr_err_t *err)
+{
+    cvr_plot3d_opts_t o = { 0, CVR_IBLANK_HONOR, 0 };
+    if (opts) o = *opts;
+    if (o.block < 0)
+        return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d is negative", xyz_name ? xyz_name : "xyz",
+                           o.block);
+    if (!out) return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load_mem: no output");
+    cvr_blocks_t set;
+    int rc = cvr_plot3d_load_blocks_mem(xyz, xyz_len, xyz_name, q, q_len, q_name, &o, &set, err);
+    if (rc) return rc;
+    *out = set.b[0];
+    set.owned = 0;   /* the one block is the caller's now */
+    cvr_blocks_free(&set);
+    return 0;
+}
+
 /* The largest file worth reading for max_vertices: the widest encoding is a
  * float64 Q file, 40 bytes per vertex; 64 KiB covers headers and padding. */
 static int64_t file_cap(int64_t max_vertices)
@@ -602,22 +662,47 @@ static int64_t file_cap(int64_t max_vertices)
     return 65536 + 40 * max_vertices;
 }
 
+/* Read the file pair whole (bounded by what max_vertices could need). */
+static int read_pair(const char *xyz_path, const char *q_path, const cvr_plot3d_opts_t *opts, char **xb,
+                     size_t *xl, char **qb, size_t *ql, cvr_err_t *err)
+{
+    int64_t maxv = opts && opts->max_vertices > 0 ? opts->max_vertices : CVR_DEFAULT_MAX_VERTICES;
+    *xb = *qb = NULL;
+    *xl = *ql = 0;
+    int rc = cvr_file_read(xyz_path, file_cap(maxv), xb, xl, err);
+    if (rc) return rc;
+    if (q_path && (rc = cvr_file_read(q_path, file_cap(maxv), qb, ql, err))) {
+        free(*xb);
+        *xb = NULL;
+    }
+    return rc;
+}
+
 int cvr_plot3d_load(const char *xyz_path, const char *q_path, const cvr_plot3d_opts_t *opts,
                     cvr_grid_t **out, cvr_err_t *err)
 {
     if (!xyz_path || !out)
         return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load: no XYZ path");
-    int64_t maxv = opts && opts->max_vertices > 0 ? opts->max_vertices : CVR_DEFAULT_MAX_VERTICES;
-    char *xb = NULL, *qb = NULL;
-    size_t xl = 0, ql = 0;
-    int rc = cvr_file_read(xyz_path, file_cap(maxv), &xb, &xl, err);
+    char *xb, *qb;
+    size_t xl, ql;
+    int rc = read_pair(xyz_path, q_path, opts, &xb, &xl, &qb, &ql, err);
     if (rc) return rc;
-    if (q_path) {
-        rc = cvr_file_read(q_path, file_cap(maxv), &qb, &ql, err);
-        if (rc) goto done;
-    }
     rc = cvr_plot3d_load_mem(xb, xl, xyz_path, qb, ql, q_path, opts, out, err);
-done:
+    free(qb);
+    free(xb);
+    return rc;
+}
+
+int cvr_plot3d_load_blocks(const char *xyz_path, const char *q_path, const cvr_plot3d_opts_t *opts,
+                           cvr_blocks_t *out, cvr_err_t *err)
+{
+    if (!xyz_path || !out)
+        return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load_blocks: no XYZ path");
+    char *xb, *qb;
+    size_t xl, ql;
+    int rc = read_pair(xyz_path, q_path, opts, &xb, &xl, &qb, &ql, err);
+    if (rc) return rc;
+    rc = cvr_plot3d_load_blocks_mem(xb, xl, xyz_path, qb, ql, q_path, opts, out, err);
     free(qb);
     free(xb);
     return rc;

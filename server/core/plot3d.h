@@ -2,7 +2,7 @@
  *
  * Accepts big- or little-endian (auto-detected from the leading ints), with
  * or without Fortran record markers (4- or 8-byte), single or multi-block
- * (a block is chosen), float32 or float64, with or without IBLANK, and
+ * (every block, or one chosen), float32 or float64, with or without IBLANK, and
  * trailing bytes after the last complete block.  Every size is checked
  * against the file length before anything large is allocated: a header can
  * not make the reader allocate more than the file could hold.
@@ -19,12 +19,14 @@
 #include <stdint.h>
 #include <stdio.h>
 
+#include "blocks.h"
 #include "grid.h"
 
 enum { CVR_IBLANK_HONOR = 0, CVR_IBLANK_IGNORE = 1 };
+#define CVR_PLOT3D_ALL_BLOCKS (-1)   /* opts.block of cvr_plot3d_load_blocks: every block */
 
 typedef struct cvr_plot3d_opts {
-    int     block;          /* block to read, default 0 */
+    int     block;          /* block to read, default 0; CVR_PLOT3D_ALL_BLOCKS (load_blocks only) */
     int     iblank;         /* CVR_IBLANK_HONOR (default) or CVR_IBLANK_IGNORE */
     int64_t max_vertices;   /* 0 -> CVR_DEFAULT_MAX_VERTICES */
 } cvr_plot3d_opts_t;
@@ -58,6 +60,19 @@ int cvr_plot3d_load(const char *xyz_path, const char *q_path, const cvr_plot3d_o
 int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
                         const void *q, size_t q_len, const char *q_name,
                         const cvr_plot3d_opts_t *opts, cvr_grid_t **out, cvr_err_t *err);
+
+/* Load every block of the file pair (opts->block CVR_PLOT3D_ALL_BLOCKS) or
+ * block opts->block alone, as a set of blocks with the same fields (a Q
+ * file gives all blocks the fields above).  max_vertices bounds the blocks
+ * loaded together; more than CVR_MAX_BLOCKS of them is CVR_ELIMIT.  The Q
+ * file must have the XYZ file's block count and each block's dims.  Every
+ * block's IBLANK is its own.  Returns 0 and *out (an owning set, caller
+ * frees with cvr_blocks_free), or a code with *out untouched. */
+int cvr_plot3d_load_blocks(const char *xyz_path, const char *q_path, const cvr_plot3d_opts_t *opts,
+                           cvr_blocks_t *out, cvr_err_t *err);
+int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
+                               const void *q, size_t q_len, const char *q_name,
+                               const cvr_plot3d_opts_t *opts, cvr_blocks_t *out, cvr_err_t *err);
 
 /* Describe a file (XYZ or Q, detected).  Returns 0 or a negative code. */
 int cvr_plot3d_probe(const char *path, cvr_plot3d_info_t *info, cvr_err_t *err);

@@ -27,6 +27,7 @@ struct cvr_bentry;
 struct cvr_binitem;
 struct cvr_binjob;
 struct cvr_seg;
+struct cvr_run;   /* runs.h */
 
 typedef struct cvr_wstats {
     double   t_entry, t_trav, t_comp;   /* ms (cvr_clock.h) */
@@ -65,6 +66,13 @@ typedef struct cvr_rctx {
     int                      trace_x, trace_y;
     FILE                    *trace;
     int                      fail;         /* a job ran out of memory */
+    /* Multi-block grids (RENDERING.md): the traversal closes a run where
+     * the ray leaves this block, and before a segment that would raise the
+     * run's optical depth above run_split; the compositor turns each run
+     * into a cvr_run_t.  runs == 0: the single-block path, pixels directly. */
+    int                      runs;
+    uint32_t                 block;        /* this block's index in its grid */
+    float                    run_split;    /* optical depth per run (INFINITY: no split) */
 } cvr_rctx_t;
 
 typedef struct cvr_wscratch {
@@ -75,6 +83,9 @@ typedef struct cvr_wscratch {
     struct cvr_seg    *seg;                /* compose.h: CVR_LANES buffers of seg_cap segments */
     size_t             seg_cap;
     float             *acc;                /* pix_cap * 4: premultiplied rgb, transmittance */
+    struct cvr_run    *runs, *runs_sorted; /* the tile's runs (multi-block), runs_cap each */
+    size_t             nruns, runs_cap;
+    int                runs_fail;          /* a run was dropped: out of memory */
     size_t             bytes;
 } cvr_wscratch_t;
 

@@ -9,6 +9,13 @@
  * the projected vertices (16 bytes per vertex) and the bin lists; tile
  * scratch belongs to the worker and is reused (no allocation per ray or,
  * in steady state, per tile).
+ *
+ * Several blocks: one render context per block (its vertices, bins and
+ * strides; the view, transfer function and image shared), the projection
+ * and bin jobs of all blocks in one batch each, and a tile job that casts
+ * every block's rays of the tile in turn, collecting runs (runs.h), then
+ * sorts and merges them per pixel.  One block takes the path it always
+ * took: the same jobs, the same bits.
  */
 #include "render.h"
 
@@ -44,6 +51,8 @@ static void scratch_free(void *p)
     free(ws->pix_start);
     free(ws->seg);
     free(ws->acc);
+    free(ws->runs);
+    free(ws->runs_sorted);
     free(ws);
 }
 
@@ -76,54 +85,134 @@ static cvr_wscratch_t *scratch_get(cvr_pool_t *pool, int worker, int npix)
     return ws;
 }
 
-/* ---- jobs -------------------------------------------------------------------- */
-typedef struct proj_ctx {
-    cvr_rctx_t *rc;
-    int64_t     chunk;
-    int64_t    *behind;   /* per job */
-} proj_ctx_t;
+/* ---- the render: per-block contexts and their jobs ------------------------ */
+typedef struct proj_job {
+    int     block;
+    int64_t first, count;
+} proj_job_t;
+
+typedef struct render {
+    cvr_rctx_t   *rc;        /* one per block */
+    int           nb;
+    proj_job_t   *pj;
+    int64_t      *behind;    /* per projection job: vertices behind the near plane */
+    int           npj;
+    int          *bin_block; /* per bin job of the batch: its block and its job there */
+    int          *bin_local;
+    int           nbin;
+    const cvr_render_opts_t *o;
+} render_t;
 
 static void project_job(void *ctx, int job, int worker)
 {
-    proj_ctx_t *pc = ctx;
-    cvr_rctx_t *rc = pc->rc;
+    render_t *R = ctx;
+    const proj_job_t *pj = &R->pj[job];
+    cvr_rctx_t *rc = &R->rc[pj->block];
     double t0 = cvr_now_ms();
-    int64_t first = job * pc->chunk, count = pc->chunk;
-    if (first + count > rc->n) count = rc->n - first;
     const float *field = rc->o->field >= 0 ? rc->g->fields[rc->o->field].values : NULL;
-    pc->behind[job] = cvr_project_range(&rc->view, rc->g, field, first, count, rc->pv);
+    R->behind[job] = cvr_project_range(&rc->view, rc->g, field, pj->first, pj->count, rc->pv);
     rc->wst[worker].t_entry += cvr_now_ms() - t0;
 }
 
+static void bin_job(void *ctx, int job, int worker)
+{
+    render_t *R = ctx;
+    cvr_bin_job(&R->rc[R->bin_block[job]], R->bin_local[job], worker);
+}
+
+/* The tile's pixel rectangle. */
+static void tile_rect(const cvr_rctx_t *rc, int tile, int *x0, int *y0, int *w, int *h)
+{
+    *x0 = (tile % rc->tx) * rc->ts, *y0 = (tile / rc->tx) * rc->ts;
+    *w = rc->view.width - *x0 < rc->ts ? rc->view.width - *x0 : rc->ts;
+    *h = rc->view.height - *y0 < rc->ts ? rc->view.height - *y0 : rc->ts;
+}
+
+static void acc_clear(cvr_wscratch_t *ws, int npix)
+{
+    /* accumulators: premultiplied colour 0, transmittance 1 */
+    for (int p = 0; p < npix; p++)
+        ws->acc[4 * p] = ws->acc[4 * p + 1] = ws->acc[4 * p + 2] = 0.0f, ws->acc[4 * p + 3] = 1.0f;
+}
+
+/* One block's rays of the tile: buckets, then traversal and compositing
+ * (into pixels, or into runs).  Returns 0 or CVR_ENOMEM. */
+static int tile_block(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int tile, int x0, int y0, int w,
+                      int h)
+{
+    double t0 = cvr_now_ms();
+    if (cvr_tile_buckets(rc, ws, tile, x0, y0, w, h)) return CVR_ENOMEM;
+    double t1 = cvr_now_ms();
+    st->t_entry += t1 - t0;
+    st->entries += ws->nent;
+    double comp0 = st->t_comp;
+    if (ws->nent) cvr_trace_tile(rc, ws, st, x0, y0, w, h);
+    double t2 = cvr_now_ms();
+    st->t_trav += (t2 - t1) - (st->t_comp - comp0);
+    return 0;
+}
+
+/* A tile of a single-block grid: its pixels straight from the segments. */
 static void tile_job(void *ctx, int tile, int worker)
 {
-    cvr_rctx_t *rc = ctx;
+    render_t *R = ctx;
+    cvr_rctx_t *rc = &R->rc[0];
     cvr_wstats_t *st = &rc->wst[worker];
     cvr_wscratch_t *ws = scratch_get(rc->pool, worker, rc->ts * rc->ts);
     if (!ws) {
         rc->fail = 1;
         return;
     }
-    int x0 = (tile % rc->tx) * rc->ts, y0 = (tile / rc->tx) * rc->ts;
-    int w = rc->view.width - x0 < rc->ts ? rc->view.width - x0 : rc->ts;
-    int h = rc->view.height - y0 < rc->ts ? rc->view.height - y0 : rc->ts;
-    double t0 = cvr_now_ms();
-    if (cvr_tile_buckets(rc, ws, tile, x0, y0, w, h)) {
+    int x0, y0, w, h;
+    tile_rect(rc, tile, &x0, &y0, &w, &h);
+    acc_clear(ws, w * h);
+    if (tile_block(rc, ws, st, tile, x0, y0, w, h)) {
         rc->fail = 1;
         return;
     }
-    double t1 = cvr_now_ms();
-    st->t_entry += t1 - t0;
-    st->entries += ws->nent;
-    /* accumulators: premultiplied colour 0, transmittance 1 */
-    for (int p = 0; p < w * h; p++)
-        ws->acc[4 * p] = ws->acc[4 * p + 1] = ws->acc[4 * p + 2] = 0.0f, ws->acc[4 * p + 3] = 1.0f;
-    double comp0 = st->t_comp;
-    cvr_trace_tile(rc, ws, st, x0, y0, w, h);
     double t2 = cvr_now_ms();
-    st->t_trav += (t2 - t1) - (st->t_comp - comp0);
     cvr_compose_tile(rc, ws, x0, y0, w, h);
     st->t_comp += cvr_now_ms() - t2;
+}
+
+/* A tile of a multi-block grid: every block's runs, sorted and merged. */
+static void tile_job_blocks(void *ctx, int tile, int worker)
+{
+    render_t *R = ctx;
+    cvr_rctx_t *rc0 = &R->rc[0];
+    cvr_wstats_t *st = &rc0->wst[worker];
+    cvr_wscratch_t *ws = scratch_get(rc0->pool, worker, rc0->ts * rc0->ts);
+    if (!ws) {
+        rc0->fail = 1;
+        return;
+    }
+    int x0, y0, w, h;
+    tile_rect(rc0, tile, &x0, &y0, &w, &h);
+    const int npix = w * h;
+    acc_clear(ws, npix);
+    ws->nruns = 0, ws->runs_fail = 0;
+    const uint64_t hit0 = st->rays_hit;
+    for (int b = 0; b < R->nb; b++)
+        if (tile_block(&R->rc[b], ws, st, tile, x0, y0, w, h)) {
+            rc0->fail = 1;
+            return;
+        }
+    if (ws->runs_fail) {
+        rc0->fail = 1;
+        return;
+    }
+    double t = cvr_now_ms();
+    cvr_runs_sort(ws->runs, ws->nruns, npix, ws->runs_sorted, ws->pix_start);
+    st->rays_hit = hit0;   /* a ray is one however many blocks it meets: rays with a run */
+    for (int p = 0; p < npix; p++) st->rays_hit += ws->pix_start[p + 1] > ws->pix_start[p];
+    if (R->o->run_sink) {
+        R->o->run_sink(R->o->run_sink_arg, tile, ws->runs_sorted, ws->nruns);
+    } else {
+        acc_clear(ws, npix);
+        cvr_runs_merge(ws->runs_sorted, ws->pix_start, npix, 1.0f - rc0->et, ws->acc);
+        cvr_compose_tile(rc0, ws, x0, y0, w, h);
+    }
+    st->t_comp += cvr_now_ms() - t;
 }
 
 /* ---- the bin work list ------------------------------------------------------- */
@@ -183,7 +272,7 @@ static void free_bins(cvr_rctx_t *rc)
 }
 
 /* ---- validation ---------------------------------------------------------------- */
-static int check_opts(const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_err_t *err)
+static int check_opts(const cvr_blocks_t *gs, const cvr_render_opts_t *o, cvr_err_t *err)
 {
     if (o->width < 1 || o->width > CVR_MAX_IMAGE_SIDE)
         return cvr_err_set(err, CVR_EINVAL, "width", "width %d outside 1..%d", o->width, CVR_MAX_IMAGE_SIDE);
@@ -204,37 +293,64 @@ static int check_opts(const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_err_t
     for (int i = 0; i < 4; i++)
         if (!(o->background[i] >= 0 && o->background[i] <= 1))
             return cvr_err_set(err, CVR_EINVAL, "background", "background components must be in [0, 1]");
-    if (o->field < -1 || o->field >= g->nfields)
-        return cvr_err_set(err, CVR_EINVAL, "field", "field index %d out of range", o->field);
-    for (int a = 0; a < 3; a++)
-        if (g->dims[a] < 2)
-            return cvr_err_set(err, CVR_EINVAL, "grid", "grid dimension %d is %d, must be >= 2", a, g->dims[a]);
-    if (g->n_vertices > CVR_RENDER_MAX_VERTICES)
-        return cvr_err_set(err, CVR_ELIMIT, "grid", "grid of %lld vertices exceeds the renderer's limit",
-                           (long long)g->n_vertices);
+    if (gs->n < 1 || gs->n > CVR_MAX_BLOCKS)
+        return cvr_err_set(err, CVR_EINVAL, "grid", "%d blocks: a grid has 1..%d", gs->n, CVR_MAX_BLOCKS);
+    for (int b = 0; b < gs->n; b++) {
+        const cvr_grid_t *g = gs->b[b];
+        if (o->field < -1 || o->field >= g->nfields)
+            return cvr_err_set(err, CVR_EINVAL, "field", "field index %d out of range", o->field);
+        for (int a = 0; a < 3; a++)
+            if (g->dims[a] < 2)
+                return cvr_err_set(err, CVR_EINVAL, "grid", "grid dimension %d is %d, must be >= 2", a, g->dims[a]);
+        if (g->n_vertices > CVR_RENDER_MAX_VERTICES)
+            return cvr_err_set(err, CVR_ELIMIT, "grid", "grid of %lld vertices exceeds the renderer's limit",
+                               (long long)g->n_vertices);
+    }
     return 0;
+}
+
+/* The per-block part of a render context. */
+static void block_setup(cvr_rctx_t *rc, const cvr_grid_t *g, uint32_t index)
+{
+    rc->g = g;
+    rc->block = index;
+    rc->n = g->n_vertices;
+    rc->ni = g->dims[0], rc->nj = g->dims[1], rc->nk = g->dims[2];
+    rc->sj = rc->ni, rc->sk = (int64_t)rc->ni * rc->nj;
+    for (int c = 0; c < 8; c++) rc->off[c] = (c & 1) + ((c >> 1) & 1) * rc->sj + ((c >> 2) & 1) * rc->sk;
+    for (int t = 0; t < 12; t++)
+        for (int q = 0; q < 3; q++) rc->toff[t][q] = rc->off[CVR_TRI[t][q]];
+    rc->blank = g->blank;
+    rc->max_steps = 8 * (rc->ni + rc->nj + rc->nk) + 1024;
 }
 
 int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o, cvr_image_t *image,
                cvr_render_stats_t *stats, cvr_err_t *err)
 {
+    cvr_blocks_t one;
+    cvr_blocks_wrap(&one, (cvr_grid_t *)g);   /* read only */
+    return cvr_render_blocks(pool, &one, o, image, stats, err);
+}
+
+int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render_opts_t *o, cvr_image_t *image,
+                      cvr_render_stats_t *stats, cvr_err_t *err)
+{
     double t_start = cvr_now_ms();
     memset(image, 0, sizeof *image);
-    int rcode = check_opts(g, o, err);
+    int rcode = check_opts(gs, o, err);
     if (rcode) return rcode;
-    cvr_rctx_t rc = { 0 };
-    rc.g = g, rc.o = o, rc.pool = pool, rc.tf = o->tf;
-    rcode = cvr_view_setup(&rc.view, &o->camera, o->width, o->height, g->bounds, err);
+    const int nb = gs->n;
+    render_t R = { .nb = nb, .o = o };
+    size_t pv_cap = 0;
+    cvr_pvert_t *pv = NULL;   /* the projected vertices of all blocks */
+    cvr_rctx_t rc = { 0 };   /* what the blocks share */
+    rc.o = o, rc.pool = pool, rc.tf = o->tf;
+    /* The union bounds of one block are its own, bit for bit. */
+    rcode = cvr_view_setup(&rc.view, &o->camera, o->width, o->height, o->view_bounds ? o->view_bounds : gs->bounds,
+                           err);
     if (rcode) return rcode;
     int workers = cvr_pool_size(pool);
     if (o->max_workers > 0 && o->max_workers < workers) workers = o->max_workers;
-    rc.n = g->n_vertices;
-    rc.ni = g->dims[0], rc.nj = g->dims[1], rc.nk = g->dims[2];
-    rc.sj = rc.ni, rc.sk = (int64_t)rc.ni * rc.nj;
-    for (int c = 0; c < 8; c++) rc.off[c] = (c & 1) + ((c >> 1) & 1) * rc.sj + ((c >> 2) & 1) * rc.sk;
-    for (int t = 0; t < 12; t++)
-        for (int q = 0; q < 3; q++) rc.toff[t][q] = rc.off[CVR_TRI[t][q]];
-    rc.blank = g->blank;
     rc.scalar = o->scalar;
     rc.ts = o->tile_size;
     rc.tx = (o->width + rc.ts - 1) / rc.ts, rc.ty = (o->height + rc.ts - 1) / rc.ts;
@@ -244,56 +360,105 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
     rc.sdist = (float)o->sample_distance;
     for (int i = 0; i < 3; i++) rc.bg[i] = o->background[i] * o->background[3];
     rc.bg[3] = o->background[3];
-    rc.max_steps = 8 * (rc.ni + rc.nj + rc.nk) + 1024;
     rc.trace_x = o->trace_x, rc.trace_y = o->trace_y;
     rc.trace = o->trace ? o->trace : o->on_segment ? NULL : stderr;
-
-    int nproj = (int)((rc.n + 16383) / 16384);
-    if (nproj > 8 * workers) nproj = 8 * workers;
-    if (nproj < 1) nproj = 1;
-    /* chunks of whole cache lines (4 vertices), for the streaming stores */
-    proj_ctx_t pc = { .rc = &rc, .chunk = ((rc.n + nproj - 1) / nproj + 7) / 8 * 8 };
-    nproj = (int)((rc.n + pc.chunk - 1) / pc.chunk);
-    size_t pv_cap = 0;
-    rc.pv = cvr_pool_buf_take(pool, (size_t)rc.n * sizeof *rc.pv, &pv_cap);
+    rc.runs = nb > 1 || o->run_sink;
+    {
+        const double tmin = 1.0 - o->early_termination;
+        rc.run_split = tmin > CVR_RUN_MERGE_ERROR ? (float)-log(1.0 - CVR_RUN_MERGE_ERROR / tmin) : INFINITY;
+    }
     rc.wst = calloc((size_t)cvr_pool_size(pool), sizeof *rc.wst);
     for (int w = 0; rc.wst && w < cvr_pool_size(pool); w++) rc.wst[w].lost_x = rc.wst[w].lost_y = -1;
-    pc.behind = calloc((size_t)nproj, sizeof *pc.behind);
-    if (!rc.pv || !rc.wst || !pc.behind) {
-        rcode = cvr_err_set(err, CVR_ENOMEM, "", "cannot allocate %lld projected vertices", (long long)rc.n);
+    R.rc = calloc((size_t)nb, sizeof *R.rc);
+    if (!rc.wst || !R.rc) {
+        free(rc.wst);
+        free(R.rc);
+        return cvr_err_set(err, CVR_ENOMEM, "", "out of memory for the render context");
+    }
+    int64_t nvert = 0;
+    for (int b = 0; b < nb; b++) {
+        R.rc[b] = rc;
+        block_setup(&R.rc[b], gs->b[b], gs->index ? gs->index[b] : (uint32_t)b);
+        nvert += gs->b[b]->n_vertices;
+        /* Projection jobs: chunks of at least 16k vertices, a few per worker. */
+        int np = (int)((R.rc[b].n + 16383) / 16384);
+        if (np > 8 * workers) np = 8 * workers;
+        if (np < 1) np = 1;
+        R.npj += np;
+    }
+    R.pj = calloc((size_t)R.npj, sizeof *R.pj);
+    R.behind = calloc((size_t)R.npj, sizeof *R.behind);
+    /* The projected vertices of all blocks in one buffer, the pool's spare;
+     * each block's part starts on a cache line (for the streaming stores). */
+    size_t pv_n = 0;
+    for (int b = 0; b < nb; b++) pv_n += ((size_t)R.rc[b].n + 7) / 8 * 8;
+    pv = cvr_pool_buf_take(pool, pv_n * sizeof *pv, &pv_cap);
+    for (size_t at = 0, b = 0; pv && b < (size_t)nb; b++) {
+        R.rc[b].pv = pv + at;
+        at += ((size_t)R.rc[b].n + 7) / 8 * 8;
+    }
+    if (!pv || !R.pj || !R.behind) {
+        rcode = cvr_err_set(err, CVR_ENOMEM, "", "cannot allocate %lld projected vertices", (long long)nvert);
         goto done;
     }
-    rcode = cvr_image_init(image, o->width, o->height, o->keep_float, err);
-    if (rcode) goto done;
-    rc.img = image;
+    R.npj = 0;
+    for (int b = 0; b < nb; b++) {
+        const int64_t n = R.rc[b].n;
+        int np = (int)((n + 16383) / 16384);
+        if (np > 8 * workers) np = 8 * workers;
+        if (np < 1) np = 1;
+        /* chunks of whole cache lines (4 vertices), for the streaming stores */
+        const int64_t chunk = ((n + np - 1) / np + 7) / 8 * 8;
+        for (int64_t first = 0; first < n; first += chunk)
+            R.pj[R.npj++] = (proj_job_t){ b, first, first + chunk <= n ? chunk : n - first };
+    }
+    if (!o->run_sink) {
+        rcode = cvr_image_init(image, o->width, o->height, o->keep_float, err);
+        if (rcode) goto done;
+    }
+    for (int b = 0; b < nb; b++) R.rc[b].img = image;
 
     /* 1. project every vertex once */
-    rcode = cvr_pool_run(pool, project_job, &pc, nproj, workers, o->cancel);
+    rcode = cvr_pool_run(pool, project_job, &R, R.npj, workers, o->cancel);
     if (rcode) goto canceled;
-    for (int j = 0; j < nproj; j++) rc.need_clip |= pc.behind[j] > 0;
+    for (int j = 0; j < R.npj; j++) R.rc[R.pj[j].block].need_clip |= R.behind[j] > 0;
 
     /* 2. bin exterior triangles (and caps) to tiles */
-    rcode = build_items(&rc, workers);
-    if (rcode) {
-        cvr_err_set(err, rcode, "", "out of memory for the tile bins");
-        goto done;
-    }
-    rcode = cvr_pool_run(pool, cvr_bin_job, &rc, rc.nbj, workers, o->cancel);
-    if (rcode) goto canceled;
-    for (int j = 0; j < rc.nbj; j++)
-        if (rc.bj[j].rc) {
-            rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory while binning exterior triangles");
+    for (int b = 0; b < nb; b++) {
+        if (build_items(&R.rc[b], workers)) {
+            rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory for the tile bins");
             goto done;
         }
+        R.nbin += R.rc[b].nbj;
+    }
+    R.bin_block = malloc(((size_t)R.nbin + 1) * sizeof *R.bin_block);
+    R.bin_local = malloc(((size_t)R.nbin + 1) * sizeof *R.bin_local);
+    if (!R.bin_block || !R.bin_local) {
+        rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory for the tile bins");
+        goto done;
+    }
+    R.nbin = 0;
+    for (int b = 0; b < nb; b++)
+        for (int j = 0; j < R.rc[b].nbj; j++) R.bin_block[R.nbin] = b, R.bin_local[R.nbin++] = j;
+    rcode = cvr_pool_run(pool, bin_job, &R, R.nbin, workers, o->cancel);
+    if (rcode) goto canceled;
+    for (int b = 0; b < nb; b++)
+        for (int j = 0; j < R.rc[b].nbj; j++)
+            if (R.rc[b].bj[j].rc) {
+                rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory while binning exterior triangles");
+                goto done;
+            }
 
     if (o->trace_x >= 0 && o->trace_y >= 0 && rc.trace)
-        fprintf(rc.trace, "trace: %dx%d %s z_near=%.9g need_clip=%d f=%.9g\n", o->width, o->height,
-                rc.view.parallel ? "parallel" : "perspective", rc.view.z_near, rc.need_clip, rc.view.f);
+        for (int b = 0; b < nb; b++)
+            fprintf(rc.trace, "trace: %s%u%s%dx%d %s z_near=%.9g need_clip=%d f=%.9g\n", nb > 1 ? "block " : "",
+                    R.rc[b].block, nb > 1 ? ": " : "", o->width, o->height, rc.view.parallel ? "parallel" : "perspective",
+                    rc.view.z_near, R.rc[b].need_clip, rc.view.f);
 
-    /* 3. tiles: buckets, traversal, compositing */
-    rcode = cvr_pool_run(pool, tile_job, &rc, rc.ntiles, workers, o->cancel);
+    /* 3. tiles: buckets, traversal, compositing (per block: runs, merged) */
+    rcode = cvr_pool_run(pool, rc.runs ? tile_job_blocks : tile_job, &R, rc.ntiles, workers, o->cancel);
     if (rcode) goto canceled;
-    if (rc.fail) {
+    if (R.rc[0].fail) {
         rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory in a tile job");
         goto done;
     }
@@ -302,12 +467,13 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
         memset(stats, 0, sizeof *stats);
         stats->lost_x = stats->lost_y = -1;
         uint64_t bins = 0;
-        for (int j = 0; j < rc.nbj; j++) {
-            const cvr_binjob_t *bj = &rc.bj[j];
-            stats->exterior_triangles += bj->n_front;
-            bins += ((uint64_t)rc.ntiles + 1) * 4 + (uint64_t)bj->tri_start[rc.ntiles] * 8;
-            if (bj->cap_start) bins += ((uint64_t)rc.ntiles + 1) * 4 + (uint64_t)bj->cap_start[rc.ntiles] * 4;
-        }
+        for (int b = 0; b < nb; b++)
+            for (int j = 0; j < R.rc[b].nbj; j++) {
+                const cvr_binjob_t *bj = &R.rc[b].bj[j];
+                stats->exterior_triangles += bj->n_front;
+                bins += ((uint64_t)rc.ntiles + 1) * 4 + (uint64_t)bj->tri_start[rc.ntiles] * 8;
+                if (bj->cap_start) bins += ((uint64_t)rc.ntiles + 1) * 4 + (uint64_t)bj->cap_start[rc.ntiles] * 4;
+            }
         double te = 0, tt = 0, tc = 0;
         for (int w = 0; w < cvr_pool_size(pool); w++) {
             const cvr_wstats_t *s = &rc.wst[w];
@@ -331,17 +497,22 @@ int cvr_render(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o
         stats->composite_ms = tc / workers;
         stats->rays = (uint64_t)o->width * o->height;
         stats->bytes = (uint64_t)pv_cap + bins + scratch +
-                       (uint64_t)o->width * o->height * 4 * (o->keep_float ? 5 : 1);
+                       (o->run_sink ? 0 : (uint64_t)o->width * o->height * 4 * (o->keep_float ? 5 : 1));
         stats->total_ms = cvr_now_ms() - t_start;
     }
     goto done;
 canceled:
     rcode = cvr_err_set(err, CVR_ECANCELED, "", "render canceled");
 done:
-    if (rc.bj) free_bins(&rc);
-    cvr_pool_buf_give(pool, rc.pv, pv_cap);
+    for (int b = 0; b < nb; b++)
+        if (R.rc[b].bj) free_bins(&R.rc[b]);
+    cvr_pool_buf_give(pool, pv, pv_cap);
+    free(R.rc);
+    free(R.pj);
+    free(R.behind);
+    free(R.bin_block);
+    free(R.bin_local);
     free(rc.wst);
-    free(pc.behind);
     if (rcode) cvr_image_free(image);
     return rcode;
 }

@@ -7,6 +7,8 @@
  *                cast each pixel's ray cell to cell (traversal), composite
  *                its segments (compositing)
  * Output is bitwise identical for any thread count and tile size.
+ * A grid of several blocks (blocks.h) renders as one volume: per tile,
+ * every block's rays give runs (runs.h), merged per pixel by depth.
  * Memory per render: the projected vertices (16 bytes per vertex), the tile
  * bins, and per-worker tile scratch (buckets and segments) kept in the pool.
  */
@@ -17,10 +19,12 @@
 #include <stdint.h>
 #include <stdio.h>
 
+#include "blocks.h"
 #include "camera.h"
 #include "grid.h"
 #include "image.h"
 #include "pool.h"
+#include "runs.h"
 #include "tf.h"
 
 typedef struct cvr_render_opts {
@@ -42,6 +46,15 @@ typedef struct cvr_render_opts {
      * z0, z1 along the view direction, scalars at both ends). */
     void       (*on_segment)(void *arg, double z0, double z1, double s0, double s1);
     void        *on_segment_arg;
+    /* Multi-block, for a process that renders some blocks of a grid whose
+     * runs are composited elsewhere: view_bounds (NULL: the blocks' own)
+     * are the whole grid's bounds, which the view's fixed point and near
+     * plane depend on; run_sink (NULL: composite here) receives each
+     * tile's runs sorted by pixel and depth, from a worker thread, and the
+     * image is then left transparent. */
+    const float *view_bounds;
+    void       (*run_sink)(void *arg, int tile, const cvr_run_t *runs, size_t n);
+    void        *run_sink_arg;
 } cvr_render_opts_t;
 
 typedef struct cvr_render_stats {
@@ -68,5 +81,12 @@ void cvr_render_opts_init(cvr_render_opts_t *o);
  * of workers (so they add up to about the wall clock). */
 int cvr_render(cvr_pool_t *pool, const cvr_grid_t *grid, const cvr_render_opts_t *opts,
                cvr_image_t *image, cvr_render_stats_t *stats, cvr_err_t *err);
+
+/* Render a grid of one or more blocks: opts->field indexes every block's
+ * fields.  One block renders exactly as cvr_render; several give per-pixel
+ * runs merged by depth (RENDERING.md, "Multi-block grids").  Same returns
+ * as cvr_render. */
+int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *grid, const cvr_render_opts_t *opts,
+                      cvr_image_t *image, cvr_render_stats_t *stats, cvr_err_t *err);
 
 #endif

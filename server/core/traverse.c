@@ -11,7 +11,8 @@
  * on at the next bucket entry at or beyond that depth (re-entry).  Steps
  * per entry are bounded; a ray that finds no exit is "lost" and resumes at
  * the next bucket entry.  Depths are float: differences of neighbouring
- * depths are exact (Sterbenz), so segment lengths telescope.
+ * depths are exact (Sterbenz), so segment lengths telescope.  In a block of
+ * a multi-block grid the walk also marks where each run ends (below).
  */
 #include "traverse.h"
 
@@ -368,6 +369,8 @@ typedef struct walk {
     uint64_t            pos;
     int                 prev_exit, prev2_exit;
     float               z_in, z0, s_in, tau, zcur;
+    int                 runs, run_segs;           /* multi-block: runs on; segments of the open run */
+    float               run_z0, run_tau;          /* the open run's start depth and optical depth */
     struct segbuf      *sb;   /* where its segments go (shared by the 16-lane walk) */
 #if CVR_SIMD
     __m256i             pxv, pyv;
@@ -413,9 +416,9 @@ static void sb_flush(tile_ctx_t *tc, segbuf_t *sb)
  * tile pixel pix - goes into the segment buffer, and its optical depth into
  * the ray's tau (for early termination).  seg_record is its one scalar form,
  * used by every walk; lanes_segments (AVX-512, below) does the same
- * arithmetic for 16 lanes at once. */
-static inline __attribute__((always_inline)) void seg_record(tile_ctx_t *tc, segbuf_t *sb, float *tau, uint32_t pix,
-                                                             float s0, float s1, float len)
+ * arithmetic for 16 lanes at once.  Returns the segment's optical depth. */
+static inline __attribute__((always_inline)) float seg_record(tile_ctx_t *tc, segbuf_t *sb, float *tau, uint32_t pix,
+                                                              float s0, float s1, float len)
 {
     const cvr_rctx_t *rc = tc->rc;
     const cvr_tf_t *tf = rc->tf;
@@ -426,12 +429,48 @@ static inline __attribute__((always_inline)) void seg_record(tile_ctx_t *tc, seg
         const int i = cvr_tf_pos(tf, 0.5f * (s0 + s1), &frac);
         const float x = cvr_tf_sigma_at(tf, i, frac) * len;
         sg->x = x, sg->frac = frac, sg->idx = i;
+        sg->pix = pix;
         *tau += x;
-    } else {
-        sg->s0 = s0, sg->s1 = s1, sg->len = len;
-        *tau += seg_tau(tf, rc->sdist, s0, s1, len);
+        return x;
     }
+    sg->s0 = s0, sg->s1 = s1, sg->len = len;
     sg->pix = pix;
+    const float x = seg_tau(tf, rc->sdist, s0, s1, len);
+    *tau += x;
+    return x;
+}
+
+/* ---- runs (multi-block grids) ------------------------------------------
+ * A run ends where the ray leaves the block (boundary face, hole, lost) or
+ * stops (early termination on the block's own optical depth: what the
+ * merged pixel has in front can only be more), and before a segment that
+ * would raise the run's optical depth above rc->run_split (the merge can
+ * stop a pixel between runs only, so runs are kept thin enough that
+ * stopping at a run's end rather than inside it changes the pixel by less
+ * than RENDERING.md's bound).  The end travels in the segment buffer
+ * (cvr_seg_run_end); the compositor makes the run record. */
+static void run_close(tile_ctx_t *tc, walk_t *w, float z1)
+{
+    if (!w->run_segs) return;   /* nothing composited: no run */
+    if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
+    cvr_seg_run_end(w->sb->seg++, (uint32_t)w->pix, w->run_z0, z1);
+    w->run_segs = 0;
+}
+
+/* The segment just recorded (optical depth dt, starting at w->z0) joins
+ * the open run, or ends it and opens the next one. */
+static __attribute__((noinline)) void run_segment(tile_ctx_t *tc, walk_t *w, float dt)
+{
+    if (w->run_segs && w->run_tau + dt > tc->rc->run_split) {
+        cvr_seg_t *sg = w->sb->seg - 1;
+        const cvr_seg_t keep = *sg;   /* the run end takes its slot; it moves one on */
+        cvr_seg_run_end(sg, (uint32_t)w->pix, w->run_z0, w->z0);
+        if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
+        *w->sb->seg++ = keep;
+        w->run_z0 = w->z0, w->run_tau = 0;
+    }
+    w->run_tau += dt;
+    w->run_segs++;
 }
 
 /* Start at the next bucket entry at or beyond where the ray left the grid.
@@ -455,6 +494,7 @@ static int walk_enter(tile_ctx_t *tc, walk_t *w)
         w->o_in = en->o_in;
         w->z_in = en->z;
         w->z0 = w->entry < 0 ? 0.0f : w->z_in;   /* a cap start integrates from the eye */
+        w->run_z0 = w->z0, w->run_tau = 0, w->run_segs = 0;
         w->s_in = en->s;
         w->steps = 0;
         w->prev_base = w->prev2_base = -1;
@@ -482,6 +522,7 @@ static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, segbuf_t
     w->fast = CVR_SIMD && !rc->scalar && !rc->need_clip && !w->traced;
     w->e = tc->ws->sorted + a, w->ne = (int)(b - a), w->cur = 0, w->used = 0;
     w->tau = 0, w->zcur = -INFINITY;
+    w->runs = rc->runs;
     w->sb = sb;
 #if CVR_SIMD
     w->pxv = _mm256_set1_epi32(w->ry.px), w->pyv = _mm256_set1_epi32(w->ry.py);
@@ -493,8 +534,11 @@ static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, segbuf_t
 }
 
 /* After the exit ex of the current cell: the segment, the optical depth,
- * the crossing.  Returns 1 while the ray goes on, 0 when it is finished. */
-static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, walk_t *w, const cell_exit_t *ex)
+ * the crossing.  Returns 1 while the ray goes on, 0 when it is finished.
+ * runs is a constant at every call (the walk is compiled twice, so the
+ * single-block walk carries no trace of runs). */
+static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, walk_t *w, const cell_exit_t *ex,
+                                                             const int runs)
 {
     const cvr_rctx_t *rc = tc->rc;
     tc->cells++;
@@ -506,9 +550,11 @@ static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, wa
         if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, w->z0, ex->z, w->s_in, ex->s);
     }
     if (len > 0) {
-        seg_record(tc, w->sb, &w->tau, (uint32_t)w->pix, w->s_in, ex->s, len);
+        const float dt = seg_record(tc, w->sb, &w->tau, (uint32_t)w->pix, w->s_in, ex->s, len);
+        if (runs) run_segment(tc, w, dt);
         if (w->tau >= rc->tau_max) {
             if (w->trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", w->tau);
+            if (runs) run_close(tc, w, ex->z);
             return 0;
         }
     }
@@ -521,6 +567,7 @@ static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, wa
         (CVR_UNLIKELY(rc->blank != NULL) && !cvr_cell_live(rc, nb))) {
         w->zcur = ex->z;
         if (w->trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", w->zcur);
+        if (runs) run_close(tc, w, ex->z);
         return walk_enter(tc, w);
     }
     w->pos = npos;
@@ -550,6 +597,7 @@ static int walk_slow_exit(tile_ctx_t *tc, walk_t *w, cell_exit_t *ex)
             fprintf(tc->rc->trace, "  LOST in cell (%d,%d,%d) after %d steps\n", POS_I(w->pos), POS_J(w->pos),
                     POS_K(w->pos), w->steps);
         w->zcur = w->z_in;
+        if (CVR_UNLIKELY(w->runs)) run_close(tc, w, w->z_in);
         return 0;
     }
     if (CVR_UNLIKELY(w->o_in == 0)) w->o_in = -ex->o;
@@ -557,7 +605,7 @@ static int walk_slow_exit(tile_ctx_t *tc, walk_t *w, cell_exit_t *ex)
 }
 
 /* One step of the walk.  Returns 1 while the ray goes on. */
-static inline __attribute__((always_inline)) int walk_step(tile_ctx_t *tc, walk_t *w)
+static inline __attribute__((always_inline)) int walk_step(tile_ctx_t *tc, walk_t *w, const int runs)
 {
     cell_exit_t ex;
     w->steps++;
@@ -566,11 +614,11 @@ static inline __attribute__((always_inline)) int walk_step(tile_ctx_t *tc, walk_
         const unsigned back_tri = w->base == w->prev2_base ? 1u << w->prev2_exit : 0u;
         ex.local = fast_exit(w->ry.pv + w->base, w->ry.sj, w->ry.sk, w->pxv, w->pyv, w->entry, back_tri, w->o_in,
                              w->z_in, tc->rc->toff, w->ry.parallel, &ex.z, &ex.s);
-        if (CVR_LIKELY(ex.local >= 0)) return walk_advance(tc, w, &ex);
+        if (CVR_LIKELY(ex.local >= 0)) return walk_advance(tc, w, &ex, runs);
     }
 #endif
     if (!walk_slow_exit(tc, w, &ex)) return walk_enter(tc, w);
-    return walk_advance(tc, w, &ex);
+    return walk_advance(tc, w, &ex, runs);
 }
 
 /* Give a lane the tile's next pixel whose ray hits the grid: 1, or 0 when
@@ -587,7 +635,8 @@ static int lane_take(tile_ctx_t *tc, walk_t *w, segbuf_t *sb, int *next, int x0,
 /* The rays of a tile, CVR_LANES walks side by side (independent dependency
  * chains the CPU overlaps), each with its own segment buffer; a finished
  * walk takes the tile's next pixel. */
-static void trace_tile_walks(tile_ctx_t *tc, int x0, int y0, int w, int h)
+static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *tc, int x0, int y0, int w, int h,
+                                                                   const int runs)
 {
     cvr_wscratch_t *ws = tc->ws;
     walk_t walks[CVR_LANES];
@@ -603,7 +652,7 @@ static void trace_tile_walks(tile_ctx_t *tc, int x0, int y0, int w, int h)
         for (int k = 0; k < CVR_LANES; k++) {
             if (!active[k]) continue;
             busy = 1;
-            if (CVR_LIKELY(walk_step(tc, &walks[k]))) continue;
+            if (CVR_LIKELY(walk_step(tc, &walks[k], runs))) continue;
             active[k] = lane_take(tc, &walks[k], &sb[k], &next, x0, y0, w, npix);
         }
     }
@@ -1025,7 +1074,7 @@ static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
             for (unsigned m = slow; m; m &= m - 1) {
                 const int l = __builtin_ctz(m);
                 lane_spill(L, l);
-                lane_next(tc, L, l, walk_step(tc, &L->walks[l]), &g->act, &sb, &next, x0, y0, w, npix);
+                lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, &sb, &next, x0, y0, w, npix);
             }
             for (unsigned m = leave; m; m &= m - 1) {
                 const int l = __builtin_ctz(m);
@@ -1047,13 +1096,15 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
     tile_ctx_init(&tc, rc, ws, st);
 #if CVR_SIMD512
     /* the 16-lane walk covers the common case: no near-plane clipping, no
-     * sub-steps, no traced pixel, vertex indices within its 32-bit gathers */
+     * sub-steps, no traced pixel, vertex indices within its 32-bit gathers,
+     * a single-block grid (it does not mark runs) */
     const int traced = rc->trace_x >= x0 && rc->trace_x < x0 + w && rc->trace_y >= y0 && rc->trace_y < y0 + h;
-    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30)) {
+    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30) && !rc->runs) {
         trace_tile_lanes(&tc, x0, y0, w, h);
     } else
 #endif
-    trace_tile_walks(&tc, x0, y0, w, h);
+    if (CVR_UNLIKELY(rc->runs)) trace_tile_walks(&tc, x0, y0, w, h, 1);
+    else trace_tile_walks(&tc, x0, y0, w, h, 0);
     st->cells += tc.cells, st->lost += tc.lost, st->reentries += tc.reentries;
     st->tests += 11 * tc.cells;   /* every step tests the cell's 11 other triangles */
 }

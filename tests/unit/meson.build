@@ -1,6 +1,8 @@
 # Unit tests of the core: analytic oracles, determinism, real data, PLOT3D.
 test_render = executable('test_render', 'test_render.c', dependencies : core_dep)
 test('render_oracles', test_render, env : test_env, suite : 'unit', timeout : 300)
+test_blocks = executable('test_blocks', 'test_blocks.c', dependencies : core_dep)
+test('render_blocks', test_blocks, env : test_env, suite : 'unit', timeout : 300)
 test_realdata = executable('test_realdata', 'test_realdata.c', dependencies : core_dep)
 test('render_realdata', test_realdata, env : test_env, suite : 'unit', timeout : 600)
 
@@ -18,7 +20,8 @@ test('plot3d-fuzz', fuzz_plot3d, env : test_env, suite : 'fuzz', timeout : 120)
 # instrumentation covers them.
 p3d_clang = find_program('clang', required : false)
 p3d_fuzz_src = files('../fuzz/libfuzzer_plot3d.c', '../../server/core/plot3d.c',
-                     '../../server/core/grid.c', '../../proto/cvr_error.c')
+                     '../../server/core/grid.c', '../../server/core/blocks.c',
+                     '../../proto/cvr_error.c')
 if p3d_clang.found() and run_command(p3d_clang, '-fsanitize=fuzzer,address,undefined',
     '-D_GNU_SOURCE', '-I' + meson.project_source_root() / 'server' / 'core',
     '-I' + meson.project_source_root() / 'proto', p3d_fuzz_src,

@@ -1,0 +1,75 @@
+/* blocks.h - a grid of several structured blocks, rendered as one volume
+ * (RENDERING.md, "Multi-block grids").
+ *
+ * 1..CVR_MAX_BLOCKS blocks, each a cvr_grid_t of its own (dims, positions,
+ * IBLANK mask), all with the same fields in the same order: field f is one
+ * quantity over the whole volume.  Blocks do not overlap; a face two blocks
+ * share (a split face, a block interface) is held by both, vertex for
+ * vertex, as PLOT3D multi-block files hold it.  bounds and the field
+ * ranges are the unions over the blocks.  A set owns its blocks (the PLOT3D
+ * reader, the generators, cvr_blocks_split) or views blocks someone else
+ * owns (the daemon's shared memory: owned == 0).  Typical: 1 block (every
+ * single-block grid is a set of one), 2..64 for CFD multi-block grids.
+ */
+#ifndef CVR_BLOCKS_H
+#define CVR_BLOCKS_H
+
+#include <stdint.h>
+
+#include "grid.h"
+
+typedef struct cvr_blocks {
+    int          n;                          /* blocks, 1..CVR_MAX_BLOCKS (0 while empty) */
+    cvr_grid_t **b;                          /* n blocks, in block order */
+    int          owned;                      /* cvr_blocks_free destroys the blocks */
+    int          nfields;                    /* every block's field count */
+    float        bounds[6];                  /* union: xmin xmax ymin ymax zmin zmax */
+    float        ranges[CVR_MAX_FIELDS][2];  /* union of the blocks' ranges, per field */
+    uint64_t     generation;                 /* set by the owner (daemon); 0 for files */
+    const uint32_t *index;                   /* NULL: block b is block b of its grid; else its index
+                                                there (a process rendering some blocks of a grid) */
+    cvr_grid_t  *one_;                       /* storage of b for cvr_blocks_wrap */
+} cvr_blocks_t;
+
+/* An empty owning set.  No allocation. */
+void cvr_blocks_init(cvr_blocks_t *s);
+
+/* A set of one block viewing g (not owned; s->b points into s, so the set
+ * must not be copied).  Bounds and ranges are g's. */
+void cvr_blocks_wrap(cvr_blocks_t *s, cvr_grid_t *g);
+
+/* Append g, which the set takes over in every case (destroyed here on
+ * failure when the set owns its blocks).  g's fields must be the set's by
+ * name (any order: g's are put in the set's order); else CVR_EINVAL with
+ * err->field `what` ("blocks[2]"), naming both field lists.  More than
+ * CVR_MAX_BLOCKS blocks is CVR_ELIMIT (limit max_blocks).  Bounds and
+ * ranges are updated.  Returns 0 or the code; the set is unchanged on
+ * failure. */
+int cvr_blocks_add(cvr_blocks_t *s, cvr_grid_t *g, const char *what, cvr_err_t *err);
+
+/* Destroy the owned blocks and the block array; s becomes empty.  NULL and
+ * an empty set are no-ops. */
+void cvr_blocks_free(cvr_blocks_t *s);
+
+/* Recompute the union bounds and ranges from the blocks' own. */
+void cvr_blocks_update(cvr_blocks_t *s);
+
+/* Vertices of all blocks. */
+int64_t cvr_blocks_vertices(const cvr_blocks_t *s);
+
+/* Index of the field called `name` (the same in every block), or -1. */
+int cvr_blocks_find_field(const cvr_blocks_t *s, const char *name);
+
+/* Split g into parts[0] x parts[1] x parts[2] blocks along its index axes
+ * (block (bi, bj, bk) is block bi + parts[0] (bj + parts[1] bk)), each part
+ * as near as possible the same number of cells, the faces between them
+ * duplicated: block bi along i holds vertex layers lo..hi with hi the next
+ * block's lo.  Positions, fields and IBLANK are copied exactly, so the set
+ * describes g's volume vertex for vertex.  parts[a] in 1..ni-1 (each block
+ * keeps a cell), the product at most CVR_MAX_BLOCKS; else CVR_EINVAL /
+ * CVR_ELIMIT naming `what`.  Returns 0 and *out (an owning set, caller
+ * frees), or a code with *out empty. */
+int cvr_blocks_split(const cvr_grid_t *g, const int32_t parts[3], const char *what, cvr_blocks_t *out,
+                     cvr_err_t *err);
+
+#endif

@@ -1,0 +1,487 @@
+/* test_blocks.c - multi-block grids render as one volume (RENDERING.md,
+ * "Multi-block grids").
+ *
+ * The oracle: a grid split into blocks along its index axes, the split
+ * faces duplicated as PLOT3D multi-block files hold them, must render like
+ * the unsplit grid: within 1/255 per channel at every pixel whose ray does
+ * not pass through an edge or vertex of a split face (a tie, where the two
+ * renders may decide a hair differently).  Warped, concave and re-entrant
+ * (C-shaped) grids, with IBLANK holes, 2..8 blocks along each index
+ * direction and mixed splits, perspective and parallel cameras and an eye
+ * inside the grid, with and without early termination.
+ * Also: the runs of a grid's blocks rendered apart (as processes holding
+ * some blocks would, run_sink) and merged give the same image bit for bit;
+ * splitting and block assembly; images identical across thread counts and
+ * tile sizes.  Failing pixels print the command that re-renders them.
+ */
+#include "testutil.h"
+
+#include "blocks.h"
+#include "project.h"
+#include "runs.h"
+
+static cvr_pool_t *pool1, *pool2;
+
+typedef struct scene {
+    const char    *tag, *gen;
+    cvr_gen_opts_t go;
+} scene_t;
+
+/* ---- rendering ------------------------------------------------------------ */
+
+/* Cool to Warm over the field's range, opacity ramp 0 -> 0.9 with a short
+ * unit distance: many rays reach early termination. */
+static cvr_tf_t *scene_tf(const float range[2])
+{
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_init(tf);
+    double op[4] = { range[0], 0.0, range[1], 0.9 };
+    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
+    tf->unit_distance = 0.12;
+    cvr_tf_compile(tf, range, NULL);
+    return tf;
+}
+
+static const char *trace_tag;   /* CVR_TEST_TRACE=scene:split:camera:x,y traces that pixel in both renders */
+
+static int render_set(const cvr_blocks_t *s, const cvr_camera_t *cam, int W, int H, double et, cvr_pool_t *pool,
+                      int tile, cvr_image_t *im, cvr_render_stats_t *st)
+{
+    cvr_tf_t *tf = scene_tf(s->ranges[0]);
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = W, o.height = H, o.camera = *cam, o.tf = tf, o.field = 0;
+    o.early_termination = et, o.keep_float = 1, o.tile_size = tile;
+    o.background[0] = 0.1f, o.background[1] = 0.2f, o.background[2] = 0.3f, o.background[3] = 1.0f;
+    const char *tr = getenv("CVR_TEST_TRACE");
+    size_t tl = trace_tag ? strlen(trace_tag) : 0;
+    if (tr && tl && !strncmp(tr, trace_tag, tl) && tr[tl] == ':') {
+        sscanf(tr + tl + 1, "%d,%d", &o.trace_x, &o.trace_y);
+        fprintf(stderr, "=== %s, %d blocks\n", trace_tag, s->n);
+    }
+    cvr_err_t err;
+    int rc = cvr_render_blocks(pool, s, &o, im, st, &err);
+    if (rc) fprintf(stderr, "render: %s\n", err.msg);
+    free(tf);
+    return rc;
+}
+
+/* ---- ties: rays through an edge or vertex of a split face ------------------ */
+
+/* The faces the split created: for each block and axis, the upper face of a
+ * block that is not the grid's last along that axis. */
+typedef struct split_tris {
+    tu_tri_t *t;
+    int       n, cap;
+} split_tris_t;
+
+static void add_face_tris(split_tris_t *st, const cvr_grid_t *g, int axis)
+{
+    static const int TRI[2][3] = { { 0, 1, 2 }, { 0, 2, 3 } };   /* p00 p10 p11, p00 p11 p01 */
+    const int a = axis, b = a == 0 ? 1 : 0, c = a == 2 ? 1 : 2;
+    for (int uc = 0; uc < g->dims[c] - 1; uc++)
+        for (int ub = 0; ub < g->dims[b] - 1; ub++) {
+            int64_t v[4];
+            for (int q = 0; q < 4; q++) {
+                int idx[3];
+                idx[a] = g->dims[a] - 1;
+                idx[b] = ub + (q == 1 || q == 2);
+                idx[c] = uc + (q >= 2);
+                v[q] = cvr_grid_index(g, idx[0], idx[1], idx[2]);
+            }
+            for (int h = 0; h < 2; h++) {
+                if (st->n == st->cap) st->t = realloc(st->t, sizeof *st->t * (size_t)(st->cap = st->cap ? 2 * st->cap : 256));
+                for (int q = 0; q < 3; q++)
+                    for (int x = 0; x < 3; x++) st->t[st->n].p[q][x] = g->xyz[3 * v[TRI[h][q]] + x];
+                st->n++;
+            }
+        }
+}
+
+/* Does the ray (o, d) pass within eps (barycentric) of an edge of a split
+ * triangle in front of it, or run in its plane? */
+static int is_tie(const split_tris_t *st, const double o[3], const double d[3], double eps)
+{
+    for (int q = 0; q < st->n; q++) {
+        const double *A = st->t[q].p[0], *B = st->t[q].p[1], *C = st->t[q].p[2];
+        double e1[3] = { B[0] - A[0], B[1] - A[1], B[2] - A[2] }, e2[3] = { C[0] - A[0], C[1] - A[1], C[2] - A[2] };
+        double p[3] = { d[1] * e2[2] - d[2] * e2[1], d[2] * e2[0] - d[0] * e2[2], d[0] * e2[1] - d[1] * e2[0] };
+        double det = e1[0] * p[0] + e1[1] * p[1] + e1[2] * p[2];
+        double nx = e1[1] * e2[2] - e1[2] * e2[1], ny = e1[2] * e2[0] - e1[0] * e2[2], nz = e1[0] * e2[1] - e1[1] * e2[0];
+        double area = sqrt(nx * nx + ny * ny + nz * nz);
+        if (area == 0) continue;
+        double tv[3] = { o[0] - A[0], o[1] - A[1], o[2] - A[2] };
+        if (fabs(det) < 1e-9 * area) {   /* parallel: a tie if the ray lies in the plane */
+            if (fabs(tv[0] * nx + tv[1] * ny + tv[2] * nz) < 1e-7 * area) return 1;
+            continue;
+        }
+        double u = (tv[0] * p[0] + tv[1] * p[1] + tv[2] * p[2]) / det;
+        double qv[3] = { tv[1] * e1[2] - tv[2] * e1[1], tv[2] * e1[0] - tv[0] * e1[2], tv[0] * e1[1] - tv[1] * e1[0] };
+        double v = (d[0] * qv[0] + d[1] * qv[1] + d[2] * qv[2]) / det;
+        double t = (e2[0] * qv[0] + e2[1] * qv[1] + e2[2] * qv[2]) / det;
+        double w = 1 - u - v;
+        if (t < 0 || u < -eps || v < -eps || w < -eps) continue;
+        if (u < eps || v < eps || w < eps) return 1;
+    }
+    return 0;
+}
+
+/* ---- the oracle -------------------------------------------------------------- */
+
+typedef struct cam_def {
+    const char  *tag;
+    cvr_camera_t cam;
+} cam_def_t;
+
+/* Compare the split render with the unsplit one; returns the largest
+ * 8-bit difference outside ties and prints one line. */
+static int compare(const scene_t *sc, const char *split, const int32_t parts[3], const cvr_blocks_t *one,
+                   const cvr_blocks_t *set, const cam_def_t *cd, int W, int H, double et, double *worst_float)
+{
+    cvr_image_t a, b;
+    cvr_render_stats_t sa, sb;
+    static char tag[96];
+    snprintf(tag, sizeof tag, "%s:%s:%s", sc->tag, split, cd->tag);
+    trace_tag = tag;
+    if (render_set(one, &cd->cam, W, H, et, pool2, 16, &a, &sa)) {
+        TU_CHECK(0, "%s %s: unsplit render failed", sc->tag, cd->tag);
+        return 255;
+    }
+    if (render_set(set, &cd->cam, W, H, et, pool2, 16, &b, &sb)) {
+        TU_CHECK(0, "%s %s %s: split render failed", sc->tag, split, cd->tag);
+        cvr_image_free(&a);
+        return 255;
+    }
+    split_tris_t st = { 0 };
+    int worst = 0, ties = 0, bad = 0, shown = 0;
+    double wf = 0;
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            const size_t o = 4 * ((size_t)y * W + x);
+            int d8 = 0;
+            for (int c = 0; c < 4; c++) {
+                int d = abs((int)a.rgba8[o + c] - (int)b.rgba8[o + c]);
+                if (d > d8) d8 = d;
+                double df = fabs((double)a.rgbaf[o + c] - b.rgbaf[o + c]);
+                if (df > wf) wf = df;
+            }
+            if (d8 <= 1) {
+                if (d8 > worst) worst = d8;
+                continue;
+            }
+            if (!st.t)   /* the split faces, only once a pixel needs them: the */
+                for (int k = 0; k < set->n; k++) {   /* upper faces of all but the last blocks */
+                    const int bidx[3] = { k % parts[0], (k / parts[0]) % parts[1], k / (parts[0] * parts[1]) };
+                    for (int ax = 0; ax < 3; ax++)
+                        if (bidx[ax] < parts[ax] - 1) add_face_tris(&st, set->b[k], ax);
+                }
+            double ro[3], rd[3];
+            tu_ray(&cd->cam, W, H, x, y, ro, rd);
+            if (is_tie(&st, ro, rd, 1e-3)) {
+                ties++;
+                continue;
+            }
+            if (d8 > worst) worst = d8;
+            bad++;
+            if (shown++ < 3)
+                fprintf(stderr, "  %s %s %s pixel %d,%d: rgba %d %d %d %d unsplit, %d %d %d %d split\n", sc->tag, split,
+                        cd->tag, x, y, a.rgba8[o], a.rgba8[o + 1], a.rgba8[o + 2], a.rgba8[o + 3], b.rgba8[o],
+                        b.rgba8[o + 1], b.rgba8[o + 2], b.rgba8[o + 3]);
+        }
+    printf("  %-12s %-7s %-8s et %.2f: max 8-bit diff %d (float %.2e), %d ties, %d bad, runs lost %llu/%llu\n",
+           sc->tag, split, cd->tag, et, worst, wf, ties, bad, (unsigned long long)sa.lost_rays,
+           (unsigned long long)sb.lost_rays);
+    TU_CHECK(bad == 0, "%s %s %s et %.2f: %d pixels off by more than 1/255 (not ties)", sc->tag, split, cd->tag, et,
+             bad);
+    free(st.t);
+    cvr_image_free(&a);
+    cvr_image_free(&b);
+    trace_tag = NULL;
+    if (wf > *worst_float) *worst_float = wf;
+    return worst;
+}
+
+static void check_scene(const scene_t *sc, const cam_def_t *cams, int ncams, int W, int H)
+{
+    cvr_grid_t *g;
+    cvr_err_t err;
+    if (cvr_generate(sc->gen, &sc->go, &g, &err)) {
+        TU_CHECK(0, "%s: generate: %s", sc->tag, err.msg);
+        return;
+    }
+    cvr_blocks_t one;
+    cvr_blocks_wrap(&one, g);
+    double wf = 0;
+    int worst = 0;
+    for (int axis = 0; axis < 4; axis++)
+        for (int parts = 2; parts <= 8; parts++) {
+            int32_t p[3] = { 1, 1, 1 };
+            char split[16];
+            if (axis < 3) {
+                if (parts > g->dims[axis] - 1) continue;
+                p[axis] = parts;
+                snprintf(split, sizeof split, "%c%d", "ijk"[axis], parts);
+            } else {   /* mixed: 2x2x2, 3x2x1 */
+                if (parts > 3) break;
+                p[0] = parts, p[1] = 2, p[2] = parts == 2 ? 2 : 1;
+                snprintf(split, sizeof split, "%dx%dx%d", p[0], p[1], p[2]);
+            }
+            cvr_blocks_t set;
+            if (cvr_blocks_split(g, p, "split", &set, &err)) {
+                TU_CHECK(0, "%s %s: split: %s", sc->tag, split, err.msg);
+                continue;
+            }
+            for (int c = 0; c < ncams; c++) {
+                int w = compare(sc, split, p, &one, &set, &cams[c], W, H, 0.99, &wf);
+                if (w > worst) worst = w;
+                if (axis == 3 || parts == 3) compare(sc, split, p, &one, &set, &cams[c], W, H, 1.0, &wf);
+            }
+            cvr_blocks_free(&set);
+        }
+    printf("%s: over all splits and cameras: max 8-bit diff %d, max float diff %.2e\n", sc->tag, worst, wf);
+    cvr_grid_destroy(g);
+}
+
+/* ---- blocks rendered apart, runs merged (as processes would) ------------ */
+
+typedef struct sink {
+    cvr_run_t **tile_runs;   /* per tile */
+    size_t     *tile_n;
+} sink_t;
+
+static void collect(void *arg, int tile, const cvr_run_t *runs, size_t n)
+{
+    sink_t *sk = arg;   /* each tile is one call: no lock needed */
+    sk->tile_runs[tile] = malloc((n ? n : 1) * sizeof *runs);
+    memcpy(sk->tile_runs[tile], runs, n * sizeof *runs);
+    sk->tile_n[tile] = n;
+}
+
+/* The annulus in 2x2x2 blocks, rendered by two "processes" holding blocks
+ * {0, 3, 5} and {1, 2, 4, 6, 7}, each handing its tiles' runs to a sink; the
+ * runs merged per tile must give the one-process image bit for bit. */
+static void check_apart(int W, int H, const cam_def_t *cd)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.blocks[0] = go.blocks[1] = go.blocks[2] = 2;
+    cvr_blocks_t all;
+    cvr_err_t err;
+    TU_CHECK(cvr_generate_blocks("annulus", &go, &all, &err) == 0 && all.n == 8, "annulus in 8 blocks: %s", err.msg);
+    if (all.n != 8) return;
+    cvr_image_t ref, im;
+    cvr_render_stats_t st;
+    TU_CHECK(render_set(&all, &cd->cam, W, H, 0.99, pool2, 16, &ref, &st) == 0, "one-process render");
+    static const uint32_t part_a[3] = { 0, 3, 5 }, part_b[5] = { 1, 2, 4, 6, 7 };
+    const uint32_t *parts[2] = { part_a, part_b };
+    const int nparts[2] = { 3, 5 };
+    const int ts = 16, tx = (W + ts - 1) / ts, ntiles = tx * ((H + ts - 1) / ts);
+    sink_t sk[2];
+    cvr_tf_t *tf = scene_tf(all.ranges[0]);
+    for (int p = 0; p < 2; p++) {
+        cvr_grid_t *bl[8];
+        for (int i = 0; i < nparts[p]; i++) bl[i] = all.b[parts[p][i]];
+        cvr_blocks_t part = { .n = nparts[p], .b = bl, .index = parts[p] };
+        cvr_blocks_update(&part);
+        sk[p].tile_runs = calloc((size_t)ntiles, sizeof *sk[p].tile_runs);
+        sk[p].tile_n = calloc((size_t)ntiles, sizeof *sk[p].tile_n);
+        cvr_render_opts_t o;
+        cvr_render_opts_init(&o);
+        o.width = W, o.height = H, o.camera = cd->cam, o.tf = tf, o.field = 0, o.tile_size = ts;
+        o.view_bounds = all.bounds, o.run_sink = collect, o.run_sink_arg = &sk[p];
+        cvr_image_t none;
+        TU_CHECK(cvr_render_blocks(pool2, &part, &o, &none, NULL, &err) == 0, "part %d: %s", p, err.msg);
+        cvr_image_free(&none);
+    }
+    cvr_image_init(&im, W, H, 1, NULL);
+    const float bg[4] = { 0.1f, 0.2f, 0.3f, 1.0f };
+    size_t total = 0;
+    for (int t = 0; t < ntiles; t++) {
+        const int x0 = (t % tx) * ts, y0 = (t / tx) * ts;
+        const int w = W - x0 < ts ? W - x0 : ts, h = H - y0 < ts ? H - y0 : ts;
+        size_t n = sk[0].tile_n[t] + sk[1].tile_n[t];
+        cvr_run_t *runs = malloc((n ? n : 1) * sizeof *runs), *sorted = malloc((n ? n : 1) * sizeof *runs);
+        memcpy(runs, sk[0].tile_runs[t], sk[0].tile_n[t] * sizeof *runs);
+        memcpy(runs + sk[0].tile_n[t], sk[1].tile_runs[t], sk[1].tile_n[t] * sizeof *runs);
+        uint32_t *st2 = malloc(((size_t)w * h + 1) * sizeof *st2);
+        float *acc = malloc((size_t)w * h * 4 * sizeof *acc);
+        for (int q = 0; q < w * h; q++) acc[4 * q] = acc[4 * q + 1] = acc[4 * q + 2] = 0, acc[4 * q + 3] = 1;
+        cvr_runs_sort(runs, n, w * h, sorted, st2);
+        cvr_runs_merge(sorted, st2, w * h, 1.0f - 0.99f, acc);
+        cvr_runs_write_tile(&im, bg, acc, x0, y0, w, h);
+        total += n;
+        free(runs), free(sorted), free(st2), free(acc);
+        free(sk[0].tile_runs[t]), free(sk[1].tile_runs[t]);
+    }
+    for (int p = 0; p < 2; p++) free(sk[p].tile_runs), free(sk[p].tile_n);
+    int same = !memcmp(ref.rgbaf, im.rgbaf, (size_t)W * H * 4 * sizeof(float)) &&
+               !memcmp(ref.rgba8, im.rgba8, (size_t)W * H * 4);
+    printf("  apart %-8s: %zu runs (%.1f per pixel, %zu bytes) merged from two parts: %s\n", cd->tag, total,
+           (double)total / (W * H), total * sizeof(cvr_run_t), same ? "bit for bit the one-process image" : "DIFFERENT");
+    TU_CHECK(same, "%s: blocks rendered apart and merged differ from the one-process render", cd->tag);
+    free(tf);
+    cvr_image_free(&ref);
+    cvr_image_free(&im);
+    cvr_blocks_free(&all);
+}
+
+/* A multi-block image is the same for any thread count and tile size. */
+static void check_determinism(const cam_def_t *cd)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = go.dims[1] = go.dims[2] = 14;
+    go.blocks[0] = 3, go.blocks[2] = 2;
+    cvr_blocks_t s;
+    cvr_err_t err;
+    TU_CHECK(cvr_generate_blocks("warped_box", &go, &s, &err) == 0 && s.n == 6, "warped_box 3x1x2: %s", err.msg);
+    cvr_image_t a, b;
+    cvr_render_stats_t st;
+    render_set(&s, &cd->cam, 97, 61, 0.99, pool1, 16, &a, &st);
+    const int tiles[3] = { 4, 23, 256 };
+    for (int t = 0; t < 3; t++) {
+        render_set(&s, &cd->cam, 97, 61, 0.99, pool2, tiles[t], &b, &st);
+        TU_CHECK(!memcmp(a.rgbaf, b.rgbaf, 97 * 61 * 16) && !memcmp(a.rgba8, b.rgba8, 97 * 61 * 4),
+                 "multi-block image differs between 1 thread / tile 16 and 2 threads / tile %d", tiles[t]);
+        cvr_image_free(&b);
+    }
+    cvr_image_free(&a);
+    cvr_blocks_free(&s);
+}
+
+/* ---- sets: assembly, splitting, sorting --------------------------------------- */
+
+static void check_sets(void)
+{
+    cvr_err_t err;
+    const char *ab[2] = { "a", "b" }, *ba[2] = { "b", "a" }, *ac[2] = { "a", "c" };
+    const int32_t d[3] = { 3, 4, 5 };
+    cvr_grid_t *g1, *g2, *g3;
+    cvr_grid_create(d, 2, ab, 0, &g1, NULL);
+    cvr_grid_create(d, 2, ba, 0, &g2, NULL);
+    cvr_grid_create(d, 2, ac, 0, &g3, NULL);
+    g2->fields[0].values[0] = 7.0f;   /* field "b" of block 1 */
+    cvr_grid_update_ranges(g2);
+    cvr_blocks_t s;
+    cvr_blocks_init(&s);
+    TU_CHECK(cvr_blocks_add(&s, g1, "blocks[0]", &err) == 0, "first block");
+    TU_CHECK(cvr_blocks_add(&s, g2, "blocks[1]", &err) == 0, "same fields in another order: %s", err.msg);
+    TU_CHECK(s.n == 2 && !strcmp(s.b[1]->fields[0].name, "a") && s.b[1]->fields[1].values[0] == 7.0f,
+             "block 1's fields are put in block 0's order");
+    TU_CHECK(s.ranges[1][1] == 7.0f && s.ranges[0][1] == 0.0f, "union ranges per field");
+    TU_CHECK(cvr_blocks_add(&s, g3, "blocks[2]", &err) == CVR_EINVAL && !strcmp(err.field, "blocks[2]") &&
+                 strstr(err.msg, "a, c") && s.n == 2,
+             "different field sets are refused, naming the block: %s", err.msg);
+    TU_CHECK(cvr_blocks_vertices(&s) == 120, "vertices of all blocks");
+    cvr_blocks_free(&s);
+
+    cvr_grid_t *g;
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = 9, go.dims[1] = 5, go.dims[2] = 4, go.hole = 1;
+    cvr_generate("warped_box", &go, &g, NULL);
+    const int32_t p[3] = { 3, 2, 1 };
+    TU_CHECK(cvr_blocks_split(g, p, "split", &s, &err) == 0 && s.n == 6, "3x2x1 split: %s", err.msg);
+    /* i: 8 cells in 3 parts: 3 3 2 cells, vertex layers 0..3, 3..6, 6..8 */
+    TU_CHECK(s.b[0]->dims[0] == 4 && s.b[1]->dims[0] == 4 && s.b[2]->dims[0] == 3 && s.b[0]->dims[1] == 3 &&
+                 s.b[3]->dims[1] == 3 && s.b[5]->dims[2] == 4,
+             "block dims share the cells out, faces duplicated");
+    int same = 1;
+    for (int k = 0; k < 4; k++)
+        for (int j = 0; j < 3; j++)
+            for (int i = 0; i < 3; i++) {   /* block 5 = (bi 2, bj 1): vertices i 6..8, j 2..4 */
+                int64_t vb = cvr_grid_index(s.b[5], i, j, k), vg = cvr_grid_index(g, 6 + i, 2 + j, k);
+                same &= !memcmp(s.b[5]->xyz + 3 * vb, g->xyz + 3 * vg, 12) &&
+                        s.b[5]->fields[0].values[vb] == g->fields[0].values[vg] && s.b[5]->blank[vb] == g->blank[vg];
+            }
+    TU_CHECK(same, "block 5 holds the grid's vertices, fields and IBLANK exactly");
+    TU_CHECK(!memcmp(s.bounds, g->bounds, sizeof s.bounds), "union bounds are the grid's");
+    cvr_blocks_free(&s);
+    const int32_t bad[3] = { 9, 1, 1 }, many[3] = { 8, 4, 3 };
+    TU_CHECK(cvr_blocks_split(g, bad, "generator.blocks", &s, &err) == CVR_EINVAL && s.n == 0 &&
+                 !strcmp(err.field, "generator.blocks"),
+             "more blocks than cells along i: %s", err.msg);
+    cvr_generate("warped_box", NULL, &g3, NULL);
+    TU_CHECK(cvr_blocks_split(g3, (const int32_t[3]){ 8, 8, 8 }, "b", &s, &err) == CVR_ELIMIT && strstr(err.msg, "max_blocks"),
+             "512 blocks exceed max_blocks: %s", err.msg);
+    (void)many;
+    cvr_grid_destroy(g3);
+    cvr_grid_destroy(g);
+}
+
+static void check_sort(void)
+{
+    /* pixel 1: block 2 at z 5, block 0 at z 1 and 3; pixel 0: two blocks tied at z 2 */
+    const cvr_run_t in[5] = { { 5, 6, { 0 }, 2, 1 }, { 2, 3, { 0 }, 1, 0 }, { 1, 2, { 0 }, 0, 1 },
+                              { 3, 4, { 0 }, 0, 1 }, { 2, 2.5f, { 0 }, 0, 0 } };
+    cvr_run_t out[5];
+    uint32_t st[3];
+    cvr_runs_sort(in, 5, 2, out, st);
+    TU_CHECK(st[0] == 0 && st[1] == 2 && st[2] == 5, "pixel ranges");
+    TU_CHECK(out[0].block == 0 && out[1].block == 1 && out[2].z0 == 1 && out[3].z0 == 3 && out[4].z0 == 5,
+             "sorted by pixel, depth, block");
+    /* front to back: a half-opaque red run in front of an opaque blue one */
+    cvr_run_t m[2] = { { 0, 1, { 0.5f, 0, 0, 0.5f }, 0, 0 }, { 1, 2, { 0, 0, 1, 1 }, 1, 0 } };
+    uint32_t ms[2] = { 0, 2 };
+    float acc[4] = { 0, 0, 0, 1 };
+    cvr_runs_merge(m, ms, 1, 0.0f, acc);
+    TU_CHECK(acc[0] == 0.5f && acc[2] == 0.5f && acc[3] == 0.0f, "merge: C += T c, T *= 1 - a");
+    float acc2[4] = { 0, 0, 0, 1 };
+    cvr_runs_merge(m, ms, 1, 0.6f, acc2);
+    TU_CHECK(acc2[0] == 0.5f && acc2[2] == 0.0f && acc2[3] == 0.5f, "merge stops once T <= 1 - early termination");
+}
+
+int main(void)
+{
+    cvr_err_t err;
+    if (cvr_pool_create(1, &pool1, &err) || cvr_pool_create(2, &pool2, &err)) {
+        fprintf(stderr, "pool: %s\n", err.msg);
+        return 1;
+    }
+    const int W = 120, H = 100;
+    scene_t wb = { "warped_box", "warped_box" }, cb = { "concave_box", "concave_box" }, an = { "annulus", "annulus" };
+    cvr_gen_opts_init(&wb.go), cvr_gen_opts_init(&cb.go), cvr_gen_opts_init(&an.go);
+    wb.go.dims[0] = wb.go.dims[1] = wb.go.dims[2] = 16;
+    cb.go.dims[0] = cb.go.dims[1] = cb.go.dims[2] = 12;
+    /* Concave cells (non-planar, bent faces) but no two cells overlapping:
+     * at the generator's default 0.35 some neighbours overlap, the volume
+     * is covered twice there, and blocks cannot all be "the" grid. */
+    cb.go.amplitude = 0.25;
+    cam_def_t box_cams[4], ann_cams[4];
+    const scene_t *scenes[3] = { &wb, &cb, &an };
+    for (int s = 0; s < 3; s++) {
+        cvr_grid_t *g;
+        cvr_generate(scenes[s]->gen, &scenes[s]->go, &g, NULL);
+        cam_def_t *cd = s < 2 ? box_cams : ann_cams;
+        double asp = (double)W / H;
+        cvr_camera_init(&cd[0].cam), cd[0].tag = "orbit";
+        cvr_camera_reset(&cd[0].cam, g->bounds, asp);
+        cvr_camera_azimuth(&cd[0].cam, 30), cvr_camera_elevation(&cd[0].cam, 20);
+        cvr_camera_init(&cd[1].cam), cd[1].tag = "steep";
+        cvr_camera_reset(&cd[1].cam, g->bounds, asp);
+        cvr_camera_azimuth(&cd[1].cam, -70), cvr_camera_elevation(&cd[1].cam, 55), cvr_camera_zoom(&cd[1].cam, 1.4);
+        cvr_camera_init(&cd[2].cam), cd[2].tag = "parallel";
+        cd[2].cam.parallel = 1;
+        cvr_camera_reset(&cd[2].cam, g->bounds, asp);
+        cvr_camera_azimuth(&cd[2].cam, 115), cvr_camera_elevation(&cd[2].cam, -25);
+        cd[3].tag = "inside";
+        if (s < 2) tu_cam(&cd[3].cam, 0.37, 0.43, 0.41, 0.9, 0.7, 0.95, 0, 0, 1, 75, 0, 1);
+        else tu_cam(&cd[3].cam, 0.72 * cos(0.3), 0.72 * sin(0.3), 0.23, 0.1, 0.8, 0.26, 0, 0, 1, 80, 0, 1);
+        cvr_grid_destroy(g);
+    }
+    check_scene(&wb, box_cams, 4, W, H);
+    check_scene(&cb, box_cams, 4, W, H);
+    check_scene(&an, ann_cams, 4, W, H);
+    scene_t ho = { "holed", "warped_box" };
+    cvr_gen_opts_init(&ho.go);
+    ho.go.dims[0] = ho.go.dims[1] = ho.go.dims[2] = 13, ho.go.hole = 1;
+    check_scene(&ho, box_cams, 4, W, H);
+    check_apart(W, H, &ann_cams[0]);
+    check_apart(W, H, &ann_cams[3]);
+    check_determinism(&box_cams[3]);
+    check_sets();
+    check_sort();
+    cvr_pool_destroy(pool1);
+    cvr_pool_destroy(pool2);
+    return tu_summary("test_blocks");
+}
