@@ -58,6 +58,7 @@ web_install_dir = get_option('prefix') / get_option('datadir') / 'cvr' / 'web'
 install_subdir('web', install_dir : get_option('datadir') / 'cvr')
 
 subdir('server/core')   # libcvrcore: the renderer, no HTTP
+subdir('server/mpi')    # libcvrmpi: blocks over MPI ranks (option mpi)
 subdir('server')        # cvrd: render / info / bench / serve
 subdir('client')        # libcvrclient, cvr, example simulator
 subdir('dist')          # systemd unit and environment file of cvrd

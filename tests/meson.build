@@ -11,3 +11,4 @@ subdir('integration')   # cvrd + curl: every endpoint, concurrency, bad input
 subdir('client')        # libcvrclient + cvr against a live cvrd
 subdir('browser')       # playwright-core + Debian chromium
 subdir('install')       # meson install + a simulator built against it
+subdir('mpi')           # the distributed renderer under mpirun -n 3

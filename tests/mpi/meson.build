@@ -1,0 +1,12 @@
+# The distributed renderer on one machine: 3 ranks (mpirun --oversubscribe),
+# loopback and shared memory only.  Skipped (77) only without MPI.
+mpirun_sh = files('mpirun.sh')
+if have_mpi
+  test_mpi_frame = executable('test_mpi_frame', 'test_mpi_frame.c',
+    dependencies : cvrmpi_dep, include_directories : tests_inc)
+  test('mpi_frame', find_program('bash'), args : [mpirun_sh, '3', test_mpi_frame],
+    env : test_env, suite : 'mpi', timeout : 300, is_parallel : false)
+else
+  test('mpi_frame', find_program('bash'), args : [mpirun_sh, '3', '--no-mpi'],
+    env : test_env, suite : 'mpi', timeout : 30)
+endif
