@@ -143,20 +143,37 @@ int cvr_json_load(const char *text, size_t len, json_t **out, cvr_err_t *err)
 /* Float32 arrays                                                        */
 /* ===================================================================== */
 
+/* The value of each base64 digit (RFC 4648 standard alphabet: A-Z a-z 0-9
+ * + /), -1 for every other byte; 16 bytes a row. */
+static const signed char B64_DIGIT[256] = {
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, 62, -1, -1, -1, 63,
+    52, 53, 54, 55, 56, 57, 58, 59, 60, 61, -1, -1, -1, -1, -1, -1,
+    -1,  0,  1,  2,  3,  4,  5,  6,  7,  8,  9, 10, 11, 12, 13, 14,
+    15, 16, 17, 18, 19, 20, 21, 22, 23, 24, 25, -1, -1, -1, -1, -1,
+    -1, 26, 27, 28, 29, 30, 31, 32, 33, 34, 35, 36, 37, 38, 39, 40,
+    41, 42, 43, 44, 45, 46, 47, 48, 49, 50, 51, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+    -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1, -1,
+};
+
 /* Base64 (RFC 4648, standard alphabet, '=' padding optional) of
  * little-endian float32, the compact form of a float array: a 40k-vertex
  * frame is 655 KB of base64 instead of 1.2 MB of decimal numbers, and it
  * decodes in about a millisecond where jansson needs 20-40 ms to build
- * 123k number nodes (measured; see proto/API.md).  Returns 0 and *out. */
+ * 123k number nodes (measured; see proto/API.md).  Returns 0 and *out.
+ * The digit table is constant data: the first requests, however many run
+ * at once, need no initialisation. */
 static int decode_base64_floats(const char *s, size_t len, const char *field, float **out,
                                 int64_t *count, cvr_err_t *err)
 {
-    static signed char map[256];
-    static const char *alpha = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
-    if (!map[0]) { /* benign race: every thread writes the same bytes */
-        memset(map, -1, sizeof map);
-        for (int i = 0; i < 64; i++) map[(unsigned char)alpha[i]] = (signed char)i;
-    }
     while (len > 0 && s[len - 1] == '=') len--;
     if (len % 4 == 1)
         return cvr_err_set(err, CVR_EINVAL, field, "%s is not valid base64 (length)", field);
@@ -167,7 +184,7 @@ static int decode_base64_floats(const char *s, size_t len, const char *field, fl
     uint32_t acc = 0;
     int bits = 0;
     for (size_t i = 0; i < len; i++) {
-        int d = map[(unsigned char)s[i]];
+        int d = B64_DIGIT[(unsigned char)s[i]];
         if (CVR_UNLIKELY(d < 0)) {
             free(b);
             return cvr_err_set(err, CVR_EINVAL, field, "%s is not valid base64 (character %zu)", field, i);

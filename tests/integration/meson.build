@@ -13,6 +13,11 @@ test_request = executable('test_request', 'test_request.c',
   implicit_include_directories : false)
 test('request', test_request, suite : 'integration', env : test_env, timeout : 60)
 
+test_base64 = executable('test_base64', 'test_base64.c',
+  dependencies : [serve_dep], include_directories : tests_inc,
+  implicit_include_directories : false)
+test('base64', test_base64, suite : 'integration', env : test_env, timeout : 60)
+
 test_opt = executable('test_opt', 'test_opt.c', opt_src,
   dependencies : [core_dep], include_directories : [serve_inc, tests_inc],
   implicit_include_directories : false)
