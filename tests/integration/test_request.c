@@ -9,6 +9,9 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include <unistd.h>
+
+#include "confine.h"
 #include "png.h"
 #include "pngdec.h"
 #include "request.h"
@@ -181,6 +184,56 @@ static void test_grid_source(void)
     TU_CHECK(!strcmp(err.field, "plot3d.xyz"), "missing file field '%s'", err.field);
 }
 
+/* An outside path gets the same 403 and the same message whether it
+ * exists or not: "..", absolute, through a symlinked directory, a symlink
+ * to a file and a dangling one.  Inside, a missing file is 404. */
+static void test_confine(void)
+{
+    char base[] = "/tmp/cvr-confine-XXXXXX", out[] = "/tmp/cvr-outside-XXXXXX", p[PATH_MAX], q[PATH_MAX];
+    TU_CHECK(mkdtemp(base) && mkdtemp(out), "mkdtemp");
+    snprintf(p, sizeof p, "%s/exists.bin", out);
+    FILE *f = fopen(p, "w");
+    TU_CHECK(f != NULL, "create %s", p);
+    if (f) fclose(f);
+    snprintf(p, sizeof p, "%s/dir", base);
+    TU_CHECK(symlink(out, p) == 0, "symlink dir");
+    snprintf(p, sizeof p, "%s/file", base), snprintf(q, sizeof q, "%s/exists.bin", out);
+    TU_CHECK(symlink(q, p) == 0, "symlink file");
+    snprintf(p, sizeof p, "%s/dangling", base), snprintf(q, sizeof q, "%s/nosuch.bin", out);
+    TU_CHECK(symlink(q, p) == 0, "symlink dangling");
+    snprintf(p, sizeof p, "%s/rel", base), snprintf(q, sizeof q, "../%s/nosuch.bin", out + 5);
+    TU_CHECK(symlink(q, p) == 0, "symlink relative dangling");
+    char pairs[5][2][256];
+    snprintf(pairs[0][0], 256, "../%s/exists.bin", out + 5);
+    snprintf(pairs[0][1], 256, "../%s/nosuch.bin", out + 5);
+    snprintf(pairs[1][0], 256, "%s/exists.bin", out);
+    snprintf(pairs[1][1], 256, "%s/nosuch.bin", out);
+    snprintf(pairs[2][0], 256, "dir/exists.bin");
+    snprintf(pairs[2][1], 256, "dir/nosuch/deeper.bin");
+    snprintf(pairs[3][0], 256, "file");
+    snprintf(pairs[3][1], 256, "dangling");
+    snprintf(pairs[4][0], 256, "dir/./exists.bin");
+    snprintf(pairs[4][1], 256, "rel");
+    for (int i = 0; i < 5; i++)
+        for (int k = 0; k < 2; k++) {
+            char real[PATH_MAX], want[320];
+            cvr_err_t err;
+            int rc = cvr_confine_path(base, pairs[i][k], 1, "plot3d.xyz", real, &err);
+            snprintf(want, sizeof want, "plot3d.xyz '%.255s' is outside the data directory", pairs[i][k]);
+            TU_CHECK(rc == CVR_EFORBIDDEN && !strcmp(err.field, "plot3d.xyz") && !strcmp(err.msg, want),
+                     "%s outside path %s: %d '%s'", k ? "missing" : "existing", pairs[i][k], rc, err.msg);
+        }
+    char real[PATH_MAX];
+    cvr_err_t err;
+    TU_CHECK(cvr_confine_path(base, "nosuch.bin", 1, "plot3d.xyz", real, &err) == CVR_ENOTFOUND,
+             "missing inside: 404 (%s)", err.msg);
+    TU_CHECK(cvr_confine_path(base, "file", 0, "plot3d.xyz", real, &err) == 0, "unconfined: %s", err.msg);
+    const char *names[] = { "dir", "file", "dangling", "rel" };
+    for (int i = 0; i < 4; i++) snprintf(p, sizeof p, "%s/%s", base, names[i]), unlink(p);
+    snprintf(p, sizeof p, "%s/exists.bin", out), unlink(p);
+    rmdir(base), rmdir(out);
+}
+
 static double dist(const double a[3], const double b[3])
 {
     return sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]));
@@ -336,6 +389,7 @@ int main(void)
 {
     test_table();
     test_grid_source();
+    test_confine();
     test_resolve();
     test_png();
     return tu_summary("test_request");
