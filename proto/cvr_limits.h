@@ -38,6 +38,7 @@
 #define CVR_PNG_LEVEL_MAX         9           /* png_compression: 0..9 */
 #define CVR_PNG_DEFAULT_LEVEL     1
 #define CVR_EARLY_TERMINATION_DEFAULT 0.99
+#define CVR_MAX_SAMPLES_PER_RAY   4096        /* sample_distance >= grid bounding-box diagonal / 4096 */
 #define CVR_HIST_BINS_MAX         1024        /* GET .../histogram?bins=1..1024 */
 #define CVR_HIST_BINS_DEFAULT     64
 

@@ -478,6 +478,14 @@ int cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render
     memcpy(o.background, r->background, sizeof o.background);
     o.early_termination = r->early_termination;
     o.sample_distance = r->sample_distance;
+    /* The work bound: at most CVR_MAX_SAMPLES_PER_RAY sub-steps along the
+     * grid's diagonal (render.h), checked here on the bounds to be rendered. */
+    const double sd_min = cvr_render_min_sample_distance(bounds);
+    if (r->sample_distance > 0 && r->sample_distance < sd_min)
+        return cvr_err_set(err, CVR_ELIMIT, "sample_distance",
+                           "sample_distance %g is below %g, the grid's bounding-box diagonal / %d "
+                           "(the limit max_samples_per_ray=%d)",
+                           r->sample_distance, sd_min, CVR_MAX_SAMPLES_PER_RAY, CVR_MAX_SAMPLES_PER_RAY);
     o.tile_size = r->tile_size;
 
     /* Camera: explicit, or VTK's ResetCamera then Azimuth/Elevation/Zoom. */

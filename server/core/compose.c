@@ -93,6 +93,9 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_s
     const cvr_tf_t *tf = rc->tf;
     const float tmin = 1.0f - rc->et, sd = rc->sdist;
     for (const cvr_seg_t *sg = segs, *end = segs + nseg; sg < end; sg++) {
+        /* up to CVR_MAX_SAMPLES_PER_RAY sub-steps a segment: a cancelled
+         * render stops here too */
+        if (CVR_UNLIKELY(!((sg - segs + 1) & 63)) && cvr_rctx_canceled(rc)) return;
         if (runs && (sg->pix & CVR_SEG_RUN_END)) {
             run_end(rc, ws, sg);
             continue;

@@ -1,12 +1,19 @@
-/* pool.c - fixed worker pool; batches are served round-robin, one job at a
- * time, so concurrent renders interleave fairly.
+/* pool.c - fixed worker pool; short batches first, the others in turn.
  *
  * Layout: the active batches form a circular doubly linked list guarded by
- * one mutex; `rr` is the batch the next free worker looks at first.  A job
- * claim is a few instructions under the mutex; jobs are tiles (hundreds per
- * image), so the lock is not contended in practice.  Invariants: for every
- * batch, next <= njobs, done <= next, and the waiter returns only when
- * done == njobs.
+ * one mutex; `rr` is where a pick starts looking.  A free worker takes one
+ * job of the batch that has had the least worker time so far (finished
+ * jobs plus running ones up to now), counting at most SHORT_MS: batches
+ * still short go first, batches past it take turns job by job.  Why: one
+ * tile of a costly render can take a second, all three stages of a small
+ * render a few milliseconds; in plain turns a small render behind two
+ * costly ones waited about two costly tiles for each job of its own.  And a
+ * worker that ends a short batch waits LINGER_MS for its caller's next
+ * stage before it starts a long job elsewhere.  The price: a stream of
+ * small renders that keeps every worker busy holds the costly ones back.
+ * A job claim is a scan of the active batches (as many as renders in
+ * flight) under the mutex.  Invariants: for every batch, next <= njobs,
+ * done <= next, and the waiter returns only when done == njobs.
  */
 #include "pool.h"
 
@@ -14,11 +21,18 @@
 #include <stdlib.h>
 #include <unistd.h>
 
+#include "cvr_clock.h"
+
+#define SHORT_MS  50.0   /* worker time up to which a batch counts as short */
+#define LINGER_MS 3      /* a short batch's last worker waits this long for the caller's next one */
+
 typedef struct batch {
     cvr_job_fn          fn;
     void               *ctx;
     int                 njobs, next, done, running, max_workers, canceled;
     const atomic_int   *cancel;
+    double              worked;     /* worker time of its finished jobs (ms) */
+    double              run_since;  /* sum of the start times of its running jobs (ms) */
     pthread_cond_t      cv;
     struct batch       *prev, *nextb;
 } batch_t;
@@ -51,19 +65,70 @@ static void unlink_batch(cvr_pool_t *p, batch_t *b)
     }
 }
 
-/* Under p->mu: a batch with a job this worker may take, or NULL. */
-static batch_t *pick(cvr_pool_t *p)
+/* A batch's worker time at `now` (ms), running jobs included, at most SHORT_MS. */
+static double batch_time(const batch_t *b, double now)
 {
-    batch_t *b = p->rr;
+    const double t = b->worked + b->running * now - b->run_since;
+    return t < SHORT_MS ? t : SHORT_MS;
+}
+
+/* Under p->mu: the batch with a job this worker may take that has had the
+ * least worker time (the first such from rr on a tie), or NULL. */
+static batch_t *pick(cvr_pool_t *p, double now)
+{
+    batch_t *b = p->rr, *best = NULL;
     if (!b) return NULL;
+    double best_t = 0;
     do {
         if (b->next < b->njobs && b->running < b->max_workers) {
-            p->rr = b->nextb;   /* the next pick starts at the following batch */
-            return b;
+            const double t = batch_time(b, now);
+            if (!best || t < best_t) best = b, best_t = t;
         }
         b = b->nextb;
     } while (b != p->rr);
-    return NULL;
+    if (best) p->rr = best->nextb;   /* a tie goes to the following batch next time */
+    return best;
+}
+
+/* Under p->mu: does a batch other than b have a job to hand out? */
+static int others_pending(const cvr_pool_t *p, const batch_t *b)
+{
+    const batch_t *o = p->rr;
+    if (o) do {
+            if (o != b && o->next < o->njobs) return 1;
+            o = o->nextb;
+        } while (o != p->rr);
+    return 0;
+}
+
+/* Wait on cv (monotonic clock) for at most ms milliseconds. */
+static void timed_wait(pthread_cond_t *cv, pthread_mutex_t *mu, long ms)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    ts.tv_nsec += ms * 1000000L;
+    if (ts.tv_nsec >= 1000000000L) ts.tv_sec++, ts.tv_nsec -= 1000000000L;
+    pthread_cond_timedwait(cv, mu, &ts);
+}
+
+/* A condition variable on the monotonic clock (for timed_wait). */
+static void cond_init(pthread_cond_t *cv)
+{
+    pthread_condattr_t ca;
+    pthread_condattr_init(&ca);
+    pthread_condattr_setclock(&ca, CLOCK_MONOTONIC);
+    pthread_cond_init(cv, &ca);
+    pthread_condattr_destroy(&ca);
+}
+
+/* Under p->mu: skip b's jobs not yet started (running ones see the flag
+ * themselves: rctx.h). */
+static void cancel_rest(batch_t *b)
+{
+    b->canceled = 1;
+    b->done += b->njobs - b->next;
+    b->next = b->njobs;
+    if (b->done == b->njobs) pthread_cond_signal(&b->cv);
 }
 
 static void *worker_main(void *arg)
@@ -72,29 +137,39 @@ static void *worker_main(void *arg)
     cvr_pool_t *p = w->pool;
     pthread_mutex_lock(&p->mu);
     for (;;) {
-        batch_t *b = pick(p);
+        const double t0 = cvr_now_ms();
+        batch_t *b = pick(p, t0);
         if (!b) {
             if (p->stop) break;
             pthread_cond_wait(&p->work_cv, &p->mu);
             continue;
         }
         if (b->cancel && atomic_load_explicit(b->cancel, memory_order_relaxed)) {
-            /* Skip what is not started; running jobs finish on their own. */
-            b->canceled = 1;
-            b->done += b->njobs - b->next;
-            b->next = b->njobs;
-            if (b->done == b->njobs) pthread_cond_signal(&b->cv);
+            /* Skip what is not started; running jobs see the flag too. */
+            cancel_rest(b);
             continue;
         }
         int job = b->next++;
         b->running++;
+        b->run_since += t0;
         pthread_mutex_unlock(&p->mu);
         b->fn(b->ctx, job, w->id);
+        const double t1 = cvr_now_ms();
         pthread_mutex_lock(&p->mu);
         b->running--;
-        if (++b->done == b->njobs) pthread_cond_signal(&b->cv);
-        else if (b->running < b->max_workers && b->next < b->njobs)
+        b->run_since -= t0;
+        b->worked += t1 - t0;
+        if (++b->done == b->njobs) {
+            /* A short batch just ended: its caller is likely to submit its
+             * next stage within microseconds.  Wait for it a moment rather
+             * than take a costly render's next tile and make it wait that
+             * long (b may be gone once the lock is let go). */
+            const int linger = b->worked < SHORT_MS && others_pending(p, b);
+            pthread_cond_signal(&b->cv);
+            if (linger) timed_wait(&p->work_cv, &p->mu, LINGER_MS);
+        } else if (b->running < b->max_workers && b->next < b->njobs) {
             pthread_cond_signal(&p->work_cv);
+        }
     }
     pthread_mutex_unlock(&p->mu);
     return NULL;
@@ -112,7 +187,7 @@ int cvr_pool_create(int nthreads, cvr_pool_t **out, cvr_err_t *err)
     p->workers = calloc((size_t)nthreads, sizeof *p->workers);
     if (!p->workers) goto fail_mem;
     pthread_mutex_init(&p->mu, NULL);
-    pthread_cond_init(&p->work_cv, NULL);
+    cond_init(&p->work_cv);
     p->nthreads = nthreads;
     for (int i = 0; i < nthreads; i++) {
         p->workers[i].pool = p;
@@ -193,7 +268,7 @@ int cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_wor
     batch_t b = { .fn = fn, .ctx = ctx, .njobs = njobs, .cancel = cancel,
                   .max_workers = (max_workers <= 0 || max_workers > p->nthreads) ? p->nthreads
                                                                                  : max_workers };
-    pthread_cond_init(&b.cv, NULL);
+    cond_init(&b.cv);
     pthread_mutex_lock(&p->mu);
     if (!p->rr) {
         b.prev = b.nextb = &b;
@@ -205,7 +280,17 @@ int cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_wor
         p->rr->prev = &b;
     }
     pthread_cond_broadcast(&p->work_cv);
-    while (b.done < b.njobs) pthread_cond_wait(&b.cv, &p->mu);
+    /* With a cancel flag, look at it every 10 ms as well: when every worker
+     * is busy elsewhere, no worker would notice it for this batch. */
+    while (b.done < b.njobs) {
+        if (!cancel) {
+            pthread_cond_wait(&b.cv, &p->mu);
+            continue;
+        }
+        if (atomic_load_explicit(cancel, memory_order_relaxed) && b.next < b.njobs) cancel_rest(&b);
+        if (b.done == b.njobs) break;
+        timed_wait(&b.cv, &p->mu, 10);
+    }
     unlink_batch(p, &b);
     pthread_mutex_unlock(&p->mu);
     pthread_cond_destroy(&b.cv);

@@ -3,9 +3,9 @@
  * A batch is (function, context, n jobs).  cvr_pool_run submits a batch and
  * blocks the caller until every job of it has run (or was skipped because
  * the batch was cancelled).  Several callers may run batches at once (the
- * daemon's HTTP threads); workers take jobs from the active batches in
- * round-robin order, one job at a time, so a large render cannot starve a
- * small one.  Each worker owns `slots` of per-thread scratch that job code
+ * daemon's HTTP threads); a free worker takes one job of the active batch
+ * that has had the least worker time (pool.c), so a costly render cannot
+ * starve a small one.  Each worker owns `slots` of per-thread scratch that job code
  * may keep across jobs and renders (the renderer keeps its tile scratch
  * there); they are freed with the pool.
  */
@@ -31,7 +31,7 @@ int  cvr_pool_size(const cvr_pool_t *p);
 
 /* Run njobs jobs of fn on at most max_workers workers at a time (<= 0: all)
  * and wait.  When *cancel becomes non-zero, jobs not yet started are skipped
- * and CVR_ECANCELED is returned; otherwise 0. */
+ * (within about 10 ms) and CVR_ECANCELED is returned; otherwise 0. */
 int  cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
                   const atomic_int *cancel);
 

@@ -89,6 +89,15 @@ typedef struct cvr_wscratch {
     size_t             bytes;
 } cvr_wscratch_t;
 
+/* Whether the render is cancelled: one load, cheap enough for the tile
+ * loops to ask every few hundred ray steps or sub-stepped segments, so a
+ * cancelled render frees its workers in about a millisecond rather than
+ * at the end of its running tiles. */
+static inline int cvr_rctx_canceled(const cvr_rctx_t *rc)
+{
+    return rc->o->cancel && atomic_load_explicit(rc->o->cancel, memory_order_relaxed);
+}
+
 /* Cell liveness: inside the grid and no blanked corner. */
 static inline int cvr_cell_live(const cvr_rctx_t *rc, int64_t base)
 {

@@ -192,11 +192,13 @@ static void tile_job_blocks(void *ctx, int tile, int worker)
     acc_clear(ws, npix);
     ws->nruns = 0, ws->runs_fail = 0;
     const uint64_t hit0 = st->rays_hit;
-    for (int b = 0; b < R->nb; b++)
+    for (int b = 0; b < R->nb; b++) {
+        if (cvr_rctx_canceled(rc0)) return;   /* cancelled: no further block, no merge */
         if (tile_block(&R->rc[b], ws, st, tile, x0, y0, w, h)) {
             rc0->fail = 1;
             return;
         }
+    }
     if (ws->runs_fail) {
         rc0->fail = 1;
         return;
@@ -272,6 +274,16 @@ static void free_bins(cvr_rctx_t *rc)
 }
 
 /* ---- validation ---------------------------------------------------------------- */
+double cvr_render_min_sample_distance(const float bounds[6])
+{
+    double d2 = 0;
+    for (int a = 0; a < 3; a++) {
+        const double e = (double)bounds[2 * a + 1] - (double)bounds[2 * a];
+        d2 += e * e;
+    }
+    return sqrt(d2) / CVR_MAX_SAMPLES_PER_RAY;
+}
+
 static int check_opts(const cvr_blocks_t *gs, const cvr_render_opts_t *o, cvr_err_t *err)
 {
     if (o->width < 1 || o->width > CVR_MAX_IMAGE_SIDE)
@@ -290,6 +302,10 @@ static int check_opts(const cvr_blocks_t *gs, const cvr_render_opts_t *o, cvr_er
         return cvr_err_set(err, CVR_EINVAL, "early_termination", "early_termination must be in (0, 1]");
     if (!(o->sample_distance >= 0) || !isfinite(o->sample_distance))
         return cvr_err_set(err, CVR_EINVAL, "sample_distance", "sample_distance must be >= 0");
+    if (o->sample_distance > 0 && o->sample_distance < cvr_render_min_sample_distance(gs->bounds))
+        return cvr_err_set(err, CVR_ELIMIT, "sample_distance",
+                           "sample_distance %g is below the grid's diagonal / %d (the limit max_samples_per_ray=%d)",
+                           o->sample_distance, CVR_MAX_SAMPLES_PER_RAY, CVR_MAX_SAMPLES_PER_RAY);
     for (int i = 0; i < 4; i++)
         if (!(o->background[i] >= 0 && o->background[i] <= 1))
             return cvr_err_set(err, CVR_EINVAL, "background", "background components must be in [0, 1]");
@@ -457,7 +473,7 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
 
     /* 3. tiles: buckets, traversal, compositing (per block: runs, merged) */
     rcode = cvr_pool_run(pool, rc.runs ? tile_job_blocks : tile_job, &R, rc.ntiles, workers, o->cancel);
-    if (rcode) goto canceled;
+    if (rcode || cvr_rctx_canceled(&rc)) goto canceled;   /* (tiles stop part-way when cancelled) */
     if (R.rc[0].fail) {
         rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory in a tile job");
         goto done;

@@ -39,7 +39,7 @@ typedef struct cvr_render_opts {
     int          max_workers;         /* 0: the whole pool */
     int          keep_float;          /* also fill image->rgbaf */
     int          scalar;              /* force the scalar cell test (tests compare it to SIMD) */
-    const atomic_int *cancel;         /* optional: non-zero cancels (set by another thread) */
+    const atomic_int *cancel;         /* optional: non-zero cancels (set by another thread), running tiles too */
     int          trace_x, trace_y;    /* pixel to trace, or -1 */
     FILE        *trace;               /* trace output (stderr if NULL) */
     /* Tests: called for every segment of the traced pixel's ray (depths
@@ -69,6 +69,14 @@ typedef struct cvr_render_stats {
     uint64_t bytes;           /* memory used by this render (see above) */
     int      workers;         /* workers the render ran on */
 } cvr_render_stats_t;
+
+/* The smallest sample_distance a render of a grid with these bounds takes:
+ * its bounding-box diagonal / CVR_MAX_SAMPLES_PER_RAY (0 for a grid of no
+ * extent).  Why: the diagonal bounds every ray's path through the grid, so
+ * a ray takes at most that many sub-steps beyond one per segment; the
+ * request resolver refuses smaller values before anything is applied, the
+ * renderer again for its other callers. */
+double cvr_render_min_sample_distance(const float bounds[6]);
 
 /* Defaults: 512x512, default camera unset (caller resets it), field 0,
  * background 0, early termination 0.99, whole segments, tile 32, no trace. */

@@ -647,7 +647,9 @@ static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *t
         sb[k].end = sb[k].seg0 + ws->seg_cap;
         active[k] = lane_take(tc, &walks[k], &sb[k], &next, x0, y0, w, npix);
     }
-    for (int busy = 1; busy;) {
+    /* Every 256 rounds: has the render been cancelled?  (It then drops the tile.) */
+    for (unsigned busy = 1, round = 1; busy; round++) {
+        if (CVR_UNLIKELY(!(round & 255)) && cvr_rctx_canceled(tc->rc)) return;
         busy = 0;
         for (int k = 0; k < CVR_LANES; k++) {
             if (!active[k]) continue;
@@ -1060,7 +1062,8 @@ static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
     }
     const int parallel = rc->view.parallel;
     lanes_gather(rc, &grp[0].L, grp[0].act, &grp[0].C);
-    while (grp[0].act | grp[1].act) {
+    for (unsigned round = 1; grp[0].act | grp[1].act; round++) {
+        if (CVR_UNLIKELY(!(round & 255)) && cvr_rctx_canceled(rc)) return;   /* cancelled: drop the tile */
         for (int k = 0; k < 2; k++) {
             lane_group_t *g = &grp[k], *o = &grp[k ^ 1];
             if (o->act) lanes_gather(rc, &o->L, o->act, &o->C);

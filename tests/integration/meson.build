@@ -74,6 +74,15 @@ test('slowclients', slowclients,
   depends : [cvrd], suite : 'integration', env : test_env, timeout : 120,
   is_parallel : false)
 
+# What one render may cost the others: the sample bound, fair sharing of
+# the workers, cancellation of running tiles on hang-up.
+workbound = executable('workbound', 'workbound.c',
+  dependencies : [httpc_dep, jansson_dep, m_dep], implicit_include_directories : false)
+test('workbound', workbound,
+  args : [cvrd, meson.current_build_dir() / 'workbound.work'],
+  depends : [cvrd], suite : 'integration', env : test_env, timeout : 180,
+  is_parallel : false)
+
 # The HTTP benchmark (not a test): tests/bench/bench_http.c, built here
 # because tests/meson.build does not descend into tests/bench.
 bench_http = executable('bench_http', '../bench/bench_http.c',

@@ -99,6 +99,8 @@ static void test_schemas(void)
         }
         contains(s, f, "$comment", "width * height <= %d", CVR_MAX_IMAGE_PIXELS);
         num(s, f, "properties.early_termination.default", CVR_EARLY_TERMINATION_DEFAULT);
+        contains(s, f, "properties.sample_distance.description", "diagonal / %d (limit max_samples_per_ray",
+                 CVR_MAX_SAMPLES_PER_RAY);
         num(s, f, "properties.png_compression.minimum", 0);
         num(s, f, "properties.png_compression.maximum", CVR_PNG_LEVEL_MAX);
         num(s, f, "properties.png_compression.default", CVR_PNG_DEFAULT_LEVEL);
@@ -195,6 +197,13 @@ static void test_docs(void)
     says("API.md", api, "| `tile_size` | integer | %d | %d..%d pixels", CVR_TILE_SIZE_DEFAULT, CVR_TILE_SIZE_MIN,
          CVR_TILE_SIZE_MAX);
     says("API.md", api, "at most %d points", CVR_TF_MAX_POINTS);
+    says("API.md", api, "at least the grid's bounding-box diagonal / %d (`limit_exceeded`, `max_samples_per_ray`: "
+         "at most %d sub-steps along any ray)", CVR_MAX_SAMPLES_PER_RAY, CVR_MAX_SAMPLES_PER_RAY);
+    says("API.md", api, "`sample_distance` < diagonal / %d |", CVR_MAX_SAMPLES_PER_RAY);
+    says("API.md", api, "at most %d\nsub-steps along any ray (`max_samples_per_ray`: `sample_distance` >= the grid's "
+         "bounding-box\ndiagonal / %d)", CVR_MAX_SAMPLES_PER_RAY, CVR_MAX_SAMPLES_PER_RAY);
+    says("DECISIONS.md", dec, "`sample_distance` >= the grid's bounding-box diagonal / %d\n    (`max_samples_per_ray`",
+         CVR_MAX_SAMPLES_PER_RAY);
     says("API.md", api, "[--max-queue %d] [--max-body %lld]", CVR_MAX_QUEUE_DEFAULT, CVR_MAX_BODY_DEFAULT);
     says("API.md", api, "[--max-vertices %lld] [--max-connections %d] [--max-connections-per-ip %d]",
          CVR_SERVE_MAX_VERTICES, CVR_MAX_CONNECTIONS_DEFAULT, CVR_MAX_PER_IP_DEFAULT);

@@ -239,6 +239,61 @@ static double dist(const double a[3], const double b[3])
     return sqrt((a[0] - b[0]) * (a[0] - b[0]) + (a[1] - b[1]) * (a[1] - b[1]) + (a[2] - b[2]) * (a[2] - b[2]));
 }
 
+/* sample_distance >= the bounding-box diagonal / CVR_MAX_SAMPLES_PER_RAY of
+ * the grid as rendered (inline vertices: theirs), refused by resolve
+ * (named limit) and by the renderer for its other callers. */
+static void test_work_bound(const cvr_grid_t *g)
+{
+    double dmin = cvr_render_min_sample_distance(g->bounds), d2 = 0;
+    for (int a = 0; a < 3; a++) d2 += pow((double)g->bounds[2 * a + 1] - g->bounds[2 * a], 2);
+    TU_CHECK(fabs(dmin - sqrt(d2) / CVR_MAX_SAMPLES_PER_RAY) < 1e-15, "min sample distance %g", dmin);
+    const double sds[] = { 1e-30, 1e-6, 0.999 * dmin, 1.001 * dmin };
+    cvr_err_t err;
+    for (int i = 0; i < 4; i++) {
+        char j[128];
+        snprintf(j, sizeof j, "{\"sample_distance\":%.17g}", sds[i]);
+        cvr_render_request_t r;
+        cvr_render_opts_t o;
+        TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse %s: %s", j, err.msg);
+        int rc = cvr_request_resolve(&r, g, &o, &err);
+        if (i < 3)
+            TU_CHECK(rc == CVR_ELIMIT && !strcmp(err.field, "sample_distance") &&
+                         strstr(err.msg, "limit max_samples_per_ray=4096"),
+                     "sample_distance %g: %d %s", sds[i], rc, err.msg);
+        else
+            TU_CHECK(rc == 0, "sample_distance %g at the limit: %s", sds[i], err.msg);
+        cvr_request_free(&r);
+    }
+    /* The renderer refuses it too. */
+    cvr_pool_t *pool = NULL;
+    TU_CHECK(cvr_pool_create(1, &pool, &err) == 0, "pool");
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, 0.5, 1.0);
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = o.height = 4, o.tf = tf, o.sample_distance = 1e-30;
+    cvr_camera_reset(&o.camera, g->bounds, 1.0);
+    cvr_image_t im;
+    TU_CHECK(cvr_render(pool, g, &o, &im, NULL, &err) == CVR_ELIMIT && !strcmp(err.field, "sample_distance"),
+             "cvr_render sample_distance 1e-30: %s", err.msg);
+    o.sample_distance = 1.001 * dmin;
+    TU_CHECK(cvr_render(pool, g, &o, &im, NULL, &err) == 0, "cvr_render at the limit: %s", err.msg);
+    cvr_image_free(&im);
+    free(tf);
+    cvr_pool_destroy(pool);
+    /* With inline vertices: the bound of the moved grid (scaled by 10). */
+    size_t n = (size_t)(3 * g->n_vertices), cap = n * 24 + 64, len = 0;
+    char *j = malloc(cap);
+    len += (size_t)snprintf(j + len, cap - len, "{\"sample_distance\":%.17g,\"vertices\":[", 2 * dmin);
+    for (size_t k = 0; k < n; k++) len += (size_t)snprintf(j + len, cap - len, "%s%.9g", k ? "," : "", 10 * g->xyz[k]);
+    snprintf(j + len, cap - len, "]}");
+    cvr_render_request_t r;
+    TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse moved: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ELIMIT, "2x the limit of the unmoved grid, 0.2x the moved");
+    cvr_request_free(&r);
+    free(j);
+}
+
 static void test_resolve(void)
 {
     cvr_gen_opts_t go;
@@ -360,6 +415,7 @@ static void test_resolve(void)
     TU_CHECK(r.n_vertex_floats == 3 && r.vertices[0] == 1 && r.vertices[1] == 2 && r.vertices[2] == 3,
              "base64 float32 little-endian");
     cvr_request_free(&r);
+    test_work_bound(g);
     cvr_grid_destroy(g);
 }
 
