@@ -34,7 +34,7 @@ typedef struct mp_part {
 typedef struct mp_ctx {
     mp_part_t request, vertices;
     char      unknown[64];
-    int       oom;
+    int       oom, unnamed;
 } mp_ctx_t;
 
 static enum MHD_Result mp_iter(void *cls, enum MHD_ValueKind kind, const char *key, const char *filename,
@@ -43,6 +43,10 @@ static enum MHD_Result mp_iter(void *cls, enum MHD_ValueKind kind, const char *k
 {
     (void)kind, (void)filename, (void)content_type, (void)transfer_encoding, (void)off;
     mp_ctx_t *c = cls;
+    if (!key) {   /* a part whose Content-Disposition gives no name */
+        c->unnamed = 1;
+        return MHD_NO;
+    }
     mp_part_t *part = !strcmp(key, "request") ? &c->request : !strcmp(key, "vertices") ? &c->vertices : NULL;
     if (!part) {
         snprintf(c->unknown, sizeof c->unknown, "%.60s", key);
@@ -81,6 +85,10 @@ int cvr_form_parse_multipart(cvr_http_req_t *req, cvr_req_mode_t mode, cvr_rende
     ok &= MHD_destroy_post_processor(pp) == MHD_YES;
     if (c.unknown[0]) {
         rc = cvr_err_set(e, CVR_EUNKNOWN, c.unknown, "unknown part '%s' (allowed: request, vertices)", c.unknown);
+        goto out;
+    }
+    if (c.unnamed) {
+        rc = cvr_err_set(e, CVR_EINVAL, "", "a multipart part without a name (Content-Disposition: form-data; name=...)");
         goto out;
     }
     if (c.oom) {

@@ -38,6 +38,7 @@ printf '{"grid":"box","vertices":[%s]}' "$(seq -s, 1 12287)" >"$WORK/inline_shor
 fields17=$(for i in $(seq 17); do printf '"f%d",' "$i"; done); fields17="[${fields17%,}]"
 long_id=$(printf 'a%.0s' $(seq 65))
 printf -- '--XyZ\r\nContent-Disposition: form-data; name="vertices"\r\n\r\nabcd\r\n--XyZ--\r\n' >"$WORK/mp_noreq.txt"
+printf -- '--XyZ\r\nContent-D@isposition: form-data; name="x"\r\n\r\nx\r\n--XyZ--\r\n' >"$WORK/mp_noname.txt"
 
 # ---- the table -------------------------------------------------------------------
 # STATUS|CODE|FIELD|METHOD|PATH|CONTENT-TYPE|BODY   (BODY "@file" = that file; CT "-" = none)
@@ -111,6 +112,7 @@ table=$(cat <<EOF
 400|invalid_argument|vertices|POST|/v1/render|$T|{"grid":"box","vertices":"AAAA AAAA"}
 422|non_finite|vertices[1]|POST|/v1/render|$T|{"grid":"box","vertices":"AACAPwAAwH8AAIA/"}
 400|missing_field|request|POST|/v1/grids/box/render|multipart/form-data; boundary=XyZ|@$WORK/mp_noreq.txt
+400|invalid_argument||POST|/v1/grids/box/render|multipart/form-data; boundary=XyZ|@$WORK/mp_noname.txt
 
 400|invalid_argument||POST|/v1/grids/box/render|multipart/form-data|--nothing
 400|size_mismatch|vertices|PUT|/v1/grids/box/vertices|$T|{"vertices":[1,2,3]}
