@@ -11,6 +11,10 @@ project('cvr', 'c',
                      'b_ndebug=if-release'])
 
 cc = meson.get_compiler('c')
+# The libFuzzer build (tests/fuzz/run.sh): coverage instrumentation everywhere.
+if get_option('fuzz')
+  add_project_arguments('-fsanitize=fuzzer-no-link', language : 'c')
+endif
 add_project_arguments('-D_GNU_SOURCE', '-Wno-missing-field-initializers',
                       '-Wno-unused-parameter', language : 'c')
 if get_option('buildtype') == 'release'

@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
 # deps.sh - install the Debian 12 packages cvr needs, only those missing.
 #   bash .ci/deps.sh          build + run: compiler, meson, libraries
-#   bash .ci/deps.sh --test   also what the test suite uses (curl, python3, Open MPI, chromium/npm via tests/browser)
+#   bash .ci/deps.sh --test   also what the test suite uses (curl, python3, Open MPI, clang for the
+#                             fuzzers, chromium/npm via tests/browser)
 set -euo pipefail
 pkgs=(gcc pkg-config meson ninja-build libmicrohttpd-dev libjansson-dev libpng-dev
       libcurl4-openssl-dev zlib1g-dev)
 if [ "${1:-}" = "--test" ]; then
-  pkgs+=(curl python3 procps psmisc chromium)
+  pkgs+=(curl python3 procps psmisc chromium clang libclang-rt-14-dev)   # clang: the libFuzzer stage
   # The distributed renderer's tests (tests/mpi: mpirun -n 3 on this machine).
   pkgs+=(libopenmpi-dev openmpi-bin)
   # Node.js: any install will do (this machine's may not be Debian's, whose

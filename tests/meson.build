@@ -12,3 +12,6 @@ subdir('client')        # libcvrclient + cvr against a live cvrd
 subdir('browser')       # playwright-core + Debian chromium
 subdir('install')       # meson install + a simulator built against it
 subdir('mpi')           # the distributed renderer under mpirun -n 3
+if get_option('fuzz')
+  subdir('fuzz')        # libFuzzer harnesses (clang): tests/fuzz/run.sh
+endif
