@@ -414,8 +414,9 @@ int cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0,
     for (int p = npix; p > 0; p--) st[p] = st[p - 1];
     st[0] = 0;
     for (int p = 0; p < npix; p++) {
+        const int n = (int)(st[p + 1] - st[p]);
+        if (n < 2) continue;   /* nothing to sort (and sorted is NULL before a tile's first entry) */
         cvr_bentry_t *e = ws->sorted + st[p];
-        int n = (int)(st[p + 1] - st[p]);
         for (int i = 1; i < n; i++) {
             cvr_bentry_t v = e[i];
             int j = i - 1;
