@@ -38,7 +38,8 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             const cvr_shm_slot_t *sl = &hd->slot[s];
             const float *xyz = (const float *)(const void *)(seg + sl->xyz_offset);
             for (int64_t i = 0; i < 3 * n; i++) acc += xyz[i];
-            for (uint32_t f = 0; f < sl->nfields; f++) {
+            const uint32_t nf = sl->nfields < CVR_SHM_MAX_FIELDS ? sl->nfields : CVR_SHM_MAX_FIELDS;   /* as readers clamp */
+            for (uint32_t f = 0; f < nf; f++) {
                 const float *v = (const float *)(const void *)(seg + sl->field_offset[f]);
                 for (int64_t i = 0; i < n; i++) acc += v[i];
             }
