@@ -3,6 +3,8 @@ test_render = executable('test_render', 'test_render.c', dependencies : core_dep
 test('render_oracles', test_render, env : test_env, suite : 'unit', timeout : 300)
 test_blocks = executable('test_blocks', 'test_blocks.c', dependencies : core_dep)
 test('render_blocks', test_blocks, env : test_env, suite : 'unit', timeout : 300)
+test_cancel = executable('test_cancel', 'test_cancel.c', dependencies : core_dep)
+test('render_cancel', test_cancel, env : test_env, suite : 'unit', timeout : 120)
 test_realdata = executable('test_realdata', 'test_realdata.c', dependencies : core_dep)
 test('render_realdata', test_realdata, env : test_env, suite : 'unit', timeout : 600)
 
