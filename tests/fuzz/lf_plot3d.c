@@ -3,7 +3,8 @@
  * Run: tests/fuzz/run.sh plot3d SECONDS (corpus: tests/fuzz/corpus/plot3d).
  * Input layout: byte 0 = options (bit 0: split into XYZ + Q at the offset
  * in bytes 1..2 scaled to the length; bit 1: iblank ignore; bits 2..3:
- * block), the rest is the file(s).  The seeds: synthetic encodings of
+ * block; bit 4: load as a set of blocks, bit 5 with it: every block), the
+ * rest is the file(s).  The seeds: synthetic encodings of
  * p3d_synth.h, each prefixed with three bytes of options.
  */
 #include <stdint.h>
@@ -31,8 +32,25 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
         q = data + xl;
         ql = size - xl;
     }
-    cvr_grid_t *g = NULL;
     cvr_err_t err;
+    if (flags & 16) {
+        if (flags & 32) o.block = CVR_PLOT3D_ALL_BLOCKS;
+        cvr_blocks_t s = { 0 };
+        int rc = cvr_plot3d_load_blocks_mem(data, xl, "fuzz.xyz", q, ql, "fuzz.q", &o, &s, &err);
+        if (rc == 0) {
+            /* each block's positions come from the file; all alike in fields */
+            if (s.n < 1 || s.n > CVR_MAX_BLOCKS || cvr_blocks_vertices(&s) * 12 > (int64_t)xl ||
+                cvr_blocks_vertices(&s) > o.max_vertices || s.nfields != (q ? 7 : 0))
+                abort();
+            for (int b = 0; b < s.n; b++)
+                if (!s.b[b] || s.b[b]->nfields != s.nfields) abort();
+            cvr_blocks_free(&s);
+        } else if (s.n || !err.msg[0] || err.code != rc) {
+            abort();
+        }
+        return 0;
+    }
+    cvr_grid_t *g = NULL;
     int rc = cvr_plot3d_load_mem(data, xl, "fuzz.xyz", q, ql, "fuzz.q", &o, &g, &err);
     if (rc == 0) {
         if (!g || g->n_vertices * 12 > (int64_t)xl || g->nfields != (q ? 7 : 0)) abort();
