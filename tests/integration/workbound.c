@@ -6,7 +6,8 @@
  *   fairness  two costly renders of a cube that fills the view (16 alike
  *             tiles each, a tile taking D >= 1.5 s, D measured first on
  *             this machine) keep both workers busy; a small render must
- *             come back within 3 D + 1 s while they still run (with the
+ *             come back within 3 D + 1 s while they still run (D: the
+ *             longer of two such tiles rendered at once, as here; with the
  *             workers shared by job count it waited about 8 D).
  *   cancel    both costly clients hang up; the daemon must report both
  *             renders cancelled and its queue empty within 1 s (tiles
@@ -18,6 +19,7 @@
 #include <jansson.h>
 #include <math.h>
 #include <netinet/in.h>
+#include <pthread.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -98,6 +100,28 @@ static int send_raw(const char *url, const char *path, const char *json)
     return fd;
 }
 
+/* A calibration render on a connection of its own (its own thread). */
+typedef struct calib {
+    const char *url;
+    char        body[512];
+    long        status;
+    double      ms;
+} calib_t;
+
+static void *calib_render(void *arg)
+{
+    calib_t *c = arg;
+    httpc_t *h = httpc_create(c->url, 120);
+    httpc_reply_t r = { 0 };
+    const double t0 = cvr_now_ms();
+    if (h && httpc_request(h, "POST", "/v1/grids/cube/render", "application/json", c->body, strlen(c->body), &r) == 0)
+        c->status = r.status;
+    c->ms = cvr_now_ms() - t0;
+    httpc_reply_free(&r);
+    httpc_destroy(h);
+    return NULL;
+}
+
 static const char *CANCELED = "cvrd_renders_total{result=\"canceled\"}";
 static const char *QUEUE = "cvrd_render_queue_depth";
 
@@ -165,17 +189,27 @@ int main(int argc, char **argv)
 #define COSTLY "{\"width\":%d,\"height\":%d,\"tile_size\":%d,\"sample_distance\":%s,\"camera\":{\"zoom\":3}}"
 
     /* ---- the cost of one costly tile on this machine --------------------- */
+    /* Two one-tile renders at once, as the fairness case runs them (both
+     * workers busy: the cores shared as they will be); D is the longer. */
     int S = 32;
     double D = 0;
     for (;; S *= 2) {
-        snprintf(body, sizeof body, COSTLY, S, S, S, sd);
-        const double t0 = cvr_now_ms();
-        post("/v1/grids/cube/render", body, &r);
-        D = cvr_now_ms() - t0;
-        CHECK(r.status == 200, "calibration render %d: %ld", S, r.status);
-        if (D >= 1500 || S == 256 || r.status != 200) break;
+        calib_t cb[2];
+        pthread_t th[2];
+        int started = 0;
+        for (int i = 0; i < 2; i++) {
+            cb[i] = (calib_t){ .url = g_cvrd.url };
+            snprintf(cb[i].body, sizeof cb[i].body, COSTLY, S, S, S, sd);
+            if (pthread_create(&th[i], NULL, calib_render, &cb[i]) == 0) started++;
+        }
+        CHECK(started == 2, "calibration threads");
+        for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
+        D = fmax(cb[0].ms, cb[1].ms);
+        CHECK(cb[0].status == 200 && cb[1].status == 200, "calibration renders %d: %ld %ld", S, cb[0].status,
+              cb[1].status);
+        if (D >= 1500 || S == 256 || started != 2 || cb[0].status != 200 || cb[1].status != 200) break;
     }
-    printf("one costly tile: %dx%d, %.0f ms\n", S, S, D);
+    printf("one costly tile (two at once): %dx%d, %.0f ms\n", S, S, D);
 
     /* ---- fairness: a small render beside two costly ones ------------------ */
     snprintf(body, sizeof body, COSTLY, 4 * S, 4 * S, S, sd);
