@@ -33,6 +33,7 @@ typedef struct cvr_wstats {
     double   t_entry, t_trav, t_comp;   /* ms (cvr_clock.h) */
     uint64_t rays_hit, cells, tests, lost, reentries, entries, segs;
     int      lost_x, lost_y;   /* the last lost pixel of this worker, -1 if none */
+    size_t   scratch;          /* the worker's scratch bytes after its last tile of this render */
     char     pad[64];
 } cvr_wstats_t;
 

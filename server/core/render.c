@@ -173,6 +173,7 @@ static void tile_job(void *ctx, int tile, int worker)
     double t2 = cvr_now_ms();
     cvr_compose_tile(rc, ws, x0, y0, w, h);
     st->t_comp += cvr_now_ms() - t2;
+    st->scratch = ws->bytes;
 }
 
 /* A tile of a multi-block grid: every block's runs, sorted and merged. */
@@ -215,6 +216,7 @@ static void tile_job_blocks(void *ctx, int tile, int worker)
         cvr_compose_tile(rc0, ws, x0, y0, w, h);
     }
     st->t_comp += cvr_now_ms() - t;
+    st->scratch = ws->bytes;
 }
 
 /* ---- the bin work list ------------------------------------------------------- */
@@ -502,11 +504,10 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
             stats->reentries += s->reentries;
             stats->bucket_entries += s->entries;
         }
+        /* Scratch as each worker saw it after its tiles of this render (a
+         * worker's own scratch may be growing in another render's tile). */
         uint64_t scratch = 0;
-        for (int w = 0; w < cvr_pool_size(pool); w++) {
-            const cvr_wscratch_t *ws = cvr_pool_worker_slot(pool, w, CVR_POOL_SLOT_RENDER)->ptr;
-            if (ws && w < workers) scratch += ws->bytes;
-        }
+        for (int w = 0; w < cvr_pool_size(pool); w++) scratch += rc.wst[w].scratch;
         stats->workers = workers;
         stats->entry_ms = te / workers;
         stats->traversal_ms = tt / workers;
