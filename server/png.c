@@ -61,7 +61,13 @@ static void warn_fn(png_structp png, png_const_charp msg) { (void)png; (void)msg
  * A fixed SUB filter is as small as libpng's adaptive choice at 40% of the
  * time, and Z_RLE beats the default matcher on such images.  Levels 2..3
  * keep the fixed filter with the default strategy; >= 4 let libpng choose
- * filters per row (smallest output, for archiving). */
+ * filters per row (smallest output, for archiving).
+ * Level 1 also takes zlib memLevel 6 (a 4k-symbol block buffer instead of
+ * 16k): 8-14% fewer instructions per frame at the same size (within 2%),
+ * counted under callgrind by tests/bench/bench_png.c on five 500x500 NASA
+ * frames (32-41M instructions a frame at memLevel 8, 28-37M at 6; memLevel
+ * 4 and 9, UP, NONE, Huffman-only and the fast matcher were slower or
+ * larger; proto/RENDERING.md, "PNG encoding"). */
 static void configure(png_structp png, int level)
 {
     png_set_compression_level(png, level);
@@ -70,6 +76,7 @@ static void configure(png_structp png, int level)
     } else if (level == 1) {
         png_set_filter(png, 0, PNG_FILTER_SUB);
         png_set_compression_strategy(png, Z_RLE);
+        png_set_compression_mem_level(png, 6);
     } else if (level <= 3) {
         png_set_filter(png, 0, PNG_FILTER_SUB);
         png_set_compression_strategy(png, Z_DEFAULT_STRATEGY);

@@ -87,6 +87,12 @@ test('workbound', workbound,
 # because tests/meson.build does not descend into tests/bench.
 bench_http = executable('bench_http', '../bench/bench_http.c',
   dependencies : [httpc_dep, jansson_dep, m_dep], implicit_include_directories : false)
+# PNG encoding of real frames: the daemon's levels and libpng/zlib
+# candidates, round trips checked (not a test; proto/RENDERING.md):
+#   build/tests/integration/bench_png FRAME.png...   (frames from `cvrd render`)
+bench_png = executable('bench_png', '../bench/bench_png.c',
+  dependencies : [serve_dep, pngdec_dep], include_directories : [proto_inc, tests_inc],
+  implicit_include_directories : false)
 # Two builds side by side through their daemons (not a test):
 #   build/tests/integration/bench_compare --cvrd build/server/cvrd --compare OLD/server/cvrd
 bench_compare = executable('bench_compare', '../bench/bench_compare.c',
