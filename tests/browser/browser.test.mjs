@@ -174,9 +174,19 @@ test("a drag orbits the camera: low-resolution images while moving, then a new f
   const before = await settledAfter(0);
   const box = await page.locator("#view").boundingBox();
   const x = box.x + box.width / 2, y = box.y + box.height / 2;
-  const requestsBefore = await page.evaluate(() => window.cvr.state.requests);
   await page.mouse.move(x, y);
   await page.mouse.down();
+  // Coalescing, without assuming how fast renders come back: 12 moves in one
+  // task (no render can complete in between) send at most one request; the
+  // others leave one pending low-resolution render, sent when that returns.
+  const burst = await page.evaluate(([x0, y0]) => {
+    const st = window.cvr.state, view = document.getElementById("view"), r0 = st.requests;
+    for (let i = 1; i <= 12; i++)
+      view.dispatchEvent(new PointerEvent("pointermove", { clientX: x0 - i * 3, clientY: y0 - i, bubbles: true }));
+    return { sent: st.requests - r0, want: st.want, inflight: st.inflight };
+  }, [x, y]);
+  assert.ok(burst.sent <= 1 && burst.inflight && burst.want === "low",
+            `12 moves in one go: ${burst.sent} requests sent, pending ${burst.want} (moves coalesce instead of queueing)`);
   for (let i = 1; i <= 12; i++) {
     await page.mouse.move(x + i * 12, y + i * 4);
     await page.waitForTimeout(30);
@@ -186,9 +196,8 @@ test("a drag orbits the camera: low-resolution images while moving, then a new f
   assert.notDeepEqual(s.camera.position, before.camera.position, "camera position changed");
   assert.ok(s.lowSeen > before.lowSeen, "a reduced-resolution image arrived during the drag");
   assert.notEqual(s.hash, before.hash, "the new image differs");
-  const st = await page.evaluate(() => ({ req: window.cvr.state.requests, max: window.cvr.state.maxInflight }));
+  const st = await page.evaluate(() => ({ max: window.cvr.state.maxInflight }));
   assert.equal(st.max, 1, "never more than one render request in flight");
-  assert.ok(st.req - requestsBefore < 12 + 2, "moves coalesce instead of queueing");
   await shot("02-orbited");
 });
 
