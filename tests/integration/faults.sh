@@ -142,6 +142,9 @@ curl -s -m 60 --limit-rate 1M -o "$WORK/termput.json" -w '%{http_code}' -X PUT "
     -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/v1.bin" >"$WORK/termput.code" &
 pids+=($!)
 check "4 renders in flight" wait_metric '^cvrd_render_queue_depth 4'
+# the PUT's connection is open too (4 renders + the PUT + this /metrics
+# request): a loaded machine may start curl late; then its head a moment
+check "  and the PUT's connection" wait_metric '^cvrd_connections \([6-9]\|[1-9][0-9]\)$'
 sleep 0.3
 kill -TERM "$DPID"
 wait_daemon; rc=$?
