@@ -190,11 +190,19 @@ static int get_param(void *arg, const char *k, const char *v)
             return 1;
         }
         json_object_set_new(target, key, s);
+    } else if (!strcmp(k, "shading")) {   /* 1/true or 0/false: the defaults of the "shading" member */
+        const int on = !strcmp(v, "1") || !strcmp(v, "true");
+        if (!on && strcmp(v, "0") && strcmp(v, "false")) {
+            g->code = CVR_ETYPE;
+            snprintf(g->msg, sizeof g->msg, "shading must be 1, 0, true or false, not '%.60s'", v);
+            return 1;
+        }
+        json_object_set_new(target, key, json_boolean(on));
     } else {
         g->code = CVR_EUNKNOWN;
         snprintf(g->msg, sizeof g->msg,
                  "unknown query parameter '%.60s' (allowed: grid, width, height, field, azimuth, "
-                 "elevation, zoom, preset, png_compression)", k);
+                 "elevation, zoom, preset, shading, png_compression)", k);
         return 1;
     }
     return 0;

@@ -21,7 +21,7 @@ int cvr_form_parse_multipart(cvr_http_req_t *req, cvr_req_mode_t mode, cvr_rende
                              cvr_err_t *err);
 
 /* Build the render request of a GET /v1/render query (grid, width, height,
- * field, azimuth, elevation, zoom, preset, png_compression) into *r.
+ * field, azimuth, elevation, zoom, preset, shading, png_compression) into *r.
  * Numbers must parse completely; err->field names the query parameter
  * ("zoom", not "camera.zoom").  Returns 0 or a negative code, *r empty. */
 int cvr_form_parse_query(cvr_http_req_t *req, cvr_render_request_t *r, cvr_err_t *err);

@@ -287,6 +287,9 @@ void cvr_request_init(cvr_render_request_t *r)
     memset(r, 0, sizeof *r);
     r->width = r->height = CVR_DEFAULT_IMAGE_SIDE;
     r->early_termination = CVR_EARLY_TERMINATION_DEFAULT;
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    r->shading = o.shading;
     r->png_compression = CVR_PNG_DEFAULT_LEVEL;
     r->tile_size = CVR_TILE_SIZE_DEFAULT;
 }
@@ -306,13 +309,117 @@ static int get_side(const json_t *v, const char *field, int *out, cvr_err_t *err
     return 0;
 }
 
+/* "shading": true/false/null, or {"ambient", "diffuse", "specular",
+ * "specular_power"} (on, unnamed members at vtkVolumeProperty's defaults). */
+static int parse_shading(const json_t *v, cvr_shading_t *sh, cvr_err_t *err)
+{
+    if (json_is_null(v)) return 0;
+    if (json_is_boolean(v)) {
+        sh->on = json_is_true(v);
+        return 0;
+    }
+    if (!json_is_object(v)) return cvr_json_wrong_type("shading", v, "true, false or an object", err);
+    static const char *const keys[] = { "ambient", "diffuse", "specular", "specular_power", NULL };
+    int rc = cvr_json_check_keys(v, keys, "shading.", err);
+    if (rc) return rc;
+    double *dst[4] = { &sh->ambient, &sh->diffuse, &sh->specular, &sh->specular_power };
+    static const char *const field[4] = { "shading.ambient", "shading.diffuse", "shading.specular",
+                                          "shading.specular_power" };
+    for (int i = 0; i < 4; i++) {
+        const json_t *m = json_object_get(v, keys[i]);
+        if (!m) continue;
+        if ((rc = cvr_json_number(m, field[i], dst[i], err))) return rc;
+        const double hi = i < 3 ? 1.0 : 128.0;
+        if (!(*dst[i] >= 0 && *dst[i] <= hi))
+            return cvr_err_set(err, CVR_EINVAL, field[i], "%s = %g is outside [0, %g]", field[i], *dst[i], hi);
+    }
+    sh->on = 1;
+    return 0;
+}
+
+/* "surfaces": [{"face": "imin".."kmax", "color": [r, g, b], "i"/"j"/"k":
+ * [lo, hi] cell ranges along the face's two axes, "block": b (default:
+ * every block)}, ...]. */
+static int parse_surfaces(const json_t *v, cvr_render_request_t *r, cvr_err_t *err)
+{
+    static const char *const faces[6] = { "imin", "imax", "jmin", "jmax", "kmin", "kmax" };
+    static const char *const axes[3] = { "i", "j", "k" };
+    if (json_is_null(v)) return 0;
+    if (!json_is_array(v)) return cvr_json_wrong_type("surfaces", v, "an array of surface objects", err);
+    if (json_array_size(v) > CVR_MAX_SURFACES)
+        return cvr_err_set(err, CVR_ELIMIT, "surfaces", "%zu surfaces exceed the limit of %d",
+                           json_array_size(v), CVR_MAX_SURFACES);
+    size_t idx;
+    const json_t *e;
+    json_array_foreach(v, idx, e) {
+        char f[48];
+        snprintf(f, sizeof f, "surfaces[%zu]", idx);
+        if (!json_is_object(e)) return cvr_json_wrong_type(f, e, "a surface object", err);
+        static const char *const keys[] = { "face", "color", "i", "j", "k", "block", NULL };
+        char prefix[64];
+        snprintf(prefix, sizeof prefix, "%s.", f);
+        int rc = cvr_json_check_keys(e, keys, prefix, err);
+        if (rc) return rc;
+        cvr_surface_t *sf = &r->surfaces[idx];
+        *sf = (cvr_surface_t){ .face = -1, .color = { 0.8f, 0.8f, 0.8f }, .lo = { 0, 0 },
+                               .hi = { INT32_MAX, INT32_MAX }, .block = -1 };
+        char ff[64];
+        snprintf(ff, sizeof ff, "%s.face", f);
+        const json_t *m = json_object_get(e, "face");
+        if (!m) return cvr_err_set(err, CVR_EMISSING, ff, "%s is required (imin, imax, jmin, jmax, kmin, kmax)", ff);
+        if (!json_is_string(m)) return cvr_json_wrong_type(ff, m, "a face name", err);
+        for (int k = 0; k < 6; k++)
+            if (!strcmp(json_string_value(m), faces[k])) sf->face = k;
+        if (sf->face < 0)
+            return cvr_err_set(err, CVR_EINVAL, ff, "%s '%s' is not imin, imax, jmin, jmax, kmin or kmax", ff,
+                               json_string_value(m));
+        if ((m = json_object_get(e, "color"))) {
+            double c[3];
+            snprintf(ff, sizeof ff, "%s.color", f);
+            if ((rc = cvr_json_vec(m, ff, 3, c, err))) return rc;
+            for (int k = 0; k < 3; k++) {
+                if (!(c[k] >= 0 && c[k] <= 1))
+                    return cvr_err_set(err, CVR_EINVAL, ff, "%s[%d] = %g is outside [0, 1]", ff, k, c[k]);
+                sf->color[k] = (float)c[k];
+            }
+        }
+        if ((m = json_object_get(e, "block"))) {
+            snprintf(ff, sizeof ff, "%s.block", f);
+            if (!json_is_integer(m) || json_integer_value(m) < 0 || json_integer_value(m) >= CVR_MAX_BLOCKS)
+                return cvr_err_set(err, CVR_EINVAL, ff, "%s must be a block index, 0..%d", ff, CVR_MAX_BLOCKS - 1);
+            sf->block = (int)json_integer_value(m);
+        }
+        const int a = sf->face >> 1;
+        for (int ax = 0, slot = 0; ax < 3; ax++) {
+            snprintf(ff, sizeof ff, "%s.%s", f, axes[ax]);
+            m = json_object_get(e, axes[ax]);
+            if (ax == a) {
+                if (m) return cvr_err_set(err, CVR_EINVAL, ff, "%s: %s is the axis across the face", ff, axes[ax]);
+                continue;
+            }
+            if (m) {
+                double lh[2];
+                if ((rc = cvr_json_vec(m, ff, 2, lh, err))) return rc;
+                if (!(lh[0] >= 0 && lh[0] <= lh[1] && lh[1] < CVR_MAX_DIM) || lh[0] != floor(lh[0]) ||
+                    lh[1] != floor(lh[1]))
+                    return cvr_err_set(err, CVR_EINVAL, ff, "%s must be [lo, hi], whole cell indices, 0 <= lo <= hi",
+                                       ff);
+                sf->lo[slot] = (int)lh[0], sf->hi[slot] = (int)lh[1];
+            }
+            slot++;
+        }
+    }
+    r->nsurfaces = (int)json_array_size(v);
+    return 0;
+}
+
 static int parse_request_obj(const json_t *root, cvr_req_mode_t mode, cvr_render_request_t *r,
                              cvr_err_t *err)
 {
     static const char *const keys[] = { "grid", "field", "width", "height", "camera",
                                         "transfer_function", "background", "early_termination",
                                         "sample_distance", "vertices", "png_compression",
-                                        "tile_size", NULL };
+                                        "tile_size", "shading", "surfaces", NULL };
     int rc = cvr_json_check_keys(root, keys, "", err);
     if (rc) return rc;
     r->tf = malloc(sizeof *r->tf);
@@ -382,6 +489,12 @@ static int parse_request_obj(const json_t *root, cvr_req_mode_t mode, cvr_render
         if (!(r->sample_distance > 0))
             return cvr_err_set(err, CVR_EINVAL, "sample_distance",
                                "sample_distance %g must be > 0 (or null)", r->sample_distance);
+    }
+    if ((v = json_object_get(root, "shading"))) {
+        if ((rc = parse_shading(v, &r->shading, err))) return rc;
+    }
+    if ((v = json_object_get(root, "surfaces"))) {
+        if ((rc = parse_surfaces(v, r, err))) return rc;
     }
     if ((v = json_object_get(root, "png_compression"))) {
         if ((rc = cvr_json_int(v, "png_compression", 0, CVR_PNG_LEVEL_MAX, &x, err))) return rc;
@@ -486,6 +599,9 @@ int cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render
                            "sample_distance %g is below %g, the grid's bounding-box diagonal / %d "
                            "(the limit max_samples_per_ray=%d)",
                            r->sample_distance, sd_min, CVR_MAX_SAMPLES_PER_RAY, CVR_MAX_SAMPLES_PER_RAY);
+    o.shading = r->shading;
+    o.nsurfaces = r->nsurfaces;
+    memcpy(o.surfaces, r->surfaces, sizeof o.surfaces);
     o.tile_size = r->tile_size;
 
     /* Camera: explicit, or VTK's ResetCamera then Azimuth/Elevation/Zoom. */

@@ -39,7 +39,10 @@ typedef struct cvr_render_request {
     cvr_tf_t        *tf;                          /* owned; spec parsed, compiled by resolve */
     float            background[4];               /* default 0 0 0 0 */
     double           early_termination;           /* default 0.99 */
-    double           sample_distance;             /* 0 = whole segments (null/absent) */
+    double           sample_distance;             /* 0 = exact segment integrals (null/absent) */
+    cvr_shading_t    shading;                     /* off; vtkVolumeProperty's coefficients */
+    int              nsurfaces;
+    cvr_surface_t    surfaces[CVR_MAX_SURFACES];
     float           *vertices;                    /* owned, NULL if absent */
     int64_t          n_vertex_floats;             /* 3 * vertex count */
     int              png_compression;             /* 0..9, default 1 */

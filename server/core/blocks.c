@@ -182,3 +182,103 @@ int cvr_blocks_split(const cvr_grid_t *g, const int32_t parts[3], const char *wh
     out->generation = g->generation;
     return 0;
 }
+
+/* ---- faces two blocks share ------------------------------------------------ */
+
+/* Block face f (0..5 = imin..kmax): its vertex layer and its two axes in
+ * i, j, k order. */
+typedef struct face {
+    const cvr_grid_t *g;
+    int               a, b, c, layer, nb, nc;   /* nb x nc vertices */
+} face_t;
+
+static face_t face_of(const cvr_grid_t *g, int f)
+{
+    face_t F = { g, f >> 1, 0, 0, 0, 0, 0 };
+    F.b = F.a == 0 ? 1 : 0, F.c = F.a == 2 ? 1 : 2;
+    F.layer = (f & 1) ? g->dims[F.a] - 1 : 0;
+    F.nb = g->dims[F.b], F.nc = g->dims[F.c];
+    return F;
+}
+
+static const float *face_xyz(const face_t *F, int u, int v)
+{
+    int64_t ijk[3];
+    ijk[F->a] = F->layer, ijk[F->b] = u, ijk[F->c] = v;
+    return F->g->xyz + 3 * cvr_grid_index(F->g, ijk[0], ijk[1], ijk[2]);
+}
+
+/* G's vertex that orientation t (bit 2: axes swapped, bits 0, 1: flipped)
+ * puts at F's (u, v). */
+static const float *face_map(const face_t *G, int t, int u, int v)
+{
+    int p = (t & 4) ? v : u, q = (t & 4) ? u : v;
+    if (t & 1) p = G->nb - 1 - p;
+    if (t & 2) q = G->nc - 1 - q;
+    return face_xyz(G, p, q);
+}
+
+static int same_point(const float *p, const float *q)
+{
+    return p[0] == q[0] && p[1] == q[1] && p[2] == q[2];
+}
+
+/* F and G hold the same vertices under some orientation. */
+static int faces_match(const face_t *F, const face_t *G)
+{
+    for (int t = 0; t < 8; t++) {
+        const int gb = (t & 4) ? G->nc : G->nb, gc = (t & 4) ? G->nb : G->nc;
+        if (gb != F->nb || gc != F->nc) continue;
+        const int cu[4] = { 0, F->nb - 1, 0, F->nb - 1 }, cv[4] = { 0, 0, F->nc - 1, F->nc - 1 };
+        int ok = 1;
+        for (int k = 0; k < 4 && ok; k++) ok = same_point(face_xyz(F, cu[k], cv[k]), face_map(G, t, cu[k], cv[k]));
+        for (int v = 0; v < F->nc && ok; v++)
+            for (int u = 0; u < F->nb && ok; u++) ok = same_point(face_xyz(F, u, v), face_map(G, t, u, v));
+        if (ok) return 1;
+    }
+    return 0;
+}
+
+/* A hash of a face's vertex positions that no orientation changes (a sum
+ * over its vertices): faces compared vertex by vertex only when equal. */
+static uint64_t face_hash(const face_t *F)
+{
+    uint64_t h = 0;
+    for (int v = 0; v < F->nc; v++)
+        for (int u = 0; u < F->nb; u++) {
+            const float *p = face_xyz(F, u, v);
+            uint64_t x = 0x9e3779b97f4a7c15ull;
+            for (int c = 0; c < 3; c++) {
+                const float q = p[c] + 0.0f;   /* -0 as 0, as == compares */
+                uint32_t bits;
+                memcpy(&bits, &q, sizeof bits);
+                x = (x ^ bits) * 0xff51afd7ed558ccdull;
+                x ^= x >> 33;
+            }
+            h += x;
+        }
+    return h;
+}
+
+void cvr_blocks_shared_faces(const cvr_blocks_t *s, uint8_t *mask)
+{
+    uint64_t hash[CVR_MAX_BLOCKS][6];
+    for (int b = 0; b < s->n; b++) {
+        mask[b] = 0;
+        for (int f = 0; f < 6; f++) {
+            const face_t F = face_of(s->b[b], f);
+            hash[b][f] = face_hash(&F);
+        }
+    }
+    for (int b = 0; b < s->n; b++)
+        for (int f = 0; f < 6; f++) {
+            if (mask[b] >> f & 1) continue;   /* equal to an earlier face, so to its equals */
+            const face_t F = face_of(s->b[b], f);
+            for (int b2 = b; b2 < s->n; b2++)
+                for (int f2 = b2 == b ? f + 1 : 0; f2 < 6; f2++) {
+                    if (hash[b2][f2] != hash[b][f] || (mask[b2] >> f2 & 1)) continue;
+                    const face_t G = face_of(s->b[b2], f2);
+                    if (faces_match(&F, &G)) mask[b] |= (uint8_t)(1u << f), mask[b2] |= (uint8_t)(1u << f2);
+                }
+        }
+}

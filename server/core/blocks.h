@@ -72,4 +72,13 @@ int cvr_blocks_find_field(const cvr_blocks_t *s, const char *name);
 int cvr_blocks_split(const cvr_grid_t *g, const int32_t parts[3], const char *what, cvr_blocks_t *out,
                      cvr_err_t *err);
 
+/* The block faces another block face (or another face of the same block:
+ * an O-grid seam) holds whole, vertex for vertex in some orientation
+ * (positions compared exactly): split faces and block interfaces, which
+ * are inside the volume.  mask[b] bit f (0..5 = imin, imax, jmin, jmax,
+ * kmin, kmax) is set for such a face of block b.  A face shared only in
+ * part counts as not shared.  Cost: the corner tests of every pair of
+ * faces, then one pass over the vertices of each candidate pair. */
+void cvr_blocks_shared_faces(const cvr_blocks_t *s, uint8_t *mask);
+
 #endif

@@ -89,11 +89,18 @@ void cvr_camera_elevation(cvr_camera_t *c, double degrees)
     rotate_about(c->position, c->focal_point, axis, degrees);
 }
 
+/* vtkCamera::Zoom: amount <= 0 is ignored; parallel_scale / amount
+ * unclamped; view_angle / amount through vtkCamera::SetViewAngle, which
+ * clamps to [1e-8, 179] degrees (so zooming far out stays a valid camera). */
 void cvr_camera_zoom(cvr_camera_t *c, double factor)
 {
     if (!(factor > 0)) return;
-    if (c->parallel) c->parallel_scale /= factor;
-    else c->view_angle /= factor;
+    if (c->parallel) {
+        c->parallel_scale /= factor;
+    } else {
+        const double a = c->view_angle / factor;
+        c->view_angle = a < CVR_VIEW_ANGLE_MIN ? CVR_VIEW_ANGLE_MIN : a > CVR_VIEW_ANGLE_MAX ? CVR_VIEW_ANGLE_MAX : a;
+    }
 }
 
 int cvr_camera_check(const cvr_camera_t *c, cvr_err_t *err)

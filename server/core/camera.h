@@ -30,8 +30,15 @@ void cvr_camera_init(cvr_camera_t *c);
  * parallel_scale = radius (divided by aspect for tall images). */
 void cvr_camera_reset(cvr_camera_t *c, const float bounds[6], double aspect);
 
+/* vtkCamera::SetViewAngle's clamp, which Zoom goes through. */
+#define CVR_VIEW_ANGLE_MIN 1e-8
+#define CVR_VIEW_ANGLE_MAX 179.0
+
 void cvr_camera_azimuth(cvr_camera_t *c, double degrees);
 void cvr_camera_elevation(cvr_camera_t *c, double degrees);
+/* vtkCamera::Zoom: factor > 1 zooms in; factor <= 0 (or NaN) changes
+ * nothing; perspective: view_angle / factor clamped to [CVR_VIEW_ANGLE_MIN,
+ * CVR_VIEW_ANGLE_MAX]; parallel: parallel_scale / factor. */
 void cvr_camera_zoom(cvr_camera_t *c, double factor);
 
 /* 0, or CVR_ECAMERA with err->field set ("camera.position", "camera.view_up",

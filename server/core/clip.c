@@ -211,26 +211,80 @@ static void wind_fn(const cpt_t *P, const cpt_t *Q, void *arg)
     else if (up_p && side < 0) w->winding--;
 }
 
+/* Trilinear interpolation of corner values f[c], c = di + 2 dj + 4 dk, at
+ * local coordinates u in [0,1]^3. */
+static double trilinear(const double f[8], const double u[3])
+{
+    const double x = u[0], y = u[1], z = u[2];
+    const double f00 = f[0] + x * (f[1] - f[0]), f10 = f[2] + x * (f[3] - f[2]);
+    const double f01 = f[4] + x * (f[5] - f[4]), f11 = f[6] + x * (f[7] - f[6]);
+    const double g0 = f00 + y * (f10 - f00), g1 = f01 + y * (f11 - f01);
+    return g0 + z * (g1 - g0);
+}
+
+/* Local coordinates u of point P in the cell with corners p (Newton on the
+ * trilinear map, clamped to the cell). */
+static void trilinear_inverse(const double p[8][3], const double P[3], double u[3])
+{
+    u[0] = u[1] = u[2] = 0.5;
+    for (int it = 0; it < 32; it++) {
+        /* X(u) and its Jacobian columns dX/du_a */
+        double X[3], J[3][3];
+        for (int k = 0; k < 3; k++) {
+            const double f[8] = { p[0][k], p[1][k], p[2][k], p[3][k], p[4][k], p[5][k], p[6][k], p[7][k] };
+            X[k] = trilinear(f, u);
+            const double x = u[0], y = u[1], z = u[2];
+            J[k][0] = (1 - y) * (1 - z) * (f[1] - f[0]) + y * (1 - z) * (f[3] - f[2]) + (1 - y) * z * (f[5] - f[4]) +
+                      y * z * (f[7] - f[6]);
+            J[k][1] = (1 - x) * (1 - z) * (f[2] - f[0]) + x * (1 - z) * (f[3] - f[1]) + (1 - x) * z * (f[6] - f[4]) +
+                      x * z * (f[7] - f[5]);
+            J[k][2] = (1 - x) * (1 - y) * (f[4] - f[0]) + x * (1 - y) * (f[5] - f[1]) + (1 - x) * y * (f[6] - f[2]) +
+                      x * y * (f[7] - f[3]);
+        }
+        const double r[3] = { P[0] - X[0], P[1] - X[1], P[2] - X[2] };
+        /* solve J du = r (Cramer; a degenerate cell keeps the last estimate) */
+        const double det = J[0][0] * (J[1][1] * J[2][2] - J[1][2] * J[2][1]) -
+                           J[0][1] * (J[1][0] * J[2][2] - J[1][2] * J[2][0]) +
+                           J[0][2] * (J[1][0] * J[2][1] - J[1][1] * J[2][0]);
+        if (!(fabs(det) > 1e-300)) break;
+        double du[3];
+        for (int a = 0; a < 3; a++) {
+            double M[3][3];
+            for (int i = 0; i < 3; i++)
+                for (int j = 0; j < 3; j++) M[i][j] = j == a ? r[i] : J[i][j];
+            du[a] = (M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) - M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) +
+                     M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0])) / det;
+        }
+        double step = 0;
+        for (int a = 0; a < 3; a++) {
+            /* stay near the cell: the point is in it up to the cap's straight edges */
+            const double v = u[a] + du[a];
+            u[a] = v < -0.5 ? -0.5 : v > 1.5 ? 1.5 : v;
+            step = fmax(step, fabs(du[a]));
+        }
+        if (step < 1e-12) break;
+    }
+    for (int a = 0; a < 3; a++) u[a] = u[a] < 0 ? 0 : u[a] > 1 ? 1 : u[a];
+}
+
 int cvr_cap_test(const cvr_rctx_t *rc, int64_t base, int x, int y, float *s)
 {
     wind_arg_t w = { x << rc->view.sub_bits, y << rc->view.sub_bits, 0 };
     cap_edges(rc, base, wind_fn, &w);
     if (w.winding == 0) return 0;
-    /* Scalar where the ray starts: inverse-distance weights of the cell's
-     * corners about the ray's near-plane point (reproduces constants). */
-    double org[3], dir[3], P0[3];
+    /* Scalar where the ray starts: the cell's trilinear map inverted at the
+     * ray's near-plane point (Newton from the centre), then the corners'
+     * scalars interpolated there (exact for fields linear in a box). */
+    double org[3], dir[3], P0[3], cc[8][3], sc[8];
     cvr_view_ray(&rc->view, x, y, org, dir);
     for (int a = 0; a < 3; a++) P0[a] = org[a] + rc->view.z_near * dir[a];
-    double sw = 0, ss = 0;
     for (int c = 0; c < 8; c++) {
-        int64_t v = base + rc->off[c];
-        double cc[3];
-        cvr_view_cam(&rc->view, rc->g->xyz + 3 * v, cc);
-        double d2 = (cc[0] - P0[0]) * (cc[0] - P0[0]) + (cc[1] - P0[1]) * (cc[1] - P0[1]) +
-                    (cc[2] - P0[2]) * (cc[2] - P0[2]);
-        double wt = 1.0 / (d2 + 1e-30);
-        sw += wt, ss += wt * rc->pv[v].s;
+        const int64_t v = base + rc->off[c];
+        cvr_view_cam(&rc->view, rc->g->xyz + 3 * v, cc[c]);
+        sc[c] = rc->pv[v].s;
     }
-    *s = (float)(ss / sw);
+    double u[3];
+    trilinear_inverse(cc, P0, u);
+    *s = (float)trilinear(sc, u);
     return 1;
 }

@@ -1,64 +1,31 @@
 /* compose.c - front-to-back compositing of ray segments (PROTOCOL §4).
  *
- * The traversal leaves, per ray lane, a buffer of segments in ray order.
- * Without sample_distance a segment carries the table position (idx, frac)
- * of its midpoint scalar and its optical depth x = sigma(s) d; with it, the
- * scalar at both ends and the world length d, sampled at the midpoints of
- * ceil(d / sample_distance) equal sub-steps.  Each sample adds
- * C += T alpha c(s), T -= T alpha, alpha = 1 - exp(-x) = 1 - (1-a)^(d/unit).
- * Accumulators hold premultiplied colour and transmittance T = 1 - A; the
- * background goes under at the end and the PNG gets straight alpha.  In a
- * multi-block render the buffers also carry run ends (cvr_seg_run_end):
- * there the pixel's accumulator becomes a run (runs.h) and starts again.
+ * The traversal leaves, per tile, a buffer of segments (scalar at both
+ * ends, world length, pixel) in ray order; here each segment becomes
+ * colour and transmittance: by default its exact integral through the
+ * transfer function (preint.h: premultiplied colour C_s and transmittance
+ * T_s of the segment on its own), composited C += T C_s, T *= T_s; with
+ * sample_distance, sub-steps no longer than it, each sampled at its
+ * midpoint: alpha = 1 - exp(-sigma(s) dl) = 1 - (1-a)^(dl/unit).  Pixel
+ * accumulators are premultiplied; the background goes under at the end and
+ * the PNG gets straight alpha.  In a multi-block render the buffers also
+ * carry run ends (cvr_seg_run_end): there the pixel's accumulator becomes
+ * a run (runs.h) and starts again.
  */
 #include "compose.h"
 
-/* Compositing is per pixel and never compared across phases, so FMAs are
- * welcome here (the rest of the core compiles with -ffp-contract=off). */
-#pragma GCC optimize("fp-contract=fast")
+/* No contraction into FMAs here either (-ffp-contract=off, as the whole
+ * core): the 16-lane walk integrates and composites its rays itself with
+ * these very operations (traverse.c), and a pixel must come out bit for bit
+ * the same whichever did it. */
 
 #include <immintrin.h>
 #include <math.h>
 #include <stdlib.h>
 #include <string.h>
 
+#include "preint.h"
 #include "runs.h"
-
-#include "tfsample.h"
-
-/* Opacity of a segment of optical depth x >= 0: 1 - exp(-x) = 1 - 2^t,
- * t = -x log2(e), with the integer part of t built in the exponent bits
- * and 2^f on [0,1) by a degree-6 fit (relative error 5e-9), evaluated in
- * Estrin's scheme.  Branch-free (segments mix short and long ones);
- * absolute error ~1e-7.  The 8-lane form below is the same arithmetic. */
-static inline float seg_alpha(float x)
-{
-    float t = -x * 1.44269504088896341f;
-    t = t > -126.0f ? t : -126.0f;
-    const float n = __builtin_floorf(t), f = t - n, f2 = f * f;
-    const float p01 = 1.0f + 0.693146914f * f, p23 = 0.240230308f + 0.0554821503f * f;
-    const float p45 = 0.00967998526f + 0.00124379463f * f, p6 = 0.000216834314f;
-    const float p = p01 + f2 * (p23 + f2 * (p45 + f2 * p6));
-    union { float f; int32_t i; } u = { .f = p };
-    u.i += (int32_t)((uint32_t)(int32_t)n << 23);   /* n < 0: shift as unsigned (no UB) */
-    return 1.0f - u.f;
-}
-
-#if defined(__AVX2__) && defined(__FMA__)
-static inline __m256 seg_alpha8(__m256 x)
-{
-    __m256 t = _mm256_max_ps(_mm256_mul_ps(x, _mm256_set1_ps(-1.44269504088896341f)), _mm256_set1_ps(-126.0f));
-    const __m256 n = _mm256_floor_ps(t), f = _mm256_sub_ps(t, n), f2 = _mm256_mul_ps(f, f);
-    const __m256 p01 = _mm256_fmadd_ps(_mm256_set1_ps(0.693146914f), f, _mm256_set1_ps(1.0f));
-    const __m256 p23 = _mm256_fmadd_ps(_mm256_set1_ps(0.0554821503f), f, _mm256_set1_ps(0.240230308f));
-    const __m256 p45 = _mm256_fmadd_ps(_mm256_set1_ps(0.00124379463f), f, _mm256_set1_ps(0.00967998526f));
-    __m256 p = _mm256_fmadd_ps(f2, _mm256_set1_ps(0.000216834314f), p45);
-    p = _mm256_fmadd_ps(f2, p, p23);
-    p = _mm256_fmadd_ps(f2, p, p01);
-    const __m256i e = _mm256_slli_epi32(_mm256_cvtps_epi32(n), 23);
-    return _mm256_sub_ps(_mm256_set1_ps(1.0f), _mm256_castsi256_ps(_mm256_add_epi32(_mm256_castps_si256(p), e)));
-}
-#endif
 
 /* A run ends (multi-block): the pixel's accumulator becomes a run record
  * unless nothing was composited into it, and starts afresh. */
@@ -87,10 +54,11 @@ reset:
     acc[0] = acc[1] = acc[2] = 0.0f, acc[3] = 1.0f;
 }
 
-/* Sub-steps no longer than sample_distance: one segment at a time. */
+/* Sub-steps no longer than sample_distance: one segment at a time, the
+ * transfer function's pieces sampled at each sub-step's midpoint. */
 static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg, int runs)
 {
-    const cvr_tf_t *tf = rc->tf;
+    const cvr_preint_t *pi = &rc->tf->pi;
     const float tmin = 1.0f - rc->et, sd = rc->sdist;
     for (const cvr_seg_t *sg = segs, *end = segs + nseg; sg < end; sg++) {
         /* up to CVR_MAX_SAMPLES_PER_RAY sub-steps a segment: a cancelled
@@ -104,11 +72,17 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_s
         int n = (int)ceilf(sg->len / sd);
         if (n < 1) n = 1;
         const float dl = sg->len / n;
+        if (CVR_UNLIKELY(sg->len < 0)) {   /* an opaque surface */
+            if (acc[3] > tmin) acc[0] += acc[3] * sg->s0, acc[1] += acc[3] * sg->s1, acc[2] += acc[3] * sg->lit;
+            acc[3] = 0;
+            continue;
+        }
         for (int m = 0; m < n && acc[3] > tmin; m++) {
+            const float s = sg->s0 + (sg->s1 - sg->s0) * ((m + 0.5f) / n);
             float t[4];
-            _mm_storeu_ps(t, cvr_tf_sample(tf, sg->s0 + (sg->s1 - sg->s0) * ((m + 0.5f) / n)));
-            const float w = acc[3] * seg_alpha(t[3] * dl);
-            acc[0] += w * t[0], acc[1] += w * t[1], acc[2] += w * t[2];
+            _mm_storeu_ps(t, cvr_pi_at(&pi->piece[cvr_pi_find(pi, s)], s));
+            const float w = acc[3] * (1.0f - cvr_pi_exp_neg(t[3] * dl));
+            for (int c = 0; c < 3; c++) acc[c] += w * (t[c] * sg->lit + sg->spec);
             acc[3] -= w;
         }
     }
@@ -116,32 +90,35 @@ static void flush_substeps(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_s
 
 /* Composite the buffered segments into the pixel accumulators (colour,
  * and transmittance T = 1 - A, kept as is so a flush changes nothing).
- * In chunks: first what each segment contributes on its own (transfer
- * function sample, opacity, 8 at a time), then the serial part per pixel:
- * C += T alpha c, T -= T alpha, until T falls to 1 - early_termination.
- * runs is a constant at both calls below: the single-block compositor has
- * no run-end test. */
+ * In chunks: first each segment's own integral (independent of the others),
+ * then the serial part per pixel: C += T C_s, T *= T_s, until T falls to
+ * 1 - early_termination.  runs is a constant at both calls below: the
+ * single-block compositor has no run-end test. */
 static inline __attribute__((always_inline)) void compose_chunks(const cvr_rctx_t *rc, cvr_wscratch_t *ws,
                                                                 const cvr_seg_t *segs, size_t nseg, const int runs)
 {
     enum { CHUNK = 64 };
-    const cvr_tf_t *tf = rc->tf;
+    const cvr_preint_t *pi = &rc->tf->pi;
+    const float *qt = cvr_preint_qtable();
     const float tmin = 1.0f - rc->et;
+    const int shade = rc->shade;
     __m128 col[CHUNK];
-    float x[CHUNK] __attribute__((aligned(32))), alpha[CHUNK] __attribute__((aligned(32)));
+    float trans[CHUNK];
     for (size_t c0 = 0; c0 < nseg; c0 += CHUNK) {
         const cvr_seg_t *sg = segs + c0;
         const int n = nseg - c0 < CHUNK ? (int)(nseg - c0) : CHUNK;
-        for (int i = 0; i < n; i++) {   /* colour at the table position the traversal found */
-            const __m128 a = _mm_load_ps(tf->table[sg[i].idx]), b = _mm_load_ps(tf->table[sg[i].idx + 1]);
-            col[i] = _mm_add_ps(a, _mm_mul_ps(_mm_set1_ps(sg[i].frac), _mm_sub_ps(b, a)));
-            x[i] = sg[i].x;
+        for (int i = 0; i < n; i++) {
+            if (runs && (sg[i].pix & CVR_SEG_RUN_END)) continue;   /* no segment */
+            if (CVR_UNLIKELY(sg[i].len < 0)) {   /* an opaque surface: its colour, nothing behind */
+                col[i] = _mm_setr_ps(sg[i].s0, sg[i].s1, sg[i].lit, 0.0f);
+                trans[i] = 0.0f;
+                continue;
+            }
+            trans[i] = cvr_pi_segment(pi, qt, sg[i].s0, sg[i].s1, sg[i].len, &col[i]);
+            if (shade)   /* lit colour c lit + spec (white), weighted as the colour is */
+                col[i] = _mm_add_ps(_mm_mul_ps(col[i], _mm_set1_ps(sg[i].lit)),
+                                    _mm_set1_ps(sg[i].spec * (1.0f - trans[i])));
         }
-#if defined(__AVX2__) && defined(__FMA__)
-        for (int i = 0; i < n; i += 8) _mm256_store_ps(alpha + i, seg_alpha8(_mm256_load_ps(x + i)));
-#else
-        for (int i = 0; i < n; i++) alpha[i] = seg_alpha(x[i]);
-#endif
         for (int i = 0; i < n;) {
             const uint32_t pix = sg[i].pix;
             if (runs && (pix & CVR_SEG_RUN_END)) {
@@ -153,9 +130,8 @@ static inline __attribute__((always_inline)) void compose_chunks(const cvr_rctx_
             float T = acc[3];
             for (; i < n && sg[i].pix == pix; i++) {
                 if (T <= tmin) continue;   /* terminated: the rest of this ray is hidden */
-                const float w = T * alpha[i];
-                C = _mm_add_ps(C, _mm_mul_ps(_mm_set1_ps(w), col[i]));
-                T -= w;
+                C = _mm_add_ps(C, _mm_mul_ps(_mm_set1_ps(T), col[i]));
+                T *= trans[i];
             }
             _mm_storeu_ps(acc, C);
             acc[3] = T;

@@ -15,31 +15,26 @@
 
 #include "rctx.h"
 
-/* A segment of a ray inside one cell.  Without sample_distance the
- * traversal has already sampled the transfer function at the midpoint (it
- * needs the opacity for early termination), so the segment carries the
- * table position and the optical depth; with sample_distance it carries
- * the scalar at both ends and the world length, for the sub-steps. */
+/* A segment of a ray inside one cell: the scalar at its front and back
+ * ends, its world length, and its lighting (shading: colour factor `lit`
+ * and white specular `spec`; 1 and 0 unshaded).  The compositor turns it
+ * into colour and opacity: by default the exact integral (preint.h), with
+ * sample_distance by sub-steps.  len < 0 marks an opaque surface where the
+ * ray ends: its lit colour in s0, s1, lit (r, g, b). */
 typedef struct cvr_seg {
-    union {
-        struct { float x, frac; int32_t idx; };   /* optical depth, table position */
-        struct { float s0, s1, len; };            /* sub-stepped form */
-    };
+    float    s0, s1, len;
     uint32_t pix;
+    float    lit, spec;
 } cvr_seg_t;
 
 /* The end of a run, in a segment buffer (multi-block grids, runs.h): pix
- * has CVR_SEG_RUN_END set, the first two words are the run's depths z0, z1
- * and the third is 0, so the per-segment colour and opacity code (which
- * runs over every buffered entry) reads a harmless zero-length segment.
- * The compositor turns the pixel's accumulator into a cvr_run_t in
- * ws->runs and resets it to (0, 0, 0, 1). */
+ * has CVR_SEG_RUN_END set, s0 and s1 hold the run's depths z0, z1, len is
+ * 0 (lit 1, spec 0).  The compositor turns the pixel's accumulator into a
+ * cvr_run_t in ws->runs and resets it to (0, 0, 0, 1). */
 #define CVR_SEG_RUN_END 0x80000000u
 static inline void cvr_seg_run_end(cvr_seg_t *sg, uint32_t pix, float z0, float z1)
 {
-    const float w[3] = { z0, z1, 0.0f };
-    __builtin_memcpy(sg, w, sizeof w);
-    sg->pix = pix | CVR_SEG_RUN_END;
+    *sg = (cvr_seg_t){ z0, z1, 0.0f, pix | CVR_SEG_RUN_END, 1.0f, 0.0f };
 }
 
 /* Composites nseg segments (and run ends) into ws->acc. */

@@ -3,9 +3,10 @@
  * ni x nj x nk vertices (each >= 2), vertex (i,j,k) at linear index
  * i + ni*(j + nj*k).  Positions are float32, xyz interleaved (12 bytes per
  * vertex).  Up to CVR_MAX_FIELDS named float32 point fields.  Optional blank
- * mask: one byte per vertex, 0 where the PLOT3D IBLANK is <= 0; a cell with
- * any blanked corner is a hole.  Connectivity is implicit: nothing else is
- * stored, nothing is precomputed for rendering.
+ * mask: one byte per vertex, 0 where the PLOT3D IBLANK is 0 (every other
+ * IBLANK value is live); a cell with any blanked corner is a hole.
+ * Connectivity is implicit: nothing else is stored, nothing is precomputed
+ * for rendering.
  *
  * A cvr_grid_t is either an owning grid (made by cvr_grid_create, the PLOT3D
  * reader or a generator; `storage` non-NULL, freed by cvr_grid_destroy) or a

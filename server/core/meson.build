@@ -9,9 +9,11 @@ core_src = files(
   'gen.c',       # built-in generators (demo grids, fixtures)
   'camera.c',    # VTK camera, ResetCamera, azimuth/elevation/zoom
   'tf.c',        # transfer functions
+  'preint.c',    # exact segment integrals: TF pieces, Q table
   'presets.c',   # ParaView colour presets (data)
   'pool.c',      # worker pool, round-robin batches
   'project.c',   # per-frame vertex projection
+  'gradient.c',  # per-frame vertex gradients (shading)
   'bucket.c',    # exterior triangles -> tiles -> per-pixel entry buckets
   'traverse.c',  # cell-to-cell ray traversal
   'compose.c',   # segment compositing

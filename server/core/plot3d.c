@@ -22,10 +22,12 @@
 
 #define GAMMA 1.4
 
-/* An IBLANK is 1 (live), 0 (hole) or minus a donor grid number (overset),
- * and sometimes 2 (fringe): small integers.  float32 data read as int32 is
- * >= 2^23 in magnitude unless zero or denormal, the high word of a float64
- * >= 2^20, so this bound tells real IBLANK arrays from misread floats. */
+/* An IBLANK is 0 (hole) or live: 1 (field point), minus the number of a
+ * block that holds the same point (seam, block interface), 2 (overset
+ * fringe).  Only 0 blanks (PROTOCOL §1, as VTK reads it), in every block.
+ * Small integers: float32 data read as int32 is >= 2^23 in magnitude
+ * unless zero or denormal, the high word of a float64 >= 2^20, so this
+ * bound tells real IBLANK arrays from misread floats. */
 #define IBLANK_LIMIT (1 << 20)
 
 /* Whole-file reads: never more than this, whatever max_vertices says. */
@@ -299,7 +301,7 @@ static int walk(walk_t *w, visit_fn visit, void *ctx)
                 const uint8_t *ib = w->buf + loc.data + 3 * (size_t)L->prec * (size_t)n;
                 for (uint64_t v = 0; v < n; v++) {
                     int32_t x = get_i32(ib + 4 * v, be);
-                    any_live |= x > 0;
+                    any_live |= x != 0;
                     if (x <= -IBLANK_LIMIT || x >= IBLANK_LIMIT)
                         return wfail(w, LV_CONTENT,
                                      "block %lld: IBLANK %ld at vertex %llu is not a blanking "
@@ -334,7 +336,7 @@ static int walk(walk_t *w, visit_fn visit, void *ctx)
     /* An IBLANK array that blanks every vertex is far more likely zero
      * padding (or zero data) misread as one than a grid with nothing in it. */
     if (L->kind == 'X' && L->iblank && !any_live)
-        return wfail(w, LV_CONTENT, "no IBLANK value is positive (every vertex blanked): "
+        return wfail(w, LV_CONTENT, "every IBLANK value is 0 (every vertex a hole): "
                      "not an IBLANK array?");
     L->nblocks = (int)nb;
     L->end = w->pos;
@@ -518,7 +520,7 @@ static int load_block(const uint8_t *xb, const layout_t *LX, const block_loc_t *
     }
     if (g->blank) {
         const uint8_t *src = xb + bx->data + 3 * (size_t)px * (size_t)n;
-        for (int64_t v = 0; v < n; v++) g->blank[v] = get_i32(src + 4 * (size_t)v, bex) > 0;
+        for (int64_t v = 0; v < n; v++) g->blank[v] = get_i32(src + 4 * (size_t)v, bex) != 0;
     }
 
     if (qb) {
@@ -800,9 +802,10 @@ void cvr_plot3d_print_info(FILE *f, const char *path, const cvr_plot3d_info_t *i
                 in->dims[b][2]);
     if (in->kind == 'X') {
         if (in->has_iblank)
-            fprintf(f, "  IBLANK:     yes: %lld > 0, %lld = 0, %lld < 0\n",
-                    (long long)in->iblank_pos, (long long)in->iblank_zero,
-                    (long long)in->iblank_neg);
+            fprintf(f, "  IBLANK:     yes: %lld holes (= 0), %lld live (%lld > 0, %lld < 0: also in "
+                    "another block)\n",
+                    (long long)in->iblank_zero, (long long)(in->iblank_pos + in->iblank_neg),
+                    (long long)in->iblank_pos, (long long)in->iblank_neg);
         else
             fprintf(f, "  IBLANK:     no\n");
     } else {

@@ -60,6 +60,13 @@ typedef struct cvr_rctx {
     float                    sdist;        /* sample distance, 0 = whole segment */
     float                    et;
     float                    bg[4];        /* premultiplied background */
+    int                      shade;        /* gradient shading on */
+    float                    ka, kd, ks, kp;   /* ambient, diffuse, specular, specular power */
+    float                    light[3];     /* unit vector towards the headlight (-view direction) */
+    float                   *grad;         /* shading: per-vertex gradient, 3 floats (gradient.h) */
+    int                      nsurf;        /* opaque boundary surfaces (render.h) */
+    const cvr_surface_t     *surf;
+    uint8_t                  shared_faces; /* surfaces: bit f set, face f of this block is shared (blocks.h) */
     int                      max_steps;
     cvr_image_t             *img;
     cvr_wstats_t            *wst;          /* per worker */

@@ -25,6 +25,7 @@
 
 #include "bucket.h"
 #include "compose.h"
+#include "gradient.h"
 #include "rctx.h"
 #include "traverse.h"
 
@@ -39,6 +40,7 @@ void cvr_render_opts_init(cvr_render_opts_t *o)
     o->early_termination = CVR_EARLY_TERMINATION_DEFAULT;
     o->tile_size = CVR_TILE_SIZE_DEFAULT;
     o->trace_x = o->trace_y = -1;
+    o->shading = (cvr_shading_t){ 0, 0.1, 0.7, 0.2, 10.0 };
 }
 
 /* ---- worker scratch ------------------------------------------------------ */
@@ -111,6 +113,16 @@ static void project_job(void *ctx, int job, int worker)
     double t0 = cvr_now_ms();
     const float *field = rc->o->field >= 0 ? rc->g->fields[rc->o->field].values : NULL;
     R->behind[job] = cvr_project_range(&rc->view, rc->g, field, pj->first, pj->count, rc->pv);
+    rc->wst[worker].t_entry += cvr_now_ms() - t0;
+}
+
+static void grad_job(void *ctx, int job, int worker)
+{
+    render_t *R = ctx;
+    const proj_job_t *pj = &R->pj[job];
+    cvr_rctx_t *rc = &R->rc[pj->block];
+    double t0 = cvr_now_ms();
+    cvr_gradient_range(rc->g, rc->g->fields[rc->o->field].values, pj->first, pj->count, rc->grad);
     rc->wst[worker].t_entry += cvr_now_ms() - t0;
 }
 
@@ -324,6 +336,29 @@ static int check_opts(const cvr_blocks_t *gs, const cvr_render_opts_t *o, cvr_er
             return cvr_err_set(err, CVR_ELIMIT, "grid", "grid of %lld vertices exceeds the renderer's limit",
                                (long long)g->n_vertices);
     }
+    const cvr_shading_t *sh = &o->shading;
+    const double k[4] = { sh->ambient, sh->diffuse, sh->specular, sh->specular_power };
+    static const char *const kname[4] = { "shading.ambient", "shading.diffuse", "shading.specular",
+                                          "shading.specular_power" };
+    for (int i = 0; i < 4; i++)
+        if (!(k[i] >= 0) || !isfinite(k[i]) || (i < 3 && k[i] > 1) || (i == 3 && k[i] > 128))
+            return cvr_err_set(err, CVR_EINVAL, kname[i], "%s %g outside [0, %s]", kname[i], k[i],
+                               i < 3 ? "1" : "128");
+    if (sh->on && o->field < 0)
+        return cvr_err_set(err, CVR_EINVAL, "shading", "shading needs a field (its gradient)");
+    if (o->nsurfaces < 0 || o->nsurfaces > CVR_MAX_SURFACES)
+        return cvr_err_set(err, CVR_EINVAL, "surfaces", "at most %d surfaces", CVR_MAX_SURFACES);
+    for (int i = 0; i < o->nsurfaces; i++) {
+        const cvr_surface_t *sf = &o->surfaces[i];
+        if (sf->face < 0 || sf->face > 5)
+            return cvr_err_set(err, CVR_EINVAL, "surfaces", "surface %d: face %d is not imin..kmax", i, sf->face);
+        if (sf->block < -1 || (!gs->index && sf->block >= gs->n))
+            return cvr_err_set(err, CVR_EINVAL, "surfaces", "surface %d: block %d outside -1..%d", i, sf->block,
+                               gs->n - 1);
+        for (int c = 0; c < 3; c++)
+            if (!(sf->color[c] >= 0 && sf->color[c] <= 1))
+                return cvr_err_set(err, CVR_EINVAL, "surfaces", "surface %d: colour components must be in [0, 1]", i);
+    }
     return 0;
 }
 
@@ -338,7 +373,9 @@ static void block_setup(cvr_rctx_t *rc, const cvr_grid_t *g, uint32_t index)
     for (int c = 0; c < 8; c++) rc->off[c] = (c & 1) + ((c >> 1) & 1) * rc->sj + ((c >> 2) & 1) * rc->sk;
     for (int t = 0; t < 12; t++)
         for (int q = 0; q < 3; q++) rc->toff[t][q] = rc->off[CVR_TRI[t][q]];
-    rc->blank = g->blank;
+    /* a mask without a hole is no mask: every cell is live (and the walks
+     * skip the liveness test of every crossing) */
+    rc->blank = g->blank && memchr(g->blank, 0, (size_t)g->n_vertices) ? g->blank : NULL;
     rc->max_steps = 8 * (rc->ni + rc->nj + rc->nk) + 1024;
 }
 
@@ -385,6 +422,12 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
         const double tmin = 1.0 - o->early_termination;
         rc.run_split = tmin > CVR_RUN_MERGE_ERROR ? (float)-log(1.0 - CVR_RUN_MERGE_ERROR / tmin) : INFINITY;
     }
+    rc.shade = o->shading.on;
+    rc.ka = (float)o->shading.ambient, rc.kd = (float)o->shading.diffuse;
+    rc.ks = (float)o->shading.specular, rc.kp = (float)o->shading.specular_power;
+    for (int a = 0; a < 3; a++) rc.light[a] = (float)-rc.view.D[a];
+    rc.nsurf = o->nsurfaces, rc.surf = o->surfaces;
+
     rc.wst = calloc((size_t)cvr_pool_size(pool), sizeof *rc.wst);
     for (int w = 0; rc.wst && w < cvr_pool_size(pool); w++) rc.wst[w].lost_x = rc.wst[w].lost_y = -1;
     R.rc = calloc((size_t)nb, sizeof *R.rc);
@@ -435,11 +478,27 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
         if (rcode) goto done;
     }
     for (int b = 0; b < nb; b++) R.rc[b].img = image;
+    if (o->nsurfaces > 0) {   /* faces two blocks (or an O-grid seam) share are no walls */
+        uint8_t mask[CVR_MAX_BLOCKS];
+        cvr_blocks_shared_faces(gs, mask);
+        for (int b = 0; b < nb; b++) R.rc[b].shared_faces = mask[b];
+    }
 
     /* 1. project every vertex once */
     rcode = cvr_pool_run(pool, project_job, &R, R.npj, workers, o->cancel);
     if (rcode) goto canceled;
     for (int j = 0; j < R.npj; j++) R.rc[R.pj[j].block].need_clip |= R.behind[j] > 0;
+    if (rc.shade) {   /* per-vertex gradients of this frame's blocks and field, per block */
+        for (int b = 0; b < nb; b++) {
+            R.rc[b].grad = malloc((size_t)R.rc[b].n * 3 * sizeof *R.rc[b].grad);
+            if (!R.rc[b].grad) {
+                rcode = cvr_err_set(err, CVR_ENOMEM, "", "cannot allocate %lld gradients", (long long)R.rc[b].n);
+                goto done;
+            }
+        }
+        rcode = cvr_pool_run(pool, grad_job, &R, R.npj, workers, o->cancel);
+        if (rcode) goto canceled;
+    }
 
     /* 2. bin exterior triangles (and caps) to tiles */
     for (int b = 0; b < nb; b++) {
@@ -521,8 +580,10 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
 canceled:
     rcode = cvr_err_set(err, CVR_ECANCELED, "", "render canceled");
 done:
-    for (int b = 0; b < nb; b++)
+    for (int b = 0; b < nb; b++) {
         if (R.rc[b].bj) free_bins(&R.rc[b]);
+        free(R.rc[b].grad);
+    }
     cvr_pool_buf_give(pool, pv, pv_cap);
     free(R.rc);
     free(R.pj);

@@ -27,6 +27,34 @@
 #include "runs.h"
 #include "tf.h"
 
+/* Gradient shading (ParaView's Shade, vtkVolumeProperty's meanings and
+ * defaults): colour c becomes c (ambient + diffuse |n.l|) + specular
+ * |n.l|^specular_power (white), n the field's normalised gradient, l the
+ * headlight (from the camera along its view direction). */
+typedef struct cvr_shading {
+    int    on;                /* off by default */
+    double ambient;           /* 0.1 */
+    double diffuse;           /* 0.7 */
+    double specular;          /* 0.2 */
+    double specular_power;    /* 10 */
+} cvr_shading_t;
+
+/* An opaque wall on a grid boundary face: face 0..5 = imin, imax, jmin,
+ * jmax, kmin, kmax; lo/hi: inclusive cell-index ranges along the face's two
+ * axes in i, j, k order (default: the whole face); block: that block's
+ * face only, -1 (default) that face of every block.  A face that another
+ * block face holds whole (a split face, a block interface, an O-grid seam:
+ * cvr_blocks_shared_faces) is inside the volume and never a wall.  Lit
+ * like shading (with its coefficients, or the defaults when shading is
+ * off). */
+#define CVR_MAX_SURFACES 16
+typedef struct cvr_surface {
+    int   face;
+    float color[3];
+    int   lo[2], hi[2];
+    int   block;
+} cvr_surface_t;
+
 typedef struct cvr_render_opts {
     int          width, height;       /* 1..CVR_MAX_IMAGE_SIDE, product <= CVR_MAX_IMAGE_PIXELS */
     cvr_camera_t camera;
@@ -34,7 +62,10 @@ typedef struct cvr_render_opts {
     int          field;               /* index into grid->fields */
     float        background[4];       /* straight RGBA in [0,1] */
     double       early_termination;   /* (0,1]; 1 disables */
-    double       sample_distance;     /* 0: one sample per segment */
+    double       sample_distance;     /* 0: the exact segment integral */
+    cvr_shading_t shading;
+    int          nsurfaces;
+    cvr_surface_t surfaces[CVR_MAX_SURFACES];
     int          tile_size;           /* CVR_TILE_SIZE_MIN..MAX (4..256), default 32 */
     int          max_workers;         /* 0: the whole pool */
     int          keep_float;          /* also fill image->rgbaf */
@@ -79,7 +110,8 @@ typedef struct cvr_render_stats {
 double cvr_render_min_sample_distance(const float bounds[6]);
 
 /* Defaults: 512x512, default camera unset (caller resets it), field 0,
- * background 0, early termination 0.99, whole segments, tile 32, no trace. */
+ * background 0, early termination 0.99, exact segment integrals, no
+ * shading (coefficients at their defaults), no surfaces, tile 32, no trace. */
 void cvr_render_opts_init(cvr_render_opts_t *o);
 
 /* Render.  `image` is allocated here (caller frees with cvr_image_free).

@@ -1,7 +1,7 @@
 /* tf.c - transfer functions: setters with validation, range resolution,
  * ParaView presets, colour interpolation (RGB, or Moreland's diverging
- * Msh space for "Diverging" presets such as Cool to Warm), and the sampled
- * table (CVR_TF_SAMPLES entries of r, g, b, extinction) the renderer reads.
+ * Msh space for "Diverging" presets such as Cool to Warm, CIELAB for "Lab"
+ * ones), and compiling into the pieces of the segment integrator (preint.h).
  */
 #include "tf.h"
 
@@ -9,7 +9,6 @@
 #include <string.h>
 
 #include "presets.h"
-#include "tfsample.h"
 
 static const double PI = 3.14159265358979323846;
 
@@ -216,6 +215,8 @@ static double eval_opacity(const cvr_tf_t *tf, double s)
     return (1 - f) * tf->opacity[i0 * 2 + 1] + f * tf->opacity[i1 * 2 + 1];
 }
 
+static void model_eval(void *arg, double s, double rgba[4]) { cvr_tf_eval_model(arg, s, rgba); }
+
 static void rescale(double *pts, int n, int stride, double lo, double hi)
 {
     double a = pts[0], b = pts[(n - 1) * stride];
@@ -254,32 +255,34 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
         lo -= pad, hi += pad;
     }
     tf->lo = lo, tf->hi = hi;
-    tf->inv_step = (CVR_TF_SAMPLES - 1) / (hi - lo);
-    tf->flo = (float)lo;
-    tf->finv = (float)tf->inv_step;
-    for (int i = 0; i < CVR_TF_SAMPLES; i++) {
-        double s = lo + (hi - lo) * i / (CVR_TF_SAMPLES - 1), c[3];
-        eval_rgb(tf, s, c);
-        double a = eval_opacity(tf, s);
-        a = a < 0 ? 0 : a > 1 ? 1 : a;
-        /* Extinction per world unit; a = 1 is opaque within any length. */
-        double sigma = a >= 1 ? 1e30 : -log1p(-a) / tf->unit_distance;
-        tf->table[i][0] = (float)c[0], tf->table[i][1] = (float)c[1], tf->table[i][2] = (float)c[2];
-        tf->table[i][3] = (float)sigma;
-        tf->sigma[i] = (float)sigma;
+    /* breakpoints: every point of both lists, sorted (merge of two sorted lists) */
+    double bp[2 * CVR_TF_MAX_POINTS + 2];
+    int nbp = 0, i = 0, j = 0;
+    while (i < tf->n_rgb || j < tf->n_opacity) {
+        const double a = i < tf->n_rgb ? tf->rgb[4 * i] : INFINITY, b = j < tf->n_opacity ? tf->opacity[2 * j] : INFINITY;
+        if (a <= b) bp[nbp++] = a, i++;
+        else bp[nbp++] = b, j++;
     }
-    for (int c = 0; c < 4; c++) tf->table[CVR_TF_SAMPLES][c] = tf->table[CVR_TF_SAMPLES - 1][c];
-    tf->sigma[CVR_TF_SAMPLES] = tf->sigma[CVR_TF_SAMPLES - 1];
+    if (!(bp[nbp - 1] > bp[0])) bp[0] = lo, bp[nbp++] = hi;   /* constant field: the padded span */
+    tf->coarse = cvr_preint_build(&tf->pi, bp, nbp, model_eval, tf, tf->unit_distance,
+                                  !tf->diverging && !tf->lab) != 0;
     return 0;
+}
+
+void cvr_tf_eval_model(const cvr_tf_t *tf, double s, double out[4])
+{
+    eval_rgb(tf, s, out);
+    const double a = eval_opacity(tf, s);
+    out[3] = a < 0 ? 0 : a > 1 ? 1 : a;
 }
 
 void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4])
 {
-    /* exactly the renderer's lookup (tfsample.h) */
-    float f;
-    const int i = cvr_tf_pos(tf, (float)s, &f);
-    for (int c = 0; c < 3; c++) out[c] = tf->table[i][c] + f * (tf->table[i + 1][c] - tf->table[i][c]);
-    out[3] = -expm1(-(double)cvr_tf_sigma_at(tf, i, f) * tf->unit_distance);
+    const cvr_pi_piece_t *p = &tf->pi.piece[cvr_pi_find(&tf->pi, (float)s)];
+    float v[4];
+    _mm_storeu_ps(v, cvr_pi_at(p, (float)s));
+    for (int c = 0; c < 3; c++) out[c] = v[c];
+    out[3] = v[3] < INFINITY ? -expm1(-(double)v[3] * tf->unit_distance) : 1.0;
 }
 
 void cvr_tf_paper(cvr_tf_t *tf, const float range[2])

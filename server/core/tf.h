@@ -1,25 +1,23 @@
 /* tf.h - transfer functions (PROTOCOL §3): colour and opacity as piecewise
  * linear functions of the scalar, named ParaView presets, range rescaling,
- * and the sampled table the compositor reads.
+ * and the compiled form the renderer integrates.
  *
  * Colours interpolate in RGB, or as ParaView's ColorSpace says for presets
  * ("Diverging": Moreland's Msh; "Lab": CIELAB).
  * Build a cvr_tf_t with cvr_tf_init, set what the request gives, then
- * cvr_tf_compile with the field's data range.  The compiled table has
- * CVR_TF_SAMPLES entries over [lo, hi] (the span of the points after
- * rescaling), read with linear interpolation (exact for piecewise-linear
- * functions between breakpoints; 16 KB, so it stays in L1); scalars
- * outside clamp to the end entries.  Opacity is stored
- * as an extinction per world unit, sigma = -ln(1 - a) / unit_distance, so a
- * segment of length d has alpha = 1 - exp(-sigma d) = 1 - (1-a)^(d/u).
+ * cvr_tf_compile with the field's data range.  Compiled: the pieces of the
+ * exact segment integrator (preint.h) over the span of the points after
+ * rescaling, ~200 KB of which a render reads the few pieces its scalars
+ * fall in; outside the span the end values hold.  Opacity becomes an
+ * extinction per world unit, sigma = -ln(1 - a) / unit_distance, so a
+ * segment of length d with constant a has alpha = 1 - (1-a)^(d/u).
  */
 #ifndef CVR_TF_H
 #define CVR_TF_H
 
 #include "cvr_error.h"
 #include "cvr_limits.h"   /* CVR_TF_MAX_POINTS */
-
-#define CVR_TF_SAMPLES    1024   /* table entries; lookups interpolate linearly */
+#include "preint.h"
 
 typedef struct cvr_tf {
     int    n_rgb;                          /* points: s r g b */
@@ -33,11 +31,9 @@ typedef struct cvr_tf {
     int    preset_range;                   /* rgb came from a preset: rescale to data range */
     double unit_distance;                  /* > 0, default 1 */
     /* compiled */
-    double lo, hi, inv_step;               /* table maps s in [lo,hi] */
-    float  flo, finv;                      /* the same, in float, for the hot loops */
-    /* +1: a copy of the last entry, so interpolation may read index i+1 */
-    float  table[CVR_TF_SAMPLES + 1][4] __attribute__((aligned(16)));  /* r g b, sigma: 16 KB */
-    float  sigma[CVR_TF_SAMPLES + 1];      /* sigma alone, 4 KB, for the traversal */
+    double lo, hi;                         /* span of the points */
+    int    coarse;                         /* too many pieces for the error bound (see preint.h) */
+    cvr_preint_t pi;                       /* the segment integrator */
 } cvr_tf_t;
 
 /* Defaults of PROTOCOL §3: "Cool to Warm", opacity ramp 0 -> 0.5, unit 1. */
@@ -66,8 +62,13 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err);
  * the range, unit distance 1; compiled. */
 void cvr_tf_paper(cvr_tf_t *tf, const float range[2]);
 
-/* Evaluate the compiled table at s: rgb straight in out[0..2], opacity
- * (not extinction) in out[3].  For tests and the web histogram. */
+/* The compiled pieces at s (what the renderer integrates): rgb straight in
+ * out[0..2], opacity (not extinction) in out[3]. */
 void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4]);
+
+/* The model itself at s, from the points (colour in the TF's colour space,
+ * right-continuous at steps): what the pieces approximate to the bounds of
+ * preint.h.  Needs a compiled TF (resolved ranges). */
+void cvr_tf_eval_model(const cvr_tf_t *tf, double s, double out[4]);
 
 #endif

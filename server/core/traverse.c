@@ -18,11 +18,12 @@
 
 #include <math.h>
 #include <stddef.h>
+#include <string.h>
 
 #include "bucket.h"
 #include "clip.h"
 #include "compose.h"
-#include "tfsample.h"
+#include "preint.h"
 
 #if defined(__AVX2__) && defined(__FMA__)
 #include <immintrin.h>
@@ -342,14 +343,19 @@ static inline __attribute__((always_inline)) int fast_exit(const cvr_pvert_t *p0
 #define POS_J(p) ((int)(((p) >> 21) & POS_MASK))
 #define POS_K(p) ((int)(((p) >> 42) & POS_MASK))
 
-/* Optical depth of a segment, sampled as the compositor samples it. */
-static inline float seg_tau(const cvr_tf_t *tf, float sdist, float s0, float s1, float len)
+/* Optical depth of a segment summed over its sub-steps, as the compositor
+ * samples it with sample_distance. */
+static float substep_tau(const cvr_preint_t *pi, float sdist, float s0, float s1, float len)
 {
-    if (sdist <= 0) return cvr_tf_sigma(tf, 0.5f * (s0 + s1)) * len;
     int n = (int)ceilf(len / sdist);
     if (n < 1) n = 1;
     float dl = len / n, tau = 0;
-    for (int m = 0; m < n; m++) tau += cvr_tf_sigma(tf, s0 + (s1 - s0) * ((m + 0.5f) / n)) * dl;
+    for (int m = 0; m < n; m++) {
+        const float s = s0 + (s1 - s0) * ((m + 0.5f) / n);
+        float v[4];
+        _mm_storeu_ps(v, cvr_pi_at(&pi->piece[cvr_pi_find(pi, s)], s));
+        tau += v[3] * dl;
+    }
     return tau;
 }
 
@@ -364,6 +370,7 @@ typedef struct walk {
     ray_t               ry;
     float               kray;
     int                 pix, traced, trace, fast, used, cur, ne, steps, entry, o_in;
+    float               g_in[3];    /* shading: the field's gradient where s_in is */
     const cvr_bentry_t *e;
     int64_t             base, prev_base, prev2_base;
     uint64_t            pos;
@@ -371,7 +378,8 @@ typedef struct walk {
     float               z_in, z0, s_in, tau, zcur;
     int                 runs, run_segs;           /* multi-block: runs on; segments of the open run */
     float               run_z0, run_tau;          /* the open run's start depth and optical depth */
-    struct segbuf      *sb;   /* where its segments go (shared by the 16-lane walk) */
+    struct segbuf      *sb;   /* where its segments go; NULL: composited here, into acc (16-lane walk) */
+    float               acc[4];   /* premultiplied r, g, b and transmittance, when sb is NULL */
 #if CVR_SIMD
     __m256i             pxv, pyv;
 #endif
@@ -384,6 +392,7 @@ typedef struct tile_ctx {
     int64_t           fstride[6];
     uint64_t          fdelta[6], flim[6];
     uint64_t          cells, lost, reentries;
+    const float      *qt;   /* cvr_preint_qtable() */
 } tile_ctx_t;
 
 static const uint8_t FSHIFT[6] = { 0, 0, 21, 21, 42, 42 };
@@ -393,7 +402,7 @@ static void tile_ctx_init(tile_ctx_t *tc, const cvr_rctx_t *rc, cvr_wscratch_t *
     *tc = (tile_ctx_t){ rc, ws, st, { -1, 1, -rc->sj, rc->sj, -rc->sk, rc->sk },
                         { (uint64_t)-1, 1, (uint64_t)-1 << 21, 1ull << 21, (uint64_t)-1 << 42, 1ull << 42 },
                         { (uint64_t)rc->ni - 2, (uint64_t)rc->ni - 2, (uint64_t)rc->nj - 2, (uint64_t)rc->nj - 2,
-                          (uint64_t)rc->nk - 2, (uint64_t)rc->nk - 2 }, 0, 0, 0 };
+                          (uint64_t)rc->nk - 2, (uint64_t)rc->nk - 2 }, 0, 0, 0, cvr_preint_qtable() };
 }
 
 /* Composite buffered segments; their time counts as compositing. */
@@ -413,29 +422,36 @@ static void sb_flush(tile_ctx_t *tc, segbuf_t *sb)
 
 /* ---- the segment hook -------------------------------------------------------
  * Where a ray's segment - front scalar s0, back scalar s1, world length len,
- * tile pixel pix - goes into the segment buffer, and its optical depth into
- * the ray's tau (for early termination).  seg_record is its one scalar form,
+ * tile pixel pix, lighting lit, spec (compose.h) - goes into the segment
+ * buffer, and its optical depth into the ray's tau (for early termination).  seg_record is its one scalar form,
  * used by every walk; lanes_segments (AVX-512, below) does the same
  * arithmetic for 16 lanes at once.  Returns the segment's optical depth. */
-static inline __attribute__((always_inline)) float seg_record(tile_ctx_t *tc, segbuf_t *sb, float *tau, uint32_t pix,
-                                                              float s0, float s1, float len)
+static inline __attribute__((always_inline)) float seg_record(tile_ctx_t *tc, segbuf_t *sb, float *acc, float *tau,
+                                                              uint32_t pix, float s0, float s1, float len, float lit,
+                                                              float spec)
 {
     const cvr_rctx_t *rc = tc->rc;
-    const cvr_tf_t *tf = rc->tf;
-    if (CVR_UNLIKELY(sb->seg == sb->end)) sb_flush(tc, sb);   /* buffer full */
-    cvr_seg_t *sg = sb->seg++;
-    if (CVR_LIKELY(rc->sdist <= 0)) {   /* one sample, at the midpoint scalar */
-        float frac;
-        const int i = cvr_tf_pos(tf, 0.5f * (s0 + s1), &frac);
-        const float x = cvr_tf_sigma_at(tf, i, frac) * len;
-        sg->x = x, sg->frac = frac, sg->idx = i;
-        sg->pix = pix;
+    const cvr_preint_t *pi = &rc->tf->pi;
+    if (!sb) {
+        /* a ray of the 16-lane walk: its segments are composited here, as
+         * cvr_compose_segs would (no shading, no sub-steps on that walk) */
+        __m128 C;
+        const float T = cvr_pi_segment(pi, tc->qt, s0, s1, len, &C);
+        if (acc[3] > 1.0f - rc->et) {
+            float c[4];
+            _mm_storeu_ps(c, C);
+            acc[0] = acc[0] + acc[3] * c[0], acc[1] = acc[1] + acc[3] * c[1], acc[2] = acc[2] + acc[3] * c[2];
+            acc[3] = acc[3] * T;
+        }
+        const float x = cvr_pi_tau(pi, s0, s1, len);
         *tau += x;
         return x;
     }
-    sg->s0 = s0, sg->s1 = s1, sg->len = len;
-    sg->pix = pix;
-    const float x = seg_tau(tf, rc->sdist, s0, s1, len);
+    if (CVR_UNLIKELY(sb->seg == sb->end)) sb_flush(tc, sb);   /* buffer full */
+    cvr_seg_t *sg = sb->seg++;
+    *sg = (cvr_seg_t){ s0, s1, len, pix, lit, spec };
+    /* the exact integral's optical depth, or the sub-steps' */
+    const float x = CVR_LIKELY(rc->sdist <= 0) ? cvr_pi_tau(pi, s0, s1, len) : substep_tau(pi, rc->sdist, s0, s1, len);
     *tau += x;
     return x;
 }
@@ -457,20 +473,110 @@ static void run_close(tile_ctx_t *tc, walk_t *w, float z1)
     w->run_segs = 0;
 }
 
-/* The segment just recorded (optical depth dt, starting at w->z0) joins
- * the open run, or ends it and opens the next one. */
-static __attribute__((noinline)) void run_segment(tile_ctx_t *tc, walk_t *w, float dt)
+/* The segment just recorded (optical depth dt, starting at depth z)
+ * joins the open run, or ends it and opens the next one.  An opaque
+ * surface is a segment of infinite optical depth: a run of its own, so the
+ * merge stops in front of it exactly where a single block's ray would. */
+static __attribute__((noinline)) void run_segment(tile_ctx_t *tc, walk_t *w, float dt, float z)
 {
     if (w->run_segs && w->run_tau + dt > tc->rc->run_split) {
         cvr_seg_t *sg = w->sb->seg - 1;
         const cvr_seg_t keep = *sg;   /* the run end takes its slot; it moves one on */
-        cvr_seg_run_end(sg, (uint32_t)w->pix, w->run_z0, w->z0);
+        cvr_seg_run_end(sg, (uint32_t)w->pix, w->run_z0, z);
         if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
         *w->sb->seg++ = keep;
-        w->run_z0 = w->z0, w->run_tau = 0;
+        w->run_z0 = z, w->run_tau = 0;
     }
     w->run_tau += dt;
     w->run_segs++;
+}
+
+/* ---- shading and surfaces ------------------------------------------------------ */
+
+/* The field's gradient where the ray crosses triangle t of cell base: the
+ * vertex gradients with the crossing's perspective-correct barycentric
+ * weights (as the scalar); the triangle's mean if it touches the near plane. */
+static void crossing_grad(const cvr_rctx_t *rc, const ray_t *ry, int64_t base, int t, float g[3])
+{
+    const int64_t v[3] = { base + rc->toff[t][0], base + rc->toff[t][1], base + rc->toff[t][2] };
+    const cvr_pvert_t *p[3] = { ry->pv + v[0], ry->pv + v[1], ry->pv + v[2] };
+    double w[3] = { 1, 1, 1 };
+    if (p[0]->X != CVR_PV_INVALID && p[1]->X != CVR_PV_INVALID && p[2]->X != CVR_PV_INVALID) {
+        for (int k = 0; k < 3; k++) {   /* weight of corner k: the edge function of the opposite edge */
+            const cvr_pvert_t *a = p[(k + 1) % 3], *b = p[(k + 2) % 3];
+            const double ax = (double)a->X - ry->px, ay = (double)a->Y - ry->py;
+            const double bx = (double)b->X - ry->px, by = (double)b->Y - ry->py;
+            w[k] = fabs(ax * by - ay * bx) * (ry->parallel ? 1.0 : (double)p[k]->q);
+        }
+    }
+    double sw = w[0] + w[1] + w[2];
+    if (!(sw > 0)) w[0] = w[1] = w[2] = 1, sw = 3;
+    for (int c = 0; c < 3; c++)
+        g[c] = (float)((w[0] * rc->grad[3 * v[0] + c] + w[1] * rc->grad[3 * v[1] + c] + w[2] * rc->grad[3 * v[2] + c]) / sw);
+}
+
+/* The cell's mean gradient (a ray starting inside it, at a cap). */
+static void cell_grad(const cvr_rctx_t *rc, int64_t base, float g[3])
+{
+    for (int c = 0; c < 3; c++) {
+        float sum = 0;
+        for (int k = 0; k < 8; k++) sum += rc->grad[3 * (base + rc->off[k]) + c];
+        g[c] = sum * 0.125f;
+    }
+}
+
+/* Headlight factors for normal n (any length; zero: facing the light). */
+static void light_factors(const cvr_rctx_t *rc, const float n[3], float *lit, float *spec)
+{
+    const float n2 = n[0] * n[0] + n[1] * n[1] + n[2] * n[2];
+    float nl = 1.0f;
+    if (n2 > 1e-30f) nl = fabsf(n[0] * rc->light[0] + n[1] * rc->light[1] + n[2] * rc->light[2]) / sqrtf(n2);
+    if (nl > 1.0f) nl = 1.0f;
+    *lit = rc->ka + rc->kd * nl;
+    *spec = rc->ks * powf(nl, rc->kp);
+}
+
+/* The surface on face f of cell pos (i, j, k packed), or NULL: f must be a
+ * block boundary face there that no other block face holds, the surface
+ * this block's, and the cell inside the surface's ranges. */
+static const cvr_surface_t *surface_at(const cvr_rctx_t *rc, uint64_t pos, int f)
+{
+    const int ijk[3] = { POS_I(pos), POS_J(pos), POS_K(pos) }, n[3] = { rc->ni - 1, rc->nj - 1, rc->nk - 1 };
+    const int a = f >> 1;
+    if (ijk[a] != ((f & 1) ? n[a] - 1 : 0)) return NULL;   /* not on the boundary */
+    if (rc->shared_faces >> f & 1) return NULL;              /* inside the volume */
+    const int b = a == 0 ? 1 : 0, c = a == 2 ? 1 : 2;
+    for (int q = 0; q < rc->nsurf; q++) {
+        const cvr_surface_t *sf = &rc->surf[q];
+        if (sf->face == f && (sf->block < 0 || (uint32_t)sf->block == rc->block) && ijk[b] >= sf->lo[0] && ijk[b] <= sf->hi[0] && ijk[c] >= sf->lo[1] && ijk[c] <= sf->hi[1])
+            return sf;
+    }
+    return NULL;
+}
+
+/* End the ray at a surface crossed through triangle t of cell base at
+ * depth z: its colour lit by the triangle's normal (in a block of several,
+ * a run of its own). */
+static void emit_surface(tile_ctx_t *tc, walk_t *w, const cvr_surface_t *sf, int64_t base, int t, float z)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    const float *P[3];
+    for (int k = 0; k < 3; k++) P[k] = rc->g->xyz + 3 * (base + rc->toff[t][k]);
+    const float e1[3] = { P[1][0] - P[0][0], P[1][1] - P[0][1], P[1][2] - P[0][2] };
+    const float e2[3] = { P[2][0] - P[0][0], P[2][1] - P[0][1], P[2][2] - P[0][2] };
+    const float n[3] = { e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0] };
+    float lit, spec;
+    light_factors(rc, n, &lit, &spec);
+    if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
+    cvr_seg_t *sg = w->sb->seg++;
+    float c[3];
+    for (int k = 0; k < 3; k++) c[k] = fminf(1.0f, sf->color[k] * lit + spec);
+    *sg = (cvr_seg_t){ c[0], c[1], -1.0f, (uint32_t)w->pix, c[2], 0.0f };
+    if (w->trace) fprintf(rc->trace, "  surface (face %d): rgb %.4f %.4f %.4f\n", sf->face, c[0], c[1], c[2]);
+    if (CVR_UNLIKELY(w->runs)) {
+        run_segment(tc, w, INFINITY, z);
+        run_close(tc, w, z);
+    }
 }
 
 /* Start at the next bucket entry at or beyond where the ray left the grid.
@@ -497,6 +603,18 @@ static int walk_enter(tile_ctx_t *tc, walk_t *w)
         w->run_z0 = w->z0, w->run_tau = 0, w->run_segs = 0;
         w->s_in = en->s;
         w->steps = 0;
+        if (CVR_UNLIKELY(rc->nsurf) && w->entry >= 0) {   /* entering through an opaque surface */
+            const cvr_surface_t *sf = surface_at(rc, w->pos, w->entry >> 1);
+            if (sf) {
+                emit_surface(tc, w, sf, w->base, w->entry, w->z_in);
+                w->cur = w->ne;
+                return 0;
+            }
+        }
+        if (CVR_UNLIKELY(rc->shade)) {
+            if (w->entry >= 0) crossing_grad(rc, &w->ry, w->base, w->entry, w->g_in);
+            else cell_grad(rc, w->base, w->g_in);
+        }
         w->prev_base = w->prev2_base = -1;
         if (w->trace)
             fprintf(rc->trace, "  enter cell (%d,%d,%d) via %s%d z=%.9g s=%.7g o_in=%+d\n", POS_I(w->pos),
@@ -524,6 +642,7 @@ static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, segbuf_t
     w->tau = 0, w->zcur = -INFINITY;
     w->runs = rc->runs;
     w->sb = sb;
+    w->acc[0] = w->acc[1] = w->acc[2] = 0.0f, w->acc[3] = 1.0f;
 #if CVR_SIMD
     w->pxv = _mm256_set1_epi32(w->ry.px), w->pyv = _mm256_set1_epi32(w->ry.py);
 #endif
@@ -549,9 +668,16 @@ static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, wa
                     POS_K(w->pos), ex->local, ex->z, ex->s, len);
         if (rc->o->on_segment) rc->o->on_segment(rc->o->on_segment_arg, w->z0, ex->z, w->s_in, ex->s);
     }
+    float g_out[3], lit = 1.0f, spec = 0.0f;
+    if (CVR_UNLIKELY(rc->shade)) {   /* the segment's normal: the mean of its ends' gradients */
+        crossing_grad(rc, &w->ry, w->base, ex->local, g_out);
+        const float n[3] = { w->g_in[0] + g_out[0], w->g_in[1] + g_out[1], w->g_in[2] + g_out[2] };
+        light_factors(rc, n, &lit, &spec);
+        w->g_in[0] = g_out[0], w->g_in[1] = g_out[1], w->g_in[2] = g_out[2];
+    }
     if (len > 0) {
-        const float dt = seg_record(tc, w->sb, &w->tau, (uint32_t)w->pix, w->s_in, ex->s, len);
-        if (runs) run_segment(tc, w, dt);
+        const float dt = seg_record(tc, w->sb, w->acc, &w->tau, (uint32_t)w->pix, w->s_in, ex->s, len, lit, spec);
+        if (runs) run_segment(tc, w, dt, w->z0);
         if (w->tau >= rc->tau_max) {
             if (w->trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", w->tau);
             if (runs) run_close(tc, w, ex->z);
@@ -563,8 +689,15 @@ static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, wa
     const int f = ex->local >> 1;
     const int64_t nb = w->base + tc->fstride[f];
     const uint64_t npos = w->pos + tc->fdelta[f];   /* below 0 borrows: the field reads as 2^21-1 */
-    if (((npos >> FSHIFT[f]) & POS_MASK) > tc->flim[f] ||
-        (CVR_UNLIKELY(rc->blank != NULL) && !cvr_cell_live(rc, nb))) {
+    const int boundary = ((npos >> FSHIFT[f]) & POS_MASK) > tc->flim[f];
+    if (boundary || (CVR_UNLIKELY(rc->blank != NULL) && !cvr_cell_live(rc, nb))) {
+        if (CVR_UNLIKELY(rc->nsurf) && boundary) {   /* an opaque surface ends the ray */
+            const cvr_surface_t *sf = surface_at(rc, w->pos, f);
+            if (sf) {
+                emit_surface(tc, w, sf, w->base, ex->local, ex->z);
+                return 0;
+            }
+        }
         w->zcur = ex->z;
         if (w->trace) fprintf(rc->trace, "  leave the grid at z=%.9g\n", w->zcur);
         if (runs) run_close(tc, w, ex->z);
@@ -692,7 +825,9 @@ typedef union { __m512 v; float f[NL]; } v16f_t;
  * before any scalar step of that lane, and read back (fill) after. */
 typedef struct lanes {
     v16i_t base, ci, cj, ck, entry, oneg, px, py, pix, steps, prev_base, prev2_base, prev_exit, prev2_exit;
+    v16i_t pin;                   /* transfer-function piece of sin (preint.h) */
     v16f_t zin, sin, tau, kray;
+    v16f_t ar, ag, ab, aT;        /* the pixel's accumulator: premultiplied colour, transmittance */
     walk_t walks[NL];
 } lanes_t;
 
@@ -707,9 +842,29 @@ static const int32_t LANE_BIT[18][NL] __attribute__((aligned(64))) = {
 static const int32_t EVEN32[NL] __attribute__((aligned(64))) = { 0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30 };
 static const int32_t ODD32[NL] __attribute__((aligned(64))) = { 1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31 };
 
-static void lane_fill(lanes_t *L, int l)
+/* The two floats of every lane's qword at float index idx (lanes in m). */
+static inline __attribute__((always_inline)) void lane_pair(const void *base, __m512i idx, int scale, __mmask16 m,
+                                                            __m512 *a, __m512 *b)
+{
+    __m512i lo, hi;
+    if (scale == 8) {
+        lo = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)m, _mm512_castsi512_si256(idx), base, 8);
+        hi = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)(m >> 8),
+                                         _mm512_extracti64x4_epi64(idx, 1), base, 8);
+    } else {
+        lo = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)m, _mm512_castsi512_si256(idx), base, 4);
+        hi = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)(m >> 8),
+                                         _mm512_extracti64x4_epi64(idx, 1), base, 4);
+    }
+    *a = _mm512_castsi512_ps(_mm512_permutex2var_epi32(lo, _mm512_load_si512(EVEN32), hi));
+    *b = _mm512_castsi512_ps(_mm512_permutex2var_epi32(lo, _mm512_load_si512(ODD32), hi));
+}
+
+static void lane_fill(const cvr_rctx_t *rc, lanes_t *L, int l)
 {
     const walk_t *w = &L->walks[l];
+    L->pin.i[l] = cvr_pi_find(&rc->tf->pi, w->s_in);
+    L->ar.f[l] = w->acc[0], L->ag.f[l] = w->acc[1], L->ab.f[l] = w->acc[2], L->aT.f[l] = w->acc[3];
     L->base.i[l] = (int32_t)w->base;
     L->ci.i[l] = POS_I(w->pos), L->cj.i[l] = POS_J(w->pos), L->ck.i[l] = POS_K(w->pos);
     L->entry.i[l] = w->entry, L->oneg.i[l] = w->o_in < 0 ? 0x3ffff : 0;
@@ -729,16 +884,29 @@ static void lane_spill(lanes_t *L, int l)
     w->prev_base = L->prev_base.i[l], w->prev2_base = L->prev2_base.i[l];
     w->prev_exit = L->prev_exit.i[l], w->prev2_exit = L->prev2_exit.i[l];
     w->z_in = w->z0 = L->zin.f[l], w->s_in = L->sin.f[l], w->tau = L->tau.f[l];
+    w->acc[0] = L->ar.f[l], w->acc[1] = L->ag.f[l], w->acc[2] = L->ab.f[l], w->acc[3] = L->aT.f[l];
 }
 
-/* Lane l's ray goes on (fill) or the lane takes the tile's next ray; the
- * lane's bit in *act is cleared when the tile has none left. */
-static void lane_next(tile_ctx_t *tc, lanes_t *L, int l, int alive, __mmask16 *act, segbuf_t *sb, int *next, int x0,
-                      int y0, int tw, int npix)
+/* Lane l's ray goes on (fill), or it is finished (its pixel gets the
+ * accumulator of walks[l], up to date) and the lane takes the tile's next
+ * ray; the lane's bit in *act is cleared when the tile has none left. */
+static void lane_next(tile_ctx_t *tc, lanes_t *L, int l, int alive, __mmask16 *act, int *next, int x0, int y0,
+                      int tw, int npix)
 {
-    if (alive || lane_take(tc, &L->walks[l], sb, next, x0, y0, tw, npix)) lane_fill(L, l);
-    else *act &= (__mmask16) ~(1u << l);
+    walk_t *w = &L->walks[l];
+    if (!alive && w->pix >= 0) memcpy(&tc->ws->acc[4 * w->pix], w->acc, sizeof w->acc);
+    if (alive || lane_take(tc, w, NULL, next, x0, y0, tw, npix)) {
+        lane_fill(tc->rc, L, l);
+    } else {
+        w->pix = -1;
+        *act &= (__mmask16) ~(1u << l);
+    }
 }
+
+/* Fields of a transfer-function piece: s0, v0 (r g b sigma), dv (r g b
+ * sigma), its first scalar and the next piece's, its count of opaque
+ * pieces before it (as an int). */
+enum { PF_S0, PF_V0, PF_DV = PF_V0 + 4, PF_ST = PF_DV + 4, PF_ST1, PF_NOPQ, PF_N };
 
 /* Per-tile constants of the vector step. */
 typedef struct lane_consts {
@@ -746,7 +914,12 @@ typedef struct lane_consts {
     __m512i fstride, di, dj, dk;     /* by face */
     __m512i lim_i, lim_j, lim_k;     /* last cell index per axis */
     __m512i tmask[12], tpat[12];     /* edge set and exit sign pattern of each triangle */
-    __m512  flo, finv, tmax, half, one_m6, opq, tau_max;
+    __m512  one_m6, tau_max;
+    /* The transfer function's pieces (preint.h) by field, for 16 lookups
+     * at once: with at most 64 pieces from these tables by permutes, else
+     * by gathers from the pieces themselves. */
+    int     npieces, small;
+    float   pt[PF_N][64] __attribute__((aligned(64)));
 } lane_consts_t;
 
 static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
@@ -768,54 +941,262 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
         K->tmask[t] = _mm512_set1_epi32((int32_t)CVR_TRI_EMASK[t]);
         K->tpat[t] = _mm512_set1_epi32((int32_t)((CVR_TRI_OUTWARD >> t) & 1 ? neg : pos));
     }
-    K->flo = _mm512_set1_ps(rc->tf->flo), K->finv = _mm512_set1_ps(rc->tf->finv);
-    K->tmax = _mm512_set1_ps((float)(CVR_TF_SAMPLES - 1)), K->half = _mm512_set1_ps(0.5f);
-    K->one_m6 = _mm512_set1_ps(1e-6f), K->opq = _mm512_set1_ps(CVR_SIGMA_OPAQUE);
+    K->one_m6 = _mm512_set1_ps(1e-6f);
     K->tau_max = _mm512_set1_ps(rc->tau_max);
+    const cvr_preint_t *pi = &rc->tf->pi;
+    K->npieces = pi->n, K->small = pi->n <= 64;
+    if (K->small)
+        for (int i = 0; i < 64; i++) {
+            const cvr_pi_piece_t *pc = &pi->piece[i < pi->n ? i : pi->n - 1];
+            K->pt[PF_S0][i] = pc->s0;
+            for (int c = 0; c < 4; c++) K->pt[PF_V0 + c][i] = pc->v0[c], K->pt[PF_DV + c][i] = pc->dv[c];
+            K->pt[PF_ST][i] = i < pi->n ? pi->start[i] : INFINITY;
+            K->pt[PF_ST1][i] = i < pi->n ? pi->start[i + 1] : INFINITY;
+            memcpy(&K->pt[PF_NOPQ][i], &pc->nopaque, sizeof(int32_t));
+        }
 }
 
-/* The two floats of every lane's qword at float index idx (lanes in m). */
-static inline __attribute__((always_inline)) void lane_pair(const void *base, __m512i idx, int scale, __mmask16 m,
-                                                            __m512 *a, __m512 *b)
+/* ==== the exact segment integral, 16 lanes ===================================
+ * The arithmetic of preint.h's cvr_pi_find, cvr_pi_segment and cvr_pi_tau
+ * and of cvr_compose_segs's accumulation, operation for operation (no
+ * contraction here or in compose.c), so a pixel gets the same bits whether
+ * its segments were integrated here or by the compositor. */
+
+/* Field f of pieces idx (lanes in m). */
+static inline __attribute__((always_inline)) __m512 pf_get(const lane_consts_t *K, const cvr_preint_t *pi, int f,
+                                                           __m512i idx, __mmask16 m)
 {
-    __m512i lo, hi;
-    if (scale == 8) {
-        lo = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)m, _mm512_castsi512_si256(idx), base, 8);
-        hi = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)(m >> 8),
-                                         _mm512_extracti64x4_epi64(idx, 1), base, 8);
-    } else {
-        lo = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)m, _mm512_castsi512_si256(idx), base, 4);
-        hi = _mm512_mask_i32gather_epi64(_mm512_setzero_si512(), (__mmask8)(m >> 8),
-                                         _mm512_extracti64x4_epi64(idx, 1), base, 4);
+    if (CVR_LIKELY(K->small)) {
+        const float *t = K->pt[f];
+        const __m512 lo = _mm512_permutex2var_ps(_mm512_load_ps(t), idx, _mm512_load_ps(t + 16));
+        const __m512 hi = _mm512_permutex2var_ps(_mm512_load_ps(t + 32), idx, _mm512_load_ps(t + 48));
+        return _mm512_mask_blend_ps(_mm512_test_epi32_mask(idx, _mm512_set1_epi32(32)), lo, hi);
     }
-    *a = _mm512_castsi512_ps(_mm512_permutex2var_epi32(lo, _mm512_load_si512(EVEN32), hi));
-    *b = _mm512_castsi512_ps(_mm512_permutex2var_epi32(lo, _mm512_load_si512(ODD32), hi));
+    if (f == PF_ST || f == PF_ST1)
+        return _mm512_mask_i32gather_ps(_mm512_setzero_ps(), m, f == PF_ST1 ? _mm512_add_epi32(idx, _mm512_set1_epi32(1)) : idx,
+                                        pi->start, 4);
+    /* a piece is 12 dwords: v0 0..3, dv 4..7, s0 8, nopaque 9 */
+    static const int off[PF_N] = { 8, 0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 9 };
+    const __m512i di = _mm512_add_epi32(_mm512_mullo_epi32(idx, _mm512_set1_epi32(12)), _mm512_set1_epi32(off[f]));
+    return _mm512_mask_i32gather_ps(_mm512_setzero_ps(), m, di, (const float *)pi->piece, 4);
 }
 
-/* Append the segments {x, frac, idx, pix} of the lanes in m, in lane
- * order, to the buffer (which has room for 16 more). */
-static inline __attribute__((always_inline)) void lane_emit(segbuf_t *sb, __mmask16 m, __m512 x, __m512 frac,
-                                                            __m512i idx, __m512i pix)
+/* cvr_pi_find for the lanes in m (the others 0). */
+static inline __attribute__((always_inline)) __m512i pi_find16(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                               __m512 s, __mmask16 m)
 {
-    _Static_assert(sizeof(cvr_seg_t) == 16 && offsetof(cvr_seg_t, x) == 0 && offsetof(cvr_seg_t, frac) == 4 &&
-                       offsetof(cvr_seg_t, idx) == 8 && offsetof(cvr_seg_t, pix) == 12,
-                   "lane_emit writes cvr_seg_t as four dwords {x, frac, idx, pix}");
-    const __m512i a = _mm512_maskz_compress_epi32(m, _mm512_castps_si512(x));
-    const __m512i b = _mm512_maskz_compress_epi32(m, _mm512_castps_si512(frac));
-    const __m512i c = _mm512_maskz_compress_epi32(m, idx), d = _mm512_maskz_compress_epi32(m, pix);
-    const __m512i t0 = _mm512_unpacklo_epi32(a, b), t1 = _mm512_unpackhi_epi32(a, b);
-    const __m512i t2 = _mm512_unpacklo_epi32(c, d), t3 = _mm512_unpackhi_epi32(c, d);
-    const __m512i u0 = _mm512_unpacklo_epi64(t0, t2), u1 = _mm512_unpackhi_epi64(t0, t2);   /* 0 4 8 12, 1 5 9 13 */
-    const __m512i u2 = _mm512_unpacklo_epi64(t1, t3), u3 = _mm512_unpackhi_epi64(t1, t3);   /* 2 6 10 14, 3 7 11 15 */
-    const __m512i v0 = _mm512_shuffle_i32x4(u0, u1, 0x44), v1 = _mm512_shuffle_i32x4(u2, u3, 0x44);
-    const __m512i w0 = _mm512_shuffle_i32x4(u0, u1, 0xee), w1 = _mm512_shuffle_i32x4(u2, u3, 0xee);
-    __m512i *o = (__m512i *)sb->seg;
-    _mm512_storeu_si512(o, _mm512_shuffle_i32x4(v0, v1, 0x88));
-    _mm512_storeu_si512(o + 1, _mm512_shuffle_i32x4(v0, v1, 0xdd));
-    _mm512_storeu_si512(o + 2, _mm512_shuffle_i32x4(w0, w1, 0x88));
-    _mm512_storeu_si512(o + 3, _mm512_shuffle_i32x4(w0, w1, 0xdd));
-    sb->seg += __builtin_popcount(m);
+    __m512i i = _mm512_setzero_si512();
+    if (CVR_LIKELY(K->small)) {
+        /* the last piece whose first scalar is <= s (NaN: none, piece 0) */
+        const __m512i last = _mm512_set1_epi32(K->npieces - 1);
+        for (int b = 32; b; b >>= 1) {
+            const __m512i c = _mm512_add_epi32(i, _mm512_set1_epi32(b));
+            const __mmask16 ok = m & _mm512_cmple_epi32_mask(c, last) &
+                                 _mm512_cmp_ps_mask(pf_get(K, pi, PF_ST, _mm512_min_epi32(c, last), m), s, _CMP_LE_OQ);
+            i = _mm512_mask_mov_epi32(i, ok, c);
+        }
+        return i;
+    }
+    __m512 u = _mm512_mul_ps(_mm512_sub_ps(s, _mm512_set1_ps(pi->lo)), _mm512_set1_ps(pi->minv));
+    u = _mm512_min_ps(_mm512_max_ps(u, _mm512_setzero_ps()), _mm512_set1_ps((float)(CVR_PI_INDEX - 1)));
+    const __mmask16 in = m & _mm512_cmp_ps_mask(s, _mm512_set1_ps(pi->lo), _CMP_GE_OQ);
+    /* index[] is uint16: dword gathers at 2-byte steps, the low half (the
+     * last one reads into start[], which follows) */
+    i = _mm512_and_si512(_mm512_mask_i32gather_epi32(i, in, _mm512_cvttps_epi32(u), pi->index, 2),
+                         _mm512_set1_epi32(0xffff));
+    for (__mmask16 go = in; go;) {
+        go &= _mm512_cmp_ps_mask(pf_get(K, pi, PF_ST1, i, go), s, _CMP_LE_OQ);
+        i = _mm512_mask_add_epi32(i, go, i, _mm512_set1_epi32(1));
+    }
+    return i;
 }
+
+/* cvr_pi_find of s for the lanes in m whose scalar was in piece p: the
+ * piece itself or a neighbour (the last piece whose first scalar is <= s,
+ * checked directly), else the full search. */
+static inline __attribute__((always_inline)) __m512i pi_next16(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                               __m512i p, __m512 s, __mmask16 m)
+{
+    const __m512i one = _mm512_set1_epi32(1), pm = _mm512_max_epi32(_mm512_sub_epi32(p, one), _mm512_setzero_si512());
+    const __m512i pp = _mm512_min_epi32(_mm512_add_epi32(p, one), _mm512_set1_epi32(K->npieces - 1));
+    const __m512 lo = pf_get(K, pi, PF_ST, p, m), hi = pf_get(K, pi, PF_ST1, p, m);
+    const __mmask16 ge_lo = _mm512_cmp_ps_mask(lo, s, _CMP_LE_OQ), lt_hi = _mm512_cmp_ps_mask(s, hi, _CMP_LT_OQ);
+    const __mmask16 here = m & ge_lo & lt_hi;
+    /* the next piece: start[p+1] <= s < start[p+2] (p+1 a piece) */
+    const __mmask16 up = m & ~lt_hi & _mm512_cmplt_epi32_mask(p, pp) &
+                         _mm512_cmp_ps_mask(s, pf_get(K, pi, PF_ST1, pp, m & ~lt_hi), _CMP_LT_OQ);
+    /* the previous one: start[p-1] <= s < start[p] (p-1 a piece) */
+    const __mmask16 down = m & ~ge_lo & _mm512_cmpgt_epi32_mask(p, pm) &
+                           _mm512_cmp_ps_mask(pf_get(K, pi, PF_ST, pm, m & ~ge_lo), s, _CMP_LE_OQ);
+    __m512i i = _mm512_mask_mov_epi32(_mm512_mask_mov_epi32(p, up, pp), down, pm);
+    const __mmask16 rest = m & ~(here | up | down);
+    if (CVR_UNLIKELY(rest)) i = _mm512_mask_mov_epi32(i, rest, pi_find16(K, pi, s, rest));
+    return i;
+}
+
+/* cvr_pi_exp_neg */
+static inline __attribute__((always_inline)) __m512 exp_neg16(__m512 x)
+{
+    const __m512 t = _mm512_mul_ps(_mm512_xor_ps(x, _mm512_set1_ps(-0.0f)), _mm512_set1_ps(1.44269504088896341f));
+    const __mmask16 ok = _mm512_cmp_ps_mask(t, _mm512_set1_ps(-126.0f), _CMP_GT_OQ);
+    const __m512 n = _mm512_roundscale_ps(t, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC), f = _mm512_sub_ps(t, n);
+    const __m512 f2 = _mm512_mul_ps(f, f);
+    const __m512 p01 = _mm512_add_ps(_mm512_set1_ps(1.0f), _mm512_mul_ps(_mm512_set1_ps(0.693146914f), f));
+    const __m512 p23 = _mm512_add_ps(_mm512_set1_ps(0.240230308f), _mm512_mul_ps(_mm512_set1_ps(0.0554821503f), f));
+    const __m512 p45 = _mm512_add_ps(_mm512_set1_ps(0.00967998526f), _mm512_mul_ps(_mm512_set1_ps(0.00124379463f), f));
+    __m512 p = _mm512_add_ps(p45, _mm512_mul_ps(f2, _mm512_set1_ps(0.000216834314f)));
+    p = _mm512_add_ps(p23, _mm512_mul_ps(f2, p));
+    p = _mm512_add_ps(p01, _mm512_mul_ps(f2, p));
+    const __m512i e = _mm512_slli_epi32(_mm512_cvttps_epi32(n), 23);
+    return _mm512_maskz_mov_ps(ok, _mm512_castsi512_ps(_mm512_add_epi32(_mm512_castps_si512(p), e)));
+}
+
+/* cvr_pi_q for the lanes in m */
+static inline __attribute__((always_inline)) __m512 q16(const float *qt, __m512 a, __m512 b, __mmask16 m)
+{
+    const __m512 h = _mm512_set1_ps(0.5f);
+    const __m512 tau = _mm512_mul_ps(h, _mm512_add_ps(a, b));
+    const __mmask16 tab = m & _mm512_cmp_ps_mask(tau, _mm512_set1_ps(CVR_PI_SERIES_TAU), _CMP_NLT_UQ);
+    const __m512 c = _mm512_mul_ps(h, _mm512_sub_ps(b, a)), a2 = _mm512_mul_ps(a, a), c2 = _mm512_mul_ps(c, c);
+    const __m512 ha = _mm512_mul_ps(h, a), aa2 = _mm512_mul_ps(a, a2);
+    const __m512 m1 = _mm512_add_ps(ha, _mm512_mul_ps(c, _mm512_set1_ps(1.0f / 3)));
+    const __m512 m2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(a2, _mm512_set1_ps(1.0f / 3)), _mm512_mul_ps(ha, c)),
+                                    _mm512_mul_ps(_mm512_set1_ps(0.2f), c2));
+    const __m512 m3 = _mm512_add_ps(
+        _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(aa2, _mm512_set1_ps(0.25f)),
+                                    _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.6f), a2), c)),
+                      _mm512_mul_ps(ha, c2)),
+        _mm512_mul_ps(_mm512_mul_ps(c, c2), _mm512_set1_ps(1.0f / 7)));
+    const __m512 m4 = _mm512_add_ps(
+        _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(a2, a2), _mm512_set1_ps(0.2f)),
+                                                  _mm512_mul_ps(_mm512_mul_ps(aa2, c), _mm512_set1_ps(2.0f / 3))),
+                                    _mm512_mul_ps(_mm512_mul_ps(a2, c2), _mm512_set1_ps(6.0f / 7))),
+                      _mm512_mul_ps(_mm512_mul_ps(ha, c), c2)),
+        _mm512_mul_ps(_mm512_mul_ps(c2, c2), _mm512_set1_ps(1.0f / 9)));
+    __m512 q = _mm512_sub_ps(_mm512_add_ps(_mm512_sub_ps(m1, _mm512_mul_ps(h, m2)),
+                                           _mm512_mul_ps(m3, _mm512_set1_ps(1.0f / 6))),
+                             _mm512_mul_ps(m4, _mm512_set1_ps(1.0f / 24)));
+    if (CVR_UNLIKELY(tab)) {   /* the table, bilinear */
+        const __m512 one = _mm512_set1_ps(1.0f), sc = _mm512_set1_ps((float)(CVR_PI_QN - 1));
+        const __m512 ik = _mm512_set1_ps(1.0f / CVR_PI_QK);
+        __m512 x = _mm512_mul_ps(_mm512_sub_ps(one, _mm512_div_ps(one, _mm512_sqrt_ps(_mm512_add_ps(one, _mm512_mul_ps(a, ik))))), sc);
+        __m512 y = _mm512_mul_ps(_mm512_sub_ps(one, _mm512_div_ps(one, _mm512_sqrt_ps(_mm512_add_ps(one, _mm512_mul_ps(b, ik))))), sc);
+        x = _mm512_min_ps(x, sc), y = _mm512_min_ps(y, sc);   /* (x < sc ? x : sc) */
+        const __m512i lim = _mm512_set1_epi32(CVR_PI_QN - 2);
+        const __m512i i = _mm512_min_epi32(_mm512_cvttps_epi32(x), lim), j = _mm512_min_epi32(_mm512_cvttps_epi32(y), lim);
+        const __m512 fx = _mm512_sub_ps(x, _mm512_cvtepi32_ps(i)), fy = _mm512_sub_ps(y, _mm512_cvtepi32_ps(j));
+        const __m512i r0 = _mm512_add_epi32(_mm512_mullo_epi32(i, _mm512_set1_epi32(CVR_PI_QN)), j);
+        __m512 a0, a1, b0, b1;
+        lane_pair(qt, r0, 4, tab, &a0, &a1);
+        lane_pair(qt, _mm512_add_epi32(r0, _mm512_set1_epi32(CVR_PI_QN)), 4, tab, &b0, &b1);
+        const __m512 q0 = _mm512_add_ps(a0, _mm512_mul_ps(fy, _mm512_sub_ps(a1, a0)));
+        const __m512 q1 = _mm512_add_ps(b0, _mm512_mul_ps(fy, _mm512_sub_ps(b1, b0)));
+        q = _mm512_mask_blend_ps(tab, q, _mm512_add_ps(q0, _mm512_mul_ps(fx, _mm512_sub_ps(q1, q0))));
+    }
+    return q;
+}
+
+/* cvr_pi_piece_eval of pieces idx between scalars uf and ub, length len
+ * (lanes in m): colour c[3], transmittance (returned), and the sigmas at
+ * both ends. */
+static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                            const float *qt, __m512i idx, __m512 uf, __m512 ub,
+                                                            __m512 len, __mmask16 m, __m512 c[3], __m512 *sf,
+                                                            __m512 *sb)
+{
+    const __m512 s0 = pf_get(K, pi, PF_S0, idx, m), df = _mm512_sub_ps(uf, s0), db = _mm512_sub_ps(ub, s0);
+    __m512 vf[4], vb[4];
+    for (int k = 0; k < 4; k++) {
+        const __m512 v0 = pf_get(K, pi, PF_V0 + k, idx, m), dv = pf_get(K, pi, PF_DV + k, idx, m);
+        vf[k] = _mm512_add_ps(v0, _mm512_mul_ps(df, dv)), vb[k] = _mm512_add_ps(v0, _mm512_mul_ps(db, dv));
+    }
+    *sf = vf[3], *sb = vb[3];
+    const __mmask16 opq = m & ~_mm512_cmp_ps_mask(vf[3], _mm512_set1_ps(INFINITY), _CMP_LT_OQ);
+    const __m512 a = _mm512_mul_ps(vf[3], len), b = _mm512_mul_ps(vb[3], len);
+    const __m512 T = exp_neg16(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(a, b)));
+    const __m512 q = q16(qt, a, b, m & ~opq), omt = _mm512_sub_ps(_mm512_set1_ps(1.0f), T);
+    for (int k = 0; k < 3; k++)   /* opaque: the colour where the ray meets it */
+        c[k] = _mm512_mask_blend_ps(opq, _mm512_add_ps(_mm512_mul_ps(vb[k], omt), _mm512_mul_ps(_mm512_sub_ps(vf[k], vb[k]), q)), vf[k]);
+    return _mm512_mask_blend_ps(opq, T, _mm512_setzero_ps());
+}
+
+/* cvr_pi_segment and cvr_pi_tau of the lanes in m: front scalars s_f in
+ * pieces i_f, back scalars s_b in pieces i_b, lengths d.  Colour C[3],
+ * transmittance (returned), optical depth *tau. */
+static inline __attribute__((always_inline)) __m512 segment16(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                              const float *qt, __m512i i_f, __m512i i_b, __m512 s_f,
+                                                              __m512 s_b, __m512 d, __mmask16 m, __m512 C[3],
+                                                              __m512 *tau)
+{
+    const __mmask16 one = m & _mm512_cmpeq_epi32_mask(i_f, i_b), multi = m & ~one;
+    __m512 sf, sb;
+    /* one piece (the common case); for the others this is their first piece */
+    __m512 k = _mm512_setzero_ps(), v = s_b, L0 = d;
+    const __mmask16 up = _mm512_cmpgt_epi32_mask(i_b, i_f);
+    if (multi) {
+        k = _mm512_div_ps(d, _mm512_abs_ps(_mm512_sub_ps(s_b, s_f)));
+        v = _mm512_mask_blend_ps(multi & up, v, pf_get(K, pi, PF_ST1, i_f, multi & up));
+        v = _mm512_mask_blend_ps(multi & ~up, v, pf_get(K, pi, PF_ST, i_f, multi & ~up));
+        L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
+    }
+    __m512 T = piece16(K, pi, qt, i_f, s_f, v, L0, m, C, &sf, &sb);
+    /* optical depth: one piece, 0.5 (sigma_f + sigma_b) d */
+    *tau = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(sf, sb)), d);
+    if (CVR_LIKELY(!multi)) return T;
+    /* across pieces, front to back (cvr_pi_segment's loop) */
+    const __m512i step = _mm512_mask_blend_epi32(up, _mm512_set1_epi32(-1), _mm512_set1_epi32(1));
+    __m512i i = i_f;
+    __m512 u = v;
+    for (__mmask16 go = multi & _mm512_cmp_ps_mask(T, _mm512_setzero_ps(), _CMP_NEQ_UQ); go;) {
+        i = _mm512_mask_add_epi32(i, go, i, step);
+        const __mmask16 last = go & _mm512_cmpeq_epi32_mask(i, i_b);
+        __m512 vv = _mm512_mask_blend_ps(up, pf_get(K, pi, PF_ST, i, go & ~up), pf_get(K, pi, PF_ST1, i, go & up));
+        vv = _mm512_mask_blend_ps(last, vv, s_b);
+        const __m512 Lp = _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(vv, u)));
+        __m512 c[3], a0, a1;
+        const __m512 t = piece16(K, pi, qt, i, u, vv, Lp, go, c, &a0, &a1);
+        for (int q = 0; q < 3; q++) C[q] = _mm512_mask_add_ps(C[q], go, C[q], _mm512_mul_ps(T, c[q]));
+        T = _mm512_mask_mul_ps(T, go, T, t);
+        go &= ~last & _mm512_cmp_ps_mask(T, _mm512_setzero_ps(), _CMP_NEQ_UQ);
+        u = _mm512_mask_mov_ps(u, go, vv);
+    }
+    /* optical depth across pieces (cvr_pi_tau_at): the cumulative integral,
+     * in double; +inf through an opaque piece */
+    const __m512 sbb = _mm512_add_ps(pf_get(K, pi, PF_V0 + 3, i_b, multi),
+                                     _mm512_mul_ps(_mm512_sub_ps(s_b, pf_get(K, pi, PF_S0, i_b, multi)),
+                                                   pf_get(K, pi, PF_DV + 3, i_b, multi)));
+    const __m512 inf = _mm512_set1_ps(INFINITY);
+    const __mmask16 opq = multi & (_mm512_cmpneq_epi32_mask(_mm512_castps_si512(pf_get(K, pi, PF_NOPQ, i_f, multi)),
+                                                            _mm512_castps_si512(pf_get(K, pi, PF_NOPQ, i_b, multi))) |
+                                   ~_mm512_cmp_ps_mask(sf, inf, _CMP_LT_OQ) | ~_mm512_cmp_ps_mask(sbb, inf, _CMP_LT_OQ));
+    const __m512 s0f = pf_get(K, pi, PF_S0, i_f, multi), s0b = pf_get(K, pi, PF_S0, i_b, multi);
+    const __m512 v0f = pf_get(K, pi, PF_V0 + 3, i_f, multi), v0b = pf_get(K, pi, PF_V0 + 3, i_b, multi);
+    __m512 tm = _mm512_setzero_ps();
+    for (int h = 0; h < 2; h++) {
+        const __mmask8 mh = (__mmask8)(multi >> (8 * h));
+        if (!mh) continue;
+#define LO8(x) (h ? _mm512_extractf32x8_ps(x, 1) : _mm512_castps512_ps256(x))
+        const __m256i ifh = h ? _mm512_extracti64x4_epi64(i_f, 1) : _mm512_castsi512_si256(i_f);
+        const __m256i ibh = h ? _mm512_extracti64x4_epi64(i_b, 1) : _mm512_castsi512_si256(i_b);
+        const double *cum = &pi->piece[0].cum;
+        const __m512i six = _mm512_set1_epi64(6);   /* a piece is 6 doubles */
+        const __m512d cf = _mm512_mask_i64gather_pd(_mm512_setzero_pd(), mh, _mm512_mullo_epi64(_mm512_cvtepi32_epi64(ifh), six), cum, 8);
+        const __m512d cb = _mm512_mask_i64gather_pd(_mm512_setzero_pd(), mh, _mm512_mullo_epi64(_mm512_cvtepi32_epi64(ibh), six), cum, 8);
+        const __m512d hf = _mm512_set1_pd(0.5);
+        const __m512d Sf = _mm512_add_pd(cf, _mm512_mul_pd(_mm512_mul_pd(hf, _mm512_sub_pd(_mm512_cvtps_pd(LO8(s_f)), _mm512_cvtps_pd(LO8(s0f)))),
+                                                          _mm512_add_pd(_mm512_cvtps_pd(LO8(v0f)), _mm512_cvtps_pd(LO8(sf)))));
+        const __m512d Sb = _mm512_add_pd(cb, _mm512_mul_pd(_mm512_mul_pd(hf, _mm512_sub_pd(_mm512_cvtps_pd(LO8(s_b)), _mm512_cvtps_pd(LO8(s0b)))),
+                                                          _mm512_add_pd(_mm512_cvtps_pd(LO8(v0b)), _mm512_cvtps_pd(LO8(sbb)))));
+        const __m512d r = _mm512_div_pd(_mm512_mul_pd(_mm512_cvtps_pd(LO8(d)), _mm512_abs_pd(_mm512_sub_pd(Sb, Sf))),
+                                        _mm512_abs_pd(_mm512_sub_pd(_mm512_cvtps_pd(LO8(s_b)), _mm512_cvtps_pd(LO8(s_f)))));
+#undef LO8
+        const __m256 rf = _mm512_cvtpd_ps(r);
+        tm = h ? _mm512_insertf32x8(tm, rf, 1) : _mm512_insertf32x8(tm, rf, 0);
+    }
+    *tau = _mm512_mask_blend_ps(multi, *tau, _mm512_mask_blend_ps(opq, tm, inf));
+    return T;
+}
+
 
 /* The corners' (X, Y) of every active lane's cell, gathered one group
  * ahead of their use (the gathers' latency overlaps the other group's
@@ -868,48 +1249,36 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
     }
 }
 
-/* The segment hook for the lanes in m (seg_record's arithmetic, 16 at a
- * time): front scalars L->sin, back scalars s1, lengths len; adds to
- * L->tau.  The buffer has room for 16 more.  A segment model without a
- * vector form yet can take LANES_SEG_EACH: every lane through seg_record. */
-#ifndef LANES_SEG_EACH
-#define LANES_SEG_EACH 0
-#endif
+/* The segment hook of the lanes: for the lanes in m (a segment, length
+ * len > 0) the exact integral from L->sin to s1 composited into the
+ * lanes' accumulators and its optical depth added to L->tau, as seg_record
+ * does for one ray; for all lanes in g (they crossed a face) the piece of
+ * s1, their next L->pin. */
 static inline __attribute__((always_inline)) void lanes_segments(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
-                                                                 segbuf_t *sb, __mmask16 m, __m512 s1, __m512 len)
+                                                                 __mmask16 g, __mmask16 m, __m512 s1, __m512 len)
 {
-#if LANES_SEG_EACH
-    (void)K;
-    v16f_t b, d;
-    b.v = s1, d.v = len;
-    for (unsigned k = m; k; k &= k - 1) {
-        const int l = __builtin_ctz(k);
-        seg_record(tc, sb, &L->tau.f[l], (uint32_t)L->pix.i[l], L->sin.f[l], b.f[l], d.f[l]);
+    const cvr_preint_t *pi = &tc->rc->tf->pi;
+    const __m512i ib = pi_next16(K, pi, L->pin.v, s1, g);
+    if (m) {
+        __m512 C[3], tau;
+        const __m512 T = segment16(K, pi, tc->qt, L->pin.v, ib, L->sin.v, s1, len, m, C, &tau);
+        /* cvr_compose_segs: C += T_acc C_s, T_acc *= T_s while T_acc > 1 - early_termination */
+        const __m512 aT = L->aT.v;
+        const __mmask16 live = m & _mm512_cmp_ps_mask(aT, _mm512_set1_ps(1.0f - tc->rc->et), _CMP_GT_OQ);
+        L->ar.v = _mm512_mask_add_ps(L->ar.v, live, L->ar.v, _mm512_mul_ps(aT, C[0]));
+        L->ag.v = _mm512_mask_add_ps(L->ag.v, live, L->ag.v, _mm512_mul_ps(aT, C[1]));
+        L->ab.v = _mm512_mask_add_ps(L->ab.v, live, L->ab.v, _mm512_mul_ps(aT, C[2]));
+        L->aT.v = _mm512_mask_mul_ps(aT, live, aT, T);
+        L->tau.v = _mm512_mask_add_ps(L->tau.v, m, L->tau.v, tau);
     }
-#else
-    /* the transfer function at the midpoint scalar (cvr_tf_pos,
-     * cvr_tf_sigma_at), the optical depth */
-    (void)tc;
-    __m512 u = _mm512_mul_ps(_mm512_sub_ps(_mm512_mul_ps(K->half, _mm512_add_ps(L->sin.v, s1)), K->flo), K->finv);
-    u = _mm512_min_ps(_mm512_max_ps(u, _mm512_setzero_ps()), K->tmax);
-    const __m512i ti = _mm512_cvttps_epi32(u);
-    const __m512 frac = _mm512_sub_ps(u, _mm512_cvtepi32_ps(ti));
-    __m512 sa, sb_;
-    lane_pair(tc->rc->tf->sigma, ti, 4, m, &sa, &sb_);
-    const __m512 lerp = _mm512_add_ps(sa, _mm512_mul_ps(frac, _mm512_sub_ps(sb_, sa)));
-    const __mmask16 opq = _mm512_cmp_ps_mask(sa, K->opq, _CMP_GT_OQ) | _mm512_cmp_ps_mask(sb_, K->opq, _CMP_GT_OQ);
-    const __m512 near = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(frac, K->half, _CMP_LT_OQ), sb_, sa);
-    const __m512 x = _mm512_mul_ps(_mm512_mask_blend_ps(opq, lerp, near), len);
-    lane_emit(sb, m, x, frac, ti, L->pix.v);
-    L->tau.v = _mm512_mask_add_ps(L->tau.v, m, L->tau.v, x);
-#endif
+    L->pin.v = _mm512_mask_mov_epi32(L->pin.v, g, ib);
 }
 
 /* One step of every active lane (act), from its gathered corners C.
  * Returns the masks of lanes that need a scalar step (*slow), leave the
  * grid (*leave, with their exit depth in zout) or are finished (*done). */
 static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
-                                                             const lane_corners_t *C, segbuf_t *sb, __mmask16 act,
+                                                             const lane_corners_t *C, __mmask16 act,
                                                              int parallel, __mmask16 *slow, __mmask16 *leave,
                                                              __mmask16 *done, v16f_t *zout)
 {
@@ -997,8 +1366,7 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     z = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(z, zlo, _CMP_GE_OQ), zin, z);   /* a hair behind: zero length */
     const __m512 len = _mm512_mul_ps(_mm512_sub_ps(z, zin), L->kray.v);
     const __mmask16 seg = G & _mm512_cmp_ps_mask(len, _mm512_setzero_ps(), _CMP_GT_OQ);
-    if (CVR_UNLIKELY(sb->end - sb->seg < 2 * NL)) sb_flush(tc, sb);
-    lanes_segments(tc, L, K, sb, seg, s, len);
+    lanes_segments(tc, L, K, G, seg, s, len);
     const __m512 tau = L->tau.v;
     L->steps.v = _mm512_mask_add_epi32(steps, G, steps, _mm512_set1_epi32(1));
     tc->cells += (uint64_t)__builtin_popcount(G);
@@ -1049,16 +1417,15 @@ typedef struct lane_group {
 static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
 {
     const cvr_rctx_t *rc = tc->rc;
-    cvr_wscratch_t *ws = tc->ws;
     lane_consts_t K;
     lane_consts_init(&K, rc);
     lane_group_t grp[2];
-    segbuf_t sb = { ws->seg, ws->seg, ws->seg + (size_t)CVR_LANES * ws->seg_cap };
     int next = 0, npix = w * h;
     for (int k = 0; k < 2; k++) {
         grp[k].act = 0xffff;
         grp[k].L.base.v = _mm512_setzero_si512();   /* idle lanes read cell 0 */
-        for (int l = 0; l < NL; l++) lane_next(tc, &grp[k].L, l, 0, &grp[k].act, &sb, &next, x0, y0, w, npix);
+        for (int l = 0; l < NL; l++) grp[k].L.walks[l].pix = -1;
+        for (int l = 0; l < NL; l++) lane_next(tc, &grp[k].L, l, 0, &grp[k].act, &next, x0, y0, w, npix);
     }
     const int parallel = rc->view.parallel;
     lanes_gather(rc, &grp[0].L, grp[0].act, &grp[0].C);
@@ -1071,25 +1438,27 @@ static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
             lanes_t *L = &g->L;
             __mmask16 slow, leave, done;
             v16f_t zout;
-            if (parallel) lanes_step(tc, L, &K, &g->C, &sb, g->act, 1, &slow, &leave, &done, &zout);
-            else lanes_step(tc, L, &K, &g->C, &sb, g->act, 0, &slow, &leave, &done, &zout);
+            if (parallel) lanes_step(tc, L, &K, &g->C, g->act, 1, &slow, &leave, &done, &zout);
+            else lanes_step(tc, L, &K, &g->C, g->act, 0, &slow, &leave, &done, &zout);
             if (CVR_LIKELY(!(slow | leave | done))) continue;
             for (unsigned m = slow; m; m &= m - 1) {
                 const int l = __builtin_ctz(m);
                 lane_spill(L, l);
-                lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, &sb, &next, x0, y0, w, npix);
+                lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, &next, x0, y0, w, npix);
             }
             for (unsigned m = leave; m; m &= m - 1) {
                 const int l = __builtin_ctz(m);
                 lane_spill(L, l);
                 L->walks[l].zcur = zout.f[l];
-                lane_next(tc, L, l, walk_enter(tc, &L->walks[l]), &g->act, &sb, &next, x0, y0, w, npix);
+                lane_next(tc, L, l, walk_enter(tc, &L->walks[l]), &g->act, &next, x0, y0, w, npix);
             }
-            for (unsigned m = done; m; m &= m - 1)
-                lane_next(tc, L, __builtin_ctz(m), 0, &g->act, &sb, &next, x0, y0, w, npix);
+            for (unsigned m = done; m; m &= m - 1) {
+                const int l = __builtin_ctz(m);
+                lane_spill(L, l);
+                lane_next(tc, L, l, 0, &g->act, &next, x0, y0, w, npix);
+            }
         }
     }
-    sb_flush(tc, &sb);
 }
 #endif
 
@@ -1102,7 +1471,8 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
      * sub-steps, no traced pixel, vertex indices within its 32-bit gathers,
      * a single-block grid (it does not mark runs) */
     const int traced = rc->trace_x >= x0 && rc->trace_x < x0 + w && rc->trace_y >= y0 && rc->trace_y < y0 + h;
-    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30) && !rc->runs) {
+    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !rc->shade && !rc->nsurf && !traced &&
+        rc->n < ((int64_t)1 << 30) && !rc->runs) {
         trace_tile_lanes(&tc, x0, y0, w, h);
     } else
 #endif

@@ -201,6 +201,19 @@ test("a drag orbits the camera: low-resolution images while moving, then a new f
   await shot("02-orbited");
 });
 
+test("the Shade toggle asks for gradient shading and gives a different image", async () => {
+  const before = await settledAfter(0);
+  await page.check("#shade");
+  const s = await settledAfter(before.seq);
+  const body = await page.evaluate(() => window.cvr.state.lastBody);
+  assert.equal(body.shading, true, "the request asks for shading");
+  assert.notEqual(s.hash, before.hash, "the shaded image differs");
+  await page.uncheck("#shade");
+  const back = await settledAfter(s.seq);
+  assert.equal((await page.evaluate(() => window.cvr.state.lastBody)).shading, false, "and off again");
+  assert.equal(back.hash, before.hash, "unshaded again: the same image as before");
+});
+
 test("wheel zoom and shift-drag pan change the camera", async () => {
   const before = await settledAfter(0);
   const box = await page.locator("#view").boundingBox();

@@ -135,6 +135,12 @@ http GET "/v1/render?grid=demo&width=160&height=160&azimuth=90"; save g90.png
 http GET "/v1/render?grid=demo&width=160&height=160&preset=Grayscale"; save ggray.png
 check "azimuth changes the image" test "$("$CVRT" pngdiff "$WORK/g0.png" "$WORK/g90.png")" -gt 100
 check "preset changes the image" test "$("$CVRT" pngdiff "$WORK/g0.png" "$WORK/ggray.png")" -gt 100
+http GET "/v1/render?grid=demo&width=160&height=160&shading=1"; save gshade.png
+check "shading=1 changes the image" test "$("$CVRT" pngdiff "$WORK/g0.png" "$WORK/gshade.png")" -gt 100
+http GET "/v1/render?grid=demo&width=160&height=160&shading=0"
+check "shading=0 is the default image" test "$("$CVRT" pngdiff "$WORK/g0.png" "$WORK/body")" = 0
+http GET "/v1/render?grid=demo&width=16&height=16&shading=yes"
+expect_status "shading=yes is refused" 400
 http GET "/v1/render?grid=demo&width=160&height=160"
 check "same request, same pixels" test "$("$CVRT" pngdiff "$WORK/g0.png" "$WORK/body")" = 0
 http HEAD "/v1/render?grid=demo&width=16&height=16"

@@ -5,6 +5,10 @@ test_blocks = executable('test_blocks', 'test_blocks.c', dependencies : core_dep
 test('render_blocks', test_blocks, env : test_env, suite : 'unit', timeout : 300)
 test_cancel = executable('test_cancel', 'test_cancel.c', dependencies : core_dep)
 test('render_cancel', test_cancel, env : test_env, suite : 'unit', timeout : 120)
+test_preint = executable('test_preint', 'test_preint.c', dependencies : core_dep)
+test('preint', test_preint, env : test_env, suite : 'unit', timeout : 300)
+test_shading = executable('test_shading', 'test_shading.c', dependencies : core_dep)
+test('shading', test_shading, env : test_env, suite : 'unit', timeout : 300)
 test_realdata = executable('test_realdata', 'test_realdata.c', dependencies : core_dep)
 test('render_realdata', test_realdata, env : test_env, suite : 'unit', timeout : 600)
 

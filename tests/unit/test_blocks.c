@@ -42,15 +42,24 @@ static cvr_tf_t *scene_tf(const float range[2])
     return tf;
 }
 
+/* The render's style beyond the scene's defaults: field, shading,
+ * surfaces (check_styled). */
+static struct style {
+    int           field, shade, nsurf;
+    cvr_surface_t surf[4];
+} style;
+
 static const char *trace_tag;   /* CVR_TEST_TRACE=scene:split:camera:x,y traces that pixel in both renders */
 
 static int render_set(const cvr_blocks_t *s, const cvr_camera_t *cam, int W, int H, double et, cvr_pool_t *pool,
                       int tile, cvr_image_t *im, cvr_render_stats_t *st)
 {
-    cvr_tf_t *tf = scene_tf(s->ranges[0]);
+    cvr_tf_t *tf = scene_tf(s->ranges[style.field]);
     cvr_render_opts_t o;
     cvr_render_opts_init(&o);
-    o.width = W, o.height = H, o.camera = *cam, o.tf = tf, o.field = 0;
+    o.width = W, o.height = H, o.camera = *cam, o.tf = tf, o.field = style.field;
+    o.shading.on = style.shade, o.nsurfaces = style.nsurf;
+    memcpy(o.surfaces, style.surf, sizeof style.surf);
     o.early_termination = et, o.keep_float = 1, o.tile_size = tile;
     o.background[0] = 0.1f, o.background[1] = 0.2f, o.background[2] = 0.3f, o.background[3] = 1.0f;
     const char *tr = getenv("CVR_TEST_TRACE");
@@ -349,6 +358,119 @@ static void check_determinism(const cam_def_t *cd)
     cvr_blocks_free(&s);
 }
 
+/* ---- shading and surfaces on several blocks -------------------------------- */
+
+/* Shaded with walls, a split grid renders as the unsplit one (the same
+ * oracle as above).  The field is linear in physical space, so the
+ * per-block gradients (one-sided at a block's faces, central inside) are
+ * the unsplit grid's exactly; the walls are the grid's boundary faces, and
+ * the split faces between blocks (shared: no walls) do not stop a ray.
+ * Then "block": a wall on one block's face only is the unsplit grid's wall
+ * over that block's cell range (cell ranges count in each block's own
+ * indices). */
+static void check_styled(const scene_t *sc, const cam_def_t *cams, int ncams, int W, int H)
+{
+    cvr_grid_t *g;
+    cvr_err_t err;
+    TU_CHECK(cvr_generate(sc->gen, &sc->go, &g, &err) == 0, "%s: generate", sc->tag);
+    cvr_blocks_t one;
+    cvr_blocks_wrap(&one, g);
+    style = (struct style){ .field = 1, .shade = 1, .nsurf = 2 };
+    style.surf[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* kmin */
+    style.surf[1] = (cvr_surface_t){ 1, { 0.3f, 0.9f, 0.4f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* imax */
+    static const int32_t splits[4][3] = { { 1, 1, 3 }, { 2, 1, 1 }, { 2, 2, 2 }, { 1, 4, 1 } };
+    static const char *const names[4] = { "k3", "i2", "2x2x2", "j4" };
+    double wf = 0;
+    int worst = 0;
+    scene_t st = *sc;
+    char tag[48];
+    snprintf(tag, sizeof tag, "%s+shade+walls", sc->tag);
+    st.tag = tag;
+    for (int q = 0; q < 4; q++) {
+        cvr_blocks_t set;
+        TU_CHECK(cvr_blocks_split(g, splits[q], "split", &set, &err) == 0, "split %s", names[q]);
+        for (int c = 0; c < ncams; c++) {
+            const int w = compare(&st, names[q], splits[q], &one, &set, &cams[c], W, H, 0.99, &wf);
+            if (w > worst) worst = w;
+        }
+        cvr_blocks_free(&set);
+    }
+    /* one block's wall: kmin of block 0 of an i2 split = kmin over its i cells */
+    cvr_blocks_t set;
+    TU_CHECK(cvr_blocks_split(g, (const int32_t[3]){ 2, 1, 1 }, "split", &set, &err) == 0, "split i2");
+    const int cells0 = set.b[0]->dims[0] - 1;
+    style = (struct style){ .field = 1, .shade = 0, .nsurf = 1 };
+    style.surf[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { cells0 - 1, INT32_MAX }, -1 };
+    cvr_image_t a, b;
+    cvr_render_stats_t sa;
+    int ok = render_set(&one, &cams[0].cam, W, H, 0.99, pool2, 16, &a, &sa) == 0;
+    style.surf[0].hi[0] = INT32_MAX, style.surf[0].block = 0;
+    ok = ok && render_set(&set, &cams[0].cam, W, H, 0.99, pool2, 16, &b, &sa) == 0;
+    int d = 0, walled = 0;
+    for (size_t i = 0; ok && i < (size_t)W * H * 4; i++) {
+        const int e = abs((int)a.rgba8[i] - (int)b.rgba8[i]);
+        if (e > d) d = e;
+    }
+    /* the wall shows: the render without it differs */
+    style.nsurf = 0;
+    cvr_image_t c;
+    ok = ok && render_set(&set, &cams[0].cam, W, H, 0.99, pool2, 16, &c, &sa) == 0;
+    for (size_t i = 0; ok && i < (size_t)W * H * 4; i += 4) walled += memcmp(&b.rgba8[i], &c.rgba8[i], 4) != 0;
+    printf("  %s: the wall of block 0 alone vs the unsplit grid's over i 0..%d: max 8-bit diff %d, %d pixels walled\n",
+           sc->tag, cells0 - 1, d, walled);
+    TU_CHECK(ok && d <= 1 && walled > W * H / 50, "%s: block 0's kmin wall (diff %d, %d walled pixels)", sc->tag, d,
+             walled);
+    if (ok) cvr_image_free(&a), cvr_image_free(&b), cvr_image_free(&c);
+    cvr_blocks_free(&set);
+    printf("%s: shaded, with walls, over the splits: max 8-bit diff %d, max float diff %.2e\n", tag, worst, wf);
+    style = (struct style){ 0 };
+    cvr_grid_destroy(g);
+}
+
+/* Which faces are shared: the split faces of a 3x2x1 split; two hand-made
+ * blocks meeting with one's j reversed (orientation); no face of a lone box. */
+static void check_shared_faces(void)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = 7, go.dims[1] = 5, go.dims[2] = 4;
+    go.blocks[0] = 3, go.blocks[1] = 2;
+    cvr_blocks_t s;
+    cvr_err_t err;
+    TU_CHECK(cvr_generate_blocks("warped_box", &go, &s, &err) == 0 && s.n == 6, "warped_box 3x2x1: %s", err.msg);
+    uint8_t mask[CVR_MAX_BLOCKS];
+    cvr_blocks_shared_faces(&s, mask);
+    int good = 1;
+    for (int b = 0; b < 6; b++) {
+        const int bi = b % 3, bj = b / 3;
+        const uint8_t want = (uint8_t)((bi > 0) << 0 | (bi < 2) << 1 | (bj > 0) << 2 | (bj < 1) << 3);
+        good &= mask[b] == want;
+    }
+    TU_CHECK(good, "3x2x1 split: the split faces and only those are shared");
+    cvr_blocks_free(&s);
+    const int32_t d[3] = { 3, 3, 3 };
+    cvr_grid_t *A, *B;
+    cvr_grid_create(d, 0, NULL, 0, &A, NULL);
+    cvr_grid_create(d, 0, NULL, 0, &B, NULL);
+    for (int k = 0; k < 3; k++)
+        for (int j = 0; j < 3; j++)
+            for (int i = 0; i < 3; i++) {
+                float *a = A->xyz + 3 * cvr_grid_index(A, i, j, k), *b = B->xyz + 3 * cvr_grid_index(B, i, j, k);
+                a[0] = 0.5f * i, a[1] = 0.5f * j, a[2] = 0.5f * k;
+                b[0] = 1.0f + 0.5f * i, b[1] = 1.0f - 0.5f * j, b[2] = 0.5f * k;
+            }
+    cvr_grid_update_bounds(A), cvr_grid_update_bounds(B);
+    cvr_blocks_init(&s);
+    cvr_blocks_add(&s, A, "a", NULL), cvr_blocks_add(&s, B, "b", NULL);
+    cvr_blocks_shared_faces(&s, mask);
+    TU_CHECK(mask[0] == 1 << 1 && mask[1] == 1 << 0, "A's imax is B's imin with j reversed (masks %#x %#x)", mask[0],
+             mask[1]);
+    B->xyz[3 * cvr_grid_index(B, 0, 2, 2)] += 1e-6f;   /* one vertex off: not shared */
+    cvr_blocks_shared_faces(&s, mask);
+    TU_CHECK(mask[0] == 0 && mask[1] == 0, "a face shared but for one vertex is not shared");
+    cvr_blocks_free(&s);
+}
+
 /* ---- sets: assembly, splitting, sorting --------------------------------------- */
 
 static void check_sets(void)
@@ -476,6 +598,9 @@ int main(void)
     cvr_gen_opts_init(&ho.go);
     ho.go.dims[0] = ho.go.dims[1] = ho.go.dims[2] = 13, ho.go.hole = 1;
     check_scene(&ho, box_cams, 4, W, H);
+    check_styled(&wb, box_cams, 4, W, H);
+    check_styled(&an, ann_cams, 4, W, H);
+    check_shared_faces();
     check_apart(W, H, &ann_cams[0]);
     check_apart(W, H, &ann_cams[3]);
     check_determinism(&box_cams[3]);

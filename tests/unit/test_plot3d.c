@@ -23,6 +23,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include "blocks.h"
 #include "plot3d.h"
 #include "testutil.h"
 #include "p3d_synth.h"
@@ -114,7 +115,7 @@ static void check_against_raw(const real_set_t *s, const cvr_grid_t *g, const ui
         }
         if (s->iblank) {
             int32_t ib = be_i32(xb + 12 + 12 * n + 4 * v);
-            if (!g->blank || g->blank[v] != (ib > 0)) bad_blank++;
+            if (!g->blank || g->blank[v] != (ib != 0)) bad_blank++;   /* only 0 is a hole */
         }
         double d[5];
         for (int a = 0; a < 5; a++) {
@@ -200,13 +201,13 @@ static void check_real_set(int si, const real_set_t *s, const char *xp, const ch
                      "bluntfin density range [%.7g, %.7g]", g->fields[0].range[0],
                      g->fields[0].range[1]);
         }
-        if (si == 1) { /* LOX Post: IBLANK counts, density 1 */
+        if (si == 1) { /* LOX Post: 105412 IBLANK 1 and 4332 -1 (seam), all live; density 1 */
             int64_t live = 0, dead = 0;
             for (int64_t v = 0; g->blank && v < g->n_vertices; v++) {
                 if (g->blank[v] == 1) live++;
                 else if (g->blank[v] == 0) dead++;
             }
-            TU_CHECK(live == 105412 && dead == 4332, "lox blank: %lld live %lld blanked",
+            TU_CHECK(live == 109744 && dead == 0, "lox blank: %lld live %lld blanked",
                      (long long)live, (long long)dead);
             TU_CHECK(g->fields[0].range[0] == 1.0f && g->fields[0].range[1] == 1.0f,
                      "lox density [%g, %g]", g->fields[0].range[0], g->fields[0].range[1]);
@@ -332,7 +333,7 @@ static int grid_matches(const cvr_grid_t *g, const p3s_block_t *blk, int with_q,
     if (g->blank) {
         bad = 0;
         for (int64_t v = 0; v < blk->n; v++)
-            if (g->blank[v] != (blk->ib[v] > 0)) bad++;
+            if (g->blank[v] != (blk->ib[v] != 0)) bad++;   /* 1, 2, -1, -3 live */
         TU_CHECK(bad == 0, "%s: %lld blank flags differ", what, (long long)bad);
     }
     TU_CHECK(g->nfields == (with_q ? 7 : 0), "%s nfields %d", what, g->nfields);
@@ -451,6 +452,21 @@ static void test_encoding(const p3s_enc_t *e)
             if (g) grid_matches(g, &blk[b], 0, 0, e->iblank && !ign, what);
             cvr_grid_destroy(g);
         }
+    }
+    /* Every block at once (the multi-block reader): the same grids, each
+     * block's IBLANK read as in a one-block load (only 0 a hole). */
+    for (int ign = 0; ign < 2; ign++) {
+        cvr_plot3d_opts_t o = { .block = CVR_PLOT3D_ALL_BLOCKS, .iblank = ign ? CVR_IBLANK_IGNORE : CVR_IBLANK_HONOR };
+        cvr_blocks_t set;
+        cvr_err_t err;
+        char what[160];
+        int rc = cvr_plot3d_load_blocks(xp, qp, &o, &set, &err);
+        TU_CHECK(rc == 0 && set.n == nb, "%s: load_blocks%s: %d %s", name, ign ? " ignore" : "", rc, err.msg);
+        for (int b = 0; rc == 0 && b < set.n && b < nb; b++) {
+            snprintf(what, sizeof what, "%s all blocks: block %d%s", name, b, ign ? " ignore" : "");
+            grid_matches(set.b[b], &blk[b], 1, e->prec, e->iblank && !ign, what);
+        }
+        if (rc == 0) cvr_blocks_free(&set);
     }
     /* One past the last block. */
     cvr_plot3d_opts_t o = { .block = nb };
@@ -823,6 +839,30 @@ static void test_malformed(void)
         free(mb.p);
     }
 
+    /* IBLANK: only 0 is a hole.  All -1 (every point also in another block)
+     * is a grid with no hole; all 0 is indistinguishable from zero padding
+     * after a file without IBLANK, and reads as that (never as all holes). */
+    {
+        p3s_enc_t eib = { 1, 0, 0, 4, 1, 0, 0 };
+        for (int val = -1; val <= 0; val++) {
+            p3s_block_t b1 = blk;
+            int32_t ibv[60];
+            for (int v = 0; v < 60; v++) ibv[v] = val;
+            b1.ib = ibv;
+            p3s_buf_t ib = { 0 };
+            p3s_write_xyz(&ib, &eib, &b1, 1);
+            cvr_grid_t *g = NULL;
+            cvr_err_t err;
+            int rc = cvr_plot3d_load_mem(ib.p, ib.len, "ib.xyz", NULL, 0, NULL, NULL, &g, &err);
+            int64_t holes = 0;
+            for (int64_t v = 0; g && g->blank && v < g->n_vertices; v++) holes += g->blank[v] == 0;
+            TU_CHECK(rc == 0 && g && (g->blank != NULL) == (val != 0) && holes == 0,
+                     "IBLANK all %d: rc %d %s, mask %d, %lld holes", val, rc, err.msg, g && g->blank, (long long)holes);
+            cvr_grid_destroy(g);
+            free(ib.p);
+        }
+    }
+
     /* A cut 1..3 bytes into an IBLANK array starting 00 00 00 01 leaves a
      * complete file without IBLANK plus zero padding: loads, without IBLANK;
      * 4 bytes in, the 01 is a non-zero trailing byte: an error. */
@@ -993,7 +1033,7 @@ static void test_cmd_info(void)
         "  density:    [0.1926, 4.9775]",
         "  trailing:   484 bytes",
         "    block 0: 38 x 76 x 38",
-        "  IBLANK:     yes: 105412 > 0, 0 = 0, 4332 < 0",
+        "  IBLANK:     yes: 0 holes (= 0), 109744 live (105412 > 0, 4332 < 0: also in another block)",
         "  density:    [1, 1]",
         "    block 0: 57 x 33 x 25",
         "  Q header:   mach 0, alpha 0, re 0, time 0",

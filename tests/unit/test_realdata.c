@@ -5,6 +5,9 @@
  *   - chord oracle: constant opacity, every pixel's alpha against
  *     brute-force intersection with all exterior triangles (degenerate
  *     cells, zero-length edges and seams included), several views;
+ *   - LOX Post is closed all round its post: every ray through the annulus
+ *     between the post and the outer wall gets at least the opacity of its
+ *     chord through that annulus (the seam points carry IBLANK -1, live);
  *   - no lost rays over an orbit, with the paper's transfer function;
  *   - bitwise identical images over thread counts, tile sizes, and the
  *     SIMD and scalar cell tests.
@@ -98,6 +101,93 @@ static void chord_oracle(const char *name, const cvr_grid_t *g, double az, doubl
     free(tf);
 }
 
+/* Length of the part of the line o + t d (t >= 0, |d| = 1) inside the
+ * annulus rin <= hypot(x, y) <= rout, z0 <= z <= z1; *wedge: the part inside
+ * also lies at an angle atan2(y, x) within [w0, w1] degrees. */
+static double annulus_chord(const double o[3], const double d[3], double rin, double rout, double z0, double z1,
+                            double w0, double w1, double *wedge)
+{
+    double ta = 0, tb = INFINITY;   /* slab */
+    if (fabs(d[2]) < 1e-15) {
+        if (o[2] < z0 || o[2] > z1) return *wedge = 0, 0;
+    } else {
+        double u0 = (z0 - o[2]) / d[2], u1 = (z1 - o[2]) / d[2];
+        ta = fmax(ta, fmin(u0, u1)), tb = fmin(tb, fmax(u0, u1));
+    }
+    if (!(tb > ta)) return *wedge = 0, 0;
+    /* sample finely: the annulus and wedge tests are cheap, the figure need
+     * only be a lower bound good to a few percent */
+    const int n = 4000;
+    double L = 0, W = 0, dt = (tb - ta) / n;
+    if (!isfinite(dt)) return *wedge = 0, 0;
+    for (int m = 0; m < n; m++) {
+        double t = ta + (m + 0.5) * dt, x = o[0] + t * d[0], y = o[1] + t * d[1], r = hypot(x, y);
+        if (r < rin || r > rout) continue;
+        L += dt;
+        double ang = atan2(y, x) * 180 / M_PI;
+        if (ang >= w0 && ang <= w1) W += dt;
+    }
+    *wedge = W;
+    return L;
+}
+
+/* LOX Post: an O-grid around a post of radius 0.5 inside a wall of radius
+ * 15, whose seam layers j = 0, 74, 75 carry IBLANK -1 (angles -4.8..4.8
+ * degrees; the cells next to them span -9.6..4.8).  With only IBLANK 0 a
+ * hole, the volume is closed: every ray's alpha is at least that of its
+ * chord through the annulus (radii taken inside the polygonal walls). */
+static void lox_no_wedge(const cvr_grid_t *lox, double az, double el, int parallel)
+{
+    const int W = 64, H = 64;
+    const double a = 0.3, u = 2.0, sigma = -log(1 - a) / u;
+    cvr_camera_t cam;
+    default_cam(lox, az, el, 1.0, W, H, &cam);
+    cam.parallel = parallel;
+    double rin = 0, rout = INFINITY, z0 = -INFINITY, z1 = INFINITY;
+    const int ni = lox->dims[0], nj = lox->dims[1], nk = lox->dims[2];
+    for (int k = 0; k < nk; k++)
+        for (int j = 0; j < nj; j++) {
+            const float *p0 = lox->xyz + 3 * (size_t)(0 + ni * (j + (size_t)nj * k));
+            const float *p1 = lox->xyz + 3 * (size_t)(ni - 1 + ni * (j + (size_t)nj * k));
+            rin = fmax(rin, hypot(p0[0], p0[1]));
+            rout = fmin(rout, hypot(p1[0], p1[1]) * cos(M_PI / (nj - 1)));   /* inside the polygon */
+            if (k == 0) z0 = fmax(z0, p0[2]), z0 = fmax(z0, p1[2]);
+            if (k == nk - 1) z1 = fmin(z1, p0[2]), z1 = fmin(z1, p1[2]);
+        }
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, a, u);
+    cvr_image_t im;
+    cvr_render_stats_t st;
+    if (render(lox, pool2, &cam, tf, 0, W, H, 16, 0, &im, &st)) {
+        TU_CHECK(0, "lox wedge: render failed");
+        free(tf);
+        return;
+    }
+    int checked = 0, wedge_rays = 0, bad = 0;
+    double worst = 0;
+    for (int y = 0; y < H; y++)
+        for (int x = 0; x < W; x++) {
+            double o[3], d[3], Lw;
+            tu_ray(&cam, W, H, x, y, o, d);
+            double L = annulus_chord(o, d, rin, rout, z0, z1, -9.6, 4.8, &Lw);
+            if (L < 0.05) continue;
+            checked++;
+            wedge_rays += Lw > 0.05;
+            double want = 1 - exp(-sigma * L * 0.99), got = im.rgbaf[4 * (y * W + x) + 3];
+            if (want - got > worst) worst = want - got;
+            if (got < want - 1e-4 && bad++ < 3)
+                fprintf(stderr, "  loxpost az %g el %g pixel %d,%d: alpha %.5f below %.5f (annulus chord %.4f, "
+                        "%.4f of it in the seam wedge)\n", az, el, x, y, got, want, L, Lw);
+        }
+    printf("  loxpost closed  az %5.1f el %5.1f %s: %d rays through the annulus (%d through the seam wedge), "
+           "%d short of the chord's opacity\n", az, el, parallel ? "parallel" : "perspective", checked, wedge_rays,
+           bad);
+    TU_CHECK(bad == 0, "loxpost az %g el %g: %d rays lack opacity (a wedge is missing)", az, el, bad);
+    TU_CHECK(wedge_rays > 40, "loxpost az %g el %g: only %d rays cross the seam wedge", az, el, wedge_rays);
+    cvr_image_free(&im);
+    free(tf);
+}
+
 /* The paper's TF over an orbit: no lost rays; and all code paths agree. */
 static void orbit_and_paths(const char *name, const cvr_grid_t *g, const char *field_name)
 {
@@ -163,6 +253,9 @@ int main(void)
     chord_oracle("loxpost", lox, 120, 70, 1.5);
     chord_oracle("combustor", comb, 60, 10, 1);
     chord_oracle("delta", delta, 250, 25, 1.3);
+    printf("LOX Post has no missing wedge (IBLANK -1 seam points are live):\n");
+    lox_no_wedge(lox, 0, 0, 1);      /* top view, down -z */
+    lox_no_wedge(lox, 90, 35, 0);    /* from the seam's side (+x), looking down on it */
     printf("orbits with the paper's transfer function:\n");
     orbit_and_paths("bluntfin", bf, "density");
     orbit_and_paths("loxpost", lox, "velocity_magnitude");

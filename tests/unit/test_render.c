@@ -192,6 +192,60 @@ static void check_linear_field(int parallel)
     cvr_grid_destroy(g);
 }
 
+/* Eye inside the grid: the scalar where each ray starts (in the cell that
+ * holds the eye) is the trilinear interpolation at the eye's point, so a
+ * field linear in a box is reproduced there (to the near-plane offset,
+ * ~5e-4 of the grid's size, times the gradient). */
+typedef struct first_seg {
+    int    n;
+    double s0;
+} first_seg_t;
+
+static void on_first(void *arg, double z0, double z1, double s0, double s1)
+{
+    (void)z0, (void)z1, (void)s1;
+    first_seg_t *f = arg;
+    if (f->n++ == 0) f->s0 = s0;
+}
+
+static void check_eye_start(void)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = go.dims[1] = go.dims[2] = 6;
+    cvr_grid_t *g;
+    cvr_generate("box", &go, &g, NULL);
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, 0.01, 1);
+    double worst = 0;
+    int probes = 0;
+    const double eyes[3][3] = { { 0.31, 0.47, 0.53 }, { 0.77, 0.13, 0.41 }, { 0.52, 0.66, 0.88 } };
+    for (int e = 0; e < 3; e++) {
+        cvr_camera_t cam;
+        tu_cam(&cam, eyes[e][0], eyes[e][1], eyes[e][2], 0.5, 0.5, -1, 0, 1, 0, 60, 0, 1);
+        const double want = cvr_gen_linear(eyes[e][0], eyes[e][1], eyes[e][2]);
+        for (int y = 1; y < 24; y += 6)
+            for (int x = 2; x < 24; x += 6) {
+                first_seg_t f = { 0, 0 };
+                cvr_render_opts_t o;
+                cvr_render_opts_init(&o);
+                o.width = o.height = 24, o.camera = cam, o.tf = tf, o.field = 1, o.early_termination = 1;
+                o.trace_x = x, o.trace_y = y, o.on_segment = on_first, o.on_segment_arg = &f;
+                cvr_image_t im;
+                if (cvr_render(pool1, g, &o, &im, NULL, NULL)) continue;
+                cvr_image_free(&im);
+                if (!f.n) continue;
+                probes++;
+                worst = fmax(worst, fabs(f.s0 - want));
+            }
+    }
+    printf("  eye inside: %d rays start at the eye's scalar within %.2e (field x+2y+3z)\n", probes, worst);
+    TU_CHECK(probes >= 40, "eye inside: only %d rays started", probes);
+    TU_CHECK(worst < 1e-3, "eye inside: start scalar off by %.3g", worst);
+    free(tf);
+    cvr_grid_destroy(g);
+}
+
 /* White, opacity ramp 0 at s = 0 to 1 at s = hi, unit distance 1. */
 static void white_ramp_tf(cvr_tf_t *tf, float hi)
 {
@@ -269,23 +323,178 @@ static void check_ramp_to_one(void)
     cvr_grid_destroy(g);
 }
 
-/* Just below the end where the opacity reaches 1, the table must not blend
- * towards "infinite" extinction: a short segment there is not opaque. */
+/* Just below the end where the opacity reaches 1, the compiled pieces must
+ * not blend towards "infinite" extinction: a short segment there is not
+ * opaque, and at the end (and beyond, clamped) it is. */
 static void check_opaque_end(void)
 {
     cvr_tf_t *tf = malloc(sizeof *tf);
     white_ramp_tf(tf, 1);
-    const double step = 1.0 / (CVR_TF_SAMPLES - 1);
     int bad = 0;
     for (int k = 1; k <= 4; k++) {
-        double s = 1.0 - step + 0.1 * k * step, v[4];   /* in the last table interval, nearer its start */
+        double s = 1.0 - 1e-3 * k, v[4];
         cvr_tf_eval(tf, s, v);
         double sigma = -log1p(-fmin(v[3], 1 - 1e-300));
         if (!(sigma < 50)) bad++, fprintf(stderr, "  opacity at s=%.6f: extinction %.3g per unit\n", s, sigma);
     }
+    double v[4];
+    cvr_tf_eval(tf, 1.0, v);
+    TU_CHECK(v[3] == 1.0, "opacity at the opaque end: %.17g", v[3]);
     TU_CHECK(bad == 0, "opaque end: %d samples before the opaque entry are all but opaque", bad);
     printf("  extinction just below the opaque end stays finite\n");
     free(tf);
+}
+
+/* ---- the exact segment integral ------------------------------------------------
+ * A 4^3-cell unit box whose field is x, and random transfer functions whose
+ * narrow peaks (widths 1e-3..3e-2 of the range), steps, colour ramps and
+ * opaque plateaus lie inside single cells (each cell spans 0.25 of the
+ * range).  Each pixel against front-to-back compositing of the model along
+ * its ray, evaluated here from the points (tu_tf_eval), with 10000 steps
+ * over the ray's chord through the box (400000 where that sum is in doubt).
+ * Pixels whose ray meets the box within 1e-3 of an edge (silhouettes) are
+ * not compared.  Then sample_distance -> 0 converges to the default image. */
+static void set_tu_tf(cvr_tf_t *tf, const tu_tf_t *t)
+{
+    cvr_tf_init(tf);
+    cvr_tf_set_rgb(tf, &t->c[0][0], t->nc, "rgb", NULL);
+    cvr_tf_set_opacity(tf, &t->o[0][0], t->no, "op", NULL);
+    tf->unit_distance = t->unit;
+    const float r[2] = { 0, 1 };
+    cvr_tf_compile(tf, r, NULL);
+}
+
+/* The ray's chord [t0, t1] through the unit cube; 0 if it misses or meets
+ * the cube within eps of an edge. */
+static int cube_chord(const double o[3], const double d[3], double eps, double *t0, double *t1)
+{
+    double a = 0, b = INFINITY;
+    for (int k = 0; k < 3; k++) {
+        double ta = (0 - o[k]) / d[k], tb = (1 - o[k]) / d[k];
+        if (ta > tb) { double t = ta; ta = tb; tb = t; }
+        a = fmax(a, ta), b = fmin(b, tb);
+    }
+    if (!(b > a)) return 0;
+    const double ts[2] = { a, b };
+    for (int e = 0; e < 2; e++) {   /* both ends well inside a face */
+        int inner = 0;
+        for (int k = 0; k < 3; k++) {
+            const double x = o[k] + ts[e] * d[k];
+            inner += x > eps && x < 1 - eps;
+        }
+        if (inner < 2) return 0;
+    }
+    *t0 = a, *t1 = b;
+    return 1;
+}
+
+static void model_ray(const tu_tf_t *t, const double o[3], const double d[3], double t0, double t1, int m,
+                      double out[4])
+{
+    double C[3] = { 0, 0, 0 }, T = 1, dt = (t1 - t0) / m;
+    for (int k = 0; k < m && T > 0; k++) {
+        double v[4];
+        tu_tf_eval((void *)t, o[0] + (t0 + (k + 0.5) * dt) * d[0], v);
+        const double al = v[3] >= 1 ? 1 : -expm1(log1p(-v[3]) * dt / t->unit);
+        for (int c = 0; c < 3; c++) C[c] += T * al * v[c];
+        T *= 1 - al;
+    }
+    out[0] = C[0], out[1] = C[1], out[2] = C[2], out[3] = 1 - T;
+}
+
+static int render_x_box(cvr_grid_t *g, const cvr_camera_t *cam, const cvr_tf_t *tf, int W, int H, double sd,
+                        cvr_image_t *im)
+{
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = W, o.height = H, o.camera = *cam, o.tf = tf, o.field = 1, o.early_termination = 1, o.keep_float = 1;
+    o.sample_distance = sd;
+    return cvr_render(pool2, g, &o, im, NULL, NULL);
+}
+
+static double pixel_err(const float *px, const double ref[4])
+{
+    double e = 0;
+    for (int c = 0; c < 4; c++) e = fmax(e, fabs(px[c] - ref[c]));
+    return e;
+}
+
+static void check_exact_integral(void)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = go.dims[1] = go.dims[2] = 5;
+    cvr_grid_t *g;
+    cvr_generate("box", &go, &g, NULL);
+    for (int64_t v = 0; v < g->n_vertices; v++) g->fields[1].values[v] = g->xyz[3 * v];
+    g->fields[1].range[0] = 0, g->fields[1].range[1] = 1;
+    cvr_camera_t cam;
+    tu_cam(&cam, 2.1, 1.4, 2.6, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
+    const int W = 48, H = 48, NTF = 12;
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    uint64_t rng = 20261216;   /* the seed */
+    double worst = 0;
+    int compared = 0, over1 = 0, over25 = 0, worst_tf = -1;
+    for (int f = 0; f < NTF; f++) {
+        tu_tf_t t;
+        tu_tf_random(&t, f % 3 == 1, &rng);
+        set_tu_tf(tf, &t);
+        cvr_image_t im;
+        if (render_x_box(g, &cam, tf, W, H, 0, &im)) {
+            TU_CHECK(0, "exact integral: render failed");
+            continue;
+        }
+        for (int y = 0; y < H; y++)
+            for (int x = 0; x < W; x++) {
+                double o[3], d[3], t0, t1, ref[4];
+                tu_ray(&cam, W, H, x, y, o, d);
+                if (!cube_chord(o, d, 1e-3, &t0, &t1)) continue;
+                const float *px = &im.rgbaf[4 * (y * W + x)];
+                model_ray(&t, o, d, t0, t1, 10000, ref);
+                double e = pixel_err(px, ref);
+                if (e > 0.5 / 255) model_ray(&t, o, d, t0, t1, 400000, ref), e = pixel_err(px, ref);
+                compared++;
+                if (e > worst) worst = e, worst_tf = f;
+                over25 += e > 2.5 / 255;
+                if (e > 1.0 / 255 && over1++ < 4)
+                    fprintf(stderr, "  exact integral tf %d pixel %d,%d: rgba %.4f %.4f %.4f %.4f, model %.4f %.4f %.4f "
+                            "%.4f\n", f, x, y, px[0], px[1], px[2], px[3], ref[0], ref[1], ref[2], ref[3]);
+            }
+        cvr_image_free(&im);
+    }
+    printf("  exact integral: %d random transfer functions, %d pixels compared: worst %.3f/255 (tf %d), %d over "
+           "1/255, %d over 2.5/255\n", NTF, compared, worst * 255, worst_tf, over1, over25);
+    TU_CHECK(compared > 12 * 800, "exact integral: only %d pixels compared", compared);
+    TU_CHECK(over1 == 0, "exact integral: %d pixels off by more than 1/255", over1);
+
+    /* sample_distance -> 0: the sub-stepped image converges to the default one
+     * (a transfer function with peaks no narrower than 1e-2 of the range) */
+    tu_tf_t t = { .nc = 3, .no = 7, .unit = 0.3 };
+    const double c[3][4] = { { 0, 0.1, 0.2, 0.9 }, { 0.5, 0.9, 0.9, 0.2 }, { 1, 0.8, 0.1, 0.1 } };
+    const double op[7][2] = { { 0, 0 }, { 0.3, 0 }, { 0.32, 0.9 }, { 0.34, 0 }, { 0.6, 0.1 }, { 0.7, 0.6 }, { 1, 0.2 } };
+    memcpy(t.c, c, sizeof c), memcpy(t.o, op, sizeof op);
+    set_tu_tf(tf, &t);
+    cvr_image_t ref;
+    double prev = INFINITY;
+    int monotone = 1;
+    if (render_x_box(g, &cam, tf, W, H, 0, &ref) == 0) {
+        const double sds[4] = { 0.05, 0.0125, 0.003, 0.0008 };
+        for (int k = 0; k < 4; k++) {
+            cvr_image_t im;
+            if (render_x_box(g, &cam, tf, W, H, sds[k], &im)) continue;
+            double mx = 0;
+            for (int i = 0; i < 4 * W * H; i++) mx = fmax(mx, fabs(im.rgbaf[i] - ref.rgbaf[i]));
+            printf("  sample_distance %.4f: max difference to the exact integral %.3f/255\n", sds[k], mx * 255);
+            monotone &= mx < prev;
+            prev = mx;
+            cvr_image_free(&im);
+        }
+        cvr_image_free(&ref);
+    }
+    TU_CHECK(monotone, "sample_distance -> 0: the difference to the default image does not shrink");
+    TU_CHECK(prev < 1.0 / 255, "sample_distance 0.0008: still %.3f/255 from the default image", prev * 255);
+    free(tf);
+    cvr_grid_destroy(g);
 }
 
 /* ---- determinism -------------------------------------------------------------- */
@@ -339,6 +548,58 @@ static scene_t mk(const char *tag, const char *gen, int ni, int nj, int nk, doub
     s.go.amplitude = amp;
     s.go.hole = hole;
     return s;
+}
+
+/* zoom is vtkCamera::Zoom: view_angle / factor clamped to [1e-8, 179] as
+ * vtkCamera::SetViewAngle does, parallel_scale / factor, factor <= 0 (and
+ * NaN) ignored; a far zoom-out stays a camera that renders. */
+static void check_zoom(void)
+{
+    cvr_camera_t c;
+    cvr_camera_init(&c);
+    cvr_camera_zoom(&c, 3);
+    TU_CHECK(c.view_angle == 10.0, "zoom 3 of 30 degrees: %.17g", c.view_angle);
+    cvr_camera_zoom(&c, 0.25);
+    TU_CHECK(c.view_angle == 40.0, "zoom 0.25 of 10 degrees: %.17g", c.view_angle);
+    cvr_camera_zoom(&c, 0.1);
+    TU_CHECK(c.view_angle == 179.0, "zoom 0.1 of 40 degrees clamps to 179: %.17g", c.view_angle);
+    cvr_camera_zoom(&c, 1e300);
+    TU_CHECK(c.view_angle == 1e-8, "zoom 1e300 clamps to 1e-8 degrees: %.17g", c.view_angle);
+    const double nan = NAN;
+    double bad[3] = { 0, -2, nan };
+    for (int k = 0; k < 3; k++) {
+        cvr_camera_zoom(&c, bad[k]);
+        TU_CHECK(c.view_angle == 1e-8, "zoom %g changed the view angle to %.17g", bad[k], c.view_angle);
+    }
+    c.parallel = 1, c.parallel_scale = 2, c.view_angle = 30;
+    cvr_camera_zoom(&c, 0.001);
+    TU_CHECK(c.parallel_scale == 2000.0 && c.view_angle == 30, "parallel zoom 0.001: scale %.17g angle %.17g",
+             c.parallel_scale, c.view_angle);
+    cvr_camera_zoom(&c, 1e6);
+    TU_CHECK(c.parallel_scale == 2000.0 / 1e6, "parallel zoom 1e6: scale %.17g (no clamp)", c.parallel_scale);
+
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = go.dims[1] = go.dims[2] = 4;
+    cvr_grid_t *g;
+    cvr_generate("box", &go, &g, NULL);
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, 0.5, 1);
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = o.height = 16, o.tf = tf;
+    cvr_camera_init(&o.camera);
+    cvr_camera_reset(&o.camera, g->bounds, 1.0);
+    cvr_camera_zoom(&o.camera, 0.05);
+    cvr_image_t im;
+    cvr_err_t err;
+    int rc = cvr_render(pool1, g, &o, &im, NULL, &err);
+    TU_CHECK(rc == 0 && o.camera.view_angle == 179.0, "zoom 0.05 render: %d %s, angle %g", rc, rc ? err.msg : "",
+             o.camera.view_angle);
+    if (rc == 0) cvr_image_free(&im);
+    free(tf);
+    cvr_grid_destroy(g);
+    printf("  zoom: vtkCamera::Zoom, view angle clamped to [1e-8, 179]\n");
 }
 
 int main(void)
@@ -406,6 +667,12 @@ int main(void)
     check_chords(&sc[11]);
     sample_dist = 0;
 
+    printf("exact segment integral (box, field x, random transfer functions):\n");
+    check_exact_integral();
+    printf("eye inside the grid:\n");
+    check_eye_start();
+    printf("camera:\n");
+    check_zoom();
     printf("linear field at the faces:\n");
     check_linear_field(0);
     check_linear_field(1);

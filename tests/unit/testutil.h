@@ -12,6 +12,7 @@
 
 #include <math.h>
 #include <stdarg.h>
+#include <stdint.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -130,6 +131,109 @@ static inline void tu_rayf(const cvr_camera_t *c, int W, int H, double x, double
 static inline void tu_ray(const cvr_camera_t *c, int W, int H, int x, int y, double o[3], double d[3])
 {
     tu_rayf(c, W, H, x, y, o, d);
+}
+
+/* ---- random transfer functions (exact-integral oracles) ---------------------- */
+/* xorshift64: uniform in [0, 1). */
+static inline double tu_urand(uint64_t *s)
+{
+    *s ^= *s << 13, *s ^= *s >> 7, *s ^= *s << 17;
+    return (double)(*s >> 11) / 9007199254740992.0;
+}
+
+/* Points of a transfer function, evaluated here (piecewise linear in RGB,
+ * clamped, right-continuous at steps) independently of the renderer. */
+typedef struct tu_tf {
+    int    nc, no;
+    double c[64][4];   /* s r g b */
+    double o[96][2];   /* s a */
+    double unit;
+} tu_tf_t;
+
+/* piecewise linear, clamped, right-continuous where points share s */
+static inline void tu_tf_lin(const double *p, int n, int stride, int comps, double s, double *out)
+{
+    if (s < p[0] || n == 1) {
+        for (int c = 0; c < comps; c++) out[c] = p[1 + c];
+        return;
+    }
+    if (s >= p[(n - 1) * stride]) {
+        for (int c = 0; c < comps; c++) out[c] = p[(n - 1) * stride + 1 + c];
+        return;
+    }
+    int i = 0;
+    while (p[(i + 1) * stride] <= s) i++;
+    const double *a = p + i * stride, *b = a + stride, f = (s - a[0]) / (b[0] - a[0]);
+    for (int c = 0; c < comps; c++) out[c] = a[1 + c] + f * (b[1 + c] - a[1 + c]);
+}
+
+static inline void tu_tf_eval(void *arg, double s, double rgba[4])
+{
+    const tu_tf_t *t = arg;
+    tu_tf_lin(&t->c[0][0], t->nc, 4, 3, s, rgba);
+    tu_tf_lin(&t->o[0][0], t->no, 2, 1, s, rgba + 3);
+}
+
+/* Range [0, 1]: a low base, 2..5 narrow peaks (widths 1e-3..3e-2, heights up
+ * to 1), 0..2 steps, sometimes an opaque plateau; 2..12 random colours. */
+static inline void tu_tf_random(tu_tf_t *t, int plateau, uint64_t *rng)
+{
+    double pts[96][2];
+    int n = 0;
+    pts[n][0] = 0, pts[n++][1] = 0.02 * tu_urand(rng);
+    const int npk = 2 + (int)(4 * tu_urand(rng)), nst = (int)(3 * tu_urand(rng));
+    for (int k = 0; k < npk; k++) {
+        const double c = 0.05 + 0.9 * tu_urand(rng), w = exp(log(1e-3) + tu_urand(rng) * log(30.0)), h = tu_urand(rng) < 0.3 ? 1 : tu_urand(rng);
+        pts[n][0] = c - w, pts[n++][1] = 0.01;
+        pts[n][0] = c, pts[n++][1] = h;
+        pts[n][0] = c + w, pts[n++][1] = 0.01;
+    }
+    for (int k = 0; k < nst; k++) {
+        const double c = 0.05 + 0.9 * tu_urand(rng), h = 0.6 * tu_urand(rng);
+        pts[n][0] = c, pts[n++][1] = 0.01;
+        pts[n][0] = c, pts[n++][1] = h;
+        pts[n][0] = c + 0.02, pts[n++][1] = h;
+        pts[n][0] = c + 0.02, pts[n++][1] = 0.01;
+    }
+    if (plateau) {
+        const double c = 0.3 + 0.4 * tu_urand(rng);
+        pts[n][0] = c, pts[n++][1] = 0.2;
+        pts[n][0] = c + 1e-3, pts[n++][1] = 1;
+        pts[n][0] = c + 0.05, pts[n++][1] = 1;
+        pts[n][0] = c + 0.051, pts[n++][1] = 0.2;
+    }
+    pts[n][0] = 1, pts[n++][1] = 0.02 * tu_urand(rng);
+    /* sort by s (stable, so steps keep their order) */
+    for (int i = 1; i < n; i++)
+        for (int j = i; j > 0 && pts[j][0] < pts[j - 1][0]; j--) {
+            double a = pts[j][0], b = pts[j][1];
+            pts[j][0] = pts[j - 1][0], pts[j][1] = pts[j - 1][1], pts[j - 1][0] = a, pts[j - 1][1] = b;
+        }
+    /* overlapping features: keep the points sorted, clamp into [0, 1] */
+    t->no = 0;
+    for (int i = 0; i < n; i++) {
+        t->o[t->no][0] = fmin(1, fmax(0, pts[i][0]));
+        t->o[t->no++][1] = pts[i][1];
+    }
+    t->nc = 2 + (int)(11 * tu_urand(rng));
+    for (int i = 0; i < t->nc; i++) {
+        t->c[i][0] = (double)i / (t->nc - 1) + (i > 0 && i < t->nc - 1 ? 0.02 * (tu_urand(rng) - 0.5) : 0);
+        for (int c = 1; c < 4; c++) t->c[i][c] = tu_urand(rng);
+    }
+    t->unit = exp(log(0.05) + tu_urand(rng) * log(40.0));
+}
+
+static inline int tu_tf_breaks(const tu_tf_t *t, double *bp)
+{
+    int n = 0;
+    for (int i = 0; i < t->nc; i++) bp[n++] = t->c[i][0];
+    for (int i = 0; i < t->no; i++) bp[n++] = t->o[i][0];
+    for (int i = 1; i < n; i++)
+        for (int j = i; j > 0 && bp[j] < bp[j - 1]; j--) {
+            double x = bp[j];
+            bp[j] = bp[j - 1], bp[j - 1] = x;
+        }
+    return n;
 }
 
 /* ---- brute-force chord oracle ---------------------------------------------- */

@@ -1,0 +1,172 @@
+/* test_preint.c - the exact segment integral (preint.h) against numerical
+ * integrals computed here, independently of its tables:
+ *   - Q(a, b) against adaptive Simpson in long double, a and b from 0 to
+ *     1e6: |dQ| <= 7e-4 (1 - e^-tau) (the bound RENDERING.md states);
+ *   - whole segments through random transfer functions (narrow peaks up to
+ *     opacity 1, steps, colour ramps, opaque plateaus; seeded) against
+ *     front-to-back compositing with 10000 sub-steps (400000 where that
+ *     sum is in doubt) of the model evaluated from the points here: colour
+ *     and alpha within 1/255;
+ *   - the optical depth cvr_pi_tau agrees with the segment's transmittance;
+ *   - opacity 1 over an interval is an opaque wall (alpha exactly 1, the
+ *     colour at its edge); opacity 1 at a single point is not.
+ */
+#include "preint.h"
+#include "testutil.h"
+
+/* ---- Q by adaptive Simpson ------------------------------------------------- */
+typedef long double ld;
+
+static ld qf(ld a, ld b, ld u) { return -expm1l(-(a * u + 0.5L * (b - a) * u * u)); }
+
+static ld simpson(ld a, ld b, ld x0, ld x1, ld f0, ld fm, ld f1, ld whole, int depth)
+{
+    const ld m = 0.5L * (x0 + x1), l = 0.5L * (x0 + m), r = 0.5L * (m + x1);
+    const ld fl = qf(a, b, l), fr = qf(a, b, r);
+    const ld left = (m - x0) / 6 * (f0 + 4 * fl + fm), right = (x1 - m) / 6 * (fm + 4 * fr + f1);
+    if (depth > 48 || fabsl(left + right - whole) < 1e-13L * (x1 - x0 + 1e-30L)) return left + right;
+    return simpson(a, b, x0, m, f0, fl, fm, left, depth + 1) + simpson(a, b, m, x1, fm, fr, f1, right, depth + 1);
+}
+
+static double q_ref(double a, double b)
+{
+    const ld f0 = qf(a, b, 0), fm = qf(a, b, 0.5L), f1 = qf(a, b, 1);
+    return (double)simpson(a, b, 0, 1, f0, fm, f1, (f0 + 4 * fm + f1) / 6, 0);
+}
+
+static uint64_t rng = 0x9e3779b97f4a7c15ull;   /* the seed */
+static double urand(void) { return tu_urand(&rng); }
+
+static void check_q(void)
+{
+    double worst = 0, wa = 0, wb = 0, worst_abs = 0;
+    int bad = 0;
+    for (int n = 0; n < 20000; n++) {
+        double a = exp(-14 + 28 * urand()), b = exp(-14 + 28 * urand());
+        if (n % 5 == 1) a = 0;
+        if (n % 5 == 2) b = 0;
+        if (n % 5 == 3) b = a * (1 + 1e-3 * urand());
+        const double ref = q_ref(a, b), got = cvr_preint_q((float)a, (float)b);
+        const double e = fabs(got - ref), al = -expm1(-0.5 * (a + b));
+        if (e > worst_abs) worst_abs = e;
+        if (al > 0 && e / al > worst) worst = e / al, wa = a, wb = b;
+        if (e > 7e-4 * al + 1e-7 && bad++ < 3) fprintf(stderr, "  Q(%g, %g) = %.7g, integral %.7g\n", a, b, got, ref);
+    }
+    printf("  Q(a, b): max |dQ| %.2e, max |dQ| / (1 - T) %.2e (at a %.3g b %.3g), 20000 points\n", worst_abs, worst,
+           wa, wb);
+    TU_CHECK(bad == 0, "Q: %d points off by more than 7e-4 (1 - T)", bad);
+}
+
+/* Front-to-back compositing with m equal sub-steps (midpoint samples). */
+static void reference(const tu_tf_t *t, double sf, double sb, double d, int m, double out[4])
+{
+    double C[3] = { 0, 0, 0 }, T = 1;
+    for (int k = 0; k < m && T > 0; k++) {
+        double v[4];
+        tu_tf_eval((void *)t, sf + (sb - sf) * (k + 0.5) / m, v);
+        const double al = v[3] >= 1 ? 1 : -expm1(log1p(-v[3]) * (d / m) / t->unit);
+        for (int c = 0; c < 3; c++) C[c] += T * al * v[c];
+        T *= 1 - al;
+    }
+    out[0] = C[0], out[1] = C[1], out[2] = C[2], out[3] = 1 - T;
+}
+
+static cvr_preint_t pi;
+
+static void check_segments(void)
+{
+    const float *qt = cvr_preint_qtable();
+    double worst = 0, worst_tau = 0;
+    int bad = 0, bad_tau = 0, nseg = 0, maxpieces = 0;
+    for (int f = 0; f < 60; f++) {
+        tu_tf_t t;
+        tu_tf_random(&t, f % 3 == 0, &rng);
+        double bp[160];
+        const int nbp = tu_tf_breaks(&t, bp);
+        int rc = cvr_preint_build(&pi, bp, nbp, tu_tf_eval, &t, t.unit, 1);
+        TU_CHECK(rc == 0, "tf %d: build overflow", f);
+        if (pi.n > maxpieces) maxpieces = pi.n;
+        for (int k = 0; k < 150; k++) {
+            double sf = -0.1 + 1.2 * urand(), sb = urand() < 0.2 ? sf : -0.1 + 1.2 * urand();
+            if (k % 7 == 0) sb = sf + 0.01 * (urand() - 0.5);   /* short spans: one or two pieces */
+            sf = (float)sf, sb = (float)sb;
+            const double d = exp(log(1e-3) + urand() * log(1e4));
+            __m128 C;
+            const float T = cvr_pi_segment(&pi, qt, (float)sf, (float)sb, (float)d, &C);
+            float c[4];
+            _mm_storeu_ps(c, C);
+            double ref[4];
+            reference(&t, sf, sb, d, 10000, ref);
+            double e = fabs((1 - T) - ref[3]);
+            for (int ch = 0; ch < 3; ch++) e = fmax(e, fabs(c[ch] - ref[ch]));
+            if (e > 0.25 / 255) {   /* the 10000-step sum itself may be that far off: refine it */
+                reference(&t, sf, sb, d, 400000, ref);
+                e = fabs((1 - T) - ref[3]);
+                for (int ch = 0; ch < 3; ch++) e = fmax(e, fabs(c[ch] - ref[ch]));
+            }
+            nseg++;
+            if (e > worst) worst = e;
+            if (e > 1.0 / 255 && bad++ < 4)
+                fprintf(stderr, "  tf %d segment %.6f -> %.6f d %.4g: rgba %.4f %.4f %.4f %.4f, reference %.4f %.4f "
+                        "%.4f %.4f\n", f, sf, sb, d, c[0], c[1], c[2], 1 - T, ref[0], ref[1], ref[2], ref[3]);
+            /* optical depth: the same integral */
+            const float tau = cvr_pi_tau(&pi, (float)sf, (float)sb, (float)d);
+            const double want = T > 0 ? -log((double)T) : INFINITY;
+            const double et = want < 60 ? fabs(tau - want) / fmax(1, want) : (tau >= 60 ? 0 : 1);
+            if (et > worst_tau) worst_tau = et;
+            if (et > 2e-3 && bad_tau++ < 3)
+                fprintf(stderr, "  tf %d segment %.6f -> %.6f d %.4g: tau %.6g, -ln T %.6g\n", f, sf, sb, d, tau, want);
+        }
+    }
+    printf("  segments: %d through 60 random transfer functions (up to %d pieces): max error %.2e = %.2f/255; "
+           "optical depth max relative error %.1e\n", nseg, maxpieces, worst, worst * 255, worst_tau);
+    TU_CHECK(bad == 0, "segments: %d of %d off by more than 1/255", bad, nseg);
+    TU_CHECK(bad_tau == 0, "segments: %d optical depths disagree with the transmittance", bad_tau);
+}
+
+/* Opacity 1 on [0.4, 0.6] (a wall), 1 at the single point 0.2 (not one). */
+static void check_opaque(void)
+{
+    tu_tf_t t = { .nc = 2, .no = 7, .unit = 1 };
+    const double c[2][4] = { { 0, 1, 0, 0 }, { 1, 0, 0, 1 } };
+    const double o[7][2] = { { 0, 0 }, { 0.1, 0 }, { 0.2, 1 }, { 0.3, 0 }, { 0.4, 1 }, { 0.6, 1 }, { 1, 0 } };
+    memcpy(t.c, c, sizeof c), memcpy(t.o, o, sizeof o);
+    double bp[9];
+    const int nbp = tu_tf_breaks(&t, bp);
+    cvr_preint_build(&pi, bp, nbp, tu_tf_eval, &t, 1, 1);
+    const float *qt = cvr_preint_qtable();
+    __m128 C;
+    float v[4];
+    /* into the wall from below: stops at 0.4 with the colour there */
+    float T = cvr_pi_segment(&pi, qt, 0.35f, 0.5f, 1e-4f, &C);
+    _mm_storeu_ps(v, C);
+    double ref[4];
+    reference(&t, 0.35, 0.4, 1e-4 * (0.05 / 0.15), 2000, ref);
+    const double want_r = ref[0] + (1 - ref[3]) * 0.6, want_b = ref[2] + (1 - ref[3]) * 0.4;
+    TU_CHECK(T == 0 && fabs(v[0] - want_r) < 1e-4 && fabs(v[2] - want_b) < 1e-4,
+             "wall from below: T %g rgb %.5f %.5f %.5f (want r %.5f b %.5f)", T, v[0], v[1], v[2], want_r, want_b);
+    /* a tiny step inside the wall is opaque too; from above it stops at 0.6 */
+    T = cvr_pi_segment(&pi, qt, 0.5f, 0.5f, 1e-6f, &C);
+    TU_CHECK(T == 0, "inside the wall: T %g", T);
+    TU_CHECK(cvr_pi_tau(&pi, 0.7f, 0.3f, 1) == INFINITY && cvr_pi_tau(&pi, 0.5f, 0.5f, 1e-6f) == INFINITY,
+             "wall: optical depth not infinite");
+    T = cvr_pi_segment(&pi, qt, 0.7f, 0.3f, 1.0f, &C);
+    _mm_storeu_ps(v, C);
+    reference(&t, 0.7, 0.6, 0.25, 20000, ref);
+    TU_CHECK(T == 0 && fabs(v[0] - (ref[0] + (1 - ref[3]) * 0.4)) < 1e-3, "wall from above: T %g r %.5f", T, v[0]);
+    /* through the single point of opacity 1: finite, as the integral */
+    T = cvr_pi_segment(&pi, qt, 0.15f, 0.25f, 0.05f, &C);
+    reference(&t, 0.15, 0.25, 0.05, 200000, ref);
+    TU_CHECK(T > 0 && fabs((1 - T) - ref[3]) < 1.0 / 255, "point of opacity 1: alpha %.5f, integral %.5f", 1 - T,
+             ref[3]);
+    printf("  opacity 1 on an interval is a wall (alpha 1, colour at its edge); at a point it is integrable\n");
+}
+
+int main(void)
+{
+    printf("pre-integration (preint.h):\n");
+    check_q();
+    check_segments();
+    check_opaque();
+    return tu_summary("test_preint");
+}
