@@ -420,7 +420,9 @@ static void h_healthz(cvr_api_t *a, cvr_http_resp_t *resp)
 }
 
 /* The built-in colour presets (server/core/presets.c), for clients that
- * draw a colour bar: the page's only source of them. */
+ * draw a colour bar: the page's only source of them.  "colors" are the
+ * compiled pieces' colours (tf.h, cvr_tf_colors), which a bar interpolated
+ * in RGB shows as the renderer does. */
 static void h_presets(cvr_http_resp_t *resp)
 {
     static const char *const SPACE[] = { [CVR_CS_RGB] = "RGB", [CVR_CS_DIVERGING] = "Diverging",
@@ -430,8 +432,14 @@ static void h_presets(cvr_http_resp_t *resp)
         const cvr_preset_t *p = &cvr_presets[i];
         json_t *pts = json_array();
         for (int k = 0; k < 4 * p->npoints; k++) json_array_append_new(pts, json_real(p->rgb[k]));
-        json_array_append_new(arr, json_pack("{s:s, s:s, s:o}", "name", p->name, "color_space",
-                                             SPACE[p->space], "rgb_points", pts));
+        /* the colours the renderer integrates, linear in RGB between points */
+        double *col = malloc(4 * CVR_PI_MAX_PIECES * sizeof *col);
+        const int nc = col ? cvr_tf_preset_colors(p->name, col, CVR_PI_MAX_PIECES) : -1;
+        json_t *cols = json_array();
+        for (int k = 0; k < 4 * nc; k++) json_array_append_new(cols, json_real(col[k]));
+        free(col);
+        json_array_append_new(arr, json_pack("{s:s, s:s, s:o, s:o}", "name", p->name, "color_space",
+                                             SPACE[p->space], "rgb_points", pts, "colors", cols));
     }
     json_resp(resp, 200, json_pack("{s:o}", "presets", arr));
 }

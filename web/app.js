@@ -8,7 +8,7 @@
  * view's resolution; IDLE_MS after it stops, for full resolution.
  * Follow mode polls GET /v1/grids/{id} (one poll at a time) and re-renders
  * when the generation differs from the one on screen.  The colour presets
- * (names for the menu, points for the colour bar) come from GET /v1/presets
+ * (names for the menu, the renderer's colours for the colour bar) come from GET /v1/presets
  * before the grids are listed.
  * Test hooks: window.cvr (state, editor, requestRender) and the image's
  * data-seq / data-generation / data-res attributes.
@@ -101,8 +101,10 @@
       var map = {};
       el.preset.innerHTML = "";
       (j.presets || []).forEach(function (p) {
-        var v = p.rgb_points, n = v.length / 4, s0 = v[0], s1 = v[v.length - 4], stops = [];
-        for (var i = 0; i < n; i++)   /* the colour bar spans the preset's own s range */
+        /* the renderer's colours (its compiled pieces: linear in RGB between
+         * them, whatever the preset's colour space), over the preset's own s range */
+        var v = p.colors || p.rgb_points, n = v.length / 4, s0 = v[0], s1 = v[v.length - 4], stops = [];
+        for (var i = 0; i < n; i++)
           stops.push([(v[4 * i] - s0) / ((s1 - s0) || 1), v[4 * i + 1], v[4 * i + 2], v[4 * i + 3]]);
         map[p.name] = stops;
         var o = document.createElement("option");

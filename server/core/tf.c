@@ -6,6 +6,7 @@
 #include "tf.h"
 
 #include <math.h>
+#include <stdlib.h>
 #include <string.h>
 
 #include "presets.h"
@@ -156,6 +157,10 @@ static void diverging(const double c1[3], const double c2[3], double x, double o
     }
     if (m1[1] < 0.05 && m2[1] > 0.05) m1[2] = adjust_hue(m2, m1[0]);
     else if (m2[1] < 0.05 && m1[1] > 0.05) m2[2] = adjust_hue(m1, m2[0]);
+    /* hue is an angle: interpolate the short way round (as VTK does since
+     * it was fixed for Viridis, whose teal crosses atan2's branch cut) */
+    if (m2[2] - m1[2] > PI) m2[2] -= 2 * PI;
+    else if (m1[2] - m2[2] > PI) m2[2] += 2 * PI;
     double m[3];
     for (int i = 0; i < 3; i++) m[i] = (1 - x) * m1[i] + x * m2[i];
     msh_to_rgb(m, out);
@@ -283,6 +288,50 @@ void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4])
     _mm_storeu_ps(v, cvr_pi_at(p, (float)s));
     for (int c = 0; c < 3; c++) out[c] = v[c];
     out[3] = v[3] < INFINITY ? -expm1(-(double)v[3] * tf->unit_distance) : 1.0;
+}
+
+int cvr_tf_colors(const cvr_tf_t *tf, double *out, int max)
+{
+    const cvr_preint_t *pi = &tf->pi;
+    int n = 0;
+    for (int i = 1; i < pi->n && n < max; i++) {   /* piece 0 is below lo; n-1 the constant end at hi */
+        const cvr_pi_piece_t *p = &pi->piece[i], *prev = &pi->piece[i - 1];
+        if (i > 1) {   /* where the previous piece ends apart from this one's start: a step */
+            double end[3];
+            int step = 0;
+            for (int c = 0; c < 3; c++) {
+                end[c] = (double)prev->v0[c] + ((double)p->s0 - prev->s0) * prev->dv[c];
+                step |= fabs(end[c] - p->v0[c]) > 1e-6;
+            }
+            if (step && n + 1 < max) {
+                out[4 * n] = p->s0;
+                for (int c = 0; c < 3; c++) out[4 * n + 1 + c] = end[c];
+                n++;
+            }
+        }
+        out[4 * n] = p->s0;
+        for (int c = 0; c < 3; c++) out[4 * n + 1 + c] = p->v0[c];
+        n++;
+    }
+    return n;
+}
+
+int cvr_tf_preset_colors(const char *name, double *out, int max)
+{
+    const cvr_preset_t *p = NULL;
+    for (int i = 0; i < cvr_npresets; i++)
+        if (!strcmp(cvr_presets[i].name, name)) p = &cvr_presets[i];
+    cvr_tf_t *tf = p ? malloc(sizeof *tf) : NULL;
+    if (!tf) return -1;
+    cvr_tf_init(tf);
+    cvr_tf_set_preset(tf, name, NULL);
+    const float range[2] = { (float)p->rgb[0], (float)p->rgb[4 * (p->npoints - 1)] };
+    const double op[4] = { range[0], 0.5, range[1], 0.5 };   /* constant: no pieces of its own */
+    cvr_tf_set_opacity(tf, op, 2, "opacity_points", NULL);
+    cvr_tf_compile(tf, range, NULL);
+    const int n = cvr_tf_colors(tf, out, max);
+    free(tf);
+    return n;
 }
 
 void cvr_tf_paper(cvr_tf_t *tf, const float range[2])

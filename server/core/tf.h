@@ -66,6 +66,19 @@ void cvr_tf_paper(cvr_tf_t *tf, const float range[2]);
  * out[0..2], opacity (not extinction) in out[3]. */
 void cvr_tf_eval(const cvr_tf_t *tf, double s, double out[4]);
 
+/* The compiled colours as points [s, r, g, b, ...] (at most max): between
+ * two neighbours the renderer's colour is linear in RGB, so a colour bar
+ * drawn from them with linear interpolation shows exactly the colours the
+ * renderer integrates (a preset's colour space included).  Where two
+ * pieces meet apart, two points share s (a step).  Returns the number of
+ * points. */
+int cvr_tf_colors(const cvr_tf_t *tf, double *out, int max);
+
+/* The colours of preset `name` over its own s range, as cvr_tf_colors
+ * gives them (opacity plays no part).  Returns the number of points, or
+ * -1 for an unknown name or no memory. */
+int cvr_tf_preset_colors(const char *name, double *out, int max);
+
 /* The model itself at s, from the points (colour in the TF's colour space,
  * right-continuous at steps): what the pieces approximate to the bounds of
  * preint.h.  Needs a compiled TF (resolved ranges). */

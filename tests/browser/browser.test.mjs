@@ -156,8 +156,39 @@ test("the page loads and shows a rendered image of the grid", async () => {
                    pr.map((p) => p.name), "the preset menu is the daemon's list, in its order");
   const bar = await page.evaluate(() => window.cvr.editor.colours);
   const first = pr[0];   // the menu starts on the first preset
-  assert.equal(bar.length, first.rgb_points.length / 4, "the colour bar has the preset's points");
-  assert.deepEqual(bar[bar.length - 1].slice(1), first.rgb_points.slice(-3), "and its colours");
+  // The bar is drawn from the renderer's colours ("colors": its compiled pieces,
+  // linear in RGB between points), not from RGBPoints interpolated in RGB: for a
+  // Diverging preset (Cool to Warm) the two differ visibly.
+  assert.equal(first.color_space, "Diverging", "the first preset is a Diverging one");
+  assert.ok(first.colors.length > first.rgb_points.length, "the colour space adds points");
+  assert.equal(bar.length, first.colors.length / 4, "the colour bar has the renderer's points");
+  assert.deepEqual(bar[bar.length - 1].slice(1), first.colors.slice(-3), "and its colours");
+  const lerp = (pts, s) => {   // [s, r, g, b, ...] interpolated linearly at s
+    let i = 0;
+    while (i < pts.length / 4 - 2 && pts[4 * (i + 1)] <= s) i++;
+    const s0 = pts[4 * i], s1 = pts[4 * i + 4], t = s1 > s0 ? (s - s0) / (s1 - s0) : 0;
+    return [1, 2, 3].map((c) => pts[4 * i + c] + t * (pts[4 * i + 4 + c] - pts[4 * i + c]));
+  };
+  const flat = bar.flat();   // the page's stops, s normalised to 0..1 as the preset's own range is
+  let worstBar = 0, worstRgb = 0;
+  for (let k = 0; k <= 100; k++) {
+    const s = k / 100, want = lerp(first.colors, s), got = lerp(flat, s), naive = lerp(first.rgb_points, s);
+    for (let c = 0; c < 3; c++) {
+      worstBar = Math.max(worstBar, Math.abs(got[c] - want[c]));
+      worstRgb = Math.max(worstRgb, Math.abs(naive[c] - want[c]));
+    }
+  }
+  assert.ok(worstBar < 1e-6, `the bar's colours are the renderer's (off by ${worstBar})`);
+  assert.ok(worstRgb > 10 / 255, `RGBPoints in RGB would differ visibly (${(255 * worstRgb).toFixed(1)}/255)`);
+  // The pixels drawn: the bar's middle column is the renderer's colour there.
+  const mid = await page.evaluate(() => {
+    const ed = window.cvr.editor, a = ed.area(), c = ed.canvas, h = c.height;
+    const x = Math.floor((a.x0 + a.x1) / 2), px = ed.ctx.getImageData(x, h - 13, 1, 1).data;   // inside the bar (tfedit.js: PAD 8, BAR 10)
+    return { u: (x - a.x0) / (a.x1 - a.x0), rgb: [px[0], px[1], px[2]] };
+  });
+  const wantMid = lerp(first.colors, mid.u).map((v) => Math.round(v * 255));
+  for (let c = 0; c < 3; c++)
+    assert.ok(Math.abs(mid.rgb[c] - wantMid[c]) <= 1, `bar pixel ${mid.rgb} vs the renderer's ${wantMid}`);
   // The page's first camera is VTK's ResetCamera on the bounds, as the daemon's
   // default: the same request without a camera must give the same image.
   const body = await page.evaluate(() => window.cvr.state.lastBody);

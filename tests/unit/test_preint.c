@@ -13,6 +13,7 @@
  */
 #include "preint.h"
 #include "testutil.h"
+#include "tf.h"
 
 /* ---- Q by adaptive Simpson ------------------------------------------------- */
 typedef long double ld;
@@ -162,11 +163,80 @@ static void check_opaque(void)
     printf("  opacity 1 on an interval is a wall (alpha 1, colour at its edge); at a point it is integrable\n");
 }
 
+/* The colour bar's points (cvr_tf_preset_colors, GET /v1/presets "colors"):
+ * interpolated linearly in RGB they are the preset's colour map in its own
+ * colour space (the model, from the points) within the refinement
+ * tolerance, and they are what the renderer integrates (cvr_tf_eval, the
+ * compiled pieces, under a constant opacity; another opacity refines the
+ * pieces elsewhere, within the same tolerance of the model).  For contrast, the preset's RGBPoints interpolated in
+ * RGB miss a Diverging or Lab preset by far more. */
+static void lerp_at(const double *pts, int n, double s, double out[3])
+{
+    if (s >= pts[4 * (n - 1)]) {   /* right-continuous: from the last point on, its colour */
+        for (int c = 0; c < 3; c++) out[c] = pts[4 * (n - 1) + 1 + c];
+        return;
+    }
+    int i = 0;
+    while (i < n - 2 && pts[4 * (i + 1)] <= s) i++;
+    const double s0 = pts[4 * i], s1 = pts[4 * (i + 1)], t = s1 > s0 ? (s - s0) / (s1 - s0) : 0;
+    for (int c = 0; c < 3; c++) out[c] = pts[4 * i + 1 + c] + t * (pts[4 * (i + 1) + 1 + c] - pts[4 * i + 1 + c]);
+}
+
+static void check_colour_bar(void)
+{
+    static double col[4 * CVR_PI_MAX_PIECES];
+    const char *const *names = cvr_tf_preset_names();
+    double worst_model = 0, worst_pieces = 0, worst_rgb = 0;
+    const char *worst_rgb_name = "";
+    int npresets = 0, min_pts = 1 << 30, max_pts = 0;
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    for (int p = 0; names[p]; p++, npresets++) {
+        const int n = cvr_tf_preset_colors(names[p], col, CVR_PI_MAX_PIECES);
+        TU_CHECK(n >= 2, "%s: %d colour points", names[p], n);
+        if (n < 2) continue;
+        min_pts = n < min_pts ? n : min_pts, max_pts = n > max_pts ? n : max_pts;
+        cvr_tf_init(tf);
+        cvr_tf_set_preset(tf, names[p], NULL);
+        const double *rp = tf->rgb;
+        const int nr = tf->n_rgb;
+        double rgbp[4 * CVR_TF_MAX_POINTS];
+        memcpy(rgbp, rp, sizeof(double) * 4 * (size_t)nr);
+        const float range[2] = { (float)rgbp[0], (float)rgbp[4 * (nr - 1)] };
+        const double op[4] = { range[0], 0.5, range[1], 0.5 };   /* another opacity refines other pieces */
+        cvr_tf_set_opacity(tf, op, 2, "opacity_points", NULL);
+        cvr_tf_compile(tf, range, NULL);
+        TU_CHECK(col[0] == range[0] && col[4 * (n - 1)] == range[1], "%s: the points span the preset's range",
+                 names[p]);
+        for (int k = 0; k <= 2000; k++) {
+            const double s = range[0] + (range[1] - range[0]) * k / 2000.0;
+            double bar[3], model[4], pieces[4], naive[3];
+            lerp_at(col, n, s, bar);
+            cvr_tf_eval_model(tf, s, model);
+            cvr_tf_eval(tf, s, pieces);
+            if (nr >= 2) lerp_at(rgbp, nr, s, naive);
+            for (int c = 0; c < 3; c++) {
+                worst_model = fmax(worst_model, fabs(bar[c] - model[c]));
+                worst_pieces = fmax(worst_pieces, fabs(bar[c] - pieces[c]));
+                if (nr >= 2 && fabs(naive[c] - model[c]) > worst_rgb)
+                    worst_rgb = fabs(naive[c] - model[c]), worst_rgb_name = names[p];
+            }
+        }
+    }
+    free(tf);
+    printf("  colour bar points of %d presets (%d..%d each): vs the colour-space model max %.3f/255, vs the "
+           "renderer's pieces %.4f/255; RGBPoints interpolated in RGB would be off by %.1f/255 (%s)\n",
+           npresets, min_pts, max_pts, 255 * worst_model, 255 * worst_pieces, 255 * worst_rgb, worst_rgb_name);
+    TU_CHECK(worst_model <= CVR_PI_COLOR_TOL + 1e-6, "colour bar vs model: %.3f/255", 255 * worst_model);
+    TU_CHECK(worst_pieces <= 1e-5, "colour bar vs the renderer's pieces: %.5f/255", 255 * worst_pieces);
+    TU_CHECK(worst_rgb > 4.0 / 255, "a bar from RGBPoints in RGB would differ visibly (%.1f/255)", 255 * worst_rgb);
+}
+
 int main(void)
 {
     printf("pre-integration (preint.h):\n");
     check_q();
     check_segments();
     check_opaque();
+    check_colour_bar();
     return tu_summary("test_preint");
 }
