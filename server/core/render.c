@@ -480,8 +480,8 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
     for (int b = 0; b < nb; b++) R.rc[b].img = image;
     if (o->nsurfaces > 0) {   /* faces two blocks (or an O-grid seam) share are no walls */
         uint8_t mask[CVR_MAX_BLOCKS];
-        cvr_blocks_shared_faces(gs, mask);
-        for (int b = 0; b < nb; b++) R.rc[b].shared_faces = mask[b];
+        if (!o->shared_faces) cvr_blocks_shared_faces(gs, mask);
+        for (int b = 0; b < nb; b++) R.rc[b].shared_faces = o->shared_faces ? o->shared_faces[b] : mask[b];
     }
 
     /* 1. project every vertex once */

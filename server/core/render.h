@@ -86,6 +86,11 @@ typedef struct cvr_render_opts {
     const float *view_bounds;
     void       (*run_sink)(void *arg, int tile, const cvr_run_t *runs, size_t n);
     void        *run_sink_arg;
+    /* With surfaces: per block of the set, its shared faces as
+     * cvr_blocks_shared_faces gives them over the whole grid (a process
+     * holding some blocks must pass them: a face shared with a block held
+     * elsewhere is not found here); NULL: found among the blocks given. */
+    const uint8_t *shared_faces;
 } cvr_render_opts_t;
 
 typedef struct cvr_render_stats {
