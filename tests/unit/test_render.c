@@ -10,6 +10,7 @@
  * 3. Images are bitwise identical across thread counts and tile sizes.
  * Every failing pixel prints the command that re-renders it with a trace.
  */
+#include "cvr_clock.h"
 #include "testutil.h"
 
 static cvr_pool_t *pool1, *pool2;
@@ -497,6 +498,247 @@ static void check_exact_integral(void)
     cvr_grid_destroy(g);
 }
 
+/* ---- the exact integral on unseen transfer functions ---------------------------
+ * The oracle above, over many more transfer functions of the same kinds,
+ * drawn from a wider generator than the one the renderer was tuned on
+ * (seeded; CVR_TEST_SEED picks another draw): opacity peaks (symmetric or
+ * not, widths 1e-3..0.1 of the range, up to opacity 1), steps up and down
+ * (zero width: two points at one s) and plateaus, ramps of width 1e-3..0.2
+ * (a cell spans 0.25), colour ramps as narrow and colour steps; a quarter
+ * with a preset's colours (Diverging, Lab: the colour-space model); unit
+ * distances 0.03..3; each under its own camera (orbit, distance, some
+ * parallel).  The reference: front-to-back compositing of the model along
+ * the ray, cut exactly at every breakpoint the ray's scalar crosses and
+ * sub-stepped within (2000 steps; 16000 where the pixel is off by more
+ * than 0.3/255, 128000 where still by more than 0.6/255).  Pixels whose ray meets the box within 1e-3 of an edge
+ * (silhouettes) are not compared.  Asserted: 99.5% of the pixels within
+ * 2.5/255, and every one within 1/255 (RENDERING.md's bound). */
+#define HID_TABLE 65536
+typedef struct hid_tf {
+    tu_tf_t   t;
+    cvr_tf_t *model;   /* a preset's colours: evaluated by the colour-space model, else NULL (RGB points) */
+    float    *table;   /* the model's colours at HID_TABLE + 1 scalars over [0, 1] (interpolated: ~1e-9 off) */
+} hid_tf_t;
+
+/* A preset's colour at s from the table of its model. */
+static void hid_colour(const hid_tf_t *h, double s, double v[3])
+{
+    const double u = fmin(1, fmax(0, s)) * HID_TABLE;
+    const int i = u >= HID_TABLE ? HID_TABLE - 1 : (int)u;
+    const double f = u - i;
+    for (int c = 0; c < 3; c++) v[c] = h->table[3 * i + c] + f * (h->table[3 * i + 3 + c] - h->table[3 * i + c]);
+}
+
+static int cmp_double(const void *a, const void *b)
+{
+    const double x = *(const double *)a, y = *(const double *)b;
+    return x < y ? -1 : x > y;
+}
+
+static void hid_random(hid_tf_t *h, uint64_t *rng, cvr_tf_t *model_store, float *table)
+{
+    tu_tf_t *t = &h->t;
+    double pts[96][2];
+    int n = 0;
+    pts[n][0] = 0, pts[n++][1] = 0.03 * tu_urand(rng);
+    const int nfeat = 2 + (int)(5 * tu_urand(rng));
+    for (int k = 0; k < nfeat && n < 80; k++) {
+        const double c = 0.03 + 0.94 * tu_urand(rng), u = tu_urand(rng);
+        const double w = exp(log(1e-3) + tu_urand(rng) * log(100.0)), h0 = tu_urand(rng) < 0.25 ? 1 : tu_urand(rng);
+        const double base = 0.02 * tu_urand(rng);
+        if (u < 0.35) {   /* a peak, sometimes lopsided */
+            const double w2 = tu_urand(rng) < 0.5 ? w : exp(log(1e-3) + tu_urand(rng) * log(100.0));
+            pts[n][0] = c - w, pts[n++][1] = base;
+            pts[n][0] = c, pts[n++][1] = h0;
+            pts[n][0] = c + w2, pts[n++][1] = base;
+        } else if (u < 0.6) {   /* a plateau between two zero-width steps */
+            pts[n][0] = c, pts[n++][1] = base;
+            pts[n][0] = c, pts[n++][1] = h0 * 0.8;
+            pts[n][0] = c + 2 * w, pts[n++][1] = h0 * 0.8;
+            pts[n][0] = c + 2 * w, pts[n++][1] = base;
+        } else if (u < 0.8) {   /* a ramp up (or down) narrower than a cell, then flat */
+            const int up = tu_urand(rng) < 0.5;
+            pts[n][0] = c, pts[n++][1] = up ? base : h0 * 0.7;
+            pts[n][0] = c + 2 * w, pts[n++][1] = up ? h0 * 0.7 : base;
+            pts[n][0] = c + 2 * w + 0.05, pts[n++][1] = up ? h0 * 0.7 : base;
+            pts[n][0] = c + 2 * w + 0.06, pts[n++][1] = base;
+        } else {   /* a step up that stays until the next feature */
+            pts[n][0] = c, pts[n++][1] = base;
+            pts[n][0] = c, pts[n++][1] = 0.5 * h0;
+        }
+    }
+    pts[n][0] = 1, pts[n++][1] = 0.03 * tu_urand(rng);
+    for (int i = 1; i < n; i++)   /* stable sort by s */
+        for (int j = i; j > 0 && pts[j][0] < pts[j - 1][0]; j--) {
+            double a = pts[j][0], b = pts[j][1];
+            pts[j][0] = pts[j - 1][0], pts[j][1] = pts[j - 1][1], pts[j - 1][0] = a, pts[j - 1][1] = b;
+        }
+    t->no = 0;
+    for (int i = 0; i < n; i++) t->o[t->no][0] = fmin(1, fmax(0, pts[i][0])), t->o[t->no++][1] = pts[i][1];
+    /* colours: a few broad points, then narrow ramps and steps between them */
+    double cs[64];
+    int nc = 2 + (int)(4 * tu_urand(rng));
+    for (int i = 0; i < nc; i++) cs[i] = (double)i / (nc - 1);
+    const int nnarrow = (int)(4 * tu_urand(rng));
+    for (int k = 0; k < nnarrow; k++) {
+        const double c = 0.05 + 0.9 * tu_urand(rng), w = tu_urand(rng) < 0.4 ? 0 : exp(log(1e-3) + tu_urand(rng) * log(100.0));
+        cs[nc++] = c, cs[nc++] = fmin(1, c + w);
+    }
+    qsort(cs, (size_t)nc, sizeof *cs, cmp_double);
+    t->nc = nc;
+    for (int i = 0; i < nc; i++) {
+        t->c[i][0] = cs[i];
+        for (int c = 1; c < 4; c++) t->c[i][c] = tu_urand(rng);
+    }
+    t->unit = exp(log(0.03) + tu_urand(rng) * log(100.0));
+    h->model = NULL;
+    if (tu_urand(rng) < 0.25) {   /* a preset's colours in its colour space, this opacity */
+        static const char *const pr[3] = { "Cool to Warm", "Blue Orange (divergent)", "Viridis (matplotlib)" };
+        cvr_tf_init(model_store);
+        cvr_tf_set_preset(model_store, pr[(int)(3 * tu_urand(rng)) % 3], NULL);
+        cvr_tf_set_opacity(model_store, &t->o[0][0], t->no, "op", NULL);
+        model_store->unit_distance = t->unit;
+        const float r[2] = { 0, 1 };
+        cvr_tf_compile(model_store, r, NULL);
+        h->model = model_store, h->table = table;
+        for (int i = 0; i <= HID_TABLE; i++) {
+            double m[4];
+            cvr_tf_eval_model(model_store, (double)i / HID_TABLE, m);
+            for (int c = 0; c < 3; c++) table[3 * i + c] = (float)m[c];
+        }
+    }
+}
+
+/* Front-to-back compositing of the model along the ray's chord [t0, t1]
+ * (scalar x = o[0] + t d[0]), cut at the breakpoints bp[0..nbp) and with
+ * about m sub-steps in all, at least 4 per cut. */
+static void hid_ray(const hid_tf_t *h, const double *bp, int nbp, const double o[3], const double d[3], double t0,
+                    double t1, int m, double out[4])
+{
+    double ts[200];
+    int nt = 0;
+    ts[nt++] = t0;
+    for (int i = 0; i < nbp && nt < 198; i++) {
+        const double t = (bp[i] - o[0]) / d[0];
+        if (t > t0 && t < t1) ts[nt++] = t;
+    }
+    ts[nt++] = t1;
+    qsort(ts, (size_t)nt, sizeof *ts, cmp_double);
+    double C[3] = { 0, 0, 0 }, T = 1;
+    for (int k = 0; k + 1 < nt && T > 0; k++) {
+        const double len = ts[k + 1] - ts[k];
+        if (!(len > 0)) continue;
+        int ns = (int)ceil(m * len / (t1 - t0));
+        if (ns < 4) ns = 4;
+        const double dt = len / ns;
+        /* no breakpoint inside the cut: the points' values are linear in t
+         * there, known from two evaluations strictly inside */
+        double va[4], vb[4];
+        const double ta = ts[k] + 0.25 * len, tb = ts[k] + 0.75 * len;
+        tu_tf_eval((void *)&h->t, o[0] + ta * d[0], va);
+        tu_tf_eval((void *)&h->t, o[0] + tb * d[0], vb);
+        for (int q = 0; q < ns && T > 0; q++) {
+            const double t = ts[k] + (q + 0.5) * dt, f = (t - ta) / (tb - ta);
+            double v[4];
+            for (int c = 0; c < 4; c++) v[c] = va[c] + f * (vb[c] - va[c]);
+            if (h->model) hid_colour(h, o[0] + t * d[0], v);
+            const double al = v[3] >= 1 ? 1 : -expm1(log1p(-v[3]) * dt / h->t.unit);
+            for (int c = 0; c < 3; c++) C[c] += T * al * v[c];
+            T *= 1 - al;
+        }
+    }
+    out[0] = C[0], out[1] = C[1], out[2] = C[2], out[3] = 1 - T;
+}
+
+static void check_unseen_tfs(void)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = go.dims[1] = go.dims[2] = 5;
+    cvr_grid_t *g;
+    cvr_generate("box", &go, &g, NULL);
+    for (int64_t v = 0; v < g->n_vertices; v++) g->fields[1].values[v] = g->xyz[3 * v];
+    g->fields[1].range[0] = 0, g->fields[1].range[1] = 1;
+    const char *seed_env = getenv("CVR_TEST_SEED");
+    uint64_t rng = seed_env ? strtoull(seed_env, NULL, 0) : 0x5eed2026u;
+    if (!rng) rng = 1;
+    const uint64_t seed = rng;
+    const int W = 32, H = 32, NTF = 160;
+    const double t_start = cvr_now_ms();
+    cvr_tf_t *tf = malloc(sizeof *tf), *model = malloc(sizeof *model);
+    float *table = malloc(3 * (HID_TABLE + 1) * sizeof *table);
+    double worst = 0, worst_ref[4] = { 0 };
+    float worst_px[4] = { 0 };
+    int compared = 0, over1 = 0, over25 = 0, worst_tf = -1, refined = 0, presets = 0;
+    for (int f = 0; f < NTF; f++) {
+        hid_tf_t h;
+        hid_random(&h, &rng, model, table);
+        presets += h.model != NULL;
+        if (h.model) {   /* the renderer gets the same: the preset's colours, these opacity points */
+            memcpy(tf, model, sizeof *tf);
+        } else {
+            set_tu_tf(tf, &h.t);
+            tf->unit_distance = h.t.unit;
+        }
+        if (!h.model) {
+            const float r[2] = { 0, 1 };
+            cvr_tf_compile(tf, r, NULL);
+        }
+        /* a camera of its own: around the box, 1.9..3.5 from its centre */
+        const double az = 2 * M_PI * tu_urand(&rng), el = 1.2 * (tu_urand(&rng) - 0.5), r = 1.9 + 1.6 * tu_urand(&rng);
+        const int par = tu_urand(&rng) < 0.2;
+        cvr_camera_t cam;
+        tu_cam(&cam, 0.5 + r * cos(el) * cos(az), 0.5 + r * sin(el), 0.5 + r * cos(el) * sin(az), 0.5, 0.5, 0.5, 0, 1,
+               0, 30, par, 0.9);
+        cvr_image_t im;
+        if (render_x_box(g, &cam, tf, W, H, 0, &im)) {
+            TU_CHECK(0, "unseen tf %d: render failed", f);
+            continue;
+        }
+        double bp[256];
+        int nbp = 0;
+        for (int i = 0; i < h.t.no; i++) bp[nbp++] = h.t.o[i][0];
+        if (!h.model)
+            for (int i = 0; i < h.t.nc; i++) bp[nbp++] = h.t.c[i][0];
+        else   /* the preset's points (its own s range, 0..1) */
+            for (int i = 0; i < tf->n_rgb && nbp < 256; i++) bp[nbp++] = tf->rgb[4 * i];
+        for (int y = 0; y < H; y++)
+            for (int x = 0; x < W; x++) {
+                double o[3], d[3], t0, t1, ref[4];
+                tu_ray(&cam, W, H, x, y, o, d);
+                if (!cube_chord(o, d, 1e-3, &t0, &t1)) continue;
+                const float *px = &im.rgbaf[4 * (y * W + x)];
+                hid_ray(&h, bp, nbp, o, d, t0, t1, 2000, ref);
+                double e = pixel_err(px, ref);
+                if (e > 0.3 / 255) {   /* the reference at 8 times the steps, then 64 times */
+                    hid_ray(&h, bp, nbp, o, d, t0, t1, 16000, ref);
+                    e = pixel_err(px, ref);
+                    if (e > 0.6 / 255) hid_ray(&h, bp, nbp, o, d, t0, t1, 128000, ref), e = pixel_err(px, ref), refined++;
+                }
+                compared++;
+                if (e > worst) worst = e, worst_tf = f, memcpy(worst_ref, ref, sizeof ref), memcpy(worst_px, px, sizeof worst_px);
+                over25 += e > 2.5 / 255;
+                if (e > 1.0 / 255 && over1++ < 4)
+                    fprintf(stderr, "  unseen tf %d pixel %d,%d: rgba %.4f %.4f %.4f %.4f, model %.4f %.4f %.4f %.4f\n",
+                            f, x, y, px[0], px[1], px[2], px[3], ref[0], ref[1], ref[2], ref[3]);
+            }
+        cvr_image_free(&im);
+    }
+    printf("  unseen transfer functions (seed %#llx): %d (%d with a preset's colour space), %d pixels: worst "
+           "%.3f/255 (tf %d: rgba %.4f %.4f %.4f %.4f, model %.4f %.4f %.4f %.4f), %d over 1/255, %d over 2.5/255 "
+           "(%.3f%%); %d references refined; %.1f s\n",
+           (unsigned long long)seed, NTF, presets, compared, worst * 255, worst_tf, worst_px[0], worst_px[1],
+           worst_px[2], worst_px[3], worst_ref[0], worst_ref[1], worst_ref[2], worst_ref[3], over1, over25,
+           100.0 * over25 / (compared ? compared : 1), refined, (cvr_now_ms() - t_start) / 1000);
+    TU_CHECK(compared > NTF * 200, "unseen tfs: only %d pixels compared", compared);
+    TU_CHECK(over25 <= compared / 200, "unseen tfs: %d of %d pixels over 2.5/255", over25, compared);
+    TU_CHECK(over1 == 0, "unseen tfs: %d pixels over 1/255", over1);
+    free(tf);
+    free(model);
+    free(table);
+    cvr_grid_destroy(g);
+}
+
 /* ---- determinism -------------------------------------------------------------- */
 static void check_determinism(const scene_t *sc)
 {
@@ -668,6 +910,7 @@ int main(void)
     sample_dist = 0;
 
     printf("exact segment integral (box, field x, random transfer functions):\n");
+    check_unseen_tfs();
     check_exact_integral();
     printf("eye inside the grid:\n");
     check_eye_start();
