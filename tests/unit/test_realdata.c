@@ -10,8 +10,11 @@
  *     chord through that annulus (the seam points carry IBLANK -1, live);
  *   - no lost rays over an orbit, with the paper's transfer function;
  *   - bitwise identical images over thread counts, tile sizes, and the
- *     SIMD and scalar cell tests.
+ *     SIMD and scalar cell tests;
+ *   - LOX Post's seam faces (jmin, jmax) are shared, so no wall; split into
+ *     blocks, with the post as a wall, it renders as the one block does.
  */
+#include "blocks.h"
 #include "plot3d.h"
 #include "testutil.h"
 
@@ -189,6 +192,62 @@ static void lox_no_wedge(const cvr_grid_t *lox, double az, double el, int parall
 }
 
 /* The paper's TF over an orbit: no lost rays; and all code paths agree. */
+/* LOX Post: the O-grid seam (jmin == jmax) is found shared, Blunt Fin has
+ * no shared face; then LOX Post in 2 x 3 x 2 blocks with the post wall
+ * (imin of every block; the split faces are no walls) and a thin default
+ * transfer function against the single block: within 1/255 but at rays
+ * through a split face's edges (ties, a few per mille). */
+static void lox_blocks(const cvr_grid_t *lox, const cvr_grid_t *bf)
+{
+    cvr_blocks_t one;
+    uint8_t mask[CVR_MAX_BLOCKS];
+    cvr_blocks_wrap(&one, (cvr_grid_t *)bf);
+    cvr_blocks_shared_faces(&one, mask);
+    TU_CHECK(mask[0] == 0, "bluntfin: no shared face (mask %#x)", mask[0]);
+    cvr_blocks_wrap(&one, (cvr_grid_t *)lox);
+    cvr_blocks_shared_faces(&one, mask);
+    TU_CHECK(mask[0] == (1 << 2 | 1 << 3), "loxpost: jmin and jmax are the seam (mask %#x)", mask[0]);
+    cvr_blocks_t set;
+    cvr_err_t err;
+    if (cvr_blocks_split(lox, (const int32_t[3]){ 2, 3, 2 }, "split", &set, &err)) {
+        TU_CHECK(0, "loxpost split: %s", err.msg);
+        return;
+    }
+    const int W = 160, H = 120;
+    cvr_camera_t cam;
+    default_cam(lox, 30, 25, 2.5, W, H, &cam);
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_init(tf);
+    const int f = cvr_grid_find_field(lox, "velocity_magnitude");
+    tf->unit_distance = 20;   /* thin: the post shows through the flow */
+    cvr_tf_compile(tf, lox->fields[f].range, NULL);
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = W, o.height = H, o.camera = cam, o.tf = tf, o.field = f;
+    o.nsurfaces = 1;
+    o.surfaces[0] = (cvr_surface_t){ 0, { 0.85f, 0.85f, 0.85f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };
+    cvr_image_t a, b, c;
+    int ok = cvr_render_blocks(pool2, &one, &o, &a, NULL, &err) == 0;
+    ok = ok && cvr_render_blocks(pool2, &set, &o, &b, NULL, &err) == 0;
+    o.nsurfaces = 0;
+    ok = ok && cvr_render_blocks(pool2, &one, &o, &c, NULL, &err) == 0;
+    TU_CHECK(ok, "loxpost blocks: render: %s", err.msg);
+    int off = 0, worst = 0, walled = 0;
+    for (int p = 0; ok && p < W * H; p++) {
+        int d = 0;
+        for (int c = 0; c < 4; c++) d = abs(a.rgba8[4 * p + c] - b.rgba8[4 * p + c]) > d ? abs(a.rgba8[4 * p + c] - b.rgba8[4 * p + c]) : d;
+        off += d > 1, worst = d > worst ? d : worst;
+        walled += memcmp(&a.rgba8[4 * p], &c.rgba8[4 * p], 4) != 0;   /* the post wall shows there */
+    }
+    printf("  loxpost in 12 blocks with the post wall: %d of %d pixels off by more than 1/255 (worst %d), "
+           "the wall changes %d pixels\n", off, W * H, worst, walled);
+    TU_CHECK(ok && off <= W * H / 200 && walled > W * H / 200, "loxpost in blocks: %d pixels off, %d walled", off,
+             walled);
+    if (ok) cvr_image_free(&a), cvr_image_free(&b), cvr_image_free(&c);
+    cvr_blocks_free(&set);
+    free(tf);
+}
+
 static void orbit_and_paths(const char *name, const cvr_grid_t *g, const char *field_name)
 {
     int field = cvr_grid_find_field(g, field_name);
@@ -256,6 +315,8 @@ int main(void)
     printf("LOX Post has no missing wedge (IBLANK -1 seam points are live):\n");
     lox_no_wedge(lox, 0, 0, 1);      /* top view, down -z */
     lox_no_wedge(lox, 90, 35, 0);    /* from the seam's side (+x), looking down on it */
+    printf("shared faces and blocks on real data:\n");
+    lox_blocks(lox, bf);
     printf("orbits with the paper's transfer function:\n");
     orbit_and_paths("bluntfin", bf, "density");
     orbit_and_paths("loxpost", lox, "velocity_magnitude");
