@@ -129,6 +129,8 @@ int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, 
                     (unsigned long long)g);
     if (memchr(h->id, 0, sizeof h->id) == NULL)
         return fail(CVR_SHM_EFORMAT, msg, msgsz, "grid id is not terminated");
+    if (h->nblocks < 1 || h->nblocks > CVR_SHM_MAX_BLOCKS || h->block >= h->nblocks)
+        return fail(CVR_SHM_EFORMAT, msg, msgsz, "block %u of %u blocks is implausible", h->block, h->nblocks);
     if (memchr(h->prefix, 0, sizeof h->prefix) == NULL)
         return fail(CVR_SHM_EFORMAT, msg, msgsz, "prefix is not terminated");
     for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++)
@@ -137,10 +139,16 @@ int cvr_shm_validate(const cvr_shm_header_t *h, uint64_t file_bytes, char *msg, 
     return 0;
 }
 
-int cvr_shm_is_named(const cvr_shm_header_t *h, const char *prefix, const char *id)
+int cvr_shm_is_named(const cvr_shm_header_t *h, const char *prefix, const char *id, int block)
 {
     return memchr(h->prefix, 0, sizeof h->prefix) && memchr(h->id, 0, sizeof h->id) &&
-           !strcmp(h->prefix, prefix) && !strcmp(h->id, id);
+           !strcmp(h->prefix, prefix) && !strcmp(h->id, id) && block >= 0 && h->block == (uint32_t)block;
+}
+
+int cvr_shm_block_name(const char *prefix, const char *id, int block, char *out, size_t n)
+{
+    int k = block ? snprintf(out, n, "%s%s@%d", prefix, id, block) : snprintf(out, n, "%s%s", prefix, id);
+    return k < 0 || (size_t)k >= n ? CVR_SHM_EINVAL : 0;
 }
 
 /* A handle on a mapping whose header `h` (a private copy, already
@@ -160,6 +168,7 @@ static cvr_shm_t *handle_new(const char *name, int fd, void *base, size_t size, 
         for (int f = 0; f < CVR_SHM_MAX_FIELDS; f++) s->field_off[sl][f] = h->slot[sl].field_offset[f];
     }
     s->blank_off = h->blank_offset;
+    s->block = h->block, s->nblocks = h->nblocks;
     pthread_mutex_init(&s->write_mu, NULL);
     snprintf(s->name, sizeof s->name, "%s", name);
     return s;
@@ -298,12 +307,14 @@ static int64_t first_nonfinite(const float *v, int64_t n)
     return -1;
 }
 
-/* "{prefix}@new.{id}": where a segment is built before it gets its name.
- * '@' is in neither prefixes nor ids, so this is no grid's name, and it
- * starts with the exact prefix followed by '@', so no other prefix's. */
-static void temp_name(const char *prefix, const char *id, char *out, size_t n)
+/* "{prefix}@new.{id}[@{block}]": where a segment is built before it gets
+ * its name.  '@' is in neither prefixes nor ids, so this is no grid's
+ * name, and it starts with the exact prefix followed by '@', so no other
+ * prefix's. */
+static void temp_name(const char *prefix, const char *id, int block, char *out, size_t n)
 {
-    snprintf(out, n, "%s@new.%s", prefix, id);
+    if (block) snprintf(out, n, "%s@new.%s@%d", prefix, id, block);
+    else snprintf(out, n, "%s@new.%s", prefix, id);
 }
 
 /* Give the complete object `tmp` the name `name`: a hard link in the shm
@@ -322,7 +333,7 @@ static int link_into_place(const char *tmp, const char *name, char *msg, size_t 
     return rc;
 }
 
-int cvr_shm_create(const char *prefix, const char *id, const int32_t dims[3], int nfields,
+int cvr_shm_create(const char *prefix, const char *id, int block, int nblocks, const int32_t dims[3], int nfields,
                    const char (*names)[CVR_SHM_NAME_MAX], const float *xyz,
                    const float *const *fields, const uint8_t *blank, cvr_shm_t **out,
                    char *msg, size_t msgsz)
@@ -335,6 +346,8 @@ int cvr_shm_create(const char *prefix, const char *id, const int32_t dims[3], in
     if (prefix[0] != '/' || strlen(prefix) > CVR_SHM_PREFIX_MAX || strchr(prefix + 1, '/') ||
         strchr(prefix, '@'))
         return fail(CVR_SHM_EINVAL, msg, msgsz, "bad prefix");
+    if (nblocks < 1 || nblocks > CVR_SHM_MAX_BLOCKS || block < 0 || block >= nblocks)
+        return fail(CVR_SHM_EINVAL, msg, msgsz, "bad block %d of %d", block, nblocks);
     int64_t n = 1;
     for (int a = 0; a < 3; a++) {
         if (dims[a] < 2 || dims[a] > (1 << 20)) return fail(CVR_SHM_EINVAL, msg, msgsz, "bad dims");
@@ -346,8 +359,8 @@ int cvr_shm_create(const char *prefix, const char *id, const int32_t dims[3], in
             return fail(CVR_SHM_EINVAL, msg, msgsz, "bad field name %d", f);
 
     char name[160], tmp[176];
-    snprintf(name, sizeof name, "%s%s", prefix, id);
-    temp_name(prefix, id, tmp, sizeof tmp);
+    cvr_shm_block_name(prefix, id, block, name, sizeof name);
+    temp_name(prefix, id, block, tmp, sizeof tmp);
     /* The name taken already: say so before building anything. */
     struct stat est;
     char path[200];
@@ -399,6 +412,7 @@ int cvr_shm_create(const char *prefix, const char *id, const int32_t dims[3], in
     snprintf(h->id, sizeof h->id, "%s", id);
     snprintf(h->prefix, sizeof h->prefix, "%s", prefix);
     h->creator_pid = (uint32_t)getpid();
+    h->block = (uint32_t)block, h->nblocks = (uint32_t)nblocks;
     for (int f = 0; f < nfields; f++) memcpy(h->field_names[f], names[f], CVR_SHM_NAME_MAX);
     for (int s = 0; s < 2; s++) {
         h->slot[s].xyz_offset = off[s][0];

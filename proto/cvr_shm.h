@@ -1,10 +1,14 @@
-/* cvr_shm.h - layout and protocol of a grid's POSIX shared-memory segment,
+/* cvr_shm.h - layout and protocol of a grid's POSIX shared-memory segments,
  * shared by the daemon (server/store.c) and libcvrclient; both compile
  * proto/cvr_shm.c, so there is one implementation of the protocol.
  *
- * One segment per grid, named {prefix}{id} (default prefix "/cvrd-"): a
- * 4096-byte header, then two slots ("double buffering"), each holding xyz
- * and room for CVR_SHM_MAX_FIELDS fields, then an optional blank mask.
+ * One segment per block of a grid: block 0 named {prefix}{id} (default
+ * prefix "/cvrd-"), block b >= 1 {prefix}{id}@{b}; a single-block grid is
+ * the one segment {prefix}{id}.  A segment is a 4096-byte header, then two
+ * slots ("double buffering"), each holding xyz and room for
+ * CVR_SHM_MAX_FIELDS fields, then an optional blank mask.  Each block's
+ * segment has its own generation and writer lock, so a simulator process
+ * publishes its block with no regard for the others.
  * Generation g lives in slot (g & 1); publishing g+1 is one atomic store.
  * Little-endian, x86-64/aarch64 layout; every offset is fixed and checked
  * by _Static_assert below.  Protocol: proto/SHM.md and the comments here.
@@ -20,19 +24,21 @@
 #include "cvr_limits.h"
 
 #define CVR_SHM_MAGIC        0x0064697267727663ull  /* "cvrgrid\0" as a little-endian u64 */
-#define CVR_SHM_VERSION      2u                     /* layout version; bump on any change */
+#define CVR_SHM_VERSION      3u                     /* layout version; bump on any change */
 #define CVR_SHM_HEADER_BYTES 4096u                  /* sizeof(cvr_shm_header_t) */
 #define CVR_SHM_ALIGN        4096u                  /* every array starts on a page */
 #define CVR_SHM_MAX_FIELDS   16                     /* fields per grid */
 #define CVR_SHM_NAME_MAX     32                     /* field name bytes incl. NUL */
 #define CVR_SHM_ID_MAX       64                     /* grid id chars, [A-Za-z0-9_.-] */
 #define CVR_SHM_PREFIX_MAX   64                     /* object prefix chars, "/cvrd-" */
+#define CVR_SHM_MAX_BLOCKS   256                    /* segments (blocks) per grid */
 #define CVR_SHM_DIR          "/dev/shm"             /* where shm_open's objects live (Linux) */
 /* The layout holds exactly the protocol's limits; changing a limit changes
  * the layout (and CVR_SHM_VERSION). */
 _Static_assert(CVR_SHM_MAX_FIELDS == CVR_MAX_FIELDS, "shm field slots = the field limit");
 _Static_assert(CVR_SHM_NAME_MAX == CVR_FIELD_NAME_MAX, "shm field names = the name limit");
 _Static_assert(CVR_SHM_ID_MAX == CVR_ID_MAX, "shm grid id = the id limit");
+_Static_assert(CVR_SHM_MAX_BLOCKS == CVR_MAX_BLOCKS, "shm blocks = the block limit");
 
 /* ---- layout ------------------------------------------------------------ */
 
@@ -74,8 +80,10 @@ typedef struct cvr_shm_header {
     char     prefix[72];                      /* 1792 object prefix it was created under, NUL-terminated:
                                                         the segment is {prefix}{id} and nothing else */
     uint32_t creator_pid;                     /* 1864 the daemon that created it (diagnostics) */
-    uint8_t  pad2[4];                         /* 1868 zero */
-    uint8_t  reserved[CVR_SHM_HEADER_BYTES - 1872]; /* 1872 zero */
+    uint32_t block;                           /* 1868 this segment is block `block` of the grid, < nblocks */
+    uint32_t nblocks;                         /* 1872 blocks of the grid, 1..CVR_SHM_MAX_BLOCKS */
+    uint8_t  pad2[4];                         /* 1876 zero */
+    uint8_t  reserved[CVR_SHM_HEADER_BYTES - 1880]; /* 1880 zero */
 } cvr_shm_header_t;                           /* 4096 bytes */
 
 _Static_assert(sizeof(cvr_shm_slot_t) == 512, "slot layout");
@@ -92,6 +100,8 @@ _Static_assert(offsetof(cvr_shm_header_t, reader_pid) == 724, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, slot) == 768, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, prefix) == 1792, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, creator_pid) == 1864, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, block) == 1868, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, nblocks) == 1872, "header layout");
 _Static_assert(sizeof(cvr_shm_header_t) == CVR_SHM_HEADER_BYTES, "header layout");
 _Static_assert(ATOMIC_LLONG_LOCK_FREE == 2 && ATOMIC_INT_LOCK_FREE == 2,
                "the protocol needs lock-free 32- and 64-bit atomics in shared memory");
@@ -149,12 +159,13 @@ typedef struct cvr_shm {
     size_t            size;       /* mapped bytes == hdr->segment_bytes */
     int               fd;         /* kept open for fallocate (new fields) */
     pthread_mutex_t   write_mu;   /* serialises this process's writers */
-    char              name[128];  /* shm object name, "/cvrd-bluntfin" */
+    char              name[160];  /* shm object name, "/cvrd-bluntfin", "/cvrd-wing@2" */
     int64_t           n_vertices; /* validated copies of the header's geometry */
     int32_t           dims[3];
     uint64_t          xyz_off[2];
     uint64_t          field_off[2][CVR_SHM_MAX_FIELDS];
     uint64_t          blank_off;  /* 0: no mask */
+    uint32_t          block, nblocks;  /* which block of how many */
 } cvr_shm_t;
 
 /* A write in progress (between cvr_shm_write_begin and publish/abort). */
@@ -190,22 +201,29 @@ void cvr_shm_unmap(cvr_shm_t *s);   /* NULL is a no-op; the segment stays */
  * CVR_SHM_EFORMAT (shorter than a header) / CVR_SHM_ESYS. */
 int cvr_shm_peek(const char *name, cvr_shm_header_t *out, char *msg, size_t msgsz);
 
-/* 1 if h says it was created as {prefix}{id} (both NUL-terminated in the
- * header and equal), else 0.  How a daemon tells its own segments from
- * another daemon's whose prefix extends its own ("/cvrd-" vs "/cvrd-x-"). */
-int cvr_shm_is_named(const cvr_shm_header_t *h, const char *prefix, const char *id);
+/* 1 if h says it was created as block `block` of grid {prefix}{id} (both
+ * strings NUL-terminated in the header and equal), else 0.  How a daemon
+ * tells its own segments from another daemon's whose prefix extends its
+ * own ("/cvrd-" vs "/cvrd-x-"). */
+int cvr_shm_is_named(const cvr_shm_header_t *h, const char *prefix, const char *id, int block);
 
-/* Create the segment {prefix}{id} for a grid and publish generation 1 from
+/* The object name of block `block` of grid `id`: "{prefix}{id}" for block
+ * 0, "{prefix}{id}@{block}" after ('@' is in no id, so no grid is called
+ * that).  Returns 0, or CVR_SHM_EINVAL when it does not fit n bytes. */
+int cvr_shm_block_name(const char *prefix, const char *id, int block, char *out, size_t n);
+
+/* Create the segment of block `block` (of nblocks, 1..CVR_SHM_MAX_BLOCKS)
+ * of grid {prefix}{id} (named by cvr_shm_block_name) and publish generation 1 from
  * xyz (3n floats; NULL: zeros), fields[f] (n floats each; NULL or a NULL
  * entry: zeros) and blank (n bytes; NULL: no mask).  The sparse file is
  * sized for all fields; pages for the arrays in use are reserved with
  * fallocate so a full /dev/shm is CVR_SHM_ENOSPC here, never SIGBUS later.
- * The segment is built whole under the name {prefix}@new.{id} and then
+ * The segment is built whole under the name {prefix}@new.{id}[@{block}] and then
  * hard-linked to its own name (which fails if that exists: CVR_SHM_EEXIST),
  * so the name never shows a half-made grid; a creator killed midway leaves
  * only the "@new." object, which cvr_shm_reclaim removes.  On failure
  * nothing is left behind. */
-int cvr_shm_create(const char *prefix, const char *id, const int32_t dims[3], int nfields,
+int cvr_shm_create(const char *prefix, const char *id, int block, int nblocks, const int32_t dims[3], int nfields,
                    const char (*names)[CVR_SHM_NAME_MAX], const float *xyz,
                    const float *const *fields, const uint8_t *blank, cvr_shm_t **out,
                    char *msg, size_t msgsz);

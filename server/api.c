@@ -127,7 +127,7 @@ static void fail(cvr_http_resp_t *resp, int code, const char *field, const char 
 
 typedef enum {
     R_STATIC = 0, R_HEALTHZ, R_METRICS, R_GRIDS, R_GRID, R_VERTICES, R_FIELD, R_HISTOGRAM,
-    R_GRID_RENDER, R_RENDER, R_PRESETS, R_UNKNOWN,
+    R_GRID_RENDER, R_RENDER, R_PRESETS, R_BLOCK_VERTICES, R_BLOCK_FIELD, R_UNKNOWN,
 } route_t;
 
 typedef struct route_info {
@@ -135,6 +135,7 @@ typedef struct route_info {
     char    id[CVR_ID_MAX + 2];          /* one more than allowed: over-long ids are caught */
     char    name[CVR_FIELD_NAME_MAX + 1];
     int     id_too_long, name_too_long;
+    int     block;                       /* /blocks/{b}/...: b, -2 if not a block number; else -1 */
 } route_info_t;
 
 static const char *const ALLOWED[] = {
@@ -142,7 +143,7 @@ static const char *const ALLOWED[] = {
     [R_GRIDS] = "GET, HEAD, POST",  [R_GRID] = "GET, HEAD, DELETE",
     [R_VERTICES] = "GET, HEAD, PUT", [R_FIELD] = "GET, HEAD, PUT", [R_HISTOGRAM] = "GET, HEAD",
     [R_GRID_RENDER] = "POST",       [R_RENDER] = "GET, HEAD, POST", [R_PRESETS] = "GET, HEAD",
-    [R_UNKNOWN] = "",
+    [R_BLOCK_VERTICES] = "GET, HEAD, PUT", [R_BLOCK_FIELD] = "GET, HEAD, PUT", [R_UNKNOWN] = "",
 };
 
 /* Copy segment [s, s+n) into out (size outsz), flagging truncation. */
@@ -156,9 +157,22 @@ static void seg_copy(const char *s, size_t n, char *out, size_t outsz, int *too_
     out[n] = '\0';
 }
 
+/* A block number: decimal digits only, below CVR_MAX_BLOCKS; else -2. */
+static int block_number(const char *s, size_t n)
+{
+    long v = 0;
+    if (n == 0 || n > 4) return -2;
+    for (size_t i = 0; i < n; i++) {
+        if (s[i] < '0' || s[i] > '9') return -2;
+        v = 10 * v + (s[i] - '0');
+    }
+    return v < CVR_MAX_BLOCKS ? (int)v : -2;
+}
+
 static void parse_route(const char *path, route_info_t *ri)
 {
     memset(ri, 0, sizeof *ri);
+    ri->block = -1;
     if (!strcmp(path, "/healthz")) {
         ri->route = R_HEALTHZ;
         return;
@@ -211,6 +225,13 @@ static void parse_route(const char *path, route_info_t *ri)
         seg_copy(segs[4], lens[4], ri->name, sizeof ri->name, &ri->name_too_long);
         if (n == 5) ri->route = R_FIELD;
         else if (SEG_IS(5, "histogram")) ri->route = R_HISTOGRAM;
+    } else if (n >= 6 && SEG_IS(3, "blocks") && lens[4] > 0) {
+        ri->block = block_number(segs[4], lens[4]);
+        if (n == 6 && SEG_IS(5, "vertices")) ri->route = R_BLOCK_VERTICES;
+        else if (n == 7 && SEG_IS(5, "fields") && lens[6] > 0) {
+            seg_copy(segs[6], lens[6], ri->name, sizeof ri->name, &ri->name_too_long);
+            ri->route = R_BLOCK_FIELD;
+        }
     }
 #undef SEG_IS
 }
@@ -240,6 +261,8 @@ static const char *endpoint_name(route_t r, const char *method)
     case R_FIELD: return get ? "field_get" : !strcmp(method, "PUT") ? "field_put" : "field";
     case R_HISTOGRAM: return "histogram";
     case R_GRID_RENDER: return "grid_render";
+    case R_BLOCK_VERTICES: return get ? "block_vertices_get" : !strcmp(method, "PUT") ? "block_vertices_put" : "block_vertices";
+    case R_BLOCK_FIELD: return get ? "block_field_get" : !strcmp(method, "PUT") ? "block_field_put" : "block_field";
     case R_RENDER: return get ? "render_get" : "render";
     case R_PRESETS: return "presets";
     default: return "unknown";
@@ -345,11 +368,19 @@ static json_t *jfloat(float v)
     return json_real(strtod(buf, NULL));
 }
 
+static json_t *jbounds(const float b[6])
+{
+    json_t *a = json_array();
+    for (int i = 0; i < 6; i++) json_array_append_new(a, jfloat(b[i]));
+    return a;
+}
+
 static json_t *grid_json(const cvr_store_info_t *g)
 {
     json_t *o = json_object();
     json_object_set_new(o, "id", json_string(g->id));
-    json_object_set_new(o, "dims", json_pack("[iii]", g->dims[0], g->dims[1], g->dims[2]));
+    /* dims: the grid's, when it is one block; a grid of blocks has them per block */
+    if (g->nblocks == 1) json_object_set_new(o, "dims", json_pack("[iii]", g->dims[0], g->dims[1], g->dims[2]));
     json_t *names = json_array(), *ranges = json_object();
     for (int f = 0; f < g->nfields; f++) {
         json_array_append_new(names, json_string(g->names[f]));
@@ -360,14 +391,21 @@ static json_t *grid_json(const cvr_store_info_t *g)
     }
     json_object_set_new(o, "fields", names);
     json_object_set_new(o, "field_ranges", ranges);
-    json_t *b = json_array();
-    for (int i = 0; i < 6; i++) json_array_append_new(b, jfloat(g->bounds[i]));
-    json_object_set_new(o, "bounds", b);
+    json_object_set_new(o, "bounds", jbounds(g->bounds));
     json_object_set_new(o, "generation", json_integer((json_int_t)g->generation));
     json_object_set_new(o, "bytes", json_integer((json_int_t)g->bytes));
     json_object_set_new(o, "vertices", json_integer((json_int_t)g->n_vertices));
     json_object_set_new(o, "blanked", json_boolean(g->has_blank));
     json_object_set_new(o, "shm", json_string(g->shm));
+    json_t *bl = json_array();
+    for (int b = 0; b < g->nblocks; b++) {
+        const cvr_store_block_info_t *k = &g->blocks[b];
+        json_array_append_new(bl, json_pack("{s:[iii], s:I, s:o, s:I, s:b, s:s}", "dims", k->dims[0], k->dims[1],
+                                            k->dims[2], "vertices", (json_int_t)k->n_vertices, "bounds",
+                                            jbounds(k->bounds), "generation", (json_int_t)k->generation, "blanked",
+                                            k->has_blank, "shm", k->shm));
+    }
+    json_object_set_new(o, "blocks", bl);
     return o;
 }
 
@@ -475,7 +513,7 @@ static void h_grids_list(cvr_api_t *a, cvr_http_resp_t *resp)
     }
     json_t *arr = json_array();
     for (int i = 0; i < n; i++) json_array_append_new(arr, grid_json(&infos[i]));
-    free(infos);
+    cvr_store_list_free(infos, n);
     json_t *o = json_object();
     json_object_set_new(o, "grids", arr);
     json_resp(resp, 200, o);
@@ -490,6 +528,7 @@ static void h_grid_get(cvr_api_t *a, const route_info_t *ri, cvr_http_resp_t *re
         return;
     }
     json_resp(resp, 200, grid_json(&info));
+    cvr_store_info_free(&info);
 }
 
 static void h_grids_create(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *resp)
@@ -502,38 +541,37 @@ static void h_grids_create(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *r
         error_resp(resp, &e);
         return;
     }
-    if (cvr_store_exists(a->cfg.store, src.id)) {
-        fail(resp, CVR_EEXIST, "id", "grid '%s' already exists", src.id);
-        return;
-    }
     int rc;
-    if (src.kind == CVR_GRIDSRC_EMPTY) {
+    if (cvr_store_exists(a->cfg.store, src.id)) {
+        rc = cvr_err_set(&e, CVR_EEXIST, "id", "grid '%s' already exists", src.id);
+    } else if (src.kind == CVR_GRIDSRC_EMPTY) {
         int64_t d[3] = { src.dims[0], src.dims[1], src.dims[2] };
         rc = cvr_grid_check_dims(d, a->cfg.max_vertices, "dims", &e);
-        if (!rc) rc = cvr_store_create_empty(a->cfg.store, src.id, src.dims, src.nfields,
+        if (!rc) rc = cvr_store_create_empty(a->cfg.store, src.id, 1, (const int32_t (*)[3])src.dims, src.nfields,
                                              (const char (*)[CVR_FIELD_NAME_MAX])src.fields, &e);
+    } else if (cvr_grid_source_reads_files(&src) && !a->cfg.data_dir) {
+        rc = cvr_err_set(&e, CVR_EFORBIDDEN, src.kind == CVR_GRIDSRC_PLOT3D ? "plot3d" : "blocks",
+                         "this cvrd has no --data-dir: PLOT3D files cannot be loaded");
     } else {
-        if (src.kind == CVR_GRIDSRC_PLOT3D && !a->cfg.data_dir) {
-            fail(resp, CVR_EFORBIDDEN, "plot3d", "this cvrd has no --data-dir: PLOT3D files cannot be loaded");
-            return;
-        }
-        cvr_grid_t *g = NULL;
+        cvr_blocks_t g;
         rc = cvr_grid_source_load(&src, a->cfg.data_dir, 1, a->cfg.max_vertices, &g, &e);
-        if (!rc) rc = cvr_store_create(a->cfg.store, src.id, g, &e);
-        cvr_grid_destroy(g);
+        if (!rc) rc = cvr_store_create(a->cfg.store, src.id, &g, &e);
+        cvr_blocks_free(&g);
     }
-    if (rc) {
-        error_resp(resp, &e);
-        return;
-    }
+    cvr_grid_source_free(&src);
     cvr_store_info_t info;
-    if (cvr_store_info(a->cfg.store, src.id, &info, &e)) {
+    if (rc || (rc = cvr_store_info(a->cfg.store, src.id, &info, &e))) {
         error_resp(resp, &e);
         return;
     }
-    cvr_log(CVR_LOG_INFO, "created grid '%s' (%dx%dx%d, %d fields)", src.id, info.dims[0], info.dims[1],
-            info.dims[2], info.nfields);
+    if (info.nblocks == 1)
+        cvr_log(CVR_LOG_INFO, "created grid '%s' (%dx%dx%d, %d fields)", src.id, info.dims[0], info.dims[1],
+                info.dims[2], info.nfields);
+    else
+        cvr_log(CVR_LOG_INFO, "created grid '%s' (%d blocks, %lld vertices, %d fields)", src.id, info.nblocks,
+                (long long)info.n_vertices, info.nfields);
     json_resp(resp, 201, grid_json(&info));
+    cvr_store_info_free(&info);
     cvr_http_resp_header(resp, "Location", "/v1/grids/%s", src.id);
 }
 
@@ -580,7 +618,33 @@ static int upload_floats(cvr_http_req_t *req, const char *key, float **out, int6
     return -1;
 }
 
-/* PUT vertices / a field (field != 0): one new generation. */
+/* A /blocks/{b}/ path names a block the grid has: 1, else the 4xx (the
+ * block number in the path is the input at fault). */
+static int block_ok(cvr_api_t *a, const route_info_t *ri, cvr_http_resp_t *resp)
+{
+    if (ri->block == -1) return 1;
+    if (ri->block < 0) {
+        fail(resp, CVR_EINVAL, "block", "block must be a block number 0..%d", CVR_MAX_BLOCKS - 1);
+        return 0;
+    }
+    cvr_store_info_t info;
+    cvr_err_t e;
+    if (cvr_store_info(a->cfg.store, ri->id, &info, &e)) {
+        error_resp(resp, &e);
+        return 0;
+    }
+    int n = info.nblocks;
+    cvr_store_info_free(&info);
+    if (ri->block >= n) {
+        fail(resp, CVR_ENOTFOUND, "block", "grid '%s' has no block %d (%d block%s: 0..%d)", ri->id, ri->block, n,
+             n == 1 ? "" : "s", n - 1);
+        return 0;
+    }
+    return 1;
+}
+
+/* PUT vertices / a field (field != 0), of every block or of ri->block:
+ * one new generation. */
 static void h_array_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *ri, int field,
                         cvr_http_resp_t *resp)
 {
@@ -597,10 +661,11 @@ static void h_array_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *r
         fail(resp, CVR_ENOTFOUND, "id", "no grid '%s'", ri->id);
         return;
     }
+    if (!block_ok(a, ri, resp)) return;
     if (upload_floats(req, field ? "values" : "vertices", &v, &n, &owned, resp)) return;
     uint64_t gen;
-    int rc = field ? cvr_store_put_field(a->cfg.store, ri->id, ri->name, v, n, &gen, &e)
-                   : cvr_store_put_vertices(a->cfg.store, ri->id, v, n, NULL, &gen, &e);
+    int rc = field ? cvr_store_put_field(a->cfg.store, ri->id, ri->block, ri->name, v, n, &gen, &e)
+                   : cvr_store_put_vertices(a->cfg.store, ri->id, ri->block, v, n, NULL, &gen, &e);
     if (owned) free(v);
     if (rc) {
         error_resp(resp, &e);
@@ -610,35 +675,40 @@ static void h_array_put(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *r
     json_resp(resp, 200, json_pack("{sI}", "generation", (json_int_t)gen));
 }
 
-/* GET vertices / a field: the current generation's array, binary. */
+/* GET vertices / a field: the current generation's array, binary: of
+ * ri->block, or of every block, concatenated in block order. */
 static void h_array_get(cvr_api_t *a, const route_info_t *ri, int field, cvr_http_resp_t *resp)
 {
     cvr_store_ref_t ref;
     cvr_err_t e;
+    if (!block_ok(a, ri, resp)) return;
     if (cvr_store_acquire(a->cfg.store, ri->id, &ref, &e)) {
         error_resp(resp, &e);
         return;
     }
-    const float *src = ref.grid.xyz;
-    size_t n = (size_t)ref.grid.n_vertices * 3;
-    if (field) {
-        int f = cvr_grid_find_field(&ref.grid, ri->name);
-        if (f < 0) {
-            cvr_store_release(&ref);
-            fail(resp, CVR_ENOTFOUND, "name", "grid '%s' has no field '%s'", ri->id, ri->name);
-            return;
-        }
-        src = ref.grid.fields[f].values;
-        n = (size_t)ref.grid.n_vertices;
+    const cvr_blocks_t *g = &ref.grid;
+    int f = -1;
+    if (field && (f = cvr_blocks_find_field(g, ri->name)) < 0) {
+        cvr_store_release(&ref);
+        fail(resp, CVR_ENOTFOUND, "name", "grid '%s' has no field '%s'", ri->id, ri->name);
+        return;
     }
-    char *buf = malloc(n * sizeof(float));
+    const int b0 = ri->block >= 0 ? ri->block : 0, b1 = ri->block >= 0 ? ri->block + 1 : g->n;
+    size_t n = 0;
+    for (int b = b0; b < b1; b++) n += (size_t)g->b[b]->n_vertices * (field ? 1 : 3);
+    char *buf = malloc(n ? n * sizeof(float) : 1);
     if (!buf) {
         cvr_store_release(&ref);
         fail(resp, CVR_ENOMEM, "", "out of memory");
         return;
     }
-    memcpy(buf, src, n * sizeof(float));
-    uint64_t gen = ref.grid.generation;
+    size_t at = 0;
+    for (int b = b0; b < b1; b++) {
+        const size_t k = (size_t)g->b[b]->n_vertices * (field ? 1 : 3);
+        memcpy(buf + at, field ? g->b[b]->fields[f].values : g->b[b]->xyz, k * sizeof(float));
+        at += k * sizeof(float);
+    }
+    uint64_t gen = g->generation;
     cvr_store_release(&ref);
     resp->status = 200;
     resp->content_type = "application/octet-stream";
@@ -690,7 +760,7 @@ static void h_histogram(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *r
         error_resp(resp, &e);
         return;
     }
-    int f = cvr_grid_find_field(&ref.grid, ri->name);
+    int f = cvr_blocks_find_field(&ref.grid, ri->name);
     if (f < 0) {
         cvr_store_release(&ref);
         fail(resp, CVR_ENOTFOUND, "name", "grid '%s' has no field '%s'", ri->id, ri->name);
@@ -702,15 +772,17 @@ static void h_histogram(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *r
         fail(resp, CVR_ENOMEM, "", "out of memory");
         return;
     }
-    float lo = ref.grid.fields[f].range[0], hi = ref.grid.fields[f].range[1];
+    float lo = ref.grid.ranges[f][0], hi = ref.grid.ranges[f][1];   /* over all blocks */
     double scale = hi > lo ? ha.bins / ((double)hi - lo) : 0;
-    const float *v = ref.grid.fields[f].values;
-    for (int64_t i = 0; i < ref.grid.n_vertices; i++) {
-        if (!isfinite(v[i])) continue;
-        long b = (long)(((double)v[i] - lo) * scale);
-        if (b < 0) b = 0;
-        if (b >= ha.bins) b = ha.bins - 1;
-        counts[b]++;
+    for (int k = 0; k < ref.grid.n; k++) {
+        const float *v = ref.grid.b[k]->fields[f].values;
+        for (int64_t i = 0; i < ref.grid.b[k]->n_vertices; i++) {
+            if (!isfinite(v[i])) continue;
+            long b = (long)(((double)v[i] - lo) * scale);
+            if (b < 0) b = 0;
+            if (b >= ha.bins) b = ha.bins - 1;
+            counts[b]++;
+        }
     }
     uint64_t gen = ref.grid.generation;
     cvr_store_release(&ref);
@@ -754,11 +826,11 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     if (!rc && r->vertices) {
         uint64_t checked = ref.grid.generation, gen;
         cvr_store_release(&ref);
-        rc = cvr_store_put_vertices(a->cfg.store, id, r->vertices, r->n_vertex_floats, &ref, &gen, &e);
+        rc = cvr_store_put_vertices(a->cfg.store, id, -1, r->vertices, r->n_vertex_floats, &ref, &gen, &e);
         if (!rc) cvr_metrics_update(a->cfg.metrics);
         /* Another update (a field) landed between the check and ours: the
          * options must describe the generation that is rendered. */
-        if (!rc && gen != checked + 1) rc = cvr_request_resolve(r, &ref.grid, &opts, &e);
+        if (!rc && gen != checked + (uint64_t)ref.grid.n) rc = cvr_request_resolve(r, &ref.grid, &opts, &e);
     }
     cvr_image_t img;
     cvr_render_stats_t st;
@@ -766,7 +838,7 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     memset(&st, 0, sizeof st);
     if (!rc) {
         opts.cancel = &req->cancel;
-        rc = cvr_render(a->cfg.pool, &ref.grid, &opts, &img, &st, &e);
+        rc = cvr_render_blocks(a->cfg.pool, &ref.grid, &opts, &img, &st, &e);
         if (!rc && atomic_load(&req->cancel)) rc = CVR_ECANCELED;
     }
     uint64_t gen = ref.grid.generation;
@@ -901,6 +973,14 @@ void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
         else h_array_put(a, req, &ri, 0, resp);
         return;
     case R_FIELD:
+        if (get) h_array_get(a, &ri, 1, resp);
+        else h_array_put(a, req, &ri, 1, resp);
+        return;
+    case R_BLOCK_VERTICES:
+        if (get) h_array_get(a, &ri, 0, resp);
+        else h_array_put(a, req, &ri, 0, resp);
+        return;
+    case R_BLOCK_FIELD:
         if (get) h_array_get(a, &ri, 1, resp);
         else h_array_put(a, req, &ri, 1, resp);
         return;

@@ -1,7 +1,7 @@
 /* cmd_render.c - `cvrd render REQUEST.json -o OUT.png`: one render request
  * (PROTOCOL §5, grid given inline: plot3d paths relative to the current
- * directory, or a generator), rendered on a private pool and written as a
- * PNG.  --stats prints one JSON line of per-phase times and counters;
+ * directory, a generator, or a list of blocks), rendered on a private pool
+ * and written as a PNG.  --stats prints one JSON line of per-phase times and counters;
  * --trace X,Y prints the traversal of one pixel to stderr.
  */
 #include <errno.h>
@@ -26,9 +26,13 @@ static void usage(FILE *f)
             "\n"
             "Render one render request (proto/API.md section 3) on this machine and write\n"
             "the PNG.  The request's \"grid\" is an inline source: {\"plot3d\": {\"xyz\": PATH,\n"
-            "\"q\": PATH}} (paths relative to the current directory) or {\"generator\":\n"
-            "{\"name\": NAME, \"dims\": [ni, nj, nk]}}.  Inline \"vertices\" replace the\n"
-            "grid's positions before the render.  The file may be at most %lld MiB.\n"
+            "\"q\": PATH}} (paths relative to the current directory; every block of a\n"
+            "multi-block file, or \"block\": K), {\"generator\": {\"name\": NAME, \"dims\":\n"
+            "[ni, nj, nk]}} (\"blocks\": [bi, bj, bk] splits it into blocks), or {\"blocks\":\n"
+            "[SOURCE, ...]} (the blocks of several sources, with the same fields, as one\n"
+            "grid of at most %d blocks).  Inline \"vertices\" replace the grid's positions\n"
+            "(every block's, in block order) before the render.  The file may be at most\n"
+            "%lld MiB.\n"
             "\n"
             "Options:\n"
             "  -o, --output FILE   the PNG to write (required)\n"
@@ -38,7 +42,8 @@ static void usage(FILE *f)
             "  --stats             print one JSON line: entry_ms traversal_ms composite_ms\n"
             "                      total_ms encode_ms rays rays_hit cells_visited\n"
             "                      triangle_tests lost_rays reentries bucket_entries\n"
-            "                      exterior_triangles threads bytes (lost_pixel if any)\n"
+            "                      exterior_triangles threads bytes blocks (lost_pixel if\n"
+            "                      any)\n"
             "  --trace X,Y         print the traversal of pixel (X, Y) to stderr (0-based,\n"
             "                      row 0 at the top; default: no trace)\n"
             "  -h, --help          this text\n"
@@ -52,7 +57,7 @@ static void usage(FILE *f)
             "  echo '{\"grid\": {\"generator\": {\"name\": \"blunt_fin\"}}, \"width\": 300,\n"
             "        \"height\": 300, \"camera\": {\"azimuth\": 30}}' >fin.json\n"
             "  cvrd render fin.json -o fin.png --stats --trace 150,150\n",
-            CVR_REQUEST_FILE_MAX >> 20, CVR_MAX_THREADS, CVR_TILE_SIZE_MIN, CVR_TILE_SIZE_MAX,
+            CVR_MAX_BLOCKS, CVR_REQUEST_FILE_MAX >> 20, CVR_MAX_THREADS, CVR_TILE_SIZE_MIN, CVR_TILE_SIZE_MAX,
             CVR_TILE_SIZE_DEFAULT);
 }
 
@@ -101,7 +106,8 @@ int cvrd_cmd_render(int argc, char **argv)
     cvr_err_t err = { 0 };
     int status = 1;
     cvr_render_request_t req;
-    cvr_grid_t *g = NULL;
+    cvr_blocks_t g;
+    cvr_blocks_init(&g);
     cvr_pool_t *pool = NULL;
     cvr_image_t im = { 0 };
     cvr_png_t png = { 0 };
@@ -116,13 +122,17 @@ int cvrd_cmd_render(int argc, char **argv)
         goto done;
     }
     cvr_render_opts_t opts;
-    if (cvr_request_resolve(&req, g, &opts, &err)) {   /* with the vertices applied */
+    if (cvr_request_resolve(&req, &g, &opts, &err)) {   /* with the vertices applied */
         fail(req_path, &err);
         goto done;
     }
-    if (req.vertices) { /* deformation: new positions for every vertex (count checked) */
-        memcpy(g->xyz, req.vertices, sizeof(float) * (size_t)req.n_vertex_floats);
-        cvr_grid_update_bounds(g);
+    if (req.vertices) { /* deformation: new positions for every vertex, block after block (count checked) */
+        const float *v = req.vertices;
+        for (int b = 0; b < g.n; v += 3 * g.b[b]->n_vertices, b++) {
+            memcpy(g.b[b]->xyz, v, sizeof(float) * 3 * (size_t)g.b[b]->n_vertices);
+            cvr_grid_update_bounds(g.b[b]);
+        }
+        cvr_blocks_update(&g);
     }
     if (tile) opts.tile_size = tile;
     opts.trace_x = tx, opts.trace_y = ty;
@@ -131,7 +141,7 @@ int cvrd_cmd_render(int argc, char **argv)
         goto done;
     }
     cvr_render_stats_t st;
-    if (cvr_render(pool, g, &opts, &im, &st, &err)) {
+    if (cvr_render_blocks(pool, &g, &opts, &im, &st, &err)) {
         fail("render", &err);
         goto done;
     }
@@ -146,7 +156,7 @@ int cvrd_cmd_render(int argc, char **argv)
         goto done;
     }
     if (stats) {
-        json_t *o = json_pack("{s:f,s:f,s:f,s:f,s:f,s:I,s:I,s:I,s:I,s:I,s:I,s:I,s:I,s:i,s:I}",
+        json_t *o = json_pack("{s:f,s:f,s:f,s:f,s:f,s:I,s:I,s:I,s:I,s:I,s:I,s:I,s:I,s:i,s:I,s:i}",
                               "entry_ms", st.entry_ms, "traversal_ms", st.traversal_ms, "composite_ms",
                               st.composite_ms, "total_ms", st.total_ms, "encode_ms", png.encode_ms, "rays",
                               (json_int_t)st.rays, "rays_hit", (json_int_t)st.rays_hit, "cells_visited",
@@ -154,7 +164,7 @@ int cvrd_cmd_render(int argc, char **argv)
                               "lost_rays", (json_int_t)st.lost_rays, "reentries", (json_int_t)st.reentries,
                               "bucket_entries", (json_int_t)st.bucket_entries, "exterior_triangles",
                               (json_int_t)st.exterior_triangles, "threads", st.workers, "bytes",
-                              (json_int_t)st.bytes);
+                              (json_int_t)st.bytes, "blocks", g.n);
         if (o && st.lost_rays > 0) /* where to look: cvrd render ... --trace X,Y */
             json_object_set_new(o, "lost_pixel", json_pack("[i,i]", st.lost_x, st.lost_y));
         char *s = o ? json_dumps(o, JSON_COMPACT | JSON_REAL_PRECISION(6)) : NULL;
@@ -167,7 +177,7 @@ done:
     cvr_png_free(&png);
     cvr_image_free(&im);
     cvr_pool_destroy(pool);
-    cvr_grid_destroy(g);
+    cvr_blocks_free(&g);
     cvr_request_free(&req);
     return status;
 }

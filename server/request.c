@@ -541,6 +541,7 @@ void cvr_request_free(cvr_render_request_t *r)
     if (!r) return;
     free(r->tf);
     free(r->vertices);
+    cvr_grid_source_free(&r->grid);
     cvr_request_init(r);
 }
 
@@ -548,36 +549,38 @@ void cvr_request_free(cvr_render_request_t *r)
 /* Resolution against a grid                                             */
 /* ===================================================================== */
 
-int cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render_opts_t *opts,
+int cvr_request_resolve(cvr_render_request_t *r, const cvr_blocks_t *g, cvr_render_opts_t *opts,
                         cvr_err_t *err)
 {
     int field = 0, rc;
-    if (g->nfields == 0)
+    if (g->n < 1 || g->nfields == 0)
         return cvr_err_set(err, CVR_ENOTFOUND, "field",
                            "the grid has no fields to render (load it with a Q file or PUT a field)");
     if (r->field[0]) {
-        field = cvr_grid_find_field(g, r->field);
+        field = cvr_blocks_find_field(g, r->field);
         if (field < 0) {
             char list[256] = "";
             for (int f = 0; f < g->nfields; f++) {
                 size_t l = strlen(list);
-                snprintf(list + l, sizeof list - l, "%s%s", l ? ", " : "", g->fields[f].name);
+                snprintf(list + l, sizeof list - l, "%s%s", l ? ", " : "", g->b[0]->fields[f].name);
             }
             return cvr_err_set(err, CVR_ENOTFOUND, "field", "unknown field '%s' (the grid has: %s)",
                                r->field, list);
         }
     }
-    if (r->vertices && r->n_vertex_floats != 3 * g->n_vertices)
+    const int64_t nv = cvr_blocks_vertices(g);
+    if (r->vertices && r->n_vertex_floats != 3 * nv)
         return cvr_err_set(err, CVR_ESIZE, "vertices",
-                           "vertices has %lld numbers; the grid needs 3 x %lld = %lld",
-                           (long long)r->n_vertex_floats, (long long)g->n_vertices,
-                           (long long)(3 * g->n_vertices));
+                           "vertices has %lld numbers; the grid needs 3 x %lld = %lld%s",
+                           (long long)r->n_vertex_floats, (long long)nv, (long long)(3 * nv),
+                           g->n > 1 ? " (every block's vertices, in block order)" : "");
     /* With inline vertices, g is taken as it will be once they replace its
      * positions: the default camera frames their bounds (fields, ranges and
      * dims do not change with positions).  So a caller can resolve, and
-     * refuse a bad request, before it publishes anything. */
+     * refuse a bad request, before it publishes anything.  The bounds of
+     * all blocks' vertices in one array are the union of the blocks'. */
     const float *bounds = g->bounds;
-    cvr_grid_t moved = { .xyz = r->vertices, .n_vertices = g->n_vertices };
+    cvr_grid_t moved = { .xyz = r->vertices, .n_vertices = nv };
     if (r->vertices) {
         cvr_grid_update_bounds(&moved);
         bounds = moved.bounds;
@@ -627,7 +630,7 @@ int cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render
 
     /* The table depends only on the TF and the field range: a resolve
      * after new vertices (same fields) reuses it. */
-    const float *fr = g->fields[field].range;
+    const float *fr = g->ranges[field];
     if (!(r->tf_compiled && r->tf_range[0] == fr[0] && r->tf_range[1] == fr[1])) {
         r->tf_compiled = 0;
         if ((rc = cvr_tf_compile(r->tf, fr, err))) {

@@ -73,15 +73,16 @@ int  cvr_request_parse_value(const json_t *root, cvr_req_mode_t mode, cvr_render
                              cvr_err_t *err);
 void cvr_request_free(cvr_render_request_t *r);   /* NULL-safe, idempotent */
 
-/* Resolve against grid g: field index, camera (explicit, or ResetCamera on
- * g's bounds then azimuth/elevation/zoom), compile r->tf on the field's
- * range, and fill *opts (opts->tf points into r->tf).  With r->vertices,
- * their count must fit g (CVR_ESIZE) and g is taken with them applied:
+/* Resolve against grid g (its blocks): field index, camera (explicit, or
+ * ResetCamera on g's bounds then azimuth/elevation/zoom), compile r->tf on
+ * the field's range over all blocks, and fill *opts (opts->tf points into
+ * r->tf).  With r->vertices (every block's, in block order), their count
+ * must fit g (CVR_ESIZE) and g is taken with them applied:
  * the default camera frames their bounds, so resolving before the
  * vertices are published or copied gives the options of the result.
  * Returns 0 or a negative code (field unknown -> CVR_ENOTFOUND "field",
  * degenerate camera -> CVR_ECAMERA). */
-int  cvr_request_resolve(cvr_render_request_t *r, const cvr_grid_t *g, cvr_render_opts_t *opts,
+int  cvr_request_resolve(cvr_render_request_t *r, const cvr_blocks_t *g, cvr_render_opts_t *opts,
                          cvr_err_t *err);
 
 /* Parse an array upload body {"KEY": [numbers...]} (PUT vertices: KEY =

@@ -222,8 +222,9 @@ static char *real_dir(const char *opt, const char *path)
     return strdup(buf);
 }
 
-/* Every generator under its own name, and "demo" (= blunt_fin, else the
- * first generator); grids already in shared memory are kept as they are. */
+/* Every generator under its own name, "demo" (= blunt_fin, else the first
+ * generator) and "demo_blocks" (demo in 2 x 2 x 2 blocks: one volume all
+ * the same); grids already in shared memory are kept as they are. */
 static int load_demo_grids(cvr_store_t *st, int64_t max_vertices)
 {
     int count;
@@ -231,20 +232,21 @@ static int load_demo_grids(cvr_store_t *st, int64_t max_vertices)
     const char *demo = count > 0 ? gens[0].name : NULL;
     for (int i = 0; i < count; i++)
         if (!strcmp(gens[i].name, "blunt_fin")) demo = gens[i].name;
-    for (int i = 0; i <= count; i++) {
-        const char *id = i < count ? gens[i].name : "demo";
+    for (int i = 0; i <= count + 1; i++) {
+        const char *id = i < count ? gens[i].name : i == count ? "demo" : "demo_blocks";
         const char *gen = i < count ? gens[i].name : demo;
         if (!gen || cvr_store_exists(st, id)) continue;
         cvr_err_t e;
         cvr_gen_opts_t go;
         cvr_gen_opts_init(&go);
-        cvr_grid_t *g = NULL;
-        int rc = cvr_generate(gen, &go, &g, &e);
-        if (!rc && g->n_vertices > max_vertices)
+        if (i == count + 1) go.blocks[0] = go.blocks[1] = go.blocks[2] = 2;
+        cvr_blocks_t g;
+        int rc = cvr_generate_blocks(gen, &go, &g, &e);
+        if (!rc && cvr_blocks_vertices(&g) > max_vertices)
             rc = cvr_err_set(&e, CVR_ELIMIT, "", "%lld vertices exceeds the limit max_vertices=%lld",
-                             (long long)g->n_vertices, (long long)max_vertices);
-        if (!rc) rc = cvr_store_create(st, id, g, &e);
-        cvr_grid_destroy(g);
+                             (long long)cvr_blocks_vertices(&g), (long long)max_vertices);
+        if (!rc) rc = cvr_store_create(st, id, &g, &e);
+        cvr_blocks_free(&g);
         if (rc) {
             cvr_log(CVR_LOG_WARN, "demo grid '%s' (generator %s) not created: %s", id, gen, e.msg);
             continue;

@@ -153,6 +153,22 @@ static const char *const GRID_CASES[][3] = {
     { "{\"id\":\"g\",\"dims\":[2,2],\"fields\":[]}", "-1", "dims" },
     { "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"seed\":-1}}", "-1", "generator.seed" },
     { "{\"id\":\"g\",\"extra\":1,\"generator\":{\"name\":\"box\"}}", "-17", "extra" },
+    /* blocks: a generator split, a list of sources */
+    { "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"blocks\":[2,1,3]}}", "0", NULL },
+    { "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"blocks\":[0,1,1]}}", "-1", "generator.blocks[0]" },
+    { "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"blocks\":[2,2]}}", "-1", "generator.blocks" },
+    { "{\"id\":\"g\",\"blocks\":[{\"generator\":{\"name\":\"box\"}},{\"dims\":[3,3,3],\"fields\":[\"t\"]}]}",
+      "0", NULL },
+    { "{\"id\":\"g\",\"blocks\":[]}", "-1", "blocks" },
+    { "{\"id\":\"g\",\"blocks\":{}}", "-15", "blocks" },
+    { "{\"id\":\"g\",\"blocks\":[{\"generator\":{\"name\":\"box\"}},{\"dim\":[3,3,3]}]}", "-17", "blocks[1].dim" },
+    { "{\"id\":\"g\",\"blocks\":[{\"id\":\"x\",\"generator\":{\"name\":\"box\"}}]}", "-17", "blocks[0].id" },
+    { "{\"id\":\"g\",\"blocks\":[{\"blocks\":[{\"generator\":{\"name\":\"box\"}}]}]}", "-1", "blocks[0].blocks" },
+    { "{\"id\":\"g\",\"blocks\":[{\"dims\":[3,3,1]}]}", "-1", "blocks[0].dims[2]" },
+    { "{\"id\":\"g\",\"blocks\":[{\"plot3d\":{\"xyz\":\"a.bin\",\"block\":-1}}]}", "-1", "blocks[0].plot3d.block" },
+    { "{\"id\":\"g\",\"blocks\":[{}]}", "-16", "blocks[0]" },
+    { "{\"id\":\"g\",\"blocks\":[5]}", "-15", "blocks[0]" },
+    { "{\"id\":\"g\",\"blocks\":[{\"generator\":{\"name\":\"box\"}}],\"dims\":[2,2,2]}", "-1", "" },
 };
 
 static void test_grid_source(void)
@@ -167,18 +183,18 @@ static void test_grid_source(void)
         if (want && GRID_CASES[i][2])
             TU_CHECK(!strcmp(err.field, GRID_CASES[i][2]), "grid case %zu: field '%s' want '%s'", i,
                      err.field, GRID_CASES[i][2]);
+        cvr_grid_source_free(&src);
     }
     /* A generator source loads, bounded by max_vertices. */
     cvr_grid_source_t src;
     cvr_err_t err;
     const char *j = "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"dims\":[5,6,7]}}";
     TU_CHECK(cvr_grid_source_parse(j, strlen(j), &src, &err) == 0, "generator parse: %s", err.msg);
-    cvr_grid_t *g = NULL;
+    cvr_blocks_t g;
     TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 1000, &g, &err) == 0, "generator load: %s", err.msg);
-    TU_CHECK(g && g->dims[0] == 5 && g->dims[1] == 6 && g->dims[2] == 7, "generator dims");
-    cvr_grid_destroy(g);
-    g = NULL;
-    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 100, &g, &err) == CVR_ELIMIT && !g,
+    TU_CHECK(g.n == 1 && g.b[0]->dims[0] == 5 && g.b[0]->dims[1] == 6 && g.b[0]->dims[2] == 7, "generator dims");
+    cvr_blocks_free(&g);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 100, &g, &err) == CVR_ELIMIT && g.n == 0,
              "max_vertices enforced: %s", err.msg);
     TU_CHECK(strstr(err.msg, "max_vertices") != NULL, "limit named: %s", err.msg);
     /* Unknown generator: 404 naming the member. */
@@ -186,6 +202,47 @@ static void test_grid_source(void)
     cvr_grid_source_parse(j, strlen(j), &src, &err);
     TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 0, &g, &err) == CVR_ENOTFOUND, "unknown generator");
     TU_CHECK(!strcmp(err.field, "generator.name"), "unknown generator field '%s'", err.field);
+    /* A split generator: blocks along i and k, the split faces held twice
+     * (5 vertices along i in 2 blocks: 3 + 3). */
+    j = "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"dims\":[5,4,7],\"blocks\":[2,1,3]}}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 1000, &g, &err) == 0 && g.n == 6, "split generator: %s", err.msg);
+    TU_CHECK(g.n == 6 && g.b[0]->dims[0] == 3 && g.b[1]->dims[0] == 3 && g.b[0]->dims[2] == 3 &&
+                 cvr_blocks_vertices(&g) == 2 * 3 * 4 * (3 + 3 + 3),
+             "split generator: block dims");
+    cvr_blocks_free(&g);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 140, &g, &err) == CVR_ELIMIT && !strcmp(err.field, "generator.blocks"),
+             "split faces count against max_vertices: %s", err.msg);
+    j = "{\"id\":\"g\",\"generator\":{\"name\":\"box\",\"dims\":[5,4,7],\"blocks\":[5,1,1]}}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 0, &g, &err) == CVR_EINVAL && !strcmp(err.field, "generator.blocks"),
+             "more blocks than cells: %s (%s)", err.msg, err.field);
+    /* A list: the blocks of each source in order; their fields must agree. */
+    j = "{\"id\":\"g\",\"blocks\":[{\"generator\":{\"name\":\"box\",\"dims\":[3,3,3]}},"
+        "{\"generator\":{\"name\":\"annulus\",\"blocks\":[1,2,1]}}]}";
+    TU_CHECK(cvr_grid_source_parse(j, strlen(j), &src, &err) == 0, "list parse: %s", err.msg);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 0, &g, &err) == 0 && g.n == 3 && g.b[0]->dims[0] == 3 &&
+                 g.b[1]->dims[0] == 12 && g.nfields == 2,
+             "list: 1 + 2 blocks: %s", err.msg);
+    cvr_blocks_free(&g);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 4710, &g, &err) == CVR_ELIMIT && !strcmp(err.field, "blocks") &&
+                 strstr(err.msg, "max_vertices"),
+             "a list is bounded by max_vertices as a whole: %s", err.msg);
+    cvr_grid_source_free(&src);
+    j = "{\"id\":\"g\",\"blocks\":[{\"generator\":{\"name\":\"box\",\"dims\":[3,3,3]}},"
+        "{\"dims\":[3,3,3],\"fields\":[\"linear\",\"t\"]}]}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    TU_CHECK(cvr_grid_source_load(&src, NULL, 0, 0, &g, &err) == CVR_EINVAL && !strcmp(err.field, "blocks[1]") &&
+                 g.n == 0 && strstr(err.msg, "linear, t") && strstr(err.msg, "scalar, linear"),
+             "blocks whose fields differ: %s (%s)", err.msg, err.field);
+    cvr_grid_source_free(&src);
+    j = "{\"id\":\"g\",\"blocks\":[{\"dims\":[3,3,3]},{\"plot3d\":{\"xyz\":\"no-such-file-here.bin\"}}]}";
+    cvr_grid_source_parse(j, strlen(j), &src, &err);
+    TU_CHECK(cvr_grid_source_reads_files(&src), "a list with a PLOT3D source reads files");
+    TU_CHECK(cvr_grid_source_load(&src, "/tmp", 1, 0, &g, &err) == CVR_ENOTFOUND &&
+                 !strcmp(err.field, "blocks[1].plot3d.xyz"),
+             "a part's file names its member: %s (%s)", err.msg, err.field);
+    cvr_grid_source_free(&src);
     /* Confinement: a path leaving the base is 403 whether it exists or not. */
     j = "{\"id\":\"g\",\"plot3d\":{\"xyz\":\"../../../../etc/passwd\"}}";
     cvr_grid_source_parse(j, strlen(j), &src, &err);
@@ -317,11 +374,13 @@ static void test_resolve(void)
     cvr_err_t err;
     TU_CHECK(cvr_generate("box", &go, &g, &err) == 0, "box: %s", err.msg);
     if (!g) return;
+    cvr_blocks_t gs;   /* resolve takes the grid as its blocks: here one */
+    cvr_blocks_wrap(&gs, g);
     cvr_render_request_t r;
     cvr_render_opts_t o;
     const char *j = "{\"width\":300,\"height\":200}";
     TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
-    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, &gs, &o, &err) == 0, "resolve: %s", err.msg);
     /* Default camera == ResetCamera on the bounds, looking down -z. */
     cvr_camera_t ref;
     cvr_camera_init(&ref);
@@ -335,7 +394,7 @@ static void test_resolve(void)
     /* azimuth, elevation, zoom are applied in that order to the reset camera. */
     j = "{\"camera\":{\"azimuth\":40,\"elevation\":25,\"zoom\":2}}";
     TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
-    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, &gs, &o, &err) == 0, "resolve: %s", err.msg);
     cvr_camera_init(&ref);
     cvr_camera_reset(&ref, g->bounds, 1.0);
     cvr_camera_azimuth(&ref, 40);
@@ -348,7 +407,7 @@ static void test_resolve(void)
     /* Explicit camera used as given; view_up defaults to +y. */
     j = "{\"camera\":{\"position\":[3,4,5],\"focal_point\":[0.5,0.5,0.5],\"view_angle\":40}}";
     TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse: %s", err.msg);
-    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == 0, "resolve: %s", err.msg);
+    TU_CHECK(cvr_request_resolve(&r, &gs, &o, &err) == 0, "resolve: %s", err.msg);
     double p[3] = { 3, 4, 5 };
     TU_CHECK(dist(o.camera.position, p) == 0 && o.camera.view_up[1] == 1 && o.camera.view_angle == 40,
              "explicit camera");
@@ -357,12 +416,12 @@ static void test_resolve(void)
     /* Unknown field: 404 naming "field"; vertex count mismatch: size_mismatch. */
     j = "{\"field\":\"nope\"}";
     cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err);
-    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ENOTFOUND && !strcmp(err.field, "field"),
+    TU_CHECK(cvr_request_resolve(&r, &gs, &o, &err) == CVR_ENOTFOUND && !strcmp(err.field, "field"),
              "unknown field: %s", err.msg);
     cvr_request_free(&r);
     j = "{\"field\":\"linear\",\"vertices\":[0,0,0]}";
     cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err);
-    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ESIZE && !strcmp(err.field, "vertices"),
+    TU_CHECK(cvr_request_resolve(&r, &gs, &o, &err) == CVR_ESIZE && !strcmp(err.field, "vertices"),
              "vertex count: %s", err.msg);
     cvr_request_free(&r);
     cvr_request_free(&r); /* idempotent */
@@ -386,14 +445,15 @@ static void test_resolve(void)
             rv.n_vertex_floats = 3 * n;
             moved = NULL;
             cvr_render_opts_t ov, oa;
-            TU_CHECK(cvr_request_resolve(&rv, g, &ov, &err) == 0, "resolve with vertices: %s", err.msg);
+            TU_CHECK(cvr_request_resolve(&rv, &gs, &ov, &err) == 0, "resolve with vertices: %s", err.msg);
             TU_CHECK(!memcmp(g->xyz, orig, sizeof(float) * 3 * (size_t)n) && !memcmp(g->bounds, b0, sizeof b0),
                      "resolve leaves the grid alone");
             memcpy(g->xyz, rv.vertices, sizeof(float) * 3 * (size_t)n);   /* applied, as cvrd render does */
             cvr_grid_update_bounds(g);
+            cvr_blocks_update(&gs);
             float *keep = rv.vertices;
             rv.vertices = NULL;
-            TU_CHECK(cvr_request_resolve(&rv, g, &oa, &err) == 0, "resolve after: %s", err.msg);
+            TU_CHECK(cvr_request_resolve(&rv, &gs, &oa, &err) == 0, "resolve after: %s", err.msg);
             TU_CHECK(dist(ov.camera.position, oa.camera.position) == 0 &&
                      dist(ov.camera.focal_point, oa.camera.focal_point) == 0 &&
                      ov.camera.parallel_scale == oa.camera.parallel_scale,
@@ -405,6 +465,7 @@ static void test_resolve(void)
                      "and not the camera of the old bounds");
             memcpy(g->xyz, orig, sizeof(float) * 3 * (size_t)n);
             cvr_grid_update_bounds(g);
+            cvr_blocks_update(&gs);
             free(keep);
         }
         free(moved);

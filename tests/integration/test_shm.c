@@ -45,7 +45,7 @@ static cvr_shm_t *make(const char *id, float xyz_val, float f0, float f1)
     const float *fields[2] = { a, b };
     cvr_shm_t *s = NULL;
     char msg[256];
-    int rc = cvr_shm_create(g_prefix, id, DIMS, 2, (const char (*)[CVR_SHM_NAME_MAX])NAMES, xyz,
+    int rc = cvr_shm_create(g_prefix, id, 0, 1, DIMS, 2, (const char (*)[CVR_SHM_NAME_MAX])NAMES, xyz,
                             fields, NULL, &s, msg, sizeof msg);
     TU_CHECK(rc == 0, "create %s: %s", id, msg);
     return s;
@@ -57,7 +57,7 @@ static void test_create_and_validate(void)
     if (!s) return;
     char msg[256];
     cvr_shm_t *dup = NULL;
-    TU_CHECK(cvr_shm_create(g_prefix, "a", DIMS, 0, NULL, NULL, NULL, NULL, &dup, msg, sizeof msg) ==
+    TU_CHECK(cvr_shm_create(g_prefix, "a", 0, 1, DIMS, 0, NULL, NULL, NULL, NULL, &dup, msg, sizeof msg) ==
               CVR_SHM_EEXIST, "create twice -> EEXIST");
     cvr_shm_t *m = NULL;
     TU_CHECK(cvr_shm_map(name_of("a"), &m, msg, sizeof msg) == 0, "map: %s", msg);
@@ -407,7 +407,7 @@ static void test_hostile(void)
     for (int what = 0; what < 4; what++) {
         cvr_shm_t *t = NULL;
         shm_unlink(name_of("wrap"));
-        TU_CHECK(cvr_shm_create(g_prefix, "wrap", big, 1, (const char (*)[CVR_SHM_NAME_MAX])NAMES, NULL, NULL,
+        TU_CHECK(cvr_shm_create(g_prefix, "wrap", 0, 1, big, 1, (const char (*)[CVR_SHM_NAME_MAX])NAMES, NULL, NULL,
                                 NULL, &t, msg, sizeof msg) == 0, "create wrap: %s", msg);
         if (!t) return;
         if (what == 0) t->hdr->slot[0].xyz_offset = wrap;
@@ -487,11 +487,11 @@ static void test_names(void)
      * by name, but not by header. */
     snprintf(p2, sizeof p2, "%sx-", g_prefix);
     cvr_shm_t *s = NULL;
-    int rc = cvr_shm_create(p2, "foo", DIMS, 0, NULL, NULL, NULL, NULL, &s, msg, sizeof msg);
+    int rc = cvr_shm_create(p2, "foo", 0, 1, DIMS, 0, NULL, NULL, NULL, NULL, &s, msg, sizeof msg);
     TU_CHECK(rc == 0, "create %sfoo: %s", p2, msg);
     if (!s) return;
     TU_CHECK(!strcmp(s->name, name_of("x-foo")), "the same object name as our x-foo");
-    TU_CHECK(cvr_shm_is_named(s->hdr, p2, "foo") && !cvr_shm_is_named(s->hdr, g_prefix, "x-foo"),
+    TU_CHECK(cvr_shm_is_named(s->hdr, p2, "foo", 0) && !cvr_shm_is_named(s->hdr, g_prefix, "x-foo", 0),
              "the header tells the two apart");
     cvr_shm_header_t h;
     TU_CHECK(cvr_shm_peek(name_of("x-foo"), &h, msg, sizeof msg) == 0 && !strcmp(h.prefix, p2) &&
