@@ -321,19 +321,30 @@ int cvr_client_health(cvr_client_t *c, cvr_client_error_t *err)
 
 /* ---- grids ------------------------------------------------------------ */
 
+/* A block's [ni, nj, nk] into dims; 0 or -1. */
+static int parse_dims(json_t *dims, int32_t out[3])
+{
+    if (!json_is_array(dims) || json_array_size(dims) != 3) return -1;
+    for (int a = 0; a < 3; a++) out[a] = (int32_t)json_integer_value(json_array_get(dims, a));
+    return 0;
+}
+
 static int parse_grid(json_t *g, cvr_grid_info_t *o, cvr_client_error_t *err)
 {
     memset(o, 0, sizeof *o);
     const char *id = json_string_value(json_object_get(g, "id"));
-    json_t *dims = json_object_get(g, "dims");
-    if (!id || !json_is_array(dims) || json_array_size(dims) != 3)
+    json_t *blocks = json_object_get(g, "blocks");
+    o->nblocks = json_is_array(blocks) ? (int)json_array_size(blocks) : 1;
+    /* dims: the grid's when it is one block, else block 0's */
+    json_t *dims = o->nblocks == 1 && json_object_get(g, "dims") ? json_object_get(g, "dims")
+                   : o->nblocks >= 1 && json_is_array(blocks) ? json_object_get(json_array_get(blocks, 0), "dims")
+                                                              : NULL;
+    if (!id || o->nblocks < 1 || parse_dims(dims, o->dims))
         return cvrc_set_err(err, CVR_EJSON, 0, "server sent a grid without id/dims");
     snprintf(o->id, sizeof o->id, "%s", id);
-    o->n_vertices = 1;
-    for (int a = 0; a < 3; a++) {
-        o->dims[a] = (int32_t)json_integer_value(json_array_get(dims, a));
-        o->n_vertices *= o->dims[a];
-    }
+    json_t *nv = json_object_get(g, "vertices");
+    o->n_vertices = json_is_integer(nv) ? (int64_t)json_integer_value(nv)
+                                        : (int64_t)o->dims[0] * o->dims[1] * o->dims[2];
     json_t *fields = json_object_get(g, "fields"), *ranges = json_object_get(g, "field_ranges");
     size_t i;
     json_t *f;
@@ -399,6 +410,44 @@ static int grid_reply(cvr_client_t *c, cvr_grid_info_t *info, cvr_client_error_t
     return rc;
 }
 
+int cvr_client_get_blocks(cvr_client_t *c, const char *id, cvr_block_info_t **out, int *n,
+                          cvr_client_error_t *err)
+{
+    char sid[256], path[320];
+    int rc = seg(c, id, sid, sizeof sid, "grid id", err);
+    if (rc) return rc;
+    snprintf(path, sizeof path, "/v1/grids/%s", sid);
+    if ((rc = http_do(c, "GET", path, NULL, NULL, 0, err))) return rc;
+    json_t *root = body_json(c, err);
+    if (!root) return CVR_EJSON;
+    json_t *arr = json_object_get(root, "blocks");
+    size_t cnt = json_array_size(arr);
+    cvr_block_info_t *v = cnt ? calloc(cnt, sizeof *v) : NULL;
+    if (!json_is_array(arr) || !cnt || !v) {
+        free(v);
+        json_decref(root);
+        return !cnt ? cvrc_set_err(err, CVR_EJSON, (int)c->status, "server reply has no \"blocks\" array")
+                    : cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
+    }
+    for (size_t i = 0; i < cnt; i++) {
+        json_t *b = json_array_get(arr, i), *bd = json_object_get(b, "bounds");
+        const char *shm = json_string_value(json_object_get(b, "shm"));
+        if (parse_dims(json_object_get(b, "dims"), v[i].dims)) {
+            free(v);
+            json_decref(root);
+            return cvrc_set_err(err, CVR_EJSON, (int)c->status, "server sent a block without dims");
+        }
+        v[i].n_vertices = (int64_t)json_integer_value(json_object_get(b, "vertices"));
+        for (int a = 0; a < 6 && json_is_array(bd); a++) v[i].bounds[a] = json_number_value(json_array_get(bd, a));
+        v[i].generation = (uint64_t)json_integer_value(json_object_get(b, "generation"));
+        if (shm) snprintf(v[i].shm, sizeof v[i].shm, "%s", shm);
+    }
+    json_decref(root);
+    *out = v;
+    *n = (int)cnt;
+    return 0;
+}
+
 int cvr_client_get_grid(cvr_client_t *c, const char *id, cvr_grid_info_t *out, cvr_client_error_t *err)
 {
     char sid[256], path[320];
@@ -426,14 +475,21 @@ static int post_grid(cvr_client_t *c, json_t *body, cvr_grid_info_t *info, cvr_c
     return rc;
 }
 
-int cvr_client_load_plot3d(cvr_client_t *c, const char *id, const char *xyz, const char *q,
-                           cvr_grid_info_t *info, cvr_client_error_t *err)
+int cvr_client_load_plot3d_block(cvr_client_t *c, const char *id, const char *xyz, const char *q, int block,
+                                 cvr_grid_info_t *info, cvr_client_error_t *err)
 {
     if (!id || !xyz) return cvrc_set_err(err, CVR_EINVAL, 0, "grid id and xyz path are required");
     json_t *p = json_pack("{s:s}", "xyz", xyz);
     if (p && q) json_object_set_new(p, "q", json_string(q));
+    if (p && block >= 0) json_object_set_new(p, "block", json_integer(block));
     json_t *body = p ? json_pack("{s:s, s:o}", "id", id, "plot3d", p) : NULL;
     return post_grid(c, body, info, err);
+}
+
+int cvr_client_load_plot3d(cvr_client_t *c, const char *id, const char *xyz, const char *q,
+                           cvr_grid_info_t *info, cvr_client_error_t *err)
+{
+    return cvr_client_load_plot3d_block(c, id, xyz, q, -1, info, err);
 }
 
 int cvr_client_create_empty(cvr_client_t *c, const char *id, const int32_t dims[3], int nfields,
@@ -523,36 +579,72 @@ static int put_floats(cvr_client_t *c, const char *path, const float *v, size_t 
     return rc ? rc : generation_reply(c, generation, err);
 }
 
+/* "/v1/grids/{id}" + ("/blocks/{b}" when block >= 0) + tail into path. */
+static int grid_path(cvr_client_t *c, const char *id, int block, const char *tail, char *path, size_t n,
+                     cvr_client_error_t *err)
+{
+    char sid[256];
+    int rc = seg(c, id, sid, sizeof sid, "grid id", err);
+    if (rc) return rc;
+    if (block >= 0) snprintf(path, n, "/v1/grids/%s/blocks/%d%s", sid, block, tail);
+    else snprintf(path, n, "/v1/grids/%s%s", sid, tail);
+    return 0;
+}
+
+static int put_vertices(cvr_client_t *c, const char *id, int block, const float *xyz, int64_t n_vertices,
+                        uint64_t *generation, cvr_client_error_t *err)
+{
+    char path[400];
+    int rc = grid_path(c, id, block, "/vertices", path, sizeof path, err);
+    if (rc) return rc;
+    if (n_vertices < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative vertex count");
+    return put_floats(c, path, xyz, (size_t)n_vertices * 3, generation, err);
+}
+
 int cvr_client_put_vertices(cvr_client_t *c, const char *id, const float *xyz, int64_t n_vertices,
                             uint64_t *generation, cvr_client_error_t *err)
 {
-    char sid[256], path[320];
-    int rc = seg(c, id, sid, sizeof sid, "grid id", err);
+    return put_vertices(c, id, -1, xyz, n_vertices, generation, err);
+}
+
+int cvr_client_put_block_vertices(cvr_client_t *c, const char *id, int block, const float *xyz, int64_t n_vertices,
+                                  uint64_t *generation, cvr_client_error_t *err)
+{
+    if (block < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative block index %d", block);
+    return put_vertices(c, id, block, xyz, n_vertices, generation, err);
+}
+
+static int put_field(cvr_client_t *c, const char *id, int block, const char *name, const float *values,
+                     int64_t n_vertices, uint64_t *generation, cvr_client_error_t *err)
+{
+    char sname[256], tail[300], path[700];
+    int rc = seg(c, name, sname, sizeof sname, "field name", err);
     if (rc) return rc;
+    snprintf(tail, sizeof tail, "/fields/%s", sname);
+    if ((rc = grid_path(c, id, block, tail, path, sizeof path, err))) return rc;
     if (n_vertices < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative vertex count");
-    snprintf(path, sizeof path, "/v1/grids/%s/vertices", sid);
-    return put_floats(c, path, xyz, (size_t)n_vertices * 3, generation, err);
+    return put_floats(c, path, values, (size_t)n_vertices, generation, err);
 }
 
 int cvr_client_put_field(cvr_client_t *c, const char *id, const char *name, const float *values,
                          int64_t n_vertices, uint64_t *generation, cvr_client_error_t *err)
 {
-    char sid[256], sname[256], path[600];
-    int rc = seg(c, id, sid, sizeof sid, "grid id", err);
-    if (!rc) rc = seg(c, name, sname, sizeof sname, "field name", err);
-    if (rc) return rc;
-    if (n_vertices < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative vertex count");
-    snprintf(path, sizeof path, "/v1/grids/%s/fields/%s", sid, sname);
-    return put_floats(c, path, values, (size_t)n_vertices, generation, err);
+    return put_field(c, id, -1, name, values, n_vertices, generation, err);
 }
 
-int cvr_client_get_vertices(cvr_client_t *c, const char *id, float *xyz, int64_t n_vertices,
-                            uint64_t *generation, cvr_client_error_t *err)
+int cvr_client_put_block_field(cvr_client_t *c, const char *id, int block, const char *name, const float *values,
+                               int64_t n_vertices, uint64_t *generation, cvr_client_error_t *err)
 {
-    char sid[256], path[320];
-    int rc = seg(c, id, sid, sizeof sid, "grid id", err);
+    if (block < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative block index %d", block);
+    return put_field(c, id, block, name, values, n_vertices, generation, err);
+}
+
+static int get_vertices(cvr_client_t *c, const char *id, int block, float *xyz, int64_t n_vertices,
+                        uint64_t *generation, cvr_client_error_t *err)
+{
+    char path[400];
+    int rc = grid_path(c, id, block, "/vertices", path, sizeof path, err);
     if (rc) return rc;
-    snprintf(path, sizeof path, "/v1/grids/%s/vertices", sid);
     rc = http_do(c, "GET", path, NULL, NULL, 0, err);
     if (rc) return rc;
     size_t want = (size_t)n_vertices * 12;
@@ -567,6 +659,19 @@ int cvr_client_get_vertices(cvr_client_t *c, const char *id, float *xyz, int64_t
 #endif
     if (generation) *generation = c->hdr.has_generation ? c->hdr.generation : 0;
     return 0;
+}
+
+int cvr_client_get_vertices(cvr_client_t *c, const char *id, float *xyz, int64_t n_vertices,
+                            uint64_t *generation, cvr_client_error_t *err)
+{
+    return get_vertices(c, id, -1, xyz, n_vertices, generation, err);
+}
+
+int cvr_client_get_block_vertices(cvr_client_t *c, const char *id, int block, float *xyz, int64_t n_vertices,
+                                  uint64_t *generation, cvr_client_error_t *err)
+{
+    if (block < 0) return cvrc_set_err(err, CVR_EINVAL, 0, "negative block index %d", block);
+    return get_vertices(c, id, block, xyz, n_vertices, generation, err);
 }
 
 /* ---- render ----------------------------------------------------------- */

@@ -163,7 +163,7 @@ typedef struct render_opts {
 
 enum { OPT_FIELD = 2000, OPT_SIZE, OPT_AZ, OPT_EL, OPT_ZOOM, OPT_PRESET, OPT_TF, OPT_RANGE,
        OPT_UNIT, OPT_REQUEST, OPT_FRAMES, OPT_FPS, OPT_SHM, OPT_SHM_PREFIX, OPT_OUT, OPT_PLOT3D,
-       OPT_Q, OPT_KEEP, OPT_VERBOSE, OPT_PERIOD, OPT_INLINE };
+       OPT_Q, OPT_KEEP, OPT_VERBOSE, OPT_PERIOD, OPT_INLINE, OPT_BLOCK };
 
 #define RENDER_LONGOPTS                                                 \
     { "field", required_argument, NULL, OPT_FIELD },                    \
@@ -289,10 +289,13 @@ static void render_opts_finish(render_opts_t *r)
 
 /* ---- cvr grids -------------------------------------------------------- */
 
-static void print_grid(const cvr_grid_info_t *g, int verbose)
+/* One line per grid; verbose: bounds, shared memory, field ranges, and the
+ * blocks (blocks: NULL to leave them out). */
+static void print_grid(const cvr_grid_info_t *g, int verbose, const cvr_block_info_t *blocks, int nblocks)
 {
     char dims[48];
-    snprintf(dims, sizeof dims, "%dx%dx%d", g->dims[0], g->dims[1], g->dims[2]);
+    if (g->nblocks > 1) snprintf(dims, sizeof dims, "%d blocks", g->nblocks);
+    else snprintf(dims, sizeof dims, "%dx%dx%d", g->dims[0], g->dims[1], g->dims[2]);
     printf("%-20s %-14s gen %-6llu %10lld bytes  ", g->id, dims, (unsigned long long)g->generation,
            (long long)g->bytes);
     for (int f = 0; f < g->nfields; f++) printf("%s%s", f ? "," : "", g->fields[f]);
@@ -303,6 +306,11 @@ static void print_grid(const cvr_grid_info_t *g, int verbose)
     if (g->shm[0]) printf("  shared memory %s\n", g->shm);
     for (int f = 0; f < g->nfields; f++)
         printf("  %-20s [%g, %g]\n", g->fields[f], g->field_ranges[f][0], g->field_ranges[f][1]);
+    for (int b = 0; blocks && nblocks > 1 && b < nblocks; b++)
+        printf("  block %-3d %dx%dx%d, %lld vertices, gen %llu, bounds x [%g, %g] y [%g, %g] z [%g, %g], %s\n", b,
+               blocks[b].dims[0], blocks[b].dims[1], blocks[b].dims[2], (long long)blocks[b].n_vertices,
+               (unsigned long long)blocks[b].generation, blocks[b].bounds[0], blocks[b].bounds[1],
+               blocks[b].bounds[2], blocks[b].bounds[3], blocks[b].bounds[4], blocks[b].bounds[5], blocks[b].shm);
 }
 
 static int cmd_grids(globals_t *g, int argc, char **argv)
@@ -314,9 +322,10 @@ static int cmd_grids(globals_t *g, int argc, char **argv)
         if (c == 'h') {
             printf("usage: cvr grids [ID] [--server URL] [--token-file F]\n"
                    "\n"
-                   "List the daemon's grids, one line each: id, dims, generation, shared\n"
-                   "memory bytes, fields.  With ID, show that grid with its bounds, its\n"
-                   "shared-memory segment and its field ranges.\n"
+                   "List the daemon's grids, one line each: id, dims (or the number of blocks),\n"
+                   "generation, shared memory bytes, fields.  With ID, show that grid with its\n"
+                   "bounds, its shared-memory segment, its field ranges and, for a grid of\n"
+                   "several blocks, every block (dims, vertices, generation, bounds, segment).\n"
                    "\n"
                    "Options:\n" GLOBAL_HELP EXIT_HELP
                    "\nExample:\n"
@@ -332,14 +341,19 @@ static int cmd_grids(globals_t *g, int argc, char **argv)
     int rc = 0;
     if (optind < argc) {
         cvr_grid_info_t info;
-        if (cvr_client_get_grid(cl, argv[optind], &info, &e)) rc = fail(argv[optind], &e);
-        else print_grid(&info, 1);
+        cvr_block_info_t *blocks = NULL;
+        int nb = 0;
+        if (cvr_client_get_grid(cl, argv[optind], &info, &e) ||
+            cvr_client_get_blocks(cl, argv[optind], &blocks, &nb, &e))
+            rc = fail(argv[optind], &e);
+        else print_grid(&info, 1, blocks, nb);
+        free(blocks);
     } else {
         cvr_grid_info_t *v;
         int n;
         if (cvr_client_list_grids(cl, &v, &n, &e)) rc = fail("list grids", &e);
         else {
-            for (int i = 0; i < n; i++) print_grid(&v[i], 0);
+            for (int i = 0; i < n; i++) print_grid(&v[i], 0, NULL, 0);
             free(v);
         }
     }
@@ -352,27 +366,34 @@ static int cmd_grids(globals_t *g, int argc, char **argv)
 static int cmd_load(globals_t *g, int argc, char **argv)
 {
     static const struct option lo[] = { GLOBAL_LONGOPTS, { "plot3d", required_argument, NULL, OPT_PLOT3D },
-                                        { "q", required_argument, NULL, OPT_Q }, { 0 } };
+                                        { "q", required_argument, NULL, OPT_Q },
+                                        { "block", required_argument, NULL, OPT_BLOCK }, { 0 } };
     const char *xyz = NULL, *q = NULL;
+    long block = -1;
     int c;
     while ((c = getopt_long(argc, argv, ":h", lo, NULL)) != -1) {
         if (global_opt(g, c)) continue;
         if (c == OPT_PLOT3D) xyz = optarg;
         else if (c == OPT_Q) q = optarg;
-        else if (c == 'h') {
-            printf("usage: cvr load ID --plot3d XYZ [--q Q] [--server URL] [--token-file F]\n"
+        else if (c == OPT_BLOCK) {
+            if (parse_int(optarg, 0, CVR_PLOT3D_MAX_BLOCKS - 1, &block, "--block")) return 2;
+        } else if (c == 'h') {
+            printf("usage: cvr load ID --plot3d XYZ [--q Q] [--block K] [--server URL] [--token-file F]\n"
                    "\n"
                    "Load a PLOT3D grid (and the fields of its Q file) into the daemon as grid\n"
-                   "ID (1..%d characters of [A-Za-z0-9_.-]).  The daemon reads the files:\n"
-                   "paths are relative to its --data-dir and may not leave it.\n"
+                   "ID (1..%d characters of [A-Za-z0-9_.-]).  A multi-block file loads as one\n"
+                   "grid of all its blocks (at most %d), rendered as one volume.  The daemon\n"
+                   "reads the files: paths are relative to its --data-dir and may not leave it.\n"
                    "\n"
                    "Options:\n"
                    "  --plot3d XYZ         the grid file (required)\n"
                    "  --q Q                the solution file (default: none, a grid without fields)\n"
+                   "  --block K            only block K of a multi-block file, 0..%d (default:\n"
+                   "                       every block)\n"
                    GLOBAL_HELP EXIT_HELP
                    "\nExample:\n"
                    "  cvr load bluntfin --plot3d bluntfin/bluntfinxyz.bin --q bluntfin/bluntfinq.bin\n",
-                   CVR_ID_MAX);
+                   CVR_ID_MAX, CVR_MAX_BLOCKS, CVR_PLOT3D_MAX_BLOCKS - 1);
             return 0;
         } else return bad_opt(argv, c);
     }
@@ -385,8 +406,10 @@ static int cmd_load(globals_t *g, int argc, char **argv)
     int rc = 0;
     char what[128];
     snprintf(what, sizeof what, "load %s", argv[optind]);
-    if (cvr_client_load_plot3d(cl, argv[optind], xyz, q, &info, &e)) rc = fail(what, &e);
-    else print_grid(&info, 0);
+    rc = block < 0 ? cvr_client_load_plot3d(cl, argv[optind], xyz, q, &info, &e)
+                   : cvr_client_load_plot3d_block(cl, argv[optind], xyz, q, (int)block, &info, &e);
+    if (rc) rc = fail(what, &e);
+    else print_grid(&info, 0, NULL, 0);
     cvr_client_destroy(cl);
     return rc;
 }
@@ -567,8 +590,8 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
                    "Options:\n"
                    "  --frames N           number of frames (required)\n"
                    "  --fps F              pace the frames at F per second (default: flat out)\n"
-                   "  --shm                publish through the grid's shared-memory segment\n"
-                   "                       (default: a binary PUT per frame)\n"
+                   "  --shm                publish through the grid's shared-memory segments\n"
+                   "                       (one per block; default: a binary PUT per frame)\n"
                    "  --inline             send the vertices with the render request (multipart: one\n"
                    "                       round trip per frame) instead of a binary PUT\n"
                    "  --shm-prefix P       the daemon's --shm-prefix (default: the segment the\n"
@@ -596,7 +619,9 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
     }
     const char *id = argv[optind];
     cvr_client_t *cl = NULL;
-    cvr_shm_writer_t *w = NULL;
+    cvr_shm_writer_t *ws[CVR_MAX_BLOCKS] = { 0 }, *w = NULL;   /* w: block 0's, the shm flag */
+    cvr_block_info_t *blocks = NULL;
+    int nb = 0;
     float *rest = NULL, *cur = NULL;
     double *lat = NULL;
     cvr_client_error_t e;
@@ -615,17 +640,25 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         goto out;
     }
     if (use_shm) {
-        /* The daemon names the segment in GRID "shm"; --shm-prefix overrides. */
-        int arc = !shm_prefix && info.shm[0] ? cvr_shm_writer_attach_name(info.shm, &w, &e)
-                                             : cvr_shm_writer_attach(shm_prefix, id, &w, &e);
-        if (arc) { rc = fail(what, &e); goto out; }
-        if (cvr_shm_writer_n_vertices(w) != n) {
-            fprintf(stderr, "%s: %s: shared memory holds %lld vertices, the daemon says %lld\n",
-                    prog_cmd, what, (long long)cvr_shm_writer_n_vertices(w), (long long)n);
-            rc = 1;
-            goto out;
+        /* One segment per block, each published on its own.  The daemon
+         * names the segments in GRID "blocks"; --shm-prefix overrides. */
+        if (cvr_client_get_blocks(cl, id, &blocks, &nb, &e)) { rc = fail(what, &e); goto out; }
+        int64_t at = 0;
+        for (int b = 0; b < nb; b++) {
+            int arc = !shm_prefix && blocks[b].shm[0] ? cvr_shm_writer_attach_name(blocks[b].shm, &ws[b], &e)
+                                                      : cvr_shm_writer_attach_block(shm_prefix, id, b, &ws[b], &e);
+            if (arc) { rc = fail(what, &e); goto out; }
+            const int64_t nv = cvr_shm_writer_n_vertices(ws[b]);
+            if (nv != blocks[b].n_vertices || at + nv > n) {
+                fprintf(stderr, "%s: %s: shared memory of block %d holds %lld vertices, the daemon says %lld\n",
+                        prog_cmd, what, b, (long long)nv, (long long)blocks[b].n_vertices);
+                rc = 1;
+                goto out;
+            }
+            if (cvr_shm_writer_read_vertices(ws[b], rest + 3 * at, &e)) { rc = fail(what, &e); goto out; }
+            at += nv;
         }
-        if (cvr_shm_writer_read_vertices(w, rest, &e)) { rc = fail(what, &e); goto out; }
+        w = ws[0];
     } else if (cvr_client_get_vertices(cl, id, rest, n, NULL, &e)) {
         rc = fail(what, &e);
         goto out;
@@ -640,12 +673,29 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         double t0 = cvr_now_ms();
         uint64_t gen = 0;
         int err_rc;
-        if (w) {
+        if (w && nb == 1) {
             float *back;
             err_rc = cvr_shm_writer_begin(w, &back, &e);
             if (!err_rc) {
                 cvr_sim_frame(&sim, (int)f, back);   /* straight into the back buffer */
                 err_rc = cvr_shm_writer_commit(w, &gen, &e);
+            }
+        } else if (w) {   /* every block's part of the frame into its own segment */
+            cvr_sim_frame(&sim, (int)f, cur);
+            err_rc = 0;
+            gen = 1;   /* the grid's generation: 1 + the sum of (block generation - 1) */
+            const float *part = cur;
+            for (int b = 0; b < nb && !err_rc; b++) {
+                float *back;
+                uint64_t gb = 0;
+                const int64_t nv = cvr_shm_writer_n_vertices(ws[b]);
+                err_rc = cvr_shm_writer_begin(ws[b], &back, &e);
+                if (!err_rc) {
+                    memcpy(back, part, (size_t)nv * 12);
+                    err_rc = cvr_shm_writer_commit(ws[b], &gb, &e);
+                }
+                gen += gb - 1;
+                part += 3 * nv;
             }
         } else if (use_inline) {   /* deformation travels with the render request */
             cvr_sim_frame(&sim, (int)f, cur);
@@ -701,12 +751,16 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
            percentile(lat, (int)frames, 90), percentile(lat, (int)frames, 99),
            (unsigned long long)first_gen, (unsigned long long)last_gen);
     if (!keep) {   /* put the rest shape back, the same way it was streamed */
-        int err_rc = w ? cvr_shm_writer_publish(w, rest, NULL, &e)
-                       : cvr_client_put_vertices(cl, id, rest, n, NULL, &e);
+        int err_rc = 0;
+        const float *part = rest;
+        for (int b = 0; w && b < nb && !err_rc; part += 3 * cvr_shm_writer_n_vertices(ws[b]), b++)
+            err_rc = cvr_shm_writer_publish(ws[b], part, NULL, &e);
+        if (!w) err_rc = cvr_client_put_vertices(cl, id, rest, n, NULL, &e);
         if (err_rc) rc = fail(what, &e);
     }
 out:
-    cvr_shm_writer_detach(w);
+    for (int b = 0; b < nb; b++) cvr_shm_writer_detach(ws[b]);
+    free(blocks);
     cvr_client_destroy(cl);
     free(rest);
     free(cur);

@@ -62,8 +62,8 @@ int  cvr_client_health(cvr_client_t *c, cvr_client_error_t *err);
 
 typedef struct cvr_grid_info {
     char     id[CVR_CLIENT_ID_MAX];
-    int32_t  dims[3];
-    int64_t  n_vertices;                           /* ni*nj*nk */
+    int32_t  dims[3];                              /* the grid's; block 0's when it has several */
+    int64_t  n_vertices;                           /* ni*nj*nk; all blocks' together */
     int      nfields;
     char     fields[CVR_CLIENT_MAX_FIELDS][CVR_CLIENT_NAME_MAX];
     double   field_ranges[CVR_CLIENT_MAX_FIELDS][2];  /* [lo, hi]; 0,0 if not sent */
@@ -71,7 +71,17 @@ typedef struct cvr_grid_info {
     uint64_t generation;
     int64_t  bytes;
     char     shm[128];                             /* shared-memory object name, or "" if not sent */
+    int      nblocks;                              /* 1, or the blocks of a multi-block grid */
 } cvr_grid_info_t;
+
+/* One block of a grid (GRID "blocks", proto/API.md). */
+typedef struct cvr_block_info {
+    int32_t  dims[3];
+    int64_t  n_vertices;
+    double   bounds[6];
+    uint64_t generation;                           /* the block's own (its segment's) */
+    char     shm[160];                             /* its shared-memory object, "/cvrd-wing@2" */
+} cvr_block_info_t;
 
 /* GET /v1/grids.  *out is a malloc'd array of *n (caller frees with free()). */
 int cvr_client_list_grids(cvr_client_t *c, cvr_grid_info_t **out, int *n, cvr_client_error_t *err);
@@ -83,27 +93,46 @@ int cvr_client_get_grid(cvr_client_t *c, const char *id, cvr_grid_info_t *out,
 int cvr_client_create_grid_json(cvr_client_t *c, const char *json, cvr_grid_info_t *info,
                                 cvr_client_error_t *err);
 /* POST /v1/grids {"id", "plot3d": {"xyz", "q"}}: paths relative to the
- * daemon's --data-dir.  q may be NULL. */
+ * daemon's --data-dir.  q may be NULL.  A multi-block file gives a grid of
+ * all its blocks; _block loads block `block` alone (< 0: all). */
 int cvr_client_load_plot3d(cvr_client_t *c, const char *id, const char *xyz, const char *q,
                            cvr_grid_info_t *info, cvr_client_error_t *err);
+int cvr_client_load_plot3d_block(cvr_client_t *c, const char *id, const char *xyz, const char *q, int block,
+                                 cvr_grid_info_t *info, cvr_client_error_t *err);
 /* POST /v1/grids {"id", "dims", "fields"}: an empty grid to fill by PUT. */
 int cvr_client_create_empty(cvr_client_t *c, const char *id, const int32_t dims[3], int nfields,
                             const char *const *field_names, cvr_grid_info_t *info,
                             cvr_client_error_t *err);
+/* GET /v1/grids/{id}: the grid's blocks, in block order.  *out is a
+ * malloc'd array of *n (caller frees with free()). */
+int cvr_client_get_blocks(cvr_client_t *c, const char *id, cvr_block_info_t **out, int *n,
+                          cvr_client_error_t *err);
 /* DELETE /v1/grids/{id} (also removes its shared memory). */
 int cvr_client_delete_grid(cvr_client_t *c, const char *id, cvr_client_error_t *err);
 
-/* PUT /v1/grids/{id}/vertices: xyz holds 3*n_vertices floats.  *generation
- * (may be NULL) gets the new generation. */
+/* PUT /v1/grids/{id}/vertices: xyz holds 3*n_vertices floats (a grid of
+ * several blocks: every block's, in block order).  *generation (may be
+ * NULL) gets the grid's new generation. */
 int cvr_client_put_vertices(cvr_client_t *c, const char *id, const float *xyz, int64_t n_vertices,
                             uint64_t *generation, cvr_client_error_t *err);
 /* PUT /v1/grids/{id}/fields/{name}: values holds n_vertices floats. */
 int cvr_client_put_field(cvr_client_t *c, const char *id, const char *name, const float *values,
                          int64_t n_vertices, uint64_t *generation, cvr_client_error_t *err);
 /* GET /v1/grids/{id}/vertices (octet-stream): the current positions into
- * xyz[3*n_vertices].  CVR_ESIZE if the server sends another length. */
+ * xyz[3*n_vertices] (every block's, in block order).  CVR_ESIZE if the
+ * server sends another length. */
 int cvr_client_get_vertices(cvr_client_t *c, const char *id, float *xyz, int64_t n_vertices,
                             uint64_t *generation, cvr_client_error_t *err);
+/* The same for one block of a grid (/v1/grids/{id}/blocks/{block}/...):
+ * n_vertices is the block's.  A new field name cannot be given for one
+ * block alone (the blocks keep the same fields): put it for all. */
+int cvr_client_put_block_vertices(cvr_client_t *c, const char *id, int block, const float *xyz,
+                                  int64_t n_vertices, uint64_t *generation, cvr_client_error_t *err);
+int cvr_client_put_block_field(cvr_client_t *c, const char *id, int block, const char *name,
+                               const float *values, int64_t n_vertices, uint64_t *generation,
+                               cvr_client_error_t *err);
+int cvr_client_get_block_vertices(cvr_client_t *c, const char *id, int block, float *xyz,
+                                  int64_t n_vertices, uint64_t *generation, cvr_client_error_t *err);
 
 /* ---- render ----------------------------------------------------------- */
 
@@ -177,13 +206,22 @@ typedef struct cvr_shm_writer cvr_shm_writer_t;
  * "/cvrd-") read-write and check its magic and version.  CVR_ENOTFOUND if
  * there is no such segment, CVR_EVERSION for another layout version,
  * CVR_EFORBIDDEN for a segment of another user or writable by others (the
- * simulator must run as the daemon's user). */
+ * simulator must run as the daemon's user).  For a grid of several blocks
+ * that is block 0. */
 int  cvr_shm_writer_attach(const char *shm_prefix, const char *id, cvr_shm_writer_t **out,
                            cvr_client_error_t *err);
+/* Block `block` of grid id: its own segment ({prefix}{id}@{block} after
+ * block 0), with its own lock and generation, so a simulator process that
+ * holds one block publishes it alone.  CVR_ENOTFOUND if the grid has no
+ * such block. */
+int  cvr_shm_writer_attach_block(const char *shm_prefix, const char *id, int block, cvr_shm_writer_t **out,
+                                 cvr_client_error_t *err);
 /* Same, by the object's full name (GRID "shm", e.g. "/cvrd-bluntfin"). */
 int  cvr_shm_writer_attach_name(const char *name, cvr_shm_writer_t **out, cvr_client_error_t *err);
 void cvr_shm_writer_detach(cvr_shm_writer_t *w);       /* NULL is a no-op */
-void cvr_shm_writer_dims(const cvr_shm_writer_t *w, int32_t dims[3]);
+void cvr_shm_writer_dims(const cvr_shm_writer_t *w, int32_t dims[3]);   /* of its block */
+/* Which block of how many the segment is (0 of 1 for a single-block grid). */
+int  cvr_shm_writer_block(const cvr_shm_writer_t *w, int *nblocks);
 int64_t  cvr_shm_writer_n_vertices(const cvr_shm_writer_t *w);
 uint64_t cvr_shm_writer_generation(const cvr_shm_writer_t *w);   /* last published */
 /* Copy the currently published positions into xyz[3*n]. */

@@ -40,16 +40,31 @@ static int code_of(int shm_rc)
     }
 }
 
-int cvr_shm_writer_attach(const char *prefix, const char *id, cvr_shm_writer_t **out,
-                          cvr_client_error_t *err)
+int cvr_shm_writer_attach_block(const char *prefix, const char *id, int block, cvr_shm_writer_t **out,
+                                cvr_client_error_t *err)
 {
     if (!prefix || !*prefix) prefix = getenv("CVR_SHM_PREFIX");
     if (!prefix || !*prefix) prefix = CVR_CLIENT_DEFAULT_SHM_PREFIX;
-    if (!id || !*id || strchr(id, '/')) return cvrc_set_err(err, CVR_EINVAL, 0, "bad grid id '%s'", id ? id : "");
+    if (!id || !*id || strchr(id, '/') || strchr(id, '@'))
+        return cvrc_set_err(err, CVR_EINVAL, 0, "bad grid id '%s'", id ? id : "");
+    if (block < 0 || block >= CVR_MAX_BLOCKS)
+        return cvrc_set_err(err, CVR_EINVAL, 0, "block %d outside 0..%d", block, CVR_MAX_BLOCKS - 1);
     char name[256];
-    if ((size_t)snprintf(name, sizeof name, "%s%s", prefix, id) >= sizeof name)
+    if (cvr_shm_block_name(prefix, id, block, name, sizeof name))
         return cvrc_set_err(err, CVR_EINVAL, 0, "shared-memory name too long");
-    return cvr_shm_writer_attach_name(name, out, err);
+    int rc = cvr_shm_writer_attach_name(name, out, err);
+    if (!rc && (int)(*out)->shm->block != block) {   /* a segment of that name, not that block */
+        cvr_shm_writer_detach(*out);
+        *out = NULL;
+        return cvrc_set_err(err, CVR_EFORMAT, 0, "shared memory %s is not block %d of grid '%s'", name, block, id);
+    }
+    return rc;
+}
+
+int cvr_shm_writer_attach(const char *prefix, const char *id, cvr_shm_writer_t **out,
+                          cvr_client_error_t *err)
+{
+    return cvr_shm_writer_attach_block(prefix, id, 0, out, err);
 }
 
 int cvr_shm_writer_attach_name(const char *name, cvr_shm_writer_t **out, cvr_client_error_t *err)
@@ -84,6 +99,12 @@ void cvr_shm_writer_detach(cvr_shm_writer_t *w)
 void cvr_shm_writer_dims(const cvr_shm_writer_t *w, int32_t dims[3])
 {
     for (int a = 0; a < 3; a++) dims[a] = w->shm->dims[a];
+}
+
+int cvr_shm_writer_block(const cvr_shm_writer_t *w, int *nblocks)
+{
+    if (nblocks) *nblocks = (int)w->shm->nblocks;
+    return (int)w->shm->block;
 }
 
 int64_t cvr_shm_writer_n_vertices(const cvr_shm_writer_t *w) { return w->shm->n_vertices; }

@@ -297,7 +297,10 @@ static int load_one(const cvr_grid_source_t *src, const char *base_dir, int conf
         if (src->q[0] && (rc = cvr_confine_path(base_dir, src->q, confine, g, q, err))) return rc;
         cvr_plot3d_opts_t o = src->p3d;
         o.max_vertices = max_vertices;
-        return cvr_plot3d_load_blocks(xyz, src->q[0] ? q : NULL, &o, out, err);
+        rc = cvr_plot3d_load_blocks(xyz, src->q[0] ? q : NULL, &o, out, err);
+        if (rc && err && !strcmp(err->field, "block"))   /* the reader names its option: say where it is */
+            snprintf(err->field, sizeof err->field, "%splot3d.block", src->at);
+        return rc;
     }
     case CVR_GRIDSRC_GENERATOR: {
         int count;
