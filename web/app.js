@@ -125,7 +125,7 @@
       state.grids.forEach(function (g) {
         var o = document.createElement("option");
         o.value = g.id;
-        o.textContent = g.id + " (" + g.dims.join("x") + ")";
+        o.textContent = g.id + " (" + gridShape(g) + ")";
         el.grid.appendChild(o);
       });
       if (!state.grids.length) {
@@ -139,9 +139,34 @@
     }).catch(function (e) { showError(e, "list grids"); });
   }
 
+  /* "40x32x32" for one block, "8 blocks" for several. */
+  function gridShape(g) {
+    var blocks = g.blocks || [];
+    if (blocks.length > 1) return blocks.length + " blocks";
+    return (g.dims || (blocks[0] && blocks[0].dims) || []).join("x");
+  }
+
+  /* The info panel: vertex count and the blocks (a grid of several blocks
+   * renders as one volume; each is listed with its dims). */
+  function showGridInfo(g) {
+    var blocks = g.blocks || [];
+    $("g-vertices").textContent = g.vertices !== undefined ? g.vertices : "-";
+    $("g-nblocks").textContent = blocks.length || 1;
+    var list = $("g-blocks");
+    list.innerHTML = "";
+    if (blocks.length < 2) return;
+    blocks.forEach(function (b, i) {
+      var li = document.createElement("li");
+      li.textContent = b.dims.join("x") + ", " + b.vertices + " vertices";
+      li.dataset.block = i;
+      list.appendChild(li);
+    });
+  }
+
   function selectGrid(g, field) {
     var changed = !state.grid || state.grid.id !== g.id;
     state.grid = g;
+    showGridInfo(g);
     el.field.innerHTML = "";
     (g.fields || []).forEach(function (f) {
       var o = document.createElement("option");

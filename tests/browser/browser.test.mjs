@@ -3,7 +3,8 @@
 // Starts cvrd on a free 127.0.0.1 port with a private --shm-prefix and the
 // source tree's web/ directory, creates a generated grid, then drives the page:
 // first image, orbit drag, TF edit, a bad request's server message, follow
-// mode picking up `cvr stream`, and the token flow (a second daemon with
+// mode picking up `cvr stream`, a grid of several blocks (listed, rendered as
+// the one-block grid is), and the token flow (a second daemon with
 // --token-file).  Screenshots go to $CVR_BROWSER_OUT (the build directory).
 // Env: CVRD, CVR (binaries), CVR_SOURCE_ROOT, CVR_BROWSER_OUT.
 import { test, before, after } from "node:test";
@@ -307,6 +308,50 @@ test("a bad request shows the server's JSON error message", async () => {
   await page.dispatchEvent("#unit-distance", "change");
   await settledAfter(before.seq);
   assert.equal(await page.isHidden("#error"), true, "the error clears after a good render");
+});
+
+test("a grid of several blocks is listed with its blocks and renders as the one-block grid", async () => {
+  const BLOCKS = `${GRID}_blocks`;
+  const r = await fetch(base + "/v1/grids", {
+    method: "POST", headers: { "Content-Type": "application/json" },
+    body: JSON.stringify({ id: BLOCKS, generator: { name: "warped_box", dims: [24, 20, 16], blocks: [2, 2, 1] } }),
+  });
+  assert.equal(r.status, 201, `POST /v1/grids (blocks): ${r.status} ${await r.text()}`);
+  await page.goto(`${base}/#grid=${BLOCKS}&field=scalar`);
+  await page.reload();
+  const s = await settledAfter(0);
+  assert.equal(await page.inputValue("#grid"), BLOCKS);
+  assert.match(await page.textContent(`#grid option[value="${BLOCKS}"]`), /4 blocks/, "the menu says how many blocks");
+  assert.equal(await page.textContent("#g-nblocks"), "4", "the info panel counts the blocks");
+  const items = await page.$$eval("#g-blocks li", (ls) => ls.map((l) => l.textContent));
+  assert.equal(items.length, 4, `the info panel lists every block: ${items}`);
+  for (const t of items) assert.match(t, /^\d+x\d+x\d+, \d+ vertices$/);
+  assert.ok(s.opaque > 0.02, `the image shows the grid (opaque fraction ${s.opaque})`);
+  // The same request for the one-block grid: the images agree within 1/255
+  // (on an opaque background: the canvas keeps premultiplied pixels, which
+  // would magnify a difference of one in a faint pixel).
+  const diff = await page.evaluate(async (ids) => {
+    const body = JSON.stringify({ ...window.cvr.state.lastBody, background: [0, 0, 0, 1] });
+    const px = async (id) => {
+      const b = await (await fetch(`/v1/grids/${id}/render`, { method: "POST", body,
+        headers: { "Content-Type": "application/json" } })).blob();
+      const bmp = await createImageBitmap(b);
+      const cv = new OffscreenCanvas(bmp.width, bmp.height), cx = cv.getContext("2d");
+      cx.drawImage(bmp, 0, 0);
+      return cx.getImageData(0, 0, bmp.width, bmp.height).data;
+    };
+    const a = await px(ids[0]), b = await px(ids[1]);
+    let m = 0;
+    for (let i = 0; i < a.length; i++) m = Math.max(m, Math.abs(a[i] - b[i]));
+    return { m, n: a.length === b.length, body };
+  }, [GRID, BLOCKS]);
+  assert.ok(diff.n, "same image size");
+  assert.ok(diff.m <= 1, `the blocks render as the one-block grid (max channel difference ${diff.m}; request ${diff.body})`);
+  await shot("05-blocks");
+  await page.goto(`${base}/#grid=${GRID}&field=scalar`);
+  await page.reload();
+  await settledAfter(0);
+  await fetch(`${base}/v1/grids/${BLOCKS}`, { method: "DELETE" });
 });
 
 test("follow mode picks up the generations pushed by `cvr stream`", async () => {
