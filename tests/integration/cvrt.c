@@ -7,10 +7,20 @@
  *                              exit 1 if absent or FILE is not JSON
  *   cvrt pnghash FILE          "WxH HASH" of the decoded RGBA pixels
  *   cvrt pngdiff A B           number of differing pixels (exit 1 if sizes differ)
+ *   cvrt pngmaxdiff A B        the largest difference of any channel of any pixel, then
+ *                              "x,y" of up to 5 pixels that differ by more than 1
  *   cvrt pngalpha FILE         count of pixels with alpha > 0
  *   cvrt floats N VALUE OUT    N float32 (little-endian) equal to VALUE ("nan", "inf" ok)
  *   cvrt shift IN OUT DX DY DZ add (DX,DY,DZ) to every xyz triple of a float32 file
  *   cvrt tojson IN KEY OUT     {"KEY": [floats of IN]}
+ *   cvrt p3d GEN NI NJ NK BI BJ BK be|le iblank|noiblank XYZ Q
+ *                              write generator GEN (NI x NJ x NK, a hole when
+ *                              iblank) as a PLOT3D XYZ + Q file pair, split
+ *                              into BI x BJ x BK blocks (split faces held by
+ *                              both blocks, IBLANK -n there: "block n also
+ *                              holds it"); 1 1 1 writes a single-block file.
+ *                              Q: density 1 + scalar, momentum (linear, 0.5,
+ *                              -0.25), energy 3 + scalar.
  */
 #include <errno.h>
 #include <jansson.h>
@@ -20,6 +30,9 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "blocks.h"
+#include "gen.h"
+#include "p3d_synth.h"
 #include "pngdec.h"
 
 static void *slurp(const char *path, size_t *len)
@@ -124,6 +137,35 @@ static int cmd_pngdiff(const char *a, const char *b)
     return 0;
 }
 
+static int cmd_pngmaxdiff(const char *a, const char *b)
+{
+    cvr_image_t x, y;
+    if (load_png(a, &x)) return 2;
+    if (load_png(b, &y)) return 2;
+    if (x.width != y.width || x.height != y.height) {
+        printf("size %dx%d vs %dx%d\n", x.width, x.height, y.width, y.height);
+        return 1;
+    }
+    int m = 0, shown = 0;
+    char where[128] = "";
+    for (long p = 0; p < (long)x.width * x.height; p++) {
+        int d = 0;
+        for (int c = 0; c < 4; c++) {
+            int e = abs((int)x.rgba8[4 * p + c] - (int)y.rgba8[4 * p + c]);
+            if (e > d) d = e;
+        }
+        if (d > m) m = d;
+        if (d > 1 && shown++ < 5) {
+            size_t l = strlen(where);
+            snprintf(where + l, sizeof where - l, " %ld,%ld", p % x.width, p / x.width);
+        }
+    }
+    printf("%d%s\n", m, where);
+    cvr_image_free(&x);
+    cvr_image_free(&y);
+    return 0;
+}
+
 static int cmd_pngalpha(const char *file)
 {
     cvr_image_t im;
@@ -173,16 +215,82 @@ static int cmd_tojson(const char *in, const char *key, const char *out)
     return fclose(f) ? 1 : 0;
 }
 
+static int write_file(const char *path, const p3s_buf_t *b)
+{
+    FILE *f = fopen(path, "wb");
+    if (!f || fwrite(b->p, 1, b->len, f) != b->len) {
+        if (f) fclose(f);
+        return 1;
+    }
+    return fclose(f) ? 1 : 0;
+}
+
+static int cmd_p3d(char **a)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    for (int k = 0; k < 3; k++) go.dims[k] = atoi(a[1 + k]);
+    const int32_t parts[3] = { atoi(a[4]), atoi(a[5]), atoi(a[6]) };
+    const int be = !strcmp(a[7], "be"), ib = !strcmp(a[8], "iblank");
+    go.hole = ib;
+    cvr_grid_t *g;
+    cvr_blocks_t set;
+    cvr_err_t e;
+    if (cvr_generate(a[0], &go, &g, &e) || cvr_blocks_split(g, parts, "split", &set, &e)) {
+        fprintf(stderr, "cvrt p3d: %s\n", e.msg);
+        return 1;
+    }
+    const int nb = set.n;
+    p3s_block_t *blk = calloc((size_t)nb, sizeof *blk);
+    for (int b = 0; b < nb; b++) {
+        const cvr_grid_t *k = set.b[b];
+        const int bidx[3] = { b % parts[0], (b / parts[0]) % parts[1], b / (parts[0] * parts[1]) };
+        p3s_block_make(&blk[b], k->dims[0], k->dims[1], k->dims[2], (uint32_t)b);
+        for (int64_t v = 0; v < k->n_vertices; v++) {
+            for (int x = 0; x < 3; x++) blk[b].xyz[x][v] = k->xyz[3 * v + x];
+            const double sc = k->fields[0].values[v], lin = k->fields[1].values[v];
+            blk[b].q[0][v] = 1.0 + sc, blk[b].q[1][v] = lin, blk[b].q[2][v] = 0.5, blk[b].q[3][v] = -0.25;
+            blk[b].q[4][v] = 3.0 + sc;
+            blk[b].ib[v] = k->blank && !k->blank[v] ? 0 : 1;
+            /* a vertex on a split face: the neighbouring block (1-based) holds it too */
+            const int idx[3] = { (int)(v % k->dims[0]), (int)(v / k->dims[0] % k->dims[1]),
+                                 (int)(v / ((int64_t)k->dims[0] * k->dims[1])) };
+            for (int x = 0; x < 3 && blk[b].ib[v]; x++) {
+                int nbr = -1;
+                if (idx[x] == 0 && bidx[x] > 0) nbr = b - (x == 0 ? 1 : x == 1 ? parts[0] : parts[0] * parts[1]);
+                if (idx[x] == k->dims[x] - 1 && bidx[x] < parts[x] - 1)
+                    nbr = b + (x == 0 ? 1 : x == 1 ? parts[0] : parts[0] * parts[1]);
+                if (nbr >= 0) blk[b].ib[v] = -(nbr + 1);
+            }
+        }
+    }
+    p3s_enc_t enc = { .be = be, .multi = nb > 1, .prec = 4, .iblank = ib };
+    p3s_buf_t x = { 0 }, q = { 0 };
+    p3s_write_xyz(&x, &enc, blk, nb);
+    enc.iblank = 0;
+    p3s_write_q(&q, &enc, blk, nb);
+    int rc = write_file(a[9], &x) || write_file(a[10], &q);
+    if (rc) fprintf(stderr, "cvrt p3d: cannot write %s / %s\n", a[9], a[10]);
+    for (int b = 0; b < nb; b++) p3s_block_free(&blk[b]);
+    free(blk), free(x.p), free(q.p);
+    cvr_blocks_free(&set);
+    cvr_grid_destroy(g);
+    return rc;
+}
+
 int main(int argc, char **argv)
 {
     if (argc == 4 && !strcmp(argv[1], "json")) return cmd_json(argv[2], argv[3]);
     if (argc == 3 && !strcmp(argv[1], "pnghash")) return cmd_pnghash(argv[2]);
     if (argc == 4 && !strcmp(argv[1], "pngdiff")) return cmd_pngdiff(argv[2], argv[3]);
     if (argc == 3 && !strcmp(argv[1], "pngalpha")) return cmd_pngalpha(argv[2]);
+    if (argc == 4 && !strcmp(argv[1], "pngmaxdiff")) return cmd_pngmaxdiff(argv[2], argv[3]);
     if (argc == 5 && !strcmp(argv[1], "floats")) return cmd_floats(argv[2], argv[3], argv[4]);
     if (argc == 7 && !strcmp(argv[1], "shift")) return cmd_shift(argv[2], argv[3], argv[4], argv[5], argv[6]);
     if (argc == 5 && !strcmp(argv[1], "tojson")) return cmd_tojson(argv[2], argv[3], argv[4]);
-    fprintf(stderr, "usage: cvrt json FILE PATH | pnghash FILE | pngdiff A B | pngalpha FILE |\n"
-                    "       floats N VALUE OUT | shift IN OUT DX DY DZ | tojson IN KEY OUT\n");
+    if (argc == 13 && !strcmp(argv[1], "p3d")) return cmd_p3d(argv + 2);
+    fprintf(stderr, "usage: cvrt json FILE PATH | pnghash FILE | pngdiff A B | pngmaxdiff A B | pngalpha FILE |\n"
+                    "       floats N VALUE OUT | shift IN OUT DX DY DZ | tojson IN KEY OUT |\n"
+                    "       p3d GEN NI NJ NK BI BJ BK be|le iblank|noiblank XYZ Q\n");
     return 2;
 }
