@@ -7,8 +7,9 @@
  *                              exit 1 if absent or FILE is not JSON
  *   cvrt pnghash FILE          "WxH HASH" of the decoded RGBA pixels
  *   cvrt pngdiff A B           number of differing pixels (exit 1 if sizes differ)
- *   cvrt pngmaxdiff A B        the largest difference of any channel of any pixel, then
- *                              "x,y" of up to 5 pixels that differ by more than 1
+ *   cvrt pngmaxdiff A B        the largest difference of any channel of any pixel, the
+ *                              number of pixels that differ by more than 1, then "x,y"
+ *                              of up to 5 of them
  *   cvrt pngalpha FILE         count of pixels with alpha > 0
  *   cvrt floats N VALUE OUT    N float32 (little-endian) equal to VALUE ("nan", "inf" ok)
  *   cvrt shift IN OUT DX DY DZ add (DX,DY,DZ) to every xyz triple of a float32 file
@@ -21,6 +22,9 @@
  *                              holds it"); 1 1 1 writes a single-block file.
  *                              Q: density 1 + scalar, momentum (linear, 0.5,
  *                              -0.25), energy 3 + scalar.
+ *                              GEN "file:XYZ:Q" (NI NJ NK ignored): block 0
+ *                              of that PLOT3D pair instead, its own Q arrays
+ *                              (and IBLANK, with iblank).
  */
 #include <errno.h>
 #include <jansson.h>
@@ -33,6 +37,7 @@
 #include "blocks.h"
 #include "gen.h"
 #include "p3d_synth.h"
+#include "plot3d.h"
 #include "pngdec.h"
 
 static void *slurp(const char *path, size_t *len)
@@ -160,7 +165,7 @@ static int cmd_pngmaxdiff(const char *a, const char *b)
             snprintf(where + l, sizeof where - l, " %ld,%ld", p % x.width, p / x.width);
         }
     }
-    printf("%d%s\n", m, where);
+    printf("%d %d%s\n", m, shown, where);
     cvr_image_free(&x);
     cvr_image_free(&y);
     return 0;
@@ -233,10 +238,23 @@ static int cmd_p3d(char **a)
     const int32_t parts[3] = { atoi(a[4]), atoi(a[5]), atoi(a[6]) };
     const int be = !strcmp(a[7], "be"), ib = !strcmp(a[8], "iblank");
     go.hole = ib;
-    cvr_grid_t *g;
+    cvr_grid_t *g = NULL;
     cvr_blocks_t set;
     cvr_err_t e;
-    if (cvr_generate(a[0], &go, &g, &e) || cvr_blocks_split(g, parts, "split", &set, &e)) {
+    const int file = !strncmp(a[0], "file:", 5);
+    int rc;
+    if (file) {   /* "file:XYZ:Q" */
+        char path[2048];
+        snprintf(path, sizeof path, "%s", a[0] + 5);
+        char *q = strchr(path, ':');
+        if (q) *q++ = '\0';
+        cvr_plot3d_opts_t po = { .block = 0, .iblank = ib ? CVR_IBLANK_HONOR : CVR_IBLANK_IGNORE };
+        rc = cvr_plot3d_load(path, q, &po, &g, &e);
+        if (!rc && (!q || g->nfields < 5)) rc = cvr_err_set(&e, CVR_EINVAL, "", "file: needs XYZ:Q");
+    } else {
+        rc = cvr_generate(a[0], &go, &g, &e);
+    }
+    if (rc || cvr_blocks_split(g, parts, "split", &set, &e)) {
         fprintf(stderr, "cvrt p3d: %s\n", e.msg);
         return 1;
     }
@@ -248,9 +266,13 @@ static int cmd_p3d(char **a)
         p3s_block_make(&blk[b], k->dims[0], k->dims[1], k->dims[2], (uint32_t)b);
         for (int64_t v = 0; v < k->n_vertices; v++) {
             for (int x = 0; x < 3; x++) blk[b].xyz[x][v] = k->xyz[3 * v + x];
-            const double sc = k->fields[0].values[v], lin = k->fields[1].values[v];
-            blk[b].q[0][v] = 1.0 + sc, blk[b].q[1][v] = lin, blk[b].q[2][v] = 0.5, blk[b].q[3][v] = -0.25;
-            blk[b].q[4][v] = 3.0 + sc;
+            if (file) {   /* density, momentum, energy: the file's own */
+                for (int i = 0; i < 5; i++) blk[b].q[i][v] = k->fields[i].values[v];
+            } else {
+                const double sc = k->fields[0].values[v], lin = k->fields[1].values[v];
+                blk[b].q[0][v] = 1.0 + sc, blk[b].q[1][v] = lin, blk[b].q[2][v] = 0.5, blk[b].q[3][v] = -0.25;
+                blk[b].q[4][v] = 3.0 + sc;
+            }
             blk[b].ib[v] = k->blank && !k->blank[v] ? 0 : 1;
             /* a vertex on a split face: the neighbouring block (1-based) holds it too */
             const int idx[3] = { (int)(v % k->dims[0]), (int)(v / k->dims[0] % k->dims[1]),
@@ -269,7 +291,7 @@ static int cmd_p3d(char **a)
     p3s_write_xyz(&x, &enc, blk, nb);
     enc.iblank = 0;
     p3s_write_q(&q, &enc, blk, nb);
-    int rc = write_file(a[9], &x) || write_file(a[10], &q);
+    rc = write_file(a[9], &x) || write_file(a[10], &q);
     if (rc) fprintf(stderr, "cvrt p3d: cannot write %s / %s\n", a[9], a[10]);
     for (int b = 0; b < nb; b++) p3s_block_free(&blk[b]);
     free(blk), free(x.p), free(q.p);

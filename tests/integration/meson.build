@@ -47,6 +47,12 @@ test('badinput', bash,
   args : [files('badinput.sh'), cvrd, cvrt, meson.current_build_dir() / 'badinput.work'],
   depends : [cvrd, cvrt], suite : 'integration', env : test_env, timeout : 300,
   is_parallel : false)
+# Grids of several blocks through curl, cvr and cvrd render: split renders
+# equal the unsplit one, per-block and concatenated uploads, bad input.
+test('blocks', bash,
+  args : [files('blocks.sh'), cvrd, cvrt, cvr, meson.current_build_dir() / 'blocks.work'],
+  depends : [cvrd, cvrt, cvr], suite : 'integration', env : test_env, timeout : 300,
+  is_parallel : false)
 # Crashes (kill -9 mid-POST, mid-PUT, mid-publish), overlapping prefixes,
 # SIGTERM under load.
 test('faults', bash,
