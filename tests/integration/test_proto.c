@@ -123,7 +123,17 @@ static void test_schemas(void)
         num(s, f, "$defs.plot3d.properties.xyz.maxLength", CVR_PATH_LEN_MAX);
         num(s, f, "$defs.plot3d.properties.q.maxLength", CVR_PATH_LEN_MAX);
         num(s, f, "$defs.plot3d.properties.block.maximum", CVR_PLOT3D_MAX_BLOCKS - 1);
+        num(s, f, "properties.blocks.maxItems", CVR_MAX_BLOCKS);
+        num(s, f, "$defs.generator.properties.blocks.items.maximum", CVR_MAX_BLOCKS);
+        num(s, f, "$defs.inline_source.properties.blocks.maxItems", CVR_MAX_BLOCKS);
         num(s, f, "$defs.generator.properties.seed.maximum", UINT32_MAX);   /* gen.h: uint32_t seed */
+        json_decref(s);
+    }
+
+    f = "grid.schema.json";
+    if ((s = load_schema(f))) {
+        num(s, f, "properties.blocks.minItems", 1);
+        num(s, f, "properties.blocks.maxItems", CVR_MAX_BLOCKS);
         json_decref(s);
     }
 
@@ -180,11 +190,14 @@ static void test_docs(void)
 {
     char *api = load_doc("API.md"), *dec = load_doc("DECISIONS.md");
     says("API.md", api, "1..%d (ids) / 1..%d (fields)", CVR_ID_MAX, CVR_FIELD_NAME_MAX - 1);
-    says("API.md", api, "image side > %d, pixels > %s, vertices > `--max-vertices`, > %d fields, > %d TF points",
-         CVR_MAX_IMAGE_SIDE, grouped(CVR_MAX_IMAGE_PIXELS), CVR_MAX_FIELDS, CVR_TF_MAX_POINTS);
+    says("API.md", api, "image side > %d, pixels > %s, vertices > `--max-vertices`, > %d fields, > %d blocks, > %d TF points",
+         CVR_MAX_IMAGE_SIDE, grouped(CVR_MAX_IMAGE_PIXELS), CVR_MAX_FIELDS, CVR_MAX_BLOCKS, CVR_TF_MAX_POINTS);
     says("API.md", api, "`--max-body` (default %lld MiB", CVR_MAX_BODY_DEFAULT >> 20);
-    says("API.md", api, "`--max-vertices` (%s per grid), %d per image side and %s pixels",
-         grouped(CVR_SERVE_MAX_VERTICES), CVR_MAX_IMAGE_SIDE, grouped(CVR_MAX_IMAGE_PIXELS));
+    says("API.md", api, "`--max-vertices` (%s per grid, all its blocks together), %d blocks per grid\n"
+         "  (`max_blocks`, one shared-memory segment each), %d per image side and %s pixels",
+         grouped(CVR_SERVE_MAX_VERTICES), CVR_MAX_BLOCKS, CVR_MAX_IMAGE_SIDE, grouped(CVR_MAX_IMAGE_PIXELS));
+    says("API.md", api, "A grid holds 1..%d **blocks** (`max_blocks`)", CVR_MAX_BLOCKS);
+    says("API.md", api, "`blocks: [SOURCE, ...]`: 1..%d sources", CVR_MAX_BLOCKS);
     says("API.md", api, "`--max-queue` (%d renders", CVR_MAX_QUEUE_DEFAULT);
     says("API.md", api, "`--max-connections` (%d) in total and `--max-connections-per-ip` (%d from one client",
          CVR_MAX_CONNECTIONS_DEFAULT, CVR_MAX_PER_IP_DEFAULT);
