@@ -585,7 +585,9 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
                    "frame; push each frame's vertices (HTTP PUT, or shared memory with --shm),\n"
                    "render it, and report frames per second and latency percentiles\n"
                    "(latency = push + render round trip).  The grid's shape at the start is\n"
-                   "the rest shape; it is put back at the end unless --keep.\n"
+                   "the rest shape; it is put back at the end unless --keep.  A grid of\n"
+                   "several blocks is bent as one: each frame gives every block its part,\n"
+                   "published together (no render sees some blocks of a frame and not others).\n"
                    "\n"
                    "Options:\n"
                    "  --frames N           number of frames (required)\n"
@@ -620,6 +622,8 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
     const char *id = argv[optind];
     cvr_client_t *cl = NULL;
     cvr_shm_writer_t *ws[CVR_MAX_BLOCKS] = { 0 }, *w = NULL;   /* w: block 0's, the shm flag */
+    const float *parts[CVR_MAX_BLOCKS];                           /* each block's part of a frame */
+    uint64_t bgen[CVR_MAX_BLOCKS];
     cvr_block_info_t *blocks = NULL;
     int nb = 0;
     float *rest = NULL, *cur = NULL;
@@ -640,8 +644,9 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
         goto out;
     }
     if (use_shm) {
-        /* One segment per block, each published on its own.  The daemon
-         * names the segments in GRID "blocks"; --shm-prefix overrides. */
+        /* One segment per block; a frame's blocks are published together.
+         * The daemon names the segments in GRID "blocks"; --shm-prefix
+         * overrides. */
         if (cvr_client_get_blocks(cl, id, &blocks, &nb, &e)) { rc = fail(what, &e); goto out; }
         int64_t at = 0;
         for (int b = 0; b < nb; b++) {
@@ -680,23 +685,12 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
                 cvr_sim_frame(&sim, (int)f, back);   /* straight into the back buffer */
                 err_rc = cvr_shm_writer_commit(w, &gen, &e);
             }
-        } else if (w) {   /* every block's part of the frame into its own segment */
+        } else if (w) {   /* every block's part of the frame into its own segment, published together */
             cvr_sim_frame(&sim, (int)f, cur);
-            err_rc = 0;
+            for (int b = 0, at = 0; b < nb; at += (int)cvr_shm_writer_n_vertices(ws[b]), b++) parts[b] = cur + 3 * (int64_t)at;
+            err_rc = cvr_shm_writer_publish_blocks(ws, nb, parts, bgen, &e);
             gen = 1;   /* the grid's generation: 1 + the sum of (block generation - 1) */
-            const float *part = cur;
-            for (int b = 0; b < nb && !err_rc; b++) {
-                float *back;
-                uint64_t gb = 0;
-                const int64_t nv = cvr_shm_writer_n_vertices(ws[b]);
-                err_rc = cvr_shm_writer_begin(ws[b], &back, &e);
-                if (!err_rc) {
-                    memcpy(back, part, (size_t)nv * 12);
-                    err_rc = cvr_shm_writer_commit(ws[b], &gb, &e);
-                }
-                gen += gb - 1;
-                part += 3 * nv;
-            }
+            for (int b = 0; b < nb && !err_rc; b++) gen += bgen[b] - 1;
         } else if (use_inline) {   /* deformation travels with the render request */
             cvr_sim_frame(&sim, (int)f, cur);
             r.p.vertices = cur;
@@ -752,10 +746,10 @@ static int cmd_stream(globals_t *g, int argc, char **argv)
            (unsigned long long)first_gen, (unsigned long long)last_gen);
     if (!keep) {   /* put the rest shape back, the same way it was streamed */
         int err_rc = 0;
-        const float *part = rest;
-        for (int b = 0; w && b < nb && !err_rc; part += 3 * cvr_shm_writer_n_vertices(ws[b]), b++)
-            err_rc = cvr_shm_writer_publish(ws[b], part, NULL, &e);
-        if (!w) err_rc = cvr_client_put_vertices(cl, id, rest, n, NULL, &e);
+        for (int b = 0, at = 0; w && b < nb; at += (int)cvr_shm_writer_n_vertices(ws[b]), b++)
+            parts[b] = rest + 3 * (int64_t)at;
+        if (w) err_rc = cvr_shm_writer_publish_blocks(ws, nb, parts, NULL, &e);
+        else err_rc = cvr_client_put_vertices(cl, id, rest, n, NULL, &e);
         if (err_rc) rc = fail(what, &e);
     }
 out:

@@ -212,8 +212,9 @@ int  cvr_shm_writer_attach(const char *shm_prefix, const char *id, cvr_shm_write
                            cvr_client_error_t *err);
 /* Block `block` of grid id: its own segment ({prefix}{id}@{block} after
  * block 0), with its own lock and generation, so a simulator process that
- * holds one block publishes it alone.  CVR_ENOTFOUND if the grid has no
- * such block. */
+ * holds one block publishes it alone (cvr_shm_writer_commit / _publish);
+ * blocks that must be seen together go through _commit_blocks.
+ * CVR_ENOTFOUND if the grid has no such block. */
 int  cvr_shm_writer_attach_block(const char *shm_prefix, const char *id, int block, cvr_shm_writer_t **out,
                                  cvr_client_error_t *err);
 /* Same, by the object's full name (GRID "shm", e.g. "/cvrd-bluntfin"). */
@@ -236,6 +237,18 @@ void cvr_shm_writer_abort(cvr_shm_writer_t *w);
 /* begin + copy xyz + commit. */
 int  cvr_shm_writer_publish(cvr_shm_writer_t *w, const float *xyz, uint64_t *generation,
                             cvr_client_error_t *err);
+/* Several blocks of one grid published together: a render sees all of the
+ * new positions or none of them (proto/SHM.md, "Blocks published
+ * together"; block 0's segment is mapped for it if ws holds no block 0).
+ * commit_blocks publishes the writes begun on ws[0..n) (cvr_shm_writer_begin
+ * on each, in block order when other writers may take the same blocks);
+ * publish_blocks is begin + copy xyz[i] (3 n_i floats) + commit_blocks.
+ * generations[i] (may be NULL) gets each block's new generation.  On
+ * failure nothing is published and every write is given up. */
+int  cvr_shm_writer_commit_blocks(cvr_shm_writer_t *const *ws, int n, uint64_t *generations,
+                                  cvr_client_error_t *err);
+int  cvr_shm_writer_publish_blocks(cvr_shm_writer_t *const *ws, int n, const float *const *xyz,
+                                   uint64_t *generations, cvr_client_error_t *err);
 
 #ifdef __cplusplus
 }

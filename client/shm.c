@@ -21,6 +21,7 @@ struct cvr_shm_writer {
     cvr_shm_t      *shm;
     cvr_shm_write_t w;
     int             writing;     /* between begin and commit/abort */
+    cvr_shm_t      *block0;      /* the grid's block 0 (its group word): shm itself, or mapped when needed */
 };
 
 static int code_of(int shm_rc)
@@ -92,6 +93,7 @@ void cvr_shm_writer_detach(cvr_shm_writer_t *w)
 {
     if (!w) return;
     if (w->writing) cvr_shm_write_abort(&w->w);
+    if (w->block0 != w->shm) cvr_shm_unmap(w->block0);
     cvr_shm_unmap(w->shm);
     free(w);
 }
@@ -161,4 +163,76 @@ int cvr_shm_writer_publish(cvr_shm_writer_t *w, const float *xyz, uint64_t *gene
     if (rc) return cvrc_set_err(err, code_of(rc), 0, "shared memory %s: %s", w->shm->name, msg);
     if (generation) *generation = g;
     return 0;
+}
+
+/* The grid's block 0 segment of w (for its group word), mapped on first use. */
+static int block0_of(cvr_shm_writer_t *w, cvr_client_error_t *err)
+{
+    if (w->block0) return 0;
+    if (w->shm->block == 0) {
+        w->block0 = w->shm;
+        return 0;
+    }
+    const cvr_shm_header_t *h = w->shm->hdr;
+    char name[256], msg[CVR_SHM_MSG_MAX] = "";
+    if (!memchr(h->prefix, 0, sizeof h->prefix) || !memchr(h->id, 0, sizeof h->id) ||
+        cvr_shm_block_name(h->prefix, h->id, 0, name, sizeof name))
+        return cvrc_set_err(err, CVR_EFORMAT, 0, "shared memory %s: its header names no grid", w->shm->name);
+    cvr_shm_t *s0 = NULL;
+    int rc = cvr_shm_map(name, &s0, msg, sizeof msg);
+    if (rc) return cvrc_set_err(err, code_of(rc), 0, "shared memory %s (block 0 of %s): %s", name, w->shm->name, msg);
+    if (!cvr_shm_is_named(s0->hdr, h->prefix, h->id, 0) || s0->nblocks != w->shm->nblocks) {
+        cvr_shm_unmap(s0);
+        return cvrc_set_err(err, CVR_EFORMAT, 0, "shared memory %s is not block 0 of the grid of %s", name,
+                            w->shm->name);
+    }
+    w->block0 = s0;
+    return 0;
+}
+
+int cvr_shm_writer_commit_blocks(cvr_shm_writer_t *const *ws, int n, uint64_t *generations, cvr_client_error_t *err)
+{
+    if (n < 1 || n > CVR_MAX_BLOCKS || !ws) return cvrc_set_err(err, CVR_EINVAL, 0, "%d writers: want 1..%d", n, CVR_MAX_BLOCKS);
+    int rc = 0;
+    for (int i = 0; i < n && !rc; i++) {
+        const cvr_shm_header_t *a = ws[0]->shm->hdr, *b = ws[i]->shm->hdr;
+        if (!ws[i]->writing) rc = cvrc_set_err(err, CVR_EINVAL, 0, "writer %d has no write in progress", i);
+        else if (strncmp(a->id, b->id, sizeof a->id) || strncmp(a->prefix, b->prefix, sizeof a->prefix))
+            rc = cvrc_set_err(err, CVR_EINVAL, 0, "%s and %s are blocks of different grids", ws[0]->shm->name,
+                              ws[i]->shm->name);
+        for (int k = 0; k < i && !rc; k++)
+            if (ws[k]->shm->block == ws[i]->shm->block)
+                rc = cvrc_set_err(err, CVR_EINVAL, 0, "block %u is given twice", ws[i]->shm->block);
+    }
+    if (!rc && n > 1) rc = block0_of(ws[0], err);
+    cvr_shm_write_t *w = rc ? NULL : calloc((size_t)n, sizeof *w);
+    if (!rc && !w) rc = cvrc_set_err(err, CVR_ENOMEM, 0, "out of memory");
+    if (rc) {   /* nothing published: every write given up */
+        for (int i = 0; i < n; i++) cvr_shm_writer_abort(ws[i]);
+        return rc;
+    }
+    for (int i = 0; i < n; i++) w[i] = ws[i]->w, ws[i]->writing = 0;
+    char msg[CVR_SHM_MSG_MAX] = "";
+    int src = cvr_shm_group_publish(n > 1 ? ws[0]->block0 : NULL, w, n, generations, NULL, WRITE_TIMEOUT_MS, msg,
+                                    sizeof msg);
+    free(w);
+    if (src) return cvrc_set_err(err, code_of(src), 0, "shared memory %s...: %s", ws[0]->shm->name, msg);
+    return 0;
+}
+
+int cvr_shm_writer_publish_blocks(cvr_shm_writer_t *const *ws, int n, const float *const *xyz,
+                                  uint64_t *generations, cvr_client_error_t *err)
+{
+    if (n < 1 || n > CVR_MAX_BLOCKS || !ws || !xyz)
+        return cvrc_set_err(err, CVR_EINVAL, 0, "%d writers: want 1..%d", n, CVR_MAX_BLOCKS);
+    for (int i = 0; i < n; i++) {
+        float *back;
+        int rc = cvr_shm_writer_begin(ws[i], &back, err);
+        if (rc) {
+            for (int k = 0; k < i; k++) cvr_shm_writer_abort(ws[k]);
+            return rc;
+        }
+        memcpy(back, xyz[i], (size_t)ws[i]->shm->n_vertices * 12);
+    }
+    return cvr_shm_writer_commit_blocks(ws, n, generations, err);
 }

@@ -609,7 +609,10 @@ void cvr_shm_write_abort(cvr_shm_write_t *w)
     write_end(w);
 }
 
-static int publish(cvr_shm_write_t *w, uint64_t *generation, int *read_slot, char *msg, size_t msgsz)
+/* Steps 4a-4b: validate the written arrays (a failure aborts the write),
+ * bring the rest of the back slot up to date, describe it.  The slot stays
+ * dirty and unpublished until commit. */
+static int prepare(cvr_shm_write_t *w, char *msg, size_t msgsz)
 {
     cvr_shm_t *s = w->shm;
     cvr_shm_header_t *h = s->hdr;
@@ -661,7 +664,17 @@ static int publish(cvr_shm_write_t *w, uint64_t *generation, int *read_slot, cha
     }
     B->nfields = w->nfields;
     B->generation = g;
-    B->dirty = 0;
+    return 0;
+}
+
+/* Step 4c: publish the prepared slot and unlock. */
+static void commit(cvr_shm_write_t *w, uint64_t *generation, int *read_slot)
+{
+    cvr_shm_t *s = w->shm;
+    cvr_shm_header_t *h = s->hdr;
+    const int back = w->back;
+    const uint64_t g = w->base_generation + 1;
+    h->slot[back].dirty = 0;
     /* A reader reference taken before the publication, while we hold the
      * lock, pins exactly generation g for the caller. */
     if (read_slot) {
@@ -672,6 +685,13 @@ static int publish(cvr_shm_write_t *w, uint64_t *generation, int *read_slot, cha
     atomic_store(&h->generation, g);
     write_end(w);
     if (generation) *generation = g;
+}
+
+static int publish(cvr_shm_write_t *w, uint64_t *generation, int *read_slot, char *msg, size_t msgsz)
+{
+    int rc = prepare(w, msg, msgsz);
+    if (rc) return rc;
+    commit(w, generation, read_slot);
     return 0;
 }
 
@@ -703,6 +723,75 @@ int cvr_shm_publish_vertices(cvr_shm_t *s, const float *xyz, int64_t n_floats, i
     return cvr_shm_write_publish(&w, generation, msg, msgsz);
 }
 
+/* ---- groups: several blocks published together ---------------------------- */
+
+int cvr_shm_group_publish(cvr_shm_t *anchor, cvr_shm_write_t *w, int n, uint64_t *generations, int *read_slots,
+                          int timeout_ms, char *msg, size_t msgsz)
+{
+    int rc = 0;
+    for (int i = 0; i < n && !rc; i++)
+        if ((rc = prepare(&w[i], msg, msgsz)))   /* aborted w[i] */
+            for (int k = 0; k < n; k++)
+                if (k != i) cvr_shm_write_abort(&w[k]);
+    if (rc) return rc;
+    cvr_shm_header_t *h = anchor && n > 1 ? anchor->hdr : NULL;
+    if (h) {
+        const uint32_t me = (uint32_t)getpid();
+        const double deadline = cvr_now_ms() + (timeout_ms > 0 ? timeout_ms : 10000);
+        int round = 0;
+        for (;;) {
+            uint32_t cur = 0;
+            if (atomic_compare_exchange_strong(&h->group_writer, &cur, me)) break;
+            /* A dead holder's lock is taken over.  Our own pid may be
+             * another thread of ours (the lock is held only for the
+             * generation stores): wait for it like for anyone else. */
+            if (pid_dead(cur) && atomic_compare_exchange_strong(&h->group_writer, &cur, me)) break;
+            if (cvr_now_ms() > deadline) {
+                for (int k = 0; k < n; k++) cvr_shm_write_abort(&w[k]);
+                return fail(CVR_SHM_EBUSY, msg, msgsz, "group lock held by process %u", cur);
+            }
+            backoff(&round);
+        }
+        /* A holder that died between its two increments left it odd. */
+        if (atomic_load(&h->group_seq) & 1) atomic_fetch_add(&h->group_seq, 1);
+        atomic_fetch_add(&h->group_seq, 1);   /* odd: generation stores under way */
+    }
+    for (int i = 0; i < n; i++)
+        commit(&w[i], generations ? &generations[i] : NULL, read_slots ? &read_slots[i] : NULL);
+    if (h) {
+        atomic_fetch_add(&h->group_seq, 1);   /* even: the group is whole */
+        atomic_store(&h->group_writer, 0);
+    }
+    return 0;
+}
+
+int cvr_shm_read_begin_blocks(cvr_shm_t *const *shm, int n, int *slots, uint64_t *generations, int timeout_ms)
+{
+    cvr_shm_header_t *h = shm[0]->hdr;
+    const double deadline = cvr_now_ms() + (timeout_ms > 0 ? timeout_ms : 1000);
+    int round = 0, late = 0;
+    uint64_t g;
+    for (;;) {
+        const uint64_t seq = atomic_load(&h->group_seq);
+        if (n > 1 && (seq & 1) && !late) {   /* a group publish under way */
+            if (pid_dead(atomic_load(&h->group_writer))) late = 1;   /* it will never finish */
+            else if (cvr_now_ms() > deadline) late = 1;
+            else {
+                backoff(&round);
+                continue;
+            }
+        }
+        for (int b = 0; b < n; b++) {
+            slots[b] = cvr_shm_read_begin(shm[b], &g);
+            if (generations) generations[b] = g;
+        }
+        if (n < 2 || atomic_load(&h->group_seq) == seq) return !late;
+        if (late || cvr_now_ms() > deadline) return 0;   /* keep what we have */
+        for (int b = 0; b < n; b++) cvr_shm_read_end(shm[b], slots[b]);
+        backoff(&round);
+    }
+}
+
 void cvr_shm_recover(cvr_shm_t *s)
 {
     cvr_shm_header_t *h = s->hdr;
@@ -711,5 +800,11 @@ void cvr_shm_recover(cvr_shm_t *s)
     uint32_t wpid = atomic_load(&h->writer);
     if (wpid && (wpid == (uint32_t)getpid() || pid_dead(wpid)))
         atomic_compare_exchange_strong(&h->writer, &wpid, 0);
+    uint32_t gpid = atomic_load(&h->group_writer);
+    if (gpid && (gpid == (uint32_t)getpid() || pid_dead(gpid)))
+        atomic_compare_exchange_strong(&h->group_writer, &gpid, 0);
+    uint64_t seq = atomic_load(&h->group_seq);
+    if ((seq & 1) && !atomic_load(&h->group_writer))   /* left odd by a writer that died */
+        atomic_compare_exchange_strong(&h->group_seq, &seq, seq + 1);
     atomic_store(&h->reader_pid, (uint32_t)getpid());
 }

@@ -82,8 +82,9 @@ typedef struct cvr_shm_header {
     uint32_t creator_pid;                     /* 1864 the daemon that created it (diagnostics) */
     uint32_t block;                           /* 1868 this segment is block `block` of the grid, < nblocks */
     uint32_t nblocks;                         /* 1872 blocks of the grid, 1..CVR_SHM_MAX_BLOCKS */
-    uint8_t  pad2[4];                         /* 1876 zero */
-    uint8_t  reserved[CVR_SHM_HEADER_BYTES - 1880]; /* 1880 zero */
+    _Atomic uint32_t group_writer;            /* 1876 block 0 only: pid publishing several blocks; 0 = free */
+    _Atomic uint64_t group_seq;               /* 1880 block 0 only: odd while it does (see "groups") */
+    uint8_t  reserved[CVR_SHM_HEADER_BYTES - 1888]; /* 1888 zero */
 } cvr_shm_header_t;                           /* 4096 bytes */
 
 _Static_assert(sizeof(cvr_shm_slot_t) == 512, "slot layout");
@@ -102,6 +103,8 @@ _Static_assert(offsetof(cvr_shm_header_t, prefix) == 1792, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, creator_pid) == 1864, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, block) == 1868, "header layout");
 _Static_assert(offsetof(cvr_shm_header_t, nblocks) == 1872, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, group_writer) == 1876, "header layout");
+_Static_assert(offsetof(cvr_shm_header_t, group_seq) == 1880, "header layout");
 _Static_assert(sizeof(cvr_shm_header_t) == CVR_SHM_HEADER_BYTES, "header layout");
 _Static_assert(ATOMIC_LLONG_LOCK_FREE == 2 && ATOMIC_INT_LOCK_FREE == 2,
                "the protocol needs lock-free 32- and 64-bit atomics in shared memory");
@@ -129,6 +132,21 @@ _Static_assert(ATOMIC_LLONG_LOCK_FREE == 2 && ATOMIC_INT_LOCK_FREE == 2,
  *      (seq_cst: this is the publication); release the lock.
  * A publish therefore always updates bounds and field ranges: GET /v1/grids
  * shows them for the new generation with no daemon involvement.
+ *
+ * Groups (a grid of several blocks, one segment each): every block's
+ * generation is its own, so a writer of one block publishes it alone.  A
+ * writer of several blocks that must be seen together (one simulation step
+ * of every block) takes every block through steps 1-3, then:
+ *   4a-4b of every block (validate, copy, bounds and ranges; a failure
+ *   aborts them all: nothing published); lock block 0's group_writer (CAS
+ *   0 -> own pid, a dead holder taken over; group_seq left odd by one is
+ *   made even); group_seq++ (odd); 4c of every block (the generation
+ *   stores); group_seq++ (even); unlock.
+ * Readers of several blocks (a render): s = group_seq; while s is odd and
+ * its writer lives, wait (bounded); pin every block as above; if group_seq
+ * != s, unpin all and retry.  The pinned blocks then hold all of every
+ * group publish or none of it.  The group lock is held only for the
+ * generation stores (no waits inside), so it orders nothing else.
  * Segments are created and deleted only by the daemon (POST/DELETE
  * /v1/grids); clients map existing ones. */
 
@@ -296,8 +314,28 @@ void cvr_shm_write_abort(cvr_shm_write_t *w);
 int cvr_shm_publish_vertices(cvr_shm_t *s, const float *xyz, int64_t n_floats, int timeout_ms,
                              uint64_t *generation, char *msg, size_t msgsz);
 
+/* Publish the n writes w[0..n) (begun on blocks of one grid, each with
+ * cvr_shm_write_begin) as one group (see "Groups" above); anchor is the
+ * grid's block 0 segment (it may be one of them; NULL or n == 1: plain
+ * publishes).  generations[i] (NULL: not wanted) receives each block's new
+ * generation; with read_slots non-NULL a reader reference on each new
+ * generation is taken first, as cvr_shm_write_publish_read does.  Returns
+ * 0, or CVR_SHM_ENONFINITE / CVR_SHM_EBUSY (the group lock not free within
+ * timeout_ms) with nothing published and every write aborted. */
+int cvr_shm_group_publish(cvr_shm_t *anchor, cvr_shm_write_t *w, int n, uint64_t *generations, int *read_slots,
+                          int timeout_ms, char *msg, size_t msgsz);
+
+/* Pin the front slots of the n blocks shm[0..n) of one grid (shm[0] its
+ * block 0) so that no group publish is seen in part: slots[b] (pair each
+ * with cvr_shm_read_end), generations[b].  Waits while a group publish is
+ * under way, at most timeout_ms in all: then it takes the blocks as they
+ * are (a writer stopped in the middle of its generation stores cannot
+ * stall renders).  Returns 1 if the set is consistent, 0 if it gave up. */
+int cvr_shm_read_begin_blocks(cvr_shm_t *const *shm, int n, int *slots, uint64_t *generations, int timeout_ms);
+
 /* Daemon start-up: clear reader counts left by a crashed daemon and a lock
- * held by a dead process; record this process as the reader owner. */
+ * held by a dead process (the group lock too, and a group_seq it left odd);
+ * record this process as the reader owner. */
 void cvr_shm_recover(cvr_shm_t *s);
 
 /* Daemon start-up (holding the prefix lock): if `name` is a "@new." object

@@ -8,11 +8,13 @@
  * Grids refused at start are remembered so a POST of their id can explain
  * the 409 and DELETE can remove them.  The prefix lock is an flock on
  * "{prefix}@lock" ('@' is no id character, so it never collides with a
- * grid).  Why a lock per grid (pub): every block has its own generation, so
- * an update of several blocks publishes them while holding it exclusively
- * and a render pins all blocks holding it shared - the render sees all of
- * the update or none of it; a simulator publishing one block through the
- * shared memory needs no lock, one block's generation is atomic by itself.
+ * grid).  Every block has its own generation; an update of several blocks
+ * is published as a group (cvr_shm_group_publish: block 0's group word)
+ * and renders pin all blocks with cvr_shm_read_begin_blocks, so a render
+ * sees all of an update or none of it - the daemon's own updates and a
+ * simulator's alike.  The lock per grid (pub) adds one thing: an update
+ * that pins its new generation for a render (inline vertices) pins the
+ * blocks it did not write in the same step, holding it exclusively.
  */
 #include "store.h"
 
@@ -46,6 +48,10 @@ typedef struct entry {
     atomic_int       refs;
     struct entry    *next;
 } entry_t;
+
+/* How long a render waits for a simulator's group publish to finish (its
+ * generation stores: microseconds) before it takes the blocks as they are. */
+#define GROUP_WAIT_MS 1000
 
 struct cvr_store {
     pthread_mutex_t mu;
@@ -548,12 +554,21 @@ static int fill_info(cvr_store_t *st, entry_t *e, cvr_store_info_t *o, cvr_err_t
     o->generation = 1;
     /* Every block pinned together (as a render pins them), so the numbers
      * are of one generation of each. */
+    int *slots = calloc((size_t)e->nblocks, sizeof *slots);
+    uint64_t *gens = calloc((size_t)e->nblocks, sizeof *gens);
+    if (!slots || !gens) {
+        free(slots), free(gens), free(o->blocks);
+        o->blocks = NULL;
+        return cvr_err_set(err, CVR_ENOMEM, "", "out of memory");
+    }
     pthread_rwlock_rdlock(&e->pub);
+    cvr_shm_read_begin_blocks(e->shm, e->nblocks, slots, gens, GROUP_WAIT_MS);
+    pthread_rwlock_unlock(&e->pub);
     for (int b = 0; b < e->nblocks; b++) {
         cvr_shm_t *s = e->shm[b];
         cvr_store_block_info_t *k = &o->blocks[b];
-        uint64_t g;
-        int slot = cvr_shm_read_begin(s, &g);
+        const uint64_t g = gens[b];
+        const int slot = slots[b];
         const cvr_shm_slot_t *sl = &s->hdr->slot[slot];
         shm_name(st, e->id, b, k->shm, sizeof k->shm);
         memcpy(k->dims, s->dims, sizeof k->dims);
@@ -581,7 +596,7 @@ static int fill_info(cvr_store_t *st, entry_t *e, cvr_store_info_t *o, cvr_err_t
         o->bytes += k->bytes;
         o->has_blank |= k->has_blank;
     }
-    pthread_rwlock_unlock(&e->pub);
+    free(slots), free(gens);
     memcpy(o->bounds, b6, sizeof b6);
     return 0;
 }
@@ -729,10 +744,7 @@ int cvr_store_acquire(cvr_store_t *st, const char *id, cvr_store_ref_t *ref, cvr
         return rc;
     }
     pthread_rwlock_rdlock(&e->pub);
-    for (int b = 0; b < e->nblocks; b++) {
-        uint64_t g;
-        ref->slots_[b] = cvr_shm_read_begin(e->shm[b], &g);
-    }
+    cvr_shm_read_begin_blocks(e->shm, e->nblocks, ref->slots_, NULL, GROUP_WAIT_MS);
     pthread_rwlock_unlock(&e->pub);
     ref_build(ref, e);
     return 0;
@@ -781,40 +793,34 @@ static int begin_all(cvr_store_t *st, entry_t *e, int b0, int b1, cvr_shm_write_
     return 0;
 }
 
-/* Step 4 on every block begun; with ref, pinning the new generations of
- * all blocks before any other writer of this daemon can publish.  Several
- * blocks are published holding the grid's lock, so a render pins all of
- * the new ones or none.  The arrays were checked finite before: a publish
- * fails only if someone else wrote non-finite values into a back slot. */
-static int publish_all(entry_t *e, int b0, int b1, cvr_shm_write_t *w, cvr_store_ref_t *ref, const char *field,
-                       uint64_t *generation, cvr_err_t *err)
+/* Step 4 on every block begun, as one group (a render pins all of the new
+ * generations or none); with ref, pinning the new generations of all
+ * blocks before any other writer of this daemon can publish.  The arrays
+ * were checked finite before: a publish fails only if someone else wrote
+ * non-finite values into a back slot. */
+static int publish_all(cvr_store_t *st, entry_t *e, int b0, int b1, cvr_shm_write_t *w, cvr_store_ref_t *ref,
+                       const char *field, uint64_t *generation, cvr_err_t *err)
 {
     char why[CVR_SHM_MSG_MAX];
-    int rc = 0, bad = -1;
-    if (ref) {   /* the blocks not written are pinned too */
+    if (ref) {   /* the blocks not written are pinned too, in the same step */
         pthread_rwlock_wrlock(&e->pub);
         for (int b = 0; b < e->nblocks; b++) {
             uint64_t g;
             if (b >= b0 && b < b1) continue;
             ref->slots_[b] = cvr_shm_read_begin(e->shm[b], &g);
         }
-    } else if (b1 - b0 > 1) {
-        pthread_rwlock_wrlock(&e->pub);
     }
-    for (int b = b0; b < b1; b++) {
-        uint64_t g;
-        int r = rc ? (cvr_shm_write_abort(&w[b - b0]), 0)
-                   : ref ? cvr_shm_write_publish_read(&w[b - b0], &g, &ref->slots_[b], why, sizeof why)
-                         : cvr_shm_write_publish(&w[b - b0], &g, why, sizeof why);
-        if (r && !rc) rc = r, bad = b;
-    }
+    int rc = cvr_shm_group_publish(e->shm[0], w, b1 - b0, NULL, ref ? ref->slots_ + b0 : NULL, st->timeout_ms, why,
+                                   sizeof why);
     if (generation) *generation = grid_generation(e);
-    if (ref || b1 - b0 > 1) pthread_rwlock_unlock(&e->pub);
+    if (ref) pthread_rwlock_unlock(&e->pub);
     if (rc) {
         if (ref)   /* give back what was pinned */
             for (int b = 0; b < e->nblocks; b++)
-                if (b < b0 || b >= b1 || b < bad) cvr_shm_read_end(e->shm[b], ref->slots_[b]);
-        return cvr_err_set(err, map_shm_error(rc), field, "grid '%s' block %d: %s", e->id, bad, why);
+                if (b < b0 || b >= b1) cvr_shm_read_end(e->shm[b], ref->slots_[b]);
+        return e->nblocks == 1 ? cvr_err_set(err, map_shm_error(rc), field, "grid '%s': %s", e->id, why)
+                               : cvr_err_set(err, map_shm_error(rc), field, "grid '%s' blocks %d..%d: %s", e->id, b0,
+                                             b1 - 1, why);
     }
     return 0;
 }
@@ -858,7 +864,7 @@ int cvr_store_put_vertices(cvr_store_t *st, const char *id, int block, const flo
     if ((rc = begin_all(st, e, b0, b1, w, err))) goto out;
     for (int b = b0; b < b1; xyz += 3 * e->shm[b]->n_vertices, b++)
         memcpy(cvr_shm_write_xyz(&w[b - b0]), xyz, (size_t)e->shm[b]->n_vertices * 12);
-    if ((rc = publish_all(e, b0, b1, w, ref, "vertices", generation, err))) goto out;
+    if ((rc = publish_all(st, e, b0, b1, w, ref, "vertices", generation, err))) goto out;
     free(w);
     if (ref) {
         ref_build(ref, e);
@@ -927,7 +933,7 @@ int cvr_store_put_field(cvr_store_t *st, const char *id, int block, const char *
     }
     for (int b = b0; b < b1; v += e->shm[b]->n_vertices, b++)
         memcpy(cvr_shm_write_field(&w[b - b0], f), v, (size_t)e->shm[b]->n_vertices * sizeof(float));
-    rc = publish_all(e, b0, b1, w, NULL, "values", generation, err);
+    rc = publish_all(st, e, b0, b1, w, NULL, "values", generation, err);
 out:
     free(w);
     entry_unref(e);

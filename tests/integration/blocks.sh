@@ -251,10 +251,38 @@ done
 "$CVR" delete cw8 >/dev/null 2>&1
 check "cvr delete removes every block's segment" eval '! ls /dev/shm/"${PREFIX#/}cw8" /dev/shm/"${PREFIX#/}cw8@"* 2>/dev/null'
 
-# ---- a restart re-attaches every block ------------------------------------------
+# ---- a restart re-attaches every block; what it cannot attach it refuses ---------
+http POST /v1/grids -d '{"id":"old","generator":{"name":"box","dims":[4,4,4]}}'
+http POST /v1/grids -d '{"id":"torn","generator":{"name":"box","dims":[9,4,4],"blocks":[3,1,1]}}'
+http POST /v1/grids -d '{"id":"orph","generator":{"name":"box","dims":[9,4,4],"blocks":[2,1,1]}}'
+http POST /v1/grids -d '{"id":"odd","generator":{"name":"box","dims":[9,4,4],"blocks":[2,1,1]}}'
 stop_daemon; check "cvrd stops" test $? -eq 0
+S="${PREFIX}"
+"$CVRT" shmset "${S}old" 8 2                         # layout version 2 (before blocks)
+rm -f /dev/shm/"${S#/}torn@1"                         # a block gone
+rm -f /dev/shm/"${S#/}orph"                           # block 0 gone: block 1 belongs to no grid
+"$CVRT" shmset "${S}odd" 1880 5                        # a group publish whose writer died midway
+"$CVRT" shmset "${S}odd" 1876 999999999
 start_daemon blocks2 --data-dir "$D" || { bad "restart"; finish; }
 probe
 check "after a restart: the same generations, vertices and pixels" test "$PROBE" = "$before"
 check "  ... logged as a grid of 8 blocks" grep -q "re-attached grid 'wb8' (8 blocks" "$WORK/blocks2.log"
+check "a version-2 segment is refused with a log line naming the version" \
+    grep -q "refusing shared-memory segment ${S}old.*version" "$WORK/blocks2.log"
+check "a grid with a block missing is refused" grep -q "refusing shared-memory segment .*torn" "$WORK/blocks2.log"
+check "a block of no grid is removed" eval 'grep -q "removed ${S}orph@1" "$WORK/blocks2.log" && ! ls /dev/shm/"${S#/}orph@1" 2>/dev/null'
+http GET /v1/grids/old;  expect_error "GET the refused version-2 grid" 404 not_found id
+http POST /v1/grids -d '{"id":"old","generator":{"name":"box"}}'
+expect_error "POST over the refused version-2 segment" 409 already_exists id
+check "  ... the message says DELETE removes it" eval 'jget error.message | grep -q "DELETE /v1/grids/old"'
+http DELETE /v1/grids/old; expect_status "DELETE the refused version-2 grid" 204
+check "  ... its segment is gone" eval '! ls /dev/shm/"${S#/}old" 2>/dev/null'
+http POST /v1/grids -d '{"id":"old","generator":{"name":"box","dims":[4,4,4]}}'
+expect_status "  ... and the id can be created again" 201
+http DELETE /v1/grids/torn; expect_status "DELETE the grid with a block missing" 204
+check "  ... every block of it is gone" eval '! ls /dev/shm/"${S#/}torn" /dev/shm/"${S#/}torn@"* 2>/dev/null'
+http GET /v1/grids/odd
+check "a group word left odd by a dead writer: the grid is served" test "$CODE" = 200
+http POST /v1/grids/odd/render -d '{"width":32,"height":32}'
+check "  ... and renders at once" test "$CODE" = 200
 finish

@@ -25,6 +25,8 @@
  *                              GEN "file:XYZ:Q" (NI NJ NK ignored): block 0
  *                              of that PLOT3D pair instead, its own Q arrays
  *                              (and IBLANK, with iblank).
+ *   cvrt shmset NAME OFFSET V  write the uint32 V at byte OFFSET of the shared-memory
+ *                              object NAME ("/cvrd-x"), as an old or foreign writer would
  */
 #include <errno.h>
 #include <jansson.h>
@@ -300,6 +302,20 @@ static int cmd_p3d(char **a)
     return rc;
 }
 
+static int cmd_shmset(const char *name, const char *off, const char *val)
+{
+    char path[512];
+    snprintf(path, sizeof path, "/dev/shm%s", name);
+    FILE *f = fopen(path, "r+b");
+    uint32_t v = (uint32_t)strtoul(val, NULL, 0);
+    if (!f || fseek(f, atol(off), SEEK_SET) || fwrite(&v, sizeof v, 1, f) != 1) {
+        fprintf(stderr, "cvrt shmset: %s: %s\n", path, strerror(errno));
+        if (f) fclose(f);
+        return 1;
+    }
+    return fclose(f) ? 1 : 0;
+}
+
 int main(int argc, char **argv)
 {
     if (argc == 4 && !strcmp(argv[1], "json")) return cmd_json(argv[2], argv[3]);
@@ -311,8 +327,9 @@ int main(int argc, char **argv)
     if (argc == 7 && !strcmp(argv[1], "shift")) return cmd_shift(argv[2], argv[3], argv[4], argv[5], argv[6]);
     if (argc == 5 && !strcmp(argv[1], "tojson")) return cmd_tojson(argv[2], argv[3], argv[4]);
     if (argc == 13 && !strcmp(argv[1], "p3d")) return cmd_p3d(argv + 2);
+    if (argc == 5 && !strcmp(argv[1], "shmset")) return cmd_shmset(argv[2], argv[3], argv[4]);
     fprintf(stderr, "usage: cvrt json FILE PATH | pnghash FILE | pngdiff A B | pngmaxdiff A B | pngalpha FILE |\n"
                     "       floats N VALUE OUT | shift IN OUT DX DY DZ | tojson IN KEY OUT |\n"
-                    "       p3d GEN NI NJ NK BI BJ BK be|le iblank|noiblank XYZ Q\n");
+                    "       p3d GEN NI NJ NK BI BJ BK be|le iblank|noiblank XYZ Q | shmset NAME OFFSET V\n");
     return 2;
 }

@@ -4,7 +4,10 @@
  * nothing, per-array versions (a vertex-only stream never copies fields),
  * field addition, a dead writer's lock and a dead daemon's reader counts
  * being taken over, and a torture run: one writer publishing thousands of
- * generations while reader threads check that every snapshot is whole.
+ * generations while reader threads check that every snapshot is whole;
+ * groups (several blocks published together): all or nothing, readers wait
+ * for a group under way (bounded, not for a dead writer), recovery, and a
+ * torture run in which no pinned set of blocks mixes two steps.
  */
 #include <errno.h>
 #include <fcntl.h>
@@ -379,6 +382,157 @@ static void test_torture(void)
     cvr_shm_unmap(t.s);
 }
 
+/* ---- groups: several blocks published together -------------------------- */
+
+#define GB 3   /* blocks of the group grid "grp" */
+
+static int make_group(cvr_shm_t *b[GB])
+{
+    char msg[256];
+    for (int k = GB - 1; k >= 0; k--) {
+        b[k] = NULL;
+        if (cvr_shm_create(g_prefix, "grp", k, GB, DIMS, 2, (const char (*)[CVR_SHM_NAME_MAX])NAMES, NULL, NULL,
+                           NULL, &b[k], msg, sizeof msg)) {
+            TU_CHECK(0, "create block %d: %s", k, msg);
+            return -1;
+        }
+    }
+    return 0;
+}
+
+/* Begin a write of every block with all xyz = v (block k: NaN at vertex 5
+ * when k == nan_block). */
+static int begin_group(cvr_shm_t *b[GB], cvr_shm_write_t w[GB], float v, int nan_block)
+{
+    char msg[256];
+    for (int k = 0; k < GB; k++) {
+        if (cvr_shm_write_begin(b[k], &w[k], 2000, msg, sizeof msg)) {
+            for (int j = 0; j < k; j++) cvr_shm_write_abort(&w[j]);
+            return -1;
+        }
+        float *x = cvr_shm_write_xyz(&w[k]);
+        for (int i = 0; i < 3 * NV; i++) x[i] = v;
+        if (k == nan_block) x[5] = NAN;
+    }
+    return 0;
+}
+
+typedef struct group_torture {
+    cvr_shm_t  *b[GB];
+    atomic_int  stop;
+    atomic_long reads, torn;
+} group_torture_t;
+
+static void *group_reader(void *arg)
+{
+    group_torture_t *t = arg;
+    while (!atomic_load(&t->stop)) {
+        int slots[GB];
+        uint64_t gens[GB];
+        int whole = cvr_shm_read_begin_blocks(t->b, GB, slots, gens, 5000);
+        float v0 = cvr_shm_slot_xyz(t->b[0], slots[0])[0];
+        int torn = !whole;
+        for (int k = 1; k < GB; k++) torn |= cvr_shm_slot_xyz(t->b[k], slots[k])[3 * NV - 1] != v0;
+        for (int k = 0; k < GB; k++) cvr_shm_read_end(t->b[k], slots[k]);
+        atomic_fetch_add(&t->torn, torn);
+        atomic_fetch_add(&t->reads, 1);
+    }
+    return NULL;
+}
+
+static void test_groups(void)
+{
+    cvr_shm_t *b[GB];
+    if (make_group(b)) return;
+    char msg[256];
+    cvr_shm_header_t *h0 = b[0]->hdr;
+    TU_CHECK(b[2]->block == 2 && b[2]->nblocks == GB && !strcmp(b[2]->name, name_of("grp@2")), "block 2 is grp@2");
+    cvr_shm_write_t w[GB];
+    uint64_t gens[GB];
+    int slots[GB];
+
+    /* A group: every block one generation on, the group word even again. */
+    TU_CHECK(begin_group(b, w, 2, -1) == 0, "begin group");
+    TU_CHECK(cvr_shm_group_publish(b[0], w, GB, gens, NULL, 1000, msg, sizeof msg) == 0, "group publish: %s", msg);
+    TU_CHECK(gens[0] == 2 && gens[2] == 2 && cvr_shm_generation(b[1]) == 2, "every block at generation 2");
+    TU_CHECK(atomic_load(&h0->group_seq) == 2 && atomic_load(&h0->group_writer) == 0, "group word: seq 2, free");
+    TU_CHECK(cvr_shm_read_begin_blocks(b, GB, slots, gens, 100) == 1 && gens[1] == 2 &&
+             cvr_shm_slot_xyz(b[2], slots[2])[7] == 2, "readers pin the group");
+    for (int k = 0; k < GB; k++) cvr_shm_read_end(b[k], slots[k]);
+
+    /* A NaN in block 1: nothing of the group published, every lock free. */
+    TU_CHECK(begin_group(b, w, 3, 1) == 0, "begin group 2");
+    TU_CHECK(cvr_shm_group_publish(b[0], w, GB, NULL, NULL, 1000, msg, sizeof msg) == CVR_SHM_ENONFINITE,
+             "a NaN in one block fails the group");
+    int locked = 0;
+    for (int k = 0; k < GB; k++) locked += atomic_load(&b[k]->hdr->writer) != 0 || cvr_shm_generation(b[k]) != 2;
+    TU_CHECK(locked == 0 && atomic_load(&h0->group_seq) == 2, "nothing published, no lock held");
+
+    /* A group under way (odd, a live writer): readers wait, then give up
+     * and take the blocks as they are - no render stalls for long. */
+    atomic_store(&h0->group_seq, 3);
+    atomic_store(&h0->group_writer, (uint32_t)getpid());
+    double t0 = mono_s();
+    int whole = cvr_shm_read_begin_blocks(b, GB, slots, gens, 150);
+    double waited = mono_s() - t0;
+    for (int k = 0; k < GB; k++) cvr_shm_read_end(b[k], slots[k]);
+    TU_CHECK(whole == 0 && waited >= 0.14 && waited < 5, "a live group writer is waited for, bounded (%.3f s)", waited);
+    /* Its holder dead: not waited for; the next group writer and the
+     * daemon's recovery make the word even again. */
+    pid_t child = fork();
+    if (child == 0) _exit(0);
+    int st;
+    waitpid(child, &st, 0);
+    atomic_store(&h0->group_writer, (uint32_t)child);
+    t0 = mono_s();
+    whole = cvr_shm_read_begin_blocks(b, GB, slots, gens, 5000);
+    waited = mono_s() - t0;
+    for (int k = 0; k < GB; k++) cvr_shm_read_end(b[k], slots[k]);
+    TU_CHECK(whole == 0 && waited < 1, "a dead group writer is not waited for (%.3f s)", waited);
+    TU_CHECK(begin_group(b, w, 4, -1) == 0 &&
+             cvr_shm_group_publish(b[0], w, GB, gens, NULL, 1000, msg, sizeof msg) == 0 && gens[1] == 3,
+             "a dead group writer's lock taken over: %s", msg);
+    TU_CHECK(atomic_load(&h0->group_seq) == 6 && atomic_load(&h0->group_writer) == 0, "seq made even, then one group");
+    atomic_store(&h0->group_seq, 7);
+    atomic_store(&h0->group_writer, (uint32_t)child);
+    cvr_shm_recover(b[0]);
+    TU_CHECK(atomic_load(&h0->group_seq) == 8 && atomic_load(&h0->group_writer) == 0, "recovery: seq even, lock free");
+    TU_CHECK(cvr_shm_read_begin_blocks(b, GB, slots, gens, 100) == 1, "whole again");
+    for (int k = 0; k < GB; k++) cvr_shm_read_end(b[k], slots[k]);
+
+    /* Torture: this thread publishes groups (every value of every
+     * block = the step) while reader threads check that a pinned set
+     * never mixes two steps. */
+    group_torture_t t = { .b = { b[0], b[1], b[2] } };
+    pthread_t th[2];
+    for (int i = 0; i < 2; i++) pthread_create(&th[i], NULL, group_reader, &t);
+    int steps = 0, busy = 0;
+    t0 = mono_s();
+    while ((steps < 2000 || atomic_load(&t.reads) < 300) && mono_s() - t0 < TORTURE_MAX_S) {
+        if (begin_group(b, w, (float)(10 + steps), -1)) {
+            busy++;
+            continue;
+        }
+        if (cvr_shm_group_publish(b[0], w, GB, NULL, NULL, 2000, msg, sizeof msg)) {
+            TU_CHECK(0, "group step %d: %s", steps, msg);
+            break;
+        }
+        steps++;
+    }
+    atomic_store(&t.stop, 1);
+    for (int i = 0; i < 2; i++) pthread_join(th[i], NULL);
+    TU_CHECK(steps >= MIN_PUBLISHES && atomic_load(&t.reads) >= MIN_READS, "%d groups, %ld reads", steps,
+             atomic_load(&t.reads));
+    TU_CHECK(atomic_load(&t.torn) == 0, "no read saw two steps of the blocks (%ld of %ld)", atomic_load(&t.torn),
+             atomic_load(&t.reads));
+    printf("groups: %d group publishes (%d writes timed out), %ld whole reads in %.1f s\n", steps, busy,
+           atomic_load(&t.reads), mono_s() - t0);
+    for (int k = 0; k < GB; k++) cvr_shm_unmap(b[k]);
+    shm_unlink(name_of("grp"));
+    shm_unlink(name_of("grp@1"));
+    shm_unlink(name_of("grp@2"));
+}
+
 /* ---- hostile segments: a neighbour that wrote the header ---------------- */
 
 /* Map segment `id` writable behind the library's back, as another process
@@ -532,7 +686,8 @@ int main(void)
     test_hostile();
     test_names();
     test_torture();
-    const char *ids[] = { "a", "p", "pin", "tort", "magic", "version", "size", "tiny", "half", "wrap", "snap", "perm", "x-foo" };
+    test_groups();
+    const char *ids[] = { "a", "p", "pin", "tort", "magic", "version", "size", "tiny", "half", "wrap", "snap", "perm", "x-foo", "grp", "grp@1", "grp@2" };
     for (size_t i = 0; i < sizeof ids / sizeof ids[0]; i++) shm_unlink(name_of(ids[i]));
     return tu_summary("test_shm");
 }
