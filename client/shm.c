@@ -216,7 +216,7 @@ int cvr_shm_writer_commit_blocks(cvr_shm_writer_t *const *ws, int n, uint64_t *g
     int src = cvr_shm_group_publish(n > 1 ? ws[0]->block0 : NULL, w, n, generations, NULL, WRITE_TIMEOUT_MS, msg,
                                     sizeof msg);
     free(w);
-    if (src) return cvrc_set_err(err, code_of(src), 0, "shared memory %s...: %s", ws[0]->shm->name, msg);
+    if (src) return cvrc_set_err(err, code_of(src), 0, "shared memory of grid '%s': %s", ws[0]->shm->hdr->id, msg);
     return 0;
 }
 

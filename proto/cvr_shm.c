@@ -729,10 +729,18 @@ int cvr_shm_group_publish(cvr_shm_t *anchor, cvr_shm_write_t *w, int n, uint64_t
                           int timeout_ms, char *msg, size_t msgsz)
 {
     int rc = 0;
-    for (int i = 0; i < n && !rc; i++)
-        if ((rc = prepare(&w[i], msg, msgsz)))   /* aborted w[i] */
+    for (int i = 0; i < n && !rc; i++) {
+        const cvr_shm_t *s = w[i].shm;
+        if ((rc = prepare(&w[i], msg, msgsz))) {   /* aborted w[i] */
             for (int k = 0; k < n; k++)
                 if (k != i) cvr_shm_write_abort(&w[k]);
+            if (n > 1 && msg && msgsz) {   /* say which block */
+                char m[CVR_SHM_MSG_MAX];
+                snprintf(m, sizeof m, "%s", msg);
+                snprintf(msg, msgsz, "block %u: %s", s->block, m);
+            }
+        }
+    }
     if (rc) return rc;
     cvr_shm_header_t *h = anchor && n > 1 ? anchor->hdr : NULL;
     if (h) {

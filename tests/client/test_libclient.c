@@ -256,6 +256,97 @@ int main(int argc, char **argv)
         cvr_shm_writer_detach(w);
     }
 
+    /* ---- a grid of several blocks ---- */
+    {
+        const char *bid = "libtest-blocks";
+        cvr_client_delete_grid(c, bid, &e);
+        /* box 9 x 4 x 5 split in 3 along i: blocks of 3 x 4 x 5 vertices (split faces twice) */
+        rc = cvr_client_create_grid_json(c, "{\"id\": \"libtest-blocks\", \"generator\": {\"name\": \"box\", "
+                                            "\"dims\": [7, 4, 5], \"blocks\": [3, 1, 1]}}", &info, &e);
+        CHECK(rc == 0 && info.nblocks == 3 && info.n_vertices == 3 * 3 * 4 * 5 && info.dims[0] == 3,
+              "POST a box in 3 blocks: %d blocks, %lld vertices (%s)", info.nblocks, (long long)info.n_vertices,
+              rc ? e.message : "");
+        cvr_block_info_t *bl = NULL;
+        int nb = 0;
+        rc = cvr_client_get_blocks(c, bid, &bl, &nb, &e);
+        CHECK(rc == 0 && nb == 3 && bl[2].n_vertices == 60 && bl[1].dims[0] == 3 && bl[2].generation == 1 &&
+              strstr(bl[2].shm, "libtest-blocks@2"), "GRID blocks: 3, block 2 has 60 vertices, segment %s",
+              nb == 3 ? bl[2].shm : "?");
+        CHECK(nb == 3 && fabs(bl[1].bounds[0] - 1 / 3.0) < 1e-6 && fabs(bl[1].bounds[1] - 2 / 3.0) < 1e-6,
+              "block 1 spans x [%g, %g] (want [1/3, 2/3])",
+              nb == 3 ? bl[1].bounds[0] : -1, nb == 3 ? bl[1].bounds[1] : -1);
+        free(bl);
+        float all[3 * 180], one[3 * 60], got[3 * 180];
+        for (int i = 0; i < 3 * 180; i++) all[i] = (float)(i % 7) * 0.5f;
+        uint64_t gb = 0;
+        rc = cvr_client_put_vertices(c, bid, all, 180, &gb, &e);
+        CHECK(rc == 0 && gb == 4, "PUT every block's vertices: generation 1 -> 4 (one per block): %llu",
+              (unsigned long long)gb);
+        rc = cvr_client_get_block_vertices(c, bid, 1, one, 60, NULL, &e);
+        CHECK(rc == 0 && !memcmp(one, all + 3 * 60, sizeof one), "GET block 1's vertices: its part of the upload");
+        for (int i = 0; i < 3 * 60; i++) one[i] = 9;
+        rc = cvr_client_put_block_vertices(c, bid, 2, one, 60, &gb, &e);
+        CHECK(rc == 0 && gb == 5, "PUT block 2's vertices: generation 5 (%s)", rc ? e.message : "");
+        rc = cvr_client_get_vertices(c, bid, got, 180, NULL, &e);
+        CHECK(rc == 0 && !memcmp(got, all, 3 * 120 * sizeof(float)) && got[3 * 120] == 9,
+              "GET vertices: blocks 0-1 as uploaded, block 2 replaced");
+        rc = cvr_client_put_block_vertices(c, bid, 3, one, 60, &gb, &e);
+        CHECK(rc == CVR_ENOTFOUND && e.http_status == 404 && !strcmp(e.field, "block"),
+              "PUT block 3 of 3: CVR_ENOTFOUND, field block \"%s\"", e.message);
+        rc = cvr_client_put_block_vertices(c, bid, 1, one, 59, &gb, &e);
+        CHECK(rc == CVR_ESIZE && e.http_status == 400, "PUT block 1 with 59 vertices: CVR_ESIZE \"%s\"", e.message);
+        rc = cvr_client_put_vertices(c, bid, all, 120, &gb, &e);
+        CHECK(rc == CVR_ESIZE && e.http_status == 400, "PUT 2 blocks' worth for 3: CVR_ESIZE \"%s\"", e.message);
+        float rho[60];
+        for (int i = 0; i < 60; i++) rho[i] = 2;
+        rc = cvr_client_put_block_field(c, bid, 0, "brand_new", rho, 60, &gb, &e);
+        CHECK(rc == CVR_ENOTFOUND && !strcmp(e.field, "name"), "a new field for one block: CVR_ENOTFOUND \"%s\"",
+              e.message);
+        rc = cvr_client_get_grid(c, bid, &info, &e);
+        CHECK(rc == 0 && info.generation == 5, "the failed uploads changed nothing (generation %llu)",
+              (unsigned long long)info.generation);
+
+        /* shared memory: blocks 1 and 2 published together, block 0 mapped for the group word */
+        cvr_shm_writer_t *bw[2] = { NULL, NULL }, *other = NULL;
+        rc = cvr_shm_writer_attach_block(prefix, bid, 1, &bw[0], &e);
+        rc = rc ? rc : cvr_shm_writer_attach_block(prefix, bid, 2, &bw[1], &e);
+        int nbl = 0;
+        CHECK(rc == 0 && cvr_shm_writer_block(bw[1], &nbl) == 2 && nbl == 3 && cvr_shm_writer_n_vertices(bw[0]) == 60,
+              "attach blocks 1 and 2 (%s)", rc ? e.message : "");
+        rc = cvr_shm_writer_attach_block(prefix, bid, 3, &other, &e);
+        CHECK(rc == CVR_ENOTFOUND && !other, "attach block 3 of 3: CVR_ENOTFOUND \"%s\"", e.message);
+        if (bw[0] && bw[1]) {
+            float p1[3 * 60], p2[3 * 60];
+            for (int i = 0; i < 3 * 60; i++) p1[i] = 1, p2[i] = 2;
+            const float *parts[2] = { p1, p2 };
+            uint64_t gens[2] = { 0, 0 };
+            rc = cvr_shm_writer_publish_blocks(bw, 2, parts, gens, &e);
+            CHECK(rc == 0 && gens[0] == 3 && gens[1] == 4, "publish blocks 1 and 2 together: block generations %llu %llu (%s)",
+                  (unsigned long long)gens[0], (unsigned long long)gens[1], rc ? e.message : "");
+            rc = cvr_client_get_grid(c, bid, &info, &e);
+            CHECK(rc == 0 && info.generation == 7, "the daemon sees generation 7");
+            rc = cvr_client_get_vertices(c, bid, got, 180, NULL, &e);
+            CHECK(rc == 0 && got[3 * 60] == 1 && got[3 * 180 - 1] == 2 && !memcmp(got, all, 3 * 60 * sizeof(float)),
+                  "both blocks published, block 0 untouched");
+            p2[4] = NAN;
+            rc = cvr_shm_writer_publish_blocks(bw, 2, parts, gens, &e);
+            CHECK(rc == CVR_ENONFINITE && cvr_shm_writer_generation(bw[0]) == 3 && cvr_shm_writer_generation(bw[1]) == 4 &&
+                      strstr(e.message, "block 2"), "a NaN in block 2: neither block published \"%s\"", e.message);
+            cvr_shm_writer_t *same[2] = { bw[0], bw[0] };
+            float *bk;
+            rc = cvr_shm_writer_begin(bw[0], &bk, &e);
+            rc = rc ? rc : cvr_shm_writer_commit_blocks(same, 2, NULL, &e);
+            CHECK(rc == CVR_EINVAL && cvr_shm_writer_generation(bw[0]) == 3, "one block given twice: CVR_EINVAL \"%s\"",
+                  e.message);
+        }
+        cvr_shm_writer_detach(bw[0]);
+        cvr_shm_writer_detach(bw[1]);
+        rc = cvr_client_delete_grid(c, bid, &e);
+        CHECK(rc == 0, "DELETE the grid of blocks");
+        rc = cvr_shm_writer_attach_block(prefix, bid, 2, &other, &e);
+        CHECK(rc == CVR_ENOTFOUND, "and block 2's segment is gone");
+    }
+
     /* ---- keep-alive, delete, server down ---- */
     long conns = cvr_client_connections(c);
     CHECK(conns == 1, "one TCP connection for all requests (keep-alive): %ld", conns);
