@@ -969,17 +969,11 @@ void cvr_api_handle(void *ctx, cvr_http_req_t *req, cvr_http_resp_t *resp)
         else h_grid_delete(a, &ri, resp);
         return;
     case R_VERTICES:
+    case R_BLOCK_VERTICES:   /* ri.block says which (-1: every block) */
         if (get) h_array_get(a, &ri, 0, resp);
         else h_array_put(a, req, &ri, 0, resp);
         return;
     case R_FIELD:
-        if (get) h_array_get(a, &ri, 1, resp);
-        else h_array_put(a, req, &ri, 1, resp);
-        return;
-    case R_BLOCK_VERTICES:
-        if (get) h_array_get(a, &ri, 0, resp);
-        else h_array_put(a, req, &ri, 0, resp);
-        return;
     case R_BLOCK_FIELD:
         if (get) h_array_get(a, &ri, 1, resp);
         else h_array_put(a, req, &ri, 1, resp);

@@ -127,15 +127,23 @@ static int cmd_pnghash(const char *file)
     return 0;
 }
 
+/* Two PNGs of one size: 0; else 2 (unreadable) or 1 (sizes printed). */
+static int load_pair(const char *a, const char *b, cvr_image_t *x, cvr_image_t *y)
+{
+    if (load_png(a, x)) return 2;
+    if (load_png(b, y)) return 2;
+    if (x->width != y->width || x->height != y->height) {
+        printf("size %dx%d vs %dx%d\n", x->width, x->height, y->width, y->height);
+        return 1;
+    }
+    return 0;
+}
+
 static int cmd_pngdiff(const char *a, const char *b)
 {
     cvr_image_t x, y;
-    if (load_png(a, &x)) return 2;
-    if (load_png(b, &y)) return 2;
-    if (x.width != y.width || x.height != y.height) {
-        printf("size %dx%d vs %dx%d\n", x.width, x.height, y.width, y.height);
-        return 1;
-    }
+    int rc = load_pair(a, b, &x, &y);
+    if (rc) return rc;
     long d = 0;
     for (long p = 0; p < (long)x.width * x.height; p++) d += memcmp(x.rgba8 + 4 * p, y.rgba8 + 4 * p, 4) != 0;
     printf("%ld\n", d);
@@ -147,12 +155,8 @@ static int cmd_pngdiff(const char *a, const char *b)
 static int cmd_pngmaxdiff(const char *a, const char *b)
 {
     cvr_image_t x, y;
-    if (load_png(a, &x)) return 2;
-    if (load_png(b, &y)) return 2;
-    if (x.width != y.width || x.height != y.height) {
-        printf("size %dx%d vs %dx%d\n", x.width, x.height, y.width, y.height);
-        return 1;
-    }
+    int rc = load_pair(a, b, &x, &y);
+    if (rc) return rc;
     int m = 0, shown = 0;
     char where[128] = "";
     for (long p = 0; p < (long)x.width * x.height; p++) {
