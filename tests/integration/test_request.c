@@ -321,13 +321,15 @@ static void test_work_bound(const cvr_grid_t *g)
     TU_CHECK(fabs(dmin - sqrt(d2) / CVR_MAX_SAMPLES_PER_RAY) < 1e-15, "min sample distance %g", dmin);
     const double sds[] = { 1e-30, 1e-6, 0.999 * dmin, 1.001 * dmin };
     cvr_err_t err;
+    cvr_blocks_t gs;   /* resolve takes the grid as its blocks: here one */
+    cvr_blocks_wrap(&gs, (cvr_grid_t *)g);
     for (int i = 0; i < 4; i++) {
         char j[128];
         snprintf(j, sizeof j, "{\"sample_distance\":%.17g}", sds[i]);
         cvr_render_request_t r;
         cvr_render_opts_t o;
         TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse %s: %s", j, err.msg);
-        int rc = cvr_request_resolve(&r, g, &o, &err);
+        int rc = cvr_request_resolve(&r, &gs, &o, &err);
         if (i < 3)
             TU_CHECK(rc == CVR_ELIMIT && !strcmp(err.field, "sample_distance") &&
                          strstr(err.msg, "limit max_samples_per_ray=4096"),
@@ -361,7 +363,7 @@ static void test_work_bound(const cvr_grid_t *g)
     snprintf(j + len, cap - len, "]}");
     cvr_render_request_t r;
     TU_CHECK(cvr_request_parse(j, strlen(j), CVR_REQ_NO_GRID, &r, &err) == 0, "parse moved: %s", err.msg);
-    TU_CHECK(cvr_request_resolve(&r, g, &o, &err) == CVR_ELIMIT, "2x the limit of the unmoved grid, 0.2x the moved");
+    TU_CHECK(cvr_request_resolve(&r, &gs, &o, &err) == CVR_ELIMIT, "2x the limit of the unmoved grid, 0.2x the moved");
     cvr_request_free(&r);
     free(j);
 }
