@@ -4,8 +4,9 @@
  * Input: the JSON body.  A source that parses is loaded with max_vertices
  * 20,000, PLOT3D paths confined to a private directory holding one small
  * valid XYZ+Q pair (g.xyz, g.q) and a symlink leaving it (out -> /etc).
- * Oracle: ASan/UBSan; a loaded grid has the dims and field count asked for
- * and is within max_vertices; a path outside is never opened (403).
+ * Oracle: ASan/UBSan; a loaded grid (a set of blocks) has the dims and
+ * field count asked for, every block the same fields, and is within
+ * max_vertices; a path outside is never opened (403).
  * Run: tests/fuzz/run.sh gridsrc SECONDS (corpus: tests/fuzz/corpus/gridsrc).
  */
 #include <stdint.h>
@@ -65,18 +66,23 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
     cvr_err_t err;
     if (cvr_grid_source_parse((const char *)data, size, &src, &err) != 0) return 0;
     if (!src.id[0] || src.nfields > CVR_MAX_FIELDS) abort();
-    cvr_grid_t *g = NULL;
+    cvr_blocks_t g;
     const int64_t maxv = 20000;
     int rc = cvr_grid_source_load(&src, g_dir, 1, maxv, &g, &err);
     if (rc == 0) {
-        if (!g || g->n_vertices > maxv || g->n_vertices != (int64_t)g->dims[0] * g->dims[1] * g->dims[2]) abort();
+        if (g.n < 1 || g.n > CVR_MAX_BLOCKS || cvr_blocks_vertices(&g) > maxv) abort();
+        for (int b = 0; b < g.n; b++) {
+            const cvr_grid_t *k = g.b[b];
+            if (k->n_vertices != (int64_t)k->dims[0] * k->dims[1] * k->dims[2] || k->nfields != g.nfields) abort();
+        }
         if (src.kind == CVR_GRIDSRC_EMPTY &&
-            (g->dims[0] != src.dims[0] || g->dims[1] != src.dims[1] || g->dims[2] != src.dims[2] ||
-             g->nfields != src.nfields))
+            (g.n != 1 || g.b[0]->dims[0] != src.dims[0] || g.b[0]->dims[1] != src.dims[1] ||
+             g.b[0]->dims[2] != src.dims[2] || g.nfields != src.nfields))
             abort();
-        cvr_grid_destroy(g);
-    } else if (g) {
-        abort();   /* *out untouched on failure */
+        cvr_blocks_free(&g);
+    } else if (g.n) {
+        abort();   /* *out empty on failure */
     }
+    cvr_grid_source_free(&src);
     return 0;
 }

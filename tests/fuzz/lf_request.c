@@ -12,11 +12,13 @@
 #include <stdlib.h>
 #include <string.h>
 
+#include "blocks.h"
 #include "request.h"
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size);
 
 static cvr_grid_t *g_box;
+static cvr_blocks_t g_boxes;   /* g_box as the set of one block that resolve takes */
 static cvr_pool_t *g_pool;
 
 static void setup(void)
@@ -26,6 +28,7 @@ static void setup(void)
     go.dims[0] = go.dims[1] = go.dims[2] = 8;
     cvr_err_t err;
     if (cvr_generate("box", &go, &g_box, &err) || cvr_pool_create(1, &g_pool, &err)) abort();
+    cvr_blocks_wrap(&g_boxes, g_box);
 }
 
 int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
@@ -43,7 +46,7 @@ int LLVMFuzzerTestOneInput(const uint8_t *data, size_t size)
             r.tile_size > CVR_TILE_SIZE_MAX || !(r.sample_distance >= 0) || !r.tf)
             abort();
         cvr_render_opts_t o;
-        if (mode != CVR_REQ_INLINE && cvr_request_resolve(&r, g_box, &o, &err) == 0 &&
+        if (mode != CVR_REQ_INLINE && cvr_request_resolve(&r, &g_boxes, &o, &err) == 0 &&
             (int64_t)o.width * o.height <= 1024 && !r.vertices) {
             cvr_image_t im;
             if (cvr_render(g_pool, g_box, &o, &im, NULL, &err) == 0) cvr_image_free(&im);
