@@ -21,7 +21,7 @@
 
   var $ = function (id) { return document.getElementById(id); };
   var el = {
-    grid: $("grid"), field: $("field"), follow: $("follow"), shade: $("shade"), image: $("image"), view: $("view"),
+    grid: $("grid"), field: $("field"), follow: $("follow"), shade: $("shade"), wall: $("wall"), image: $("image"), view: $("view"),
     error: $("error"), busy: $("busy"), preset: $("preset"), lo: $("range-lo"), hi: $("range-hi"),
     unit: $("unit-distance"), token: $("token"), conn: $("conn"), note: $("tf-note")
   };
@@ -312,9 +312,11 @@
 
   function renderBody(res) {
     var s = viewSize(res);
-    return { field: state.field, width: s[0], height: s[1], camera: CvrCamera.copy(state.camera),
-             transfer_function: transferFunction(), shading: el.shade.checked,
-             png_compression: res === "low" ? 0 : 1 };
+    var body = { field: state.field, width: s[0], height: s[1], camera: CvrCamera.copy(state.camera),
+                 transfer_function: transferFunction(), shading: el.shade.checked,
+                 png_compression: res === "low" ? 0 : 1 };
+    if (el.wall.value) body.surfaces = [{ face: el.wall.value }];
+    return body;
   }
 
   function requestRender(res) {
@@ -424,6 +426,7 @@
   $("reset-camera").addEventListener("click", function () { resetCamera(true); });
   el.follow.addEventListener("change", function () { if (el.follow.checked) poll(); });
   el.shade.addEventListener("change", function () { requestRender("full"); });
+  el.wall.addEventListener("change", function () { requestRender("full"); });
   $("save").addEventListener("click", function () {
     if (!state.imageUrl) return;
     var a = document.createElement("a");

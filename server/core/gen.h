@@ -5,6 +5,8 @@
  * grid's structure) and "linear" (exactly x + 2y + 3z, for interpolation
  * tests).  Geometry is a pure function of (name, opts): the same options
  * always give bitwise the same grid.
+ * Callers: gridsrc.c ("generator" sources), serve.c (the demo grids),
+ * `cvrd bench`, the tests and cvrt.
  */
 #ifndef CVR_GEN_H
 #define CVR_GEN_H

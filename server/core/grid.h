@@ -13,6 +13,8 @@
  * view whose pointers refer to memory someone else owns (the daemon's shared
  * memory); views are built by filling the struct and have storage == NULL.
  * Typical sizes: 40k..400k vertices (Blunt Fin 40x32x32 = 41k, 0.5 MB xyz).
+ * Any part of the daemon may use it: the core reads it, the loaders
+ * (plot3d.h, gen.h, gridsrc.h) make it, the store (store.h) views it.
  */
 #ifndef CVR_GRID_H
 #define CVR_GRID_H

@@ -12,6 +12,8 @@
  *   pressure = (gamma-1) * (energy - |m|^2 / (2 density)),
  *   velocity_magnitude = |m| / density.
  * Without a Q file the grid has no fields.
+ * Callers: gridsrc.c (POST /v1/grids, inline grids), `cvrd info` and
+ * `cvrd bench`, the tests and the test tool cvrt.
  */
 #ifndef CVR_PLOT3D_H
 #define CVR_PLOT3D_H

@@ -1,4 +1,6 @@
-/* presets.h - the built-in ParaView colour presets (data in presets.c). */
+/* presets.h - the built-in ParaView colour presets (data in presets.c).
+ * Callers: tf.c (a preset named in a transfer function) and api.c
+ * (GET /v1/presets, the page's colour bars). */
 #ifndef CVR_PRESETS_H
 #define CVR_PRESETS_H
 

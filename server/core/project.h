@@ -11,6 +11,8 @@
  * near plane z_near keeps every projected coordinate within CVR_FIX_LIMIT;
  * vertices behind it are marked CVR_PV_INVALID and their triangles are
  * clipped (clip.c).
+ * Internal to the core: render.c runs the projection, the later stages
+ * read its output through rctx.h; tests may call it directly.
  */
 #ifndef CVR_PROJECT_H
 #define CVR_PROJECT_H

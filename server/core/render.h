@@ -11,6 +11,8 @@
  * every block's rays give runs (runs.h), merged per pixel by depth.
  * Memory per render: the projected vertices (16 bytes per vertex), the tile
  * bins, and per-worker tile scratch (buckets and segments) kept in the pool.
+ * The core's one entry point: api.c (HTTP renders), `cvrd render` and
+ * `cvrd bench`, the distributed frame (server/mpi/) and the tests call it.
  */
 #ifndef CVR_RENDER_H
 #define CVR_RENDER_H

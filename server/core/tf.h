@@ -11,6 +11,8 @@
  * fall in; outside the span the end values hold.  Opacity becomes an
  * extinction per world unit, sigma = -ln(1 - a) / unit_distance, so a
  * segment of length d with constant a has alpha = 1 - (1-a)^(d/u).
+ * Callers: request.c (a request's transfer function), the core's render
+ * and compositing stages, and the tests.
  */
 #ifndef CVR_TF_H
 #define CVR_TF_H

@@ -246,6 +246,19 @@ test("the Shade toggle asks for gradient shading and gives a different image", a
   assert.equal(back.hash, before.hash, "unshaded again: the same image as before");
 });
 
+test("the Wall choice asks for an opaque boundary face and gives a different image", async () => {
+  const before = await settledAfter(0);
+  await page.selectOption("#wall", "kmin");
+  const s = await settledAfter(before.seq);
+  const body = await page.evaluate(() => window.cvr.state.lastBody);
+  assert.deepEqual(body.surfaces, [{ face: "kmin" }], "the request names the face");
+  assert.notEqual(s.hash, before.hash, "the image with the wall differs");
+  await page.selectOption("#wall", "");
+  const back = await settledAfter(s.seq);
+  assert.equal((await page.evaluate(() => window.cvr.state.lastBody)).surfaces, undefined, "and no wall again");
+  assert.equal(back.hash, before.hash, "without the wall: the same image as before");
+});
+
 test("wheel zoom and shift-drag pan change the camera", async () => {
   const before = await settledAfter(0);
   const box = await page.locator("#view").boundingBox();
