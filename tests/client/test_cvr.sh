@@ -186,9 +186,11 @@ fi
 
 # ---- overload: 503 is retried after Retry-After, then reported ---------------
 if cvrd_up busy --max-queue 1 --threads 1; then
-    curl -s -o /dev/null -X POST "$URL_busy/v1/grids/delta_wing/render" -d '{"width":4000,"height":4000}' &
+    curl -s -o /dev/null -X POST "$URL_busy/v1/grids/delta_wing/render" -d '{"width":2000,"height":2000,"sample_distance":0.001}' &
     BIG=$!
-    # the big render must hold the queue before the next one is sent (bounded wait)
+    # the big render (~20 s on one thread of a quiet machine: it must outlast cvr's three
+    # retries after Retry-After; it is cancelled by the hang-up below) must hold the queue
+    # before the next one is sent (bounded wait)
     for _ in $(seq 1500); do curl -s "$URL_busy/metrics" | grep -q '^cvrd_render_queue_depth 1' && break; sleep 0.02; done
     run "$CVR" --server "$URL_busy" render box -o "$WORK/busy.png" --size 30x30
     check "queue full: exit 1, one line naming the overload" eval '[ $RC -eq 1 ] && one_line && grep -q "overloaded (HTTP 503)" <<<"$ERR"'
