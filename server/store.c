@@ -802,17 +802,27 @@ static int publish_all(cvr_store_t *st, entry_t *e, int b0, int b1, cvr_shm_writ
                        const char *field, uint64_t *generation, cvr_err_t *err)
 {
     char why[CVR_SHM_MSG_MAX];
+    uint64_t gens[CVR_MAX_BLOCKS];   /* each block's generation as this update leaves it */
     if (ref) {   /* the blocks not written are pinned too, in the same step */
         pthread_rwlock_wrlock(&e->pub);
         for (int b = 0; b < e->nblocks; b++) {
-            uint64_t g;
             if (b >= b0 && b < b1) continue;
-            ref->slots_[b] = cvr_shm_read_begin(e->shm[b], &g);
+            ref->slots_[b] = cvr_shm_read_begin(e->shm[b], &gens[b]);
         }
     }
-    int rc = cvr_shm_group_publish(e->shm[0], w, b1 - b0, NULL, ref ? ref->slots_ + b0 : NULL, st->timeout_ms, why,
-                                   sizeof why);
-    if (generation) *generation = grid_generation(e);
+    int rc = cvr_shm_group_publish(e->shm[0], w, b1 - b0, gens + b0, ref ? ref->slots_ + b0 : NULL, st->timeout_ms,
+                                   why, sizeof why);
+    if (generation && !rc) {
+        /* From the generations this publish made, not read back afterwards: a
+         * writer beside the daemon (a simulator's shm publish) may already have
+         * made the next one, which is not this update's. */
+        uint64_t g = 1;
+        for (int b = 0; b < e->nblocks; b++)
+            g += (b >= b0 && b < b1 ? gens[b] : ref ? gens[b] : cvr_shm_generation(e->shm[b])) - 1;
+        *generation = g;
+    } else if (generation) {
+        *generation = grid_generation(e);
+    }
     if (ref) pthread_rwlock_unlock(&e->pub);
     if (rc) {
         if (ref)   /* give back what was pinned */
