@@ -12,6 +12,9 @@ libcvrclient = both_libraries('cvrclient',
   dependencies : [curl_dep, jansson_dep, rt_dep, thread_dep, m_dep],
   include_directories : [client_inc, proto_inc],
   version : meson.project_version(), soversion : '0',
+  # The shared library exports the public headers' functions only.
+  link_args : ['-Wl,--version-script=' + meson.current_source_dir() / 'libcvrclient.map'],
+  link_depends : files('libcvrclient.map'),
   install : true)
 # The public headers: cvr_client.h and what it includes, in include/cvr/.
 install_headers('cvr_client.h', '../proto/cvr_error.h', '../proto/cvr_limits.h', subdir : 'cvr')

@@ -46,6 +46,15 @@ for h in $(sed -n 's/^#include "\([^"]*\)".*/\1/p' "$D$INCLUDEDIR/cvr/"*.h | sor
     check "header $h (included by the public headers)" test -f "$D$INCLUDEDIR/cvr/$h"
 done
 
+# The shared library exports exactly the functions its public headers declare
+# (client/libcvrclient.map): not the shm protocol code it links internally.
+printf '#include "cvr_client.h"\n' | "$CC" -E -P -I"$D$INCLUDEDIR/cvr" - 2>/dev/null |
+    grep -o '\bcvr_[a-z0-9_]*[[:space:]]*(' | tr -d ' (' | sort -u >"$WORK/declared"
+nm -D --defined-only "$D$LIBDIR/libcvrclient.so" | awk '$2 == "T" { sub(/@.*/, "", $3); print $3 }' | sort -u >"$WORK/exported"
+check "the public headers declare functions" test -s "$WORK/declared"
+check "libcvrclient.so exports exactly the declared functions" cmp -s "$WORK/declared" "$WORK/exported"
+cmp -s "$WORK/declared" "$WORK/exported" || diff "$WORK/declared" "$WORK/exported" | head -20
+
 "$D$BINDIR/cvrd" serve --help >"$WORK/help" 2>&1
 RC=$?
 check "installed cvrd runs (serve --help)" test $RC -eq 0

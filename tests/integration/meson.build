@@ -83,7 +83,8 @@ test('slowclients', slowclients,
 # What one render may cost the others: the sample bound, fair sharing of
 # the workers, cancellation of running tiles on hang-up.
 workbound = executable('workbound', 'workbound.c',
-  dependencies : [httpc_dep, jansson_dep, m_dep], implicit_include_directories : false)
+  dependencies : [httpc_dep, jansson_dep, m_dep], include_directories : tests_inc,
+  implicit_include_directories : false)
 test('workbound', workbound,
   args : [cvrd, meson.current_build_dir() / 'workbound.work'],
   depends : [cvrd], suite : 'integration', env : test_env, timeout : 180,

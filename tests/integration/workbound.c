@@ -27,18 +27,7 @@
 #include <unistd.h>
 
 #include "httpc.h"
-
-static int failures, checks;
-#define CHECK(cond, ...)                                            \
-    do {                                                            \
-        checks++;                                                   \
-        if (!(cond)) {                                              \
-            failures++;                                             \
-            fprintf(stderr, "FAIL %s:%d: ", __FILE__, __LINE__);    \
-            fprintf(stderr, __VA_ARGS__);                           \
-            fputc('\n', stderr);                                    \
-        }                                                           \
-    } while (0)
+#include "tucheck.h"
 
 static httpc_daemon_t g_cvrd;
 static httpc_t *g_h;
@@ -142,11 +131,11 @@ int main(int argc, char **argv)
     g_h = httpc_create(g_cvrd.url, 120);
     httpc_reply_t r = { 0 };
     post("/v1/grids", "{\"id\":\"wing\",\"generator\":{\"name\":\"delta_wing\"}}", &r);
-    CHECK(r.status == 201, "create wing: %ld", r.status);
+    TU_CHECK(r.status == 201, "create wing: %ld", r.status);
     post("/v1/grids", "{\"id\":\"box\",\"generator\":{\"name\":\"box\"}}", &r);
-    CHECK(r.status == 201, "create box: %ld", r.status);
+    TU_CHECK(r.status == 201, "create box: %ld", r.status);
     post("/v1/grids", "{\"id\":\"cube\",\"generator\":{\"name\":\"box\"}}", &r);
-    CHECK(r.status == 201, "create cube: %ld", r.status);
+    TU_CHECK(r.status == 201, "create cube: %ld", r.status);
     httpc_request(g_h, "GET", "/v1/grids/wing", NULL, NULL, 0, &r);
     json_t *g = json_loads(r.body.p ? r.body.p : "", 0, NULL);
     json_t *b = json_object_get(g, "bounds");
@@ -157,7 +146,7 @@ int main(int argc, char **argv)
     }
     json_decref(g);
     const double sd_min = sqrt(d2) / 4096;   /* CVR_MAX_SAMPLES_PER_RAY, API.md */
-    CHECK(sd_min > 0, "wing bounds");
+    TU_CHECK(sd_min > 0, "wing bounds");
 
     /* ---- limit --------------------------------------------------------- */
     const double refused[] = { 1e-30, 1e-6, 0.99 * sd_min };
@@ -171,10 +160,10 @@ int main(int argc, char **argv)
         const char *code = json_string_value(json_object_get(json_object_get(e, "error"), "code"));
         const char *lim = json_string_value(json_object_get(json_object_get(e, "error"), "limit"));
         const char *field = json_string_value(json_object_get(json_object_get(e, "error"), "field"));
-        CHECK(r.status == 400 && code && !strcmp(code, "limit_exceeded") && lim &&
+        TU_CHECK(r.status == 400 && code && !strcmp(code, "limit_exceeded") && lim &&
                   !strcmp(lim, "max_samples_per_ray") && field && !strcmp(field, "sample_distance"),
               "sample_distance %g: %ld %.200s", refused[i], r.status, e ? r.body.p : "(not JSON)");
-        CHECK(ms < 5000, "sample_distance %g refused after %.0f ms", refused[i], ms);
+        TU_CHECK(ms < 5000, "sample_distance %g refused after %.0f ms", refused[i], ms);
         json_decref(e);
     }
     char sd[64];
@@ -182,7 +171,7 @@ int main(int argc, char **argv)
     char body[512];
     snprintf(body, sizeof body, "{\"width\":8,\"height\":8,\"sample_distance\":%s}", sd);
     post("/v1/grids/wing/render", body, &r);
-    CHECK(r.status == 200, "sample_distance at the limit renders: %ld", r.status);
+    TU_CHECK(r.status == 200, "sample_distance at the limit renders: %ld", r.status);
     /* The costly renders below: the unit cube (diagonal sqrt 3) filling the
      * view face-on, every ray through its whole depth, sampled at the limit. */
     snprintf(sd, sizeof sd, "%.17g", 1.01 * sqrt(3.0) / 4096);
@@ -202,10 +191,10 @@ int main(int argc, char **argv)
             snprintf(cb[i].body, sizeof cb[i].body, COSTLY, S, S, S, sd);
             if (pthread_create(&th[i], NULL, calib_render, &cb[i]) == 0) started++;
         }
-        CHECK(started == 2, "calibration threads");
+        TU_CHECK(started == 2, "calibration threads");
         for (int i = 0; i < started; i++) pthread_join(th[i], NULL);
         D = fmax(cb[0].ms, cb[1].ms);
-        CHECK(cb[0].status == 200 && cb[1].status == 200, "calibration renders %d: %ld %ld", S, cb[0].status,
+        TU_CHECK(cb[0].status == 200 && cb[1].status == 200, "calibration renders %d: %ld %ld", S, cb[0].status,
               cb[1].status);
         if (D >= 1500 || S == 256 || started != 2 || cb[0].status != 200 || cb[1].status != 200) break;
     }
@@ -216,18 +205,18 @@ int main(int argc, char **argv)
     const double canceled0 = metric(CANCELED);
     int fa = send_raw(g_cvrd.url, "/v1/grids/cube/render", body);
     int fb = send_raw(g_cvrd.url, "/v1/grids/cube/render", body);
-    CHECK(fa >= 0 && fb >= 0, "costly requests sent");
-    CHECK(wait_metric(QUEUE, 2, 10000) >= 0, "both costly renders admitted");
+    TU_CHECK(fa >= 0 && fb >= 0, "costly requests sent");
+    TU_CHECK(wait_metric(QUEUE, 2, 10000) >= 0, "both costly renders admitted");
     usleep(200000);   /* past their projection and binning (milliseconds) */
     const double t0 = cvr_now_ms();
     post("/v1/grids/box/render", "{\"width\":32,\"height\":32}", &r);
     const double small_ms = cvr_now_ms() - t0;
     const double depth = metric(QUEUE);
     printf("small render beside two costly ones: %.0f ms (bound %.0f ms)\n", small_ms, 3 * D + 1000);
-    CHECK(r.status == 200, "small render: %ld", r.status);
-    CHECK(small_ms < 3 * D + 1000, "small render took %.0f ms beside two costly ones (one costly tile: %.0f ms)",
+    TU_CHECK(r.status == 200, "small render: %ld", r.status);
+    TU_CHECK(small_ms < 3 * D + 1000, "small render took %.0f ms beside two costly ones (one costly tile: %.0f ms)",
           small_ms, D);
-    CHECK(depth == 2, "the costly renders still run after the small one (queue %g)", depth);
+    TU_CHECK(depth == 2, "the costly renders still run after the small one (queue %g)", depth);
 
     /* ---- cancel: both costly clients hang up ---------------------------- */
     close(fa);
@@ -237,18 +226,18 @@ int main(int argc, char **argv)
     const double q_ms = wait_metric(QUEUE, 0, 30000);
     const double stop_ms = cvr_now_ms() - t1;
     printf("hang-up to both renders cancelled: %.0f ms, queue empty: %.0f ms\n", c_ms, stop_ms);
-    CHECK(c_ms >= 0 && q_ms >= 0, "the costly renders were not cancelled within 30 s");
-    CHECK(stop_ms < 1000, "cancelled renders held the workers %.0f ms after the hang-up (one tile: %.0f ms)",
+    TU_CHECK(c_ms >= 0 && q_ms >= 0, "the costly renders were not cancelled within 30 s");
+    TU_CHECK(stop_ms < 1000, "cancelled renders held the workers %.0f ms after the hang-up (one tile: %.0f ms)",
           stop_ms, D);
     const double t2 = cvr_now_ms();
     post("/v1/grids/box/render", "{\"width\":32,\"height\":32}", &r);
     printf("small render after the cancel: %.0f ms\n", cvr_now_ms() - t2);
-    CHECK(r.status == 200, "small render after the cancel: %ld", r.status);
+    TU_CHECK(r.status == 200, "small render after the cancel: %ld", r.status);
 
     httpc_reply_free(&r);
     httpc_destroy(g_h);
     int st = httpc_daemon_stop(&g_cvrd);
-    CHECK(st == 0, "cvrd exit status %d (log %s)", st, log);
-    printf("workbound: %d checks, %d failures\n", checks, failures);
-    return failures != 0;
+    TU_CHECK(st == 0, "cvrd exit status %d (log %s)", st, log);
+    printf("workbound: %d checks, %d failures\n", tu_checks, tu_failures);
+    return tu_failures != 0;
 }

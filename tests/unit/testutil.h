@@ -1,5 +1,5 @@
 /* testutil.h - what the C tests share (unit, fuzz, integration:
- * include it by relative path): TU_CHECK counting checks and failures, the
+ * include it by relative path): TU_CHECK (tucheck.h) counting checks and failures, the
  * NASA data directory (skipped or required), a constant transfer function, the rays of PROTOCOL §2 computed independently of the
  * renderer, a brute-force chord oracle over all exterior triangles, and the
  * command that re-renders one failing pixel with a trace (written as a
@@ -24,20 +24,7 @@
 #include "pool.h"
 #include "render.h"
 #include "tf.h"
-
-static int tu_failures, tu_checks;
-
-/* One check: counted; on failure one line "FAIL file:line: cond: message". */
-#define TU_CHECK(cond, ...)                                                  \
-    do {                                                                     \
-        tu_checks++;                                                         \
-        if (!(cond)) {                                                       \
-            tu_failures++;                                                   \
-            fprintf(stderr, "FAIL %s:%d: %s: ", __FILE__, __LINE__, #cond);  \
-            fprintf(stderr, __VA_ARGS__);                                    \
-            fputc('\n', stderr);                                             \
-        }                                                                    \
-    } while (0)
+#include "tucheck.h"
 
 /* ---- the NASA data ------------------------------------------------------ */
 static int tu_data_state;   /* 0 not looked up, 1 present, -1 absent */
