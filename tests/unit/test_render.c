@@ -389,6 +389,29 @@ static int cube_chord(const double o[3], const double d[3], double eps, double *
     return 1;
 }
 
+/* The oracles' grid: the unit box, 4^3 cells, field 1 = x over [0, 1]. */
+static cvr_grid_t *x_box(void)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = go.dims[1] = go.dims[2] = 5;
+    cvr_grid_t *g;
+    cvr_generate("box", &go, &g, NULL);
+    for (int64_t v = 0; v < g->n_vertices; v++) g->fields[1].values[v] = g->xyz[3 * v];
+    g->fields[1].range[0] = 0, g->fields[1].range[1] = 1;
+    return g;
+}
+
+/* One fine sample of the reference integral: colour and opacity v over a
+ * step dt, opacity corrected to the TF's unit distance, composited front to
+ * back into C, T. */
+static inline void model_sample(double C[3], double *T, const double v[4], double dt, double unit)
+{
+    const double al = v[3] >= 1 ? 1 : -expm1(log1p(-v[3]) * dt / unit);
+    for (int c = 0; c < 3; c++) C[c] += *T * al * v[c];
+    *T *= 1 - al;
+}
+
 static void model_ray(const tu_tf_t *t, const double o[3], const double d[3], double t0, double t1, int m,
                       double out[4])
 {
@@ -396,9 +419,7 @@ static void model_ray(const tu_tf_t *t, const double o[3], const double d[3], do
     for (int k = 0; k < m && T > 0; k++) {
         double v[4];
         tu_tf_eval((void *)t, o[0] + (t0 + (k + 0.5) * dt) * d[0], v);
-        const double al = v[3] >= 1 ? 1 : -expm1(log1p(-v[3]) * dt / t->unit);
-        for (int c = 0; c < 3; c++) C[c] += T * al * v[c];
-        T *= 1 - al;
+        model_sample(C, &T, v, dt, t->unit);
     }
     out[0] = C[0], out[1] = C[1], out[2] = C[2], out[3] = 1 - T;
 }
@@ -422,13 +443,7 @@ static double pixel_err(const float *px, const double ref[4])
 
 static void check_exact_integral(void)
 {
-    cvr_gen_opts_t go;
-    cvr_gen_opts_init(&go);
-    go.dims[0] = go.dims[1] = go.dims[2] = 5;
-    cvr_grid_t *g;
-    cvr_generate("box", &go, &g, NULL);
-    for (int64_t v = 0; v < g->n_vertices; v++) g->fields[1].values[v] = g->xyz[3 * v];
-    g->fields[1].range[0] = 0, g->fields[1].range[1] = 1;
+    cvr_grid_t *g = x_box();
     cvr_camera_t cam;
     tu_cam(&cam, 2.1, 1.4, 2.6, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
     const int W = 48, H = 48, NTF = 12;
@@ -642,9 +657,7 @@ static void hid_ray(const hid_tf_t *h, const double *bp, int nbp, const double o
             double v[4];
             for (int c = 0; c < 4; c++) v[c] = va[c] + f * (vb[c] - va[c]);
             if (h->model) hid_colour(h, o[0] + t * d[0], v);
-            const double al = v[3] >= 1 ? 1 : -expm1(log1p(-v[3]) * dt / h->t.unit);
-            for (int c = 0; c < 3; c++) C[c] += T * al * v[c];
-            T *= 1 - al;
+            model_sample(C, &T, v, dt, h->t.unit);
         }
     }
     out[0] = C[0], out[1] = C[1], out[2] = C[2], out[3] = 1 - T;
@@ -652,13 +665,7 @@ static void hid_ray(const hid_tf_t *h, const double *bp, int nbp, const double o
 
 static void check_unseen_tfs(void)
 {
-    cvr_gen_opts_t go;
-    cvr_gen_opts_init(&go);
-    go.dims[0] = go.dims[1] = go.dims[2] = 5;
-    cvr_grid_t *g;
-    cvr_generate("box", &go, &g, NULL);
-    for (int64_t v = 0; v < g->n_vertices; v++) g->fields[1].values[v] = g->xyz[3 * v];
-    g->fields[1].range[0] = 0, g->fields[1].range[1] = 1;
+    cvr_grid_t *g = x_box();
     const char *seed_env = getenv("CVR_TEST_SEED");
     uint64_t rng = seed_env ? strtoull(seed_env, NULL, 0) : 0x5eed2026u;
     if (!rng) rng = 1;
