@@ -50,7 +50,7 @@ void  cvr_pool_buf_give(cvr_pool_t *p, void *buf, size_t cap);
 
 /* Per-worker scratch slots for job code.  A slot holds a pointer and the
  * function that frees it when the pool is destroyed. */
-enum { CVR_POOL_SLOT_RENDER = 0, CVR_POOL_NSLOTS = 4 };
+enum { CVR_POOL_SLOT_RENDER = 0, CVR_POOL_SLOT_MPI = 1, CVR_POOL_NSLOTS = 4 };
 typedef struct cvr_pool_slot {
     void *ptr;
     void (*free_fn)(void *);

@@ -55,7 +55,8 @@ typedef struct cvr_mpi_frame_stats {
 /* One frame, collective: every rank of m calls it with the same opts
  * (camera, sizes, transfer function, field, tile size, early termination)
  * and `bounds`, the whole grid's bounds; `mine` holds this rank's blocks
- * (mine->index: their indices in the grid; n may be 0).  On rank 0 *image
+ * (mine->index: their indices in the grid; n may be 0; NULL: this rank
+ * lacks them, it takes part and the frame fails with CVR_EINTERNAL).  On rank 0 *image
  * receives the frame (caller frees); elsewhere it is left empty.  Returns
  * 0 on every rank, or the first failure of any rank (rank 0 names the
  * rank: "rank 2: out of memory"); CVR_EIO when a rank did not answer

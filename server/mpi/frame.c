@@ -14,11 +14,13 @@
  * runs of one block come from one rank in ray order.
  * Failures on one rank (no memory, a bad block) travel as a status in the
  * messages, so every rank still takes part in every exchange; only a
- * timeout or an MPI error stops a frame midway (the job is then down).
+ * timeout, an MPI error or no memory for the message buffers themselves
+ * stops a frame midway (the others then time out: the job is down).
  */
 #include "mpi_int.h"
 
 #include <limits.h>
+#include <pthread.h>
 #include <stdatomic.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -28,18 +30,43 @@
 
 /* ---- the local runs, per tile ------------------------------------------- */
 typedef struct sink {
-    cvr_run_t **runs;   /* per tile, malloc'ed copy (NULL: none) */
-    size_t     *n;
-    atomic_int  fail;
+    cvr_mpi_t       *m;
+    pthread_mutex_t  lock;   /* the chunk cursor */
+    cvr_run_t      **runs;   /* per tile, in a chunk (NULL: none) */
+    size_t          *n;
+    atomic_int       fail;
 } sink_t;
+
+/* Room for `bytes` in the frame's chunks (under sk->lock), or NULL. */
+static void *chunk_take(cvr_mpi_t *m, size_t bytes)
+{
+    while (m->cur < m->nchunks && m->used + bytes > m->chunk_cap[m->cur]) m->cur++, m->used = 0;
+    if (m->cur == m->nchunks) {
+        uint8_t **c = realloc(m->chunk, ((size_t)m->nchunks + 1) * sizeof *c);
+        if (c) m->chunk = c;
+        size_t *cc = realloc(m->chunk_cap, ((size_t)m->nchunks + 1) * sizeof *cc);
+        if (cc) m->chunk_cap = cc;
+        if (!c || !cc) return NULL;
+        size_t cap = bytes > CVR_MPI_CHUNK ? bytes : CVR_MPI_CHUNK;
+        if (!(m->chunk[m->nchunks] = malloc(cap))) return NULL;
+        m->chunk_cap[m->nchunks++] = cap;
+        m->used = 0;
+    }
+    void *p = m->chunk[m->cur] + m->used;
+    m->used += (bytes + 63) / 64 * 64;
+    return p;
+}
 
 static void sink_tile(void *arg, int tile, const cvr_run_t *runs, size_t n)
 {
-    sink_t *sk = arg;   /* each tile is one call, from one worker: no lock */
+    sink_t *sk = arg;   /* each tile is one call, from one worker */
     if (!n) return;
-    /* Why a copy per tile: the runs live in the worker's scratch only
-     * until its next tile; a tile is 1k pixels, so this is no per-ray cost. */
-    cvr_run_t *c = malloc(n * sizeof *c);
+    /* Why a copy: the runs live in the worker's scratch only until its next
+     * tile.  Into chunks kept across frames: fresh pages every frame cost
+     * more than the copy. */
+    pthread_mutex_lock(&sk->lock);
+    cvr_run_t *c = chunk_take(sk->m, n * sizeof *c);
+    pthread_mutex_unlock(&sk->lock);
     if (!c) {
         atomic_store(&sk->fail, 1);
         return;
@@ -77,6 +104,7 @@ static int64_t tile_bytes(const tiles_t *T, int r, int keep_float)
 
 /* ---- compositing of this rank's tiles (pool jobs) ------------------------ */
 typedef struct comp {
+    cvr_pool_t    *pool;
     const tiles_t *T;
     int            me;
     const uint8_t *recv;        /* the received messages */
@@ -89,6 +117,48 @@ typedef struct comp {
     atomic_int     fail;
 } comp_t;
 
+/* A worker's compositing scratch (pool slot CVR_POOL_SLOT_MPI), grown as
+ * needed and kept with the pool. */
+typedef struct cscratch {
+    cvr_run_t *runs, *sorted;
+    size_t     cap;
+    uint32_t  *ps;
+    float     *acc;
+    int        pix_cap;
+} cscratch_t;
+
+static void cscratch_free(void *p)
+{
+    cscratch_t *cs = p;
+    if (!cs) return;
+    free(cs->runs), free(cs->sorted), free(cs->ps), free(cs->acc);
+    free(cs);
+}
+
+static cscratch_t *cscratch_get(cvr_pool_t *pool, int worker, size_t n, int npix)
+{
+    cvr_pool_slot_t *sl = cvr_pool_worker_slot(pool, worker, CVR_POOL_SLOT_MPI);
+    cscratch_t *cs = sl->ptr;
+    if (!cs) {
+        if (!(cs = calloc(1, sizeof *cs))) return NULL;
+        sl->ptr = cs, sl->free_fn = cscratch_free;
+    }
+    if (cs->cap < n || !cs->runs) {
+        size_t c = n + n / 2 + 64;
+        free(cs->runs), free(cs->sorted);
+        cs->runs = malloc(c * sizeof *cs->runs), cs->sorted = malloc(c * sizeof *cs->sorted);
+        cs->cap = cs->runs && cs->sorted ? c : 0;
+        if (!cs->cap) return NULL;
+    }
+    if (cs->pix_cap < npix || !cs->ps) {
+        free(cs->ps), free(cs->acc);
+        cs->ps = malloc(((size_t)npix + 1) * sizeof *cs->ps), cs->acc = malloc((size_t)npix * 4 * sizeof *cs->acc);
+        cs->pix_cap = cs->ps && cs->acc ? npix : 0;
+        if (!cs->pix_cap) return NULL;
+    }
+    return cs;
+}
+
 static void comp_job(void *ctx, int k, int worker)
 {
     comp_t *C = ctx;
@@ -99,13 +169,14 @@ static void comp_job(void *ctx, int k, int worker)
     const int npix = w * h;
     size_t n = 0;
     for (int s = 0; s < N; s++) n += C->cnt[(size_t)k * N + s];
-    cvr_run_t *runs = malloc((n ? n : 1) * sizeof *runs), *sorted = malloc((n ? n : 1) * sizeof *sorted);
-    uint32_t *ps = malloc(((size_t)npix + 1) * sizeof *ps);
-    float *acc = malloc((size_t)npix * 4 * sizeof *acc);
-    if (!runs || !sorted || !ps || !acc) {
+    cscratch_t *cs = cscratch_get(C->pool, worker, n, npix);
+    if (!cs) {
         atomic_store(&C->fail, 1);
-        goto out;
+        return;
     }
+    cvr_run_t *runs = cs->runs, *sorted = cs->sorted;
+    uint32_t *ps = cs->ps;
+    float *acc = cs->acc;
     size_t at = 0;
     for (int s = 0; s < N; s++) {   /* rank order: the merge order of one process */
         const uint32_t c = C->cnt[(size_t)k * N + s];
@@ -116,8 +187,6 @@ static void comp_job(void *ctx, int k, int worker)
     cvr_runs_sort(runs, n, npix, sorted, ps);
     cvr_runs_merge(sorted, ps, npix, C->tmin, acc);
     cvr_runs_write_tile(C->im, C->background, acc, x0, y0, w, h);
-out:
-    free(runs), free(sorted), free(ps), free(acc);
 }
 
 /* ---- the frame -------------------------------------------------------------- */
@@ -146,7 +215,9 @@ int cvr_mpi_frame(cvr_mpi_t *m, cvr_pool_t *pool, const cvr_blocks_t *mine, cons
 
     int status = 0;        /* this rank's first failure, or 0 */
     cvr_err_t lerr = { 0 };
-    sink_t sk = { calloc((size_t)T.ntiles, sizeof *sk.runs), calloc((size_t)T.ntiles, sizeof *sk.n) };
+    sink_t sk = { m, PTHREAD_MUTEX_INITIALIZER, calloc((size_t)T.ntiles, sizeof *sk.runs),
+                  calloc((size_t)T.ntiles, sizeof *sk.n) };
+    m->cur = 0, m->used = 0;   /* the chunks are empty again */
     int *scount = calloc((size_t)N, sizeof *scount), *rcount = calloc((size_t)N, sizeof *rcount);
     int *sdispl = calloc((size_t)N, sizeof *sdispl), *rdispl = calloc((size_t)N, sizeof *rdispl);
     int *gcount = calloc((size_t)N, sizeof *gcount), *gdispl = calloc((size_t)N, sizeof *gdispl);
@@ -163,7 +234,9 @@ int cvr_mpi_frame(cvr_mpi_t *m, cvr_pool_t *pool, const cvr_blocks_t *mine, cons
 
     /* 1. this rank's blocks: the runs of every tile */
     double t = cvr_now_ms();
-    if (mine->n > 0) {
+    if (!mine) {
+        status = cvr_err_set(&lerr, CVR_EINTERNAL, "", "rank %d does not hold the blocks of this frame", me);
+    } else if (mine->n > 0) {
         cvr_render_opts_t lo = *o;
         lo.view_bounds = bounds, lo.run_sink = sink_tile, lo.run_sink_arg = &sk, lo.keep_float = 0;
         cvr_image_t none;
@@ -196,7 +269,7 @@ int cvr_mpi_frame(cvr_mpi_t *m, cvr_pool_t *pool, const cvr_blocks_t *mine, cons
             sdispl[r] = (int)total, total += scount[r];
         }
     }
-    sbuf = malloc((size_t)total);
+    sbuf = cvr_mpi_buf(&m->sbuf, &m->scap, (size_t)total);
     if (!sbuf) {
         rc = cvr_err_set(err, CVR_ENOMEM, "", "out of memory for %lld bytes of runs", (long long)total);
         goto done;
@@ -213,7 +286,6 @@ int cvr_mpi_frame(cvr_mpi_t *m, cvr_pool_t *pool, const cvr_blocks_t *mine, cons
             if (c) memcpy(runs, sk.runs[tl], (size_t)c * sizeof(cvr_run_t)), runs += (size_t)c * sizeof(cvr_run_t);
         }
     }
-    for (int i = 0; i < T.ntiles; i++) free(sk.runs[i]), sk.runs[i] = NULL;
     MPI_Request rq;
     int e = MPI_Ialltoall(scount, 1, MPI_INT, rcount, 1, MPI_INT, m->comm, &rq);
     if (e != MPI_SUCCESS) {
@@ -228,7 +300,7 @@ int cvr_mpi_frame(cvr_mpi_t *m, cvr_pool_t *pool, const cvr_blocks_t *mine, cons
          * buffer is still received (counts are ints per sender). */
         status = status ? status : cvr_err_set(&lerr, CVR_ELIMIT, "", "more than 2 GB of runs for one rank");
     }
-    rbuf = malloc((size_t)(rtotal ? rtotal : 1));
+    rbuf = cvr_mpi_buf(&m->rbuf, &m->rcap, (size_t)(rtotal ? rtotal : 1));
     if (!rbuf) {
         rc = cvr_err_set(err, CVR_ENOMEM, "", "out of memory for %lld bytes of runs", (long long)rtotal);
         goto done;
@@ -241,8 +313,7 @@ int cvr_mpi_frame(cvr_mpi_t *m, cvr_pool_t *pool, const cvr_blocks_t *mine, cons
     if ((rc = cvr_mpi_wait(m, &rq, deadline, "the exchange of runs", err))) goto done;
     for (int r = 0; r < N; r++)
         if (r != me) S.bytes_sent += (uint64_t)scount[r];
-    S.bytes_peak = (uint64_t)total + (uint64_t)rtotal;
-    free(sbuf), sbuf = NULL;
+    S.bytes_peak = (uint64_t)m->scap + (uint64_t)m->rcap;
     S.exchange_ms = cvr_now_ms() - t;
 
     /* 3. composite this rank's tiles */
@@ -285,12 +356,11 @@ int cvr_mpi_frame(cvr_mpi_t *m, cvr_pool_t *pool, const cvr_blocks_t *mine, cons
     if (cvr_image_init(im, T.W, T.H, o->keep_float, NULL))
         status = status ? status : cvr_err_set(&lerr, CVR_ENOMEM, "", "out of memory for the image");
     if (!status && mytiles) {
-        comp_t C = { &T, me, rbuf, rdispl, off, cnt, 1.0f - (float)o->early_termination, o->background, im };
+        comp_t C = { pool, &T, me, rbuf, rdispl, off, cnt, 1.0f - (float)o->early_termination, o->background, im };
         atomic_init(&C.fail, 0);
         int prc = cvr_pool_run(pool, comp_job, &C, mytiles, o->max_workers, NULL);
         if (prc || atomic_load(&C.fail)) status = cvr_err_set(&lerr, CVR_ENOMEM, "", "out of memory compositing tiles");
     }
-    free(rbuf), rbuf = NULL;
     S.composite_ms = cvr_now_ms() - t;
 
     /* 4. the finished tiles to rank 0 */
@@ -381,11 +451,10 @@ done_abandon:
     m->down = 1;
     snprintf(m->why, sizeof m->why, "rank 0 could not receive the finished tiles");
 done:
-    if (sk.runs)
-        for (int i = 0; i < T.ntiles; i++) free(sk.runs[i]);
     free(sk.runs), free(sk.n);
+    pthread_mutex_destroy(&sk.lock);
     free(scount), free(rcount), free(sdispl), free(rdispl), free(gcount), free(gdispl);
-    free(sbuf), free(rbuf), free(gsend), free(grecv), free(off), free(cnt);
+    free(gsend), free(grecv), free(off), free(cnt);
     cvr_image_free(&local);
     if (rc) cvr_image_free(image);
     S.total_ms = cvr_now_ms() - t0;

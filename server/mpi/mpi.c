@@ -9,6 +9,8 @@
  */
 #include "mpi_int.h"
 
+#include <math.h>
+#include <sched.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
@@ -35,7 +37,13 @@ int cvr_mpi_fail(cvr_mpi_t *m, int rc, const char *what, cvr_err_t *err)
 
 int cvr_mpi_wait(cvr_mpi_t *m, MPI_Request *rq, double deadline_ms, const char *what, cvr_err_t *err)
 {
-    long ns = 5000;   /* 5 us, doubling to 500 us: quick for a fast frame, cheap for a slow one */
+    /* Why no sleep inside a frame: a nonblocking collective moves on only
+     * inside MPI calls (a large one fragment by fragment), so a rank that
+     * sleeps between tests slows the whole exchange; sched_yield leaves the
+     * core to the ranks still rendering.  The idle wait for the next
+     * command (no deadline) sleeps, 5 us doubling to 1 ms. */
+    const int idle = isinf(deadline_ms);
+    long ns = 5000;
     for (;;) {
         int done = 0;
         int rc = MPI_Test(rq, &done, MPI_STATUS_IGNORE);
@@ -48,9 +56,13 @@ int cvr_mpi_wait(cvr_mpi_t *m, MPI_Request *rq, double deadline_ms, const char *
             mark_down(m, why);
             return cvr_err_set(err, CVR_EIO, "", "distributed render failed: %s", why);
         }
+        if (!idle) {
+            sched_yield();
+            continue;
+        }
         struct timespec t = { 0, ns };
         nanosleep(&t, NULL);
-        if (ns < 500000) ns *= 2;
+        if (ns < 1000000) ns *= 2;
     }
 }
 
@@ -88,8 +100,21 @@ void cvr_mpi_stop(cvr_mpi_t *m)
         MPI_Abort(MPI_COMM_WORLD, 1);
     }
     MPI_Comm_free(&m->comm);
+    free(m->sbuf), free(m->rbuf);
+    for (int i = 0; i < m->nchunks; i++) free(m->chunk[i]);
+    free(m->chunk), free(m->chunk_cap);
     free(m);
     MPI_Finalize();
+}
+
+uint8_t *cvr_mpi_buf(uint8_t **buf, size_t *cap, size_t need)
+{
+    if (need <= *cap && *buf) return *buf;
+    free(*buf);
+    size_t c = need + need / 2 + 4096;
+    *buf = malloc(c);
+    *cap = *buf ? c : 0;
+    return *buf;
 }
 
 int cvr_mpi_rank(const cvr_mpi_t *m) { return m->rank; }

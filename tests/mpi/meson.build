@@ -10,3 +10,7 @@ else
   test('mpi_frame', find_program('bash'), args : [mpirun_sh, '3', '--no-mpi'],
     env : test_env, suite : 'mpi', timeout : 30)
 endif
+# The benchmark (not a test): tests/bench/mpi_bench.sh build prints its table.
+if have_mpi
+  bench_mpi = executable('bench_mpi', '../bench/bench_mpi.c', dependencies : cvrmpi_dep)
+endif
