@@ -578,6 +578,8 @@ static void h_grids_create(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *r
 static void h_grid_delete(cvr_api_t *a, const route_info_t *ri, cvr_http_resp_t *resp)
 {
     cvr_err_t e;
+    /* Before the delete: a grid created under this id afterwards is new to the other ranks. */
+    if (a->cfg.grid_gone_fn) a->cfg.grid_gone_fn(a->cfg.render_arg, ri->id);
     if (cvr_store_delete(a->cfg.store, ri->id, &e)) {
         error_resp(resp, &e);
         return;
@@ -838,7 +840,8 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     memset(&st, 0, sizeof st);
     if (!rc) {
         opts.cancel = &req->cancel;
-        rc = cvr_render_blocks(a->cfg.pool, &ref.grid, &opts, &img, &st, &e);
+        rc = a->cfg.render_fn ? a->cfg.render_fn(a->cfg.render_arg, id, &ref.grid, &opts, &img, &st, &e)
+                              : cvr_render_blocks(a->cfg.pool, &ref.grid, &opts, &img, &st, &e);
         if (!rc && atomic_load(&req->cancel)) rc = CVR_ECANCELED;
     }
     uint64_t gen = ref.grid.generation;

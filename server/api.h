@@ -16,6 +16,7 @@
 #include "http.h"
 #include "metrics.h"
 #include "pool.h"
+#include "render.h"
 #include "store.h"
 
 typedef struct cvr_api cvr_api_t;
@@ -32,6 +33,13 @@ typedef struct cvr_api_config {
     int64_t        max_vertices;    /* per grid */
     int            max_connections; /* the transport's limits, named in its 503s */
     int            max_connections_per_ip;
+    /* Optional (cvrd serve --mpi, proto/MPI.md): renders go to render_fn
+     * instead of cvr_render_blocks, same contract; grid_gone_fn hears of
+     * every deleted grid.  Both get render_arg. */
+    int          (*render_fn)(void *arg, const char *id, const cvr_blocks_t *grid, const cvr_render_opts_t *opts,
+                              cvr_image_t *image, cvr_render_stats_t *st, cvr_err_t *err);
+    void         (*grid_gone_fn)(void *arg, const char *id);
+    void          *render_arg;
 } cvr_api_config_t;
 
 int  cvr_api_create(const cvr_api_config_t *cfg, cvr_api_t **out, cvr_err_t *err);

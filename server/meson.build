@@ -42,7 +42,7 @@ cvrd_src = files(
   'serve.c',       # cvrd serve: options, startup, signals, shutdown
 )
 cvrd = executable('cvrd', cvrd_src + opt_src,
-  dependencies : [serve_dep],
+  dependencies : [serve_dep] + (have_mpi ? [cvrmpi_dep] : []),
   # The page where meson install puts it (top-level meson.build); runs from
   # the build tree pass --web-dir.
   c_args : ['-DCVR_DEFAULT_WEB_DIR="' + web_install_dir + '"'],

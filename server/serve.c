@@ -29,15 +29,22 @@
 #include "opt.h"
 #include "pool.h"
 #include "store.h"
+#ifdef CVR_WITH_MPI
+#include "cluster.h"
+#endif
 
 #ifndef CVR_DEFAULT_WEB_DIR
 #define CVR_DEFAULT_WEB_DIR ""
 #endif
 
+/* CHOICE: 30 s, a large frame on a loaded machine; at most an hour. */
+#define MPI_TIMEOUT_DEFAULT_MS 30000
+#define MPI_TIMEOUT_MAX_MS     3600000
+
 typedef struct serve_opts {
     const char *listen, *data_dir, *web_dir, *shm_prefix, *token_file, *log_level;
     int         threads, max_queue, max_connections, max_per_ip, timeout_s, header_timeout_s,
-                body_timeout_s, insecure, no_demo;
+                body_timeout_s, insecure, no_demo, mpi, mpi_timeout_ms;
     long long   max_body, max_vertices;
 } serve_opts_t;
 
@@ -83,6 +90,12 @@ static void usage(FILE *f)
             "  --no-demo             do not create the demo grids\n"
             "  --log-level L         error, warn, info (one line per request), debug\n"
             "                        (default info)\n"
+            "  --mpi                 one rank of an MPI job (mpirun -n N cvrd serve --mpi ...):\n"
+            "                        rank 0 serves HTTP, the blocks of every grid are spread\n"
+            "                        over all ranks, which render each frame together\n"
+            "                        (proto/MPI.md; needs a cvrd built with MPI)\n"
+            "  --mpi-timeout MS      a rank that does not answer for MS ms fails the render\n"
+            "                        and stops the distributed renderer; 100..%d (default %d)\n"
             "  -h, --help            this text\n"
             "\n"
             "Exit status:\n"
@@ -97,7 +110,7 @@ static void usage(FILE *f)
             CVR_MAX_BODY_DEFAULT, CVR_MAX_BODY_DEFAULT >> 20, CVR_MAX_VERTICES_HARD, CVR_SERVE_MAX_VERTICES,
             CVR_MAX_CONNECTIONS_HARD, CVR_MAX_CONNECTIONS_DEFAULT, CVR_MAX_CONNECTIONS_HARD, CVR_MAX_PER_IP_DEFAULT,
             CVR_TIMEOUT_MAX_S, CVR_TIMEOUT_DEFAULT_S, CVR_TIMEOUT_MAX_S, CVR_HEADER_TIMEOUT_DEFAULT_S,
-            CVR_TIMEOUT_MAX_S, CVR_BODY_TIMEOUT_DEFAULT_S);
+            CVR_TIMEOUT_MAX_S, CVR_BODY_TIMEOUT_DEFAULT_S, MPI_TIMEOUT_MAX_MS, MPI_TIMEOUT_DEFAULT_MS);
 }
 
 static int parse_args(int argc, char **argv, serve_opts_t *o)
@@ -112,6 +125,7 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
         { "max-connections-per-ip", required_argument, 0, 'P' },
         { "header-timeout", required_argument, 0, 'H' }, { "body-timeout", required_argument, 0, 'B' },
         { "log-level", required_argument, 0, 'L' },      { "no-demo", no_argument, 0, 'N' },
+        { "mpi", no_argument, 0, 'M' },                  { "mpi-timeout", required_argument, 0, 'm' },
         { "help", no_argument, 0, 'h' },                 { 0, 0, 0, 0 },
     };
     *o = (serve_opts_t){ .listen = "127.0.0.1:8080", .shm_prefix = "/cvrd-", .log_level = "info",
@@ -119,7 +133,7 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
                          .max_per_ip = CVR_MAX_PER_IP_DEFAULT, .timeout_s = CVR_TIMEOUT_DEFAULT_S,
                          .header_timeout_s = CVR_HEADER_TIMEOUT_DEFAULT_S,
                          .body_timeout_s = CVR_BODY_TIMEOUT_DEFAULT_S, .max_body = CVR_MAX_BODY_DEFAULT,
-                         .max_vertices = CVR_SERVE_MAX_VERTICES };
+                         .max_vertices = CVR_SERVE_MAX_VERTICES, .mpi_timeout_ms = MPI_TIMEOUT_DEFAULT_MS };
     optind = 1;
     opterr = 0;
     int c;
@@ -133,6 +147,10 @@ static int parse_args(int argc, char **argv, serve_opts_t *o)
         case 'L': o->log_level = optarg; break;
         case 'I': o->insecure = 1; break;
         case 'N': o->no_demo = 1; break;
+        case 'M': o->mpi = 1; break;
+        case 'm':
+            if (cvrd_opt_int("serve", "--mpi-timeout", optarg, 100, MPI_TIMEOUT_MAX_MS, &o->mpi_timeout_ms)) return 2;
+            break;
         case 't':
             if (cvrd_opt_int("serve", "--threads", optarg, 1, CVR_MAX_THREADS, &o->threads)) return 2;
             break;
@@ -257,6 +275,29 @@ static int load_demo_grids(cvr_store_t *st, int64_t max_vertices)
     return 0;
 }
 
+#ifdef CVR_WITH_MPI
+/* Ranks 1..: no HTTP, no store; the blocks they own, frame after frame,
+ * until rank 0 stops.  Returns the exit status. */
+static int serve_rank(const serve_opts_t *o, cvr_mpi_t *mpi)
+{
+    cvr_pool_t *pool = NULL;
+    cvr_cluster_t *cluster = NULL;
+    cvr_err_t e;
+    int status = 1;
+    if (cvr_pool_create(o->threads, &pool, &e) || cvr_cluster_create(mpi, pool, &cluster, &e)) {
+        fprintf(stderr, "cvrd serve: rank %d: %s\n", cvr_mpi_rank(mpi), e.msg);
+    } else {
+        cvr_log(CVR_LOG_INFO, "MPI: rank %d of %d (pid %d, %d render threads): rendering the blocks it owns",
+                cvr_mpi_rank(mpi), cvr_mpi_size(mpi), (int)getpid(), cvr_pool_size(pool));
+        status = cvr_cluster_serve(cluster) ? 1 : 0;
+    }
+    cvr_cluster_destroy(cluster);
+    cvr_pool_destroy(pool);
+    cvr_mpi_stop(mpi);
+    return status;
+}
+#endif
+
 int cvrd_cmd_serve(int argc, char **argv)
 {
     serve_opts_t o;
@@ -306,6 +347,28 @@ int cvrd_cmd_serve(int argc, char **argv)
     sigaddset(&sigs, SIGTERM);
     pthread_sigmask(SIG_BLOCK, &sigs, NULL);
     signal(SIGPIPE, SIG_IGN);
+#ifdef CVR_WITH_MPI
+    /* After the signal mask: MPI's own threads must not take SIGTERM. */
+    cvr_mpi_t *mpi = NULL;
+    cvr_cluster_t *cluster = NULL;
+    if (o.mpi) {
+        if (cvr_mpi_start(NULL, NULL, o.mpi_timeout_ms, &mpi, &e)) {
+            fprintf(stderr, "cvrd serve: %s\n", e.msg);
+            goto out;
+        }
+        if (cvr_mpi_rank(mpi) != 0) {   /* no HTTP, no store on this rank */
+            free(token), free(data_dir), free(web_dir);
+            return serve_rank(&o, mpi);
+        }
+    }
+#else
+    if (o.mpi) {
+        fprintf(stderr, "cvrd serve: --mpi: this cvrd was built without MPI (meson option mpi; Debian: "
+                        "libopenmpi-dev)\n");
+        status = 2;
+        goto out;
+    }
+#endif
 
     if (cvr_store_open(o.shm_prefix, o.timeout_s * 1000, &store, &e)) {
         fprintf(stderr, "cvrd serve: %s\n", e.msg);
@@ -324,6 +387,17 @@ int cvrd_cmd_serve(int argc, char **argv)
                             .web_dir = web_dir, .token = token, .max_queue = o.max_queue,
                             .max_body = (size_t)o.max_body, .max_vertices = o.max_vertices,
                             .max_connections = o.max_connections, .max_connections_per_ip = o.max_per_ip };
+#ifdef CVR_WITH_MPI
+    if (mpi) {
+        if (cvr_cluster_create(mpi, pool, &cluster, &e)) {
+            fprintf(stderr, "cvrd serve: %s\n", e.msg);
+            goto out;
+        }
+        ac.render_fn = cvr_cluster_render, ac.grid_gone_fn = cvr_cluster_forget, ac.render_arg = cluster;
+        cvr_log(CVR_LOG_INFO, "MPI: rank 0 of %d (pid %d); renders of multi-block grids use every rank (timeout %d ms)",
+                cvr_mpi_size(mpi), (int)getpid(), o.mpi_timeout_ms);
+    }
+#endif
     if (cvr_api_create(&ac, &api, &e)) {
         fprintf(stderr, "cvrd serve: %s\n", e.msg);
         goto out;
@@ -363,6 +437,10 @@ int cvrd_cmd_serve(int argc, char **argv)
 out:
     cvr_http_stop(http);
     cvr_api_destroy(api);
+#ifdef CVR_WITH_MPI
+    cvr_cluster_quit(cluster);
+    cvr_cluster_destroy(cluster);
+#endif
     cvr_pool_destroy(pool);
     cvr_metrics_destroy(metrics);
     cvr_store_close(store);
@@ -370,5 +448,8 @@ out:
     free(token);
     free(data_dir);
     free(web_dir);
+#ifdef CVR_WITH_MPI
+    cvr_mpi_stop(mpi);
+#endif
     return status;
 }

@@ -13,6 +13,7 @@ if have_mpi
   libcvrmpi = static_library('cvrmpi', files(
       'mpi.c',     # the job: start, stop, waits with deadlines, blocks to ranks
       'frame.c',   # one frame: runs exchanged per tile, composited, gathered
+      'cluster.c', # cvrd serve --mpi: rank 0's render hook, the other ranks' loop
     ),
     dependencies : [core_dep, mpi_dep])
   cvrmpi_dep = declare_dependency(link_with : libcvrmpi,

@@ -13,7 +13,9 @@
  * phases (max over ranks), bytes sent between ranks per frame (all ranks:
  * runs to other ranks + tiles to rank 0), and each rank's resident memory
  * after the frames (max and sum over ranks; generation peaks excluded: the
- * grid's other blocks are freed first).
+ * grid's other blocks are freed first).  "exchange" includes the wait for
+ * the slowest rank's runs.  With one rank, a last row: the same frames by
+ * cvr_render_blocks alone (no MPI path).
  */
 #include <malloc.h>
 #include <mpi.h>
@@ -145,6 +147,20 @@ int main(int argc, char **argv)
         bytes[n] = tot[0], runs[n] = tot[1];
         n++;
     }
+    /* One rank: the same frames by cvr_render_blocks alone, the baseline
+     * the MPI path (runs to itself, merge) is measured against. */
+    double t_one[64];
+    int n1 = 0;
+    for (int f = 0; N == 1 && !failed && f < frames; f++) {
+        cvr_image_t im;
+        cvr_render_stats_t rs;
+        if (cvr_render_blocks(pool, &mine, &o, &im, &rs, &err)) {
+            fprintf(stderr, "bench_mpi: one-process render: %s\n", err.msg);
+            break;
+        }
+        cvr_image_free(&im);
+        if (f) t_one[n1++] = rs.total_ms;
+    }
     long kb = rss_kb(), kbmax = 0, kbsum = 0;
     MPI_Reduce(&kb, &kbmax, 1, MPI_LONG, MPI_MAX, 0, MPI_COMM_WORLD);
     MPI_Reduce(&kb, &kbsum, 1, MPI_LONG, MPI_SUM, 0, MPI_COMM_WORLD);
@@ -159,6 +175,9 @@ int main(int argc, char **argv)
                nblocks, total_cells / 1e6, W, H, median(t_total, n), median(t_render, n), median(t_exch, n),
                median(t_comp, n), median(t_gather, n), median(runs, n), median(bytes, n) / 1e6, cmax / 1e6,
                kbmax / 1024.0, kbsum / 1024.0);
+        if (n1)
+            printf("| (no MPI: cvr_render_blocks) | %d | %.1fM | %dx%d | %.1f | | | | | | | | | |\n", nblocks,
+                   total_cells / 1e6, W, H, median(t_one, n1));
         fflush(stdout);
     }
     for (int i = 0; i < mine.n; i++) cvr_grid_destroy(mineb[i]);

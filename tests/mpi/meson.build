@@ -10,6 +10,14 @@ else
   test('mpi_frame', find_program('bash'), args : [mpirun_sh, '3', '--no-mpi'],
     env : test_env, suite : 'mpi', timeout : 30)
 endif
+if have_mpi
+  test('mpi_serve', find_program('bash'),
+    args : [files('serve.sh'), cvrd, meson.current_build_dir() / 'serve.work'],
+    env : test_env, suite : 'mpi', timeout : 300, is_parallel : false)
+else
+  test('mpi_serve', find_program('bash'), args : [files('serve.sh'), 'cvrd', 'none', '--no-mpi'],
+    env : test_env, suite : 'mpi', timeout : 30)
+endif
 # The benchmark (not a test): tests/bench/mpi_bench.sh build prints its table.
 if have_mpi
   bench_mpi = executable('bench_mpi', '../bench/bench_mpi.c', dependencies : cvrmpi_dep)

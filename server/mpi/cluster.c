@@ -1,0 +1,415 @@
+/* cluster.c - cvrd serve --mpi (cluster.h): rank 0's render hook, the
+ * other ranks' frame loop, the blocks they hold.
+ *
+ * Every exchange starts with one command from rank 0 (MPI_Ibcast of a
+ * fixed cmd_t, ~30 KB): a frame (grid id, block dims and generations, the
+ * render options and compiled transfer function as bytes, which blocks
+ * rank 0 sends now), a forget (grid deleted) or quit.  Rank 0 remembers
+ * which generation of each block it sent to which owner; an owner keeps
+ * its blocks' positions, the rendered field and IBLANK (not the other
+ * fields: a frame of another field sends the block again).  So an upload
+ * to rank 0 (PUT, shared memory) reaches the owner with the next frame.
+ * The idle wait for a command has no deadline (the daemon may be idle for
+ * days); everything after it has the frame's.
+ */
+#include "mpi_int.h"
+
+#include "cluster.h"
+
+#include <math.h>
+#include <pthread.h>
+#include <unistd.h>
+#include <signal.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "cvr_clock.h"
+
+enum { CMD_FRAME = 1, CMD_FORGET = 2, CMD_QUIT = 3 };
+#define CMD_MAGIC 0x31525643u   /* "CVR1" */
+#define ID_MAX 80
+
+typedef struct cmd {
+    uint32_t          magic, kind;
+    uint64_t          epoch;                      /* rank 0's count of forgets when the command was made */
+    char              id[ID_MAX];
+    uint32_t          nblocks;
+    int32_t           field;                      /* the grid's field rendered, -1: none */
+    char              field_name[CVR_FIELD_NAME_MAX];
+    float             bounds[6];                  /* the whole grid's */
+    cvr_render_opts_t opts;                       /* pointers cleared */
+    cvr_tf_t          tf;                         /* compiled */
+    int32_t           dims[CVR_MAX_BLOCKS][3];
+    uint64_t          gen[CVR_MAX_BLOCKS];        /* each block's generation on rank 0 */
+    uint8_t           ship[CVR_MAX_BLOCKS];       /* 1: rank 0 sends the block to its owner now */
+    uint8_t           blank[CVR_MAX_BLOCKS];      /* the block has an IBLANK mask */
+} cmd_t;
+
+/* A block some rank holds: on rank 0 what it sent to the owner (g NULL), on
+ * an owner its copy. */
+typedef struct held {
+    char        id[ID_MAX];
+    int         block, owner;
+    uint64_t    gen;
+    int32_t     field;
+    uint64_t    epoch;   /* the frame's epoch when it was sent */
+    cvr_grid_t *g;
+} held_t;
+
+/* Rank 0: grid `id` was last deleted at epoch `epoch`. */
+typedef struct gone {
+    char     id[ID_MAX];
+    uint64_t epoch;
+} gone_t;
+
+struct cvr_cluster {
+    cvr_mpi_t      *m;
+    cvr_pool_t     *pool;
+    pthread_mutex_t lock;   /* rank 0: one exchange at a time (MPI_THREAD_SERIALIZED) */
+    pthread_mutex_t table;  /* rank 0: held, gone, epoch (a delete does not wait for a frame) */
+    held_t         *held;
+    int             nheld, cap;
+    gone_t         *gone;
+    int             ngone;
+    uint64_t        epoch;
+    cmd_t          *cmd;
+};
+
+int cvr_cluster_create(cvr_mpi_t *m, cvr_pool_t *pool, cvr_cluster_t **out, cvr_err_t *err)
+{
+    cvr_cluster_t *c = calloc(1, sizeof *c);
+    cmd_t *cmd = aligned_alloc(64, (sizeof *cmd + 63) / 64 * 64);
+    if (!c || !cmd) {
+        free(c), free(cmd);
+        return cvr_err_set(err, CVR_ENOMEM, "", "out of memory");
+    }
+    c->m = m, c->pool = pool, c->cmd = cmd;
+    pthread_mutex_init(&c->lock, NULL);
+    pthread_mutex_init(&c->table, NULL);
+    *out = c;
+    return 0;
+}
+
+static void drop(cvr_cluster_t *c, int i)
+{
+    cvr_grid_destroy(c->held[i].g);
+    c->held[i] = c->held[--c->nheld];
+}
+
+void cvr_cluster_destroy(cvr_cluster_t *c)
+{
+    if (!c) return;
+    while (c->nheld) drop(c, c->nheld - 1);
+    free(c->held);
+    free(c->gone);
+    free(c->cmd);
+    pthread_mutex_destroy(&c->lock);
+    pthread_mutex_destroy(&c->table);
+    free(c);
+}
+
+static held_t *find(cvr_cluster_t *c, const char *id, int block)
+{
+    for (int i = 0; i < c->nheld; i++)
+        if (c->held[i].block == block && !strcmp(c->held[i].id, id)) return &c->held[i];
+    return NULL;
+}
+
+/* The entry for (id, block), added if new; NULL when out of memory. */
+static held_t *slot(cvr_cluster_t *c, const char *id, int block)
+{
+    held_t *h = find(c, id, block);
+    if (h) return h;
+    if (c->nheld == c->cap) {
+        int cap = c->cap ? 2 * c->cap : 16;
+        held_t *n = realloc(c->held, (size_t)cap * sizeof *n);
+        if (!n) return NULL;
+        c->held = n, c->cap = cap;
+    }
+    h = &c->held[c->nheld++];
+    memset(h, 0, sizeof *h);
+    snprintf(h->id, sizeof h->id, "%s", id);
+    h->block = block;
+    return h;
+}
+
+static void owners(const cmd_t *cmd, int nranks, int *owner)
+{
+    int64_t cells[CVR_MAX_BLOCKS];
+    for (uint32_t b = 0; b < cmd->nblocks; b++)
+        cells[b] = (int64_t)(cmd->dims[b][0] - 1) * (cmd->dims[b][1] - 1) * (cmd->dims[b][2] - 1);
+    cvr_mpi_assign((int)cmd->nblocks, cells, nranks, owner);
+}
+
+static uint64_t gone_epoch(const cvr_cluster_t *c, const char *id)
+{
+    for (int i = 0; i < c->ngone; i++)
+        if (!strcmp(c->gone[i].id, id)) return c->gone[i].epoch;
+    return 0;
+}
+
+/* Broadcast c->cmd from rank 0 (deadline INFINITY: an owner's idle wait). */
+static int bcast_cmd(cvr_cluster_t *c, double deadline, cvr_err_t *err)
+{
+    MPI_Request rq;
+    int e = MPI_Ibcast(c->cmd, (int)sizeof *c->cmd, MPI_BYTE, 0, c->m->comm, &rq);
+    if (e != MPI_SUCCESS) return cvr_mpi_fail(c->m, e, "MPI_Ibcast of a command", err);
+    return cvr_mpi_wait(c->m, &rq, deadline, "the broadcast of a render", err);
+}
+
+/* The parts of block b that travel: positions, the field, the mask. */
+static int block_msgs(cvr_grid_t *g, int b, int field, MPI_Comm comm, int peer, int send, MPI_Request rq[3], int *nrq)
+{
+    *nrq = 0;
+    const int tag = 4 * b;
+    int e = send ? MPI_Isend(g->xyz, (int)(3 * g->n_vertices), MPI_FLOAT, peer, tag, comm, &rq[(*nrq)++])
+                 : MPI_Irecv(g->xyz, (int)(3 * g->n_vertices), MPI_FLOAT, peer, tag, comm, &rq[(*nrq)++]);
+    if (e == MPI_SUCCESS && field >= 0)
+        e = send ? MPI_Isend(g->fields[field].values, (int)g->n_vertices, MPI_FLOAT, peer, tag + 1, comm, &rq[(*nrq)++])
+                 : MPI_Irecv(g->fields[field].values, (int)g->n_vertices, MPI_FLOAT, peer, tag + 1, comm, &rq[(*nrq)++]);
+    if (e == MPI_SUCCESS && g->blank)
+        e = send ? MPI_Isend(g->blank, (int)g->n_vertices, MPI_BYTE, peer, tag + 2, comm, &rq[(*nrq)++])
+                 : MPI_Irecv(g->blank, (int)g->n_vertices, MPI_BYTE, peer, tag + 2, comm, &rq[(*nrq)++]);
+    return e;
+}
+
+/* ---- rank 0 ------------------------------------------------------------------ */
+int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, const cvr_render_opts_t *o,
+                       cvr_image_t *image, cvr_render_stats_t *st, cvr_err_t *err)
+{
+    cvr_cluster_t *c = ctx;
+    cvr_mpi_t *m = c->m;
+    memset(image, 0, sizeof *image);
+    /* One block, or one rank: the one-process render, bit for bit the same. */
+    if (grid->n == 1 || m->size == 1) return cvr_render_blocks(c->pool, grid, o, image, st, err);
+    if (strlen(id) >= ID_MAX) return cvr_err_set(err, CVR_EINVAL, "grid", "grid id too long for the cluster");
+    if (o->field < -1 || o->field >= grid->nfields || !o->tf)
+        return cvr_err_set(err, CVR_EINVAL, "field", "field index %d out of range", o->field);
+    for (int b = 0; b < grid->n; b++)
+        if (3 * grid->b[b]->n_vertices > INT32_MAX)
+            return cvr_err_set(err, CVR_ELIMIT, "grid", "block %d of %lld vertices is too large to send between ranks",
+                               b, (long long)grid->b[b]->n_vertices);
+    pthread_mutex_lock(&c->lock);
+    const double t0 = cvr_now_ms(), deadline = t0 + m->timeout_ms;
+    int rc = 0;
+    if (m->down) {
+        rc = cvr_err_set(err, CVR_EIO, "", "the distributed renderer is down: %s", m->why);
+        goto out;
+    }
+    cmd_t *cmd = c->cmd;
+    memset(cmd, 0, sizeof *cmd);
+    cmd->magic = CMD_MAGIC, cmd->kind = CMD_FRAME;
+    snprintf(cmd->id, sizeof cmd->id, "%s", id);
+    cmd->nblocks = (uint32_t)grid->n;
+    cmd->field = o->field;
+    if (o->field >= 0) snprintf(cmd->field_name, sizeof cmd->field_name, "%s", grid->b[0]->fields[o->field].name);
+    memcpy(cmd->bounds, grid->bounds, sizeof cmd->bounds);
+    cmd->opts = *o;
+    cmd->opts.tf = NULL, cmd->opts.cancel = NULL, cmd->opts.trace = NULL, cmd->opts.on_segment = NULL;
+    cmd->opts.on_segment_arg = NULL, cmd->opts.view_bounds = NULL, cmd->opts.run_sink = NULL;
+    cmd->opts.run_sink_arg = NULL, cmd->opts.trace_x = cmd->opts.trace_y = -1;
+    cmd->opts.field = o->field >= 0 ? 0 : -1;   /* an owner's copy holds the one field */
+    cmd->tf = *o->tf;
+    int owner[CVR_MAX_BLOCKS];
+    for (int b = 0; b < grid->n; b++) {
+        memcpy(cmd->dims[b], grid->b[b]->dims, sizeof cmd->dims[b]);
+        cmd->gen[b] = grid->b[b]->generation;
+        cmd->blank[b] = grid->b[b]->blank != NULL;
+    }
+    owners(cmd, m->size, owner);
+    pthread_mutex_lock(&c->table);
+    cmd->epoch = c->epoch;
+    const uint64_t gone_at = gone_epoch(c, id);
+    for (int b = 0; b < grid->n; b++) {
+        if (owner[b] == 0) continue;
+        const held_t *h = find(c, id, b);
+        cmd->ship[b] = !h || h->gen != cmd->gen[b] || h->field != o->field || h->owner != owner[b] ||
+                       h->epoch < gone_at;
+    }
+    pthread_mutex_unlock(&c->table);
+    if ((rc = bcast_cmd(c, deadline, err))) goto out;
+    /* the blocks whose owners hold an older generation */
+    for (int b = 0; b < grid->n; b++) {
+        if (!cmd->ship[b]) continue;
+        MPI_Request rq[3];
+        int nrq, e = block_msgs(grid->b[b], b, o->field, m->comm, owner[b], 1, rq, &nrq);
+        if (e != MPI_SUCCESS) {
+            rc = cvr_mpi_fail(m, e, "MPI_Isend of a block", err);
+            goto out;
+        }
+        for (int i = 0; i < nrq; i++)
+            if ((rc = cvr_mpi_wait(m, &rq[i], deadline, "sending a block to its owner", err))) goto out;
+        pthread_mutex_lock(&c->table);
+        held_t *h = slot(c, id, b);
+        if (h) h->gen = cmd->gen[b], h->field = o->field, h->owner = owner[b], h->epoch = cmd->epoch;
+        pthread_mutex_unlock(&c->table);
+    }
+    const double t_ship = cvr_now_ms() - t0;
+    /* rank 0's own blocks: views into the pinned grid */
+    cvr_grid_t *mineb[CVR_MAX_BLOCKS];
+    uint32_t index[CVR_MAX_BLOCKS];
+    cvr_blocks_t mine = { .b = mineb, .index = index, .nfields = grid->nfields };
+    for (int b = 0; b < grid->n; b++)
+        if (owner[b] == 0) mineb[mine.n] = grid->b[b], index[mine.n++] = (uint32_t)b;
+    if (mine.n) cvr_blocks_update(&mine);
+    cvr_mpi_frame_stats_t fs;
+    rc = cvr_mpi_frame(m, c->pool, &mine, grid->bounds, o, image, &fs, err);
+    if (!rc && st) {
+        memset(st, 0, sizeof *st);
+        st->lost_x = st->lost_y = -1;
+        st->entry_ms = t_ship;
+        st->traversal_ms = fs.render_ms;
+        st->composite_ms = fs.exchange_ms + fs.composite_ms + fs.gather_ms;
+        st->total_ms = cvr_now_ms() - t0;
+        st->rays = (uint64_t)o->width * o->height;
+        st->bytes = fs.bytes_peak;
+        st->workers = cvr_pool_size(c->pool);
+    }
+out:
+    pthread_mutex_unlock(&c->lock);
+    return rc;
+}
+
+static void send_simple(cvr_cluster_t *c, uint32_t kind, const char *id, uint64_t epoch)
+{
+    cvr_err_t e;
+    pthread_mutex_lock(&c->lock);
+    if (!c->m->down && c->m->size > 1) {
+        memset(c->cmd, 0, sizeof *c->cmd);
+        c->cmd->magic = CMD_MAGIC, c->cmd->kind = kind, c->cmd->epoch = epoch;
+        snprintf(c->cmd->id, sizeof c->cmd->id, "%s", id ? id : "");
+        if (bcast_cmd(c, cvr_now_ms() + c->m->timeout_ms, &e)) fprintf(stderr, "cvrd: %s\n", e.msg);
+    }
+    pthread_mutex_unlock(&c->lock);
+}
+
+/* Why epochs: a frame in flight may still send the deleted grid's blocks
+ * and record them after this; a frame made at or after epoch e never
+ * trusts a record older than e, and an owner drops on FORGET(e) only the
+ * copies of frames before e (not those of a new grid of the same id that
+ * a later frame already sent). */
+void cvr_cluster_forget(void *ctx, const char *id)
+{
+    cvr_cluster_t *c = ctx;
+    if (strlen(id) >= ID_MAX) return;
+    pthread_mutex_lock(&c->table);
+    uint64_t e = ++c->epoch;
+    int i = 0;
+    while (i < c->ngone && strcmp(c->gone[i].id, id)) i++;
+    if (i == c->ngone) {
+        gone_t *n = realloc(c->gone, ((size_t)c->ngone + 1) * sizeof *n);
+        if (n) c->gone = n, memset(&n[i], 0, sizeof n[i]), snprintf(n[i].id, sizeof n[i].id, "%s", id), c->ngone++;
+    }
+    if (i < c->ngone) c->gone[i].epoch = e;
+    else   /* no memory for the record: forget every grid */
+        while (c->nheld) drop(c, c->nheld - 1);
+    for (int j = c->nheld - 1; j >= 0; j--)
+        if (!strcmp(c->held[j].id, id)) drop(c, j);
+    pthread_mutex_unlock(&c->table);
+    send_simple(c, CMD_FORGET, id, e);
+}
+
+void cvr_cluster_quit(cvr_cluster_t *c)
+{
+    if (c) send_simple(c, CMD_QUIT, NULL, 0);
+}
+
+/* ---- ranks 1.. --------------------------------------------------------------- */
+
+/* Receive the shipped blocks this rank owns into new copies.  0, or
+ * CVR_EIO (the job is down). */
+static int receive_blocks(cvr_cluster_t *c, const cmd_t *cmd, const int *owner, double deadline, cvr_err_t *err)
+{
+    cvr_mpi_t *m = c->m;
+    for (uint32_t b = 0; b < cmd->nblocks; b++) {
+        if (owner[b] != m->rank || !cmd->ship[b]) continue;
+        const char *names[1] = { cmd->field_name };
+        cvr_grid_t *g = NULL;
+        held_t *h = slot(c, cmd->id, (int)b);
+        if (!h || cvr_grid_create(cmd->dims[b], cmd->field >= 0 ? 1 : 0, names, cmd->blank[b], &g, err)) {
+            /* Rank 0 is sending it: without room for it the job cannot go on. */
+            char why[160];
+            snprintf(why, sizeof why, "rank %d: no memory for block %u of %s", m->rank, b, cmd->id);
+            fprintf(stderr, "cvrd: %s\n", why);
+            return cvr_mpi_fail(m, MPI_ERR_NO_MEM, "receiving a block", err);
+        }
+        MPI_Request rq[3];
+        int nrq, e = block_msgs(g, (int)b, cmd->field >= 0 ? 0 : -1, m->comm, 0, 0, rq, &nrq);
+        if (e != MPI_SUCCESS) {
+            cvr_grid_destroy(g);
+            return cvr_mpi_fail(m, e, "MPI_Irecv of a block", err);
+        }
+        for (int i = 0; i < nrq; i++)
+            if (cvr_mpi_wait(m, &rq[i], deadline, "receiving a block from rank 0", err)) {
+                /* the others are still in flight: leak g rather than free memory MPI may write */
+                return CVR_EIO;
+            }
+        g->generation = cmd->gen[b];
+        cvr_grid_update_bounds(g);
+        if (cmd->field >= 0) cvr_grid_update_range(g, 0);
+        cvr_grid_destroy(h->g);
+        h->g = g, h->gen = cmd->gen[b], h->field = cmd->field, h->owner = m->rank, h->epoch = cmd->epoch;
+    }
+    return 0;
+}
+
+/* The job is down on this rank: rank 0 decides when it ends (MPI_Abort at
+ * its shutdown, which ends every rank).  Leaving earlier would make
+ * mpirun end the job at once, rank 0's HTTP service with it. */
+static int wait_for_the_end(cvr_cluster_t *c)
+{
+    fprintf(stderr, "cvrd: rank %d: the distributed renderer is down (%s); waiting for rank 0 to end the job\n",
+            c->m->rank, c->m->why);
+    signal(SIGTERM, SIG_DFL);
+    for (;;) pause();
+    return CVR_EIO;
+}
+
+int cvr_cluster_serve(cvr_cluster_t *c)
+{
+    cvr_mpi_t *m = c->m;
+    signal(SIGINT, SIG_IGN);
+    signal(SIGTERM, SIG_IGN);
+    cmd_t *cmd = c->cmd;
+    for (;;) {
+        cvr_err_t err = { 0 };
+        if (bcast_cmd(c, INFINITY, &err)) return wait_for_the_end(c);
+        if (cmd->magic != CMD_MAGIC) {
+            fprintf(stderr, "cvrd: rank %d: a command from rank 0 of another build (magic %08x)\n", m->rank, cmd->magic);
+            m->down = 1;
+            snprintf(m->why, sizeof m->why, "rank %d got a command of another build", m->rank);
+            return wait_for_the_end(c);
+        }
+        cmd->id[ID_MAX - 1] = 0;
+        if (cmd->kind == CMD_QUIT) return 0;
+        if (cmd->kind == CMD_FORGET) {
+            for (int i = c->nheld - 1; i >= 0; i--)
+                if (!strcmp(c->held[i].id, cmd->id) && c->held[i].epoch < cmd->epoch) drop(c, i);
+            continue;
+        }
+        const double deadline = cvr_now_ms() + m->timeout_ms;
+        int owner[CVR_MAX_BLOCKS];
+        if (cmd->nblocks < 1 || cmd->nblocks > CVR_MAX_BLOCKS) cmd->nblocks = 1;   /* cannot happen: same build */
+        owners(cmd, m->size, owner);
+        if (receive_blocks(c, cmd, owner, deadline, &err)) return wait_for_the_end(c);
+        cvr_grid_t *mineb[CVR_MAX_BLOCKS];
+        uint32_t index[CVR_MAX_BLOCKS];
+        cvr_blocks_t mine = { .b = mineb, .index = index, .nfields = cmd->field >= 0 ? 1 : 0 };
+        int missing = 0;
+        for (uint32_t b = 0; b < cmd->nblocks; b++) {
+            if (owner[b] != m->rank) continue;
+            held_t *h = find(c, cmd->id, (int)b);
+            if (!h || !h->g || h->gen != cmd->gen[b] || h->field != cmd->field) missing = 1;
+            else mineb[mine.n] = h->g, index[mine.n++] = b;
+        }
+        if (mine.n) cvr_blocks_update(&mine);
+        cvr_render_opts_t o = cmd->opts;
+        o.tf = &cmd->tf;
+        cvr_image_t none;
+        int rc = cvr_mpi_frame(m, c->pool, missing ? NULL : &mine, cmd->bounds, &o, &none, NULL, &err);
+        cvr_image_free(&none);
+        if (rc && m->down) return wait_for_the_end(c);
+        if (rc) fprintf(stderr, "cvrd: rank %d: a frame of %s failed: %s\n", m->rank, cmd->id, err.msg);
+    }
+}

@@ -1,0 +1,160 @@
+#!/usr/bin/env bash
+# serve.sh CVRD WORK - `mpirun -n 3 cvrd serve --mpi` serves the images one
+# cvrd serves (proto/MPI.md), on this machine only (loopback, shared memory).
+#
+# Two daemons side by side, the same requests to both: the 3-rank job's PNG
+# must be byte for byte the one-process PNG (so its pixels are equal, well
+# within 1/255) - the demo grid in 8 blocks under several cameras, a
+# generated grid of 6 blocks with an IBLANK hole, after a PUT of one
+# block's vertices (forwarded to the rank that owns the block), after a
+# DELETE and a re-create under the same id with other blocks.  Then the
+# faults: a rank stopped with SIGSTOP makes the next multi-block render a
+# 500 with the JSON error within the timeout, later ones at once; one-block
+# grids, listings and uploads still work on rank 0; SIGTERM then ends the
+# job within a bound.  Last, a rank killed with SIGKILL: Open MPI ends the
+# whole job, within a bound.  Skipped (77) only without MPI.
+set -u
+CVRD=$1 WORK=$2
+if [ "${3:-}" = "--no-mpi" ] || ! command -v mpirun >/dev/null 2>&1; then
+  echo "SKIP: no MPI (cvr built without it, or no mpirun: install libopenmpi-dev openmpi-bin)"; exit 77
+fi
+source "$(dirname "$0")/../integration/lib.sh"
+HERE=$(dirname "$0")
+TIMEOUT_MS=60000   # the job that must match: no frame may time out on a loaded machine
+
+# The job: rank 0 logs to $WORK/mpi.log like any daemon.
+P0="/cvrd-mpitest-$$-"
+MLOG="$WORK/mpi.log"
+start_job() {
+    : >"$MLOG"
+    CVR_MPI_TEST_TIMEOUT=200 bash "$HERE/mpirun.sh" 3 "$CVRD" serve --mpi --mpi-timeout $TIMEOUT_MS --threads 1 \
+        --listen 127.0.0.1:0 --shm-prefix "$P0" >"$MLOG" 2>&1 &
+    JPID=$!
+    ALL_PIDS+=("$JPID")
+    for _ in $(seq 400); do
+        MPORT=$(sed -n 's|.*listening on http://127\.0\.0\.1:\([0-9]*\).*|\1|p' "$MLOG" | head -1)
+        if [ -n "$MPORT" ] && [ "$(grep -c 'MPI: rank [12] of 3' "$MLOG")" = 2 ]; then MURL="http://127.0.0.1:$MPORT"; return 0; fi
+        kill -0 "$JPID" 2>/dev/null || break
+        sleep 0.05
+    done
+    echo "the MPI job did not start:"; cat "$MLOG"; return 1
+}
+rank_pid() { sed -n "s|.*MPI: rank $1 of 3 (pid \([0-9]*\),.*|\1|p" "$MLOG" | head -1; }
+cleanup_job() {
+    for r in 1 2; do p=$(rank_pid $r); [ -n "$p" ] && kill -CONT "$p" 2>/dev/null; done
+    rm -f /dev/shm/"${P0#/}"* 2>/dev/null
+}
+trap 'cleanup_job; cleanup' EXIT
+
+start_daemon one --threads 1 || { bad "one-process cvrd starts"; finish; }
+start_job || { bad "the 3-rank job starts"; finish; }
+ok "a 3-rank job and a one-process daemon serve"
+
+# same QUERY: the PNG of both, byte for byte
+same() {
+    local q=$1 tag=$2
+    curl -s -o "$WORK/one.png" -w '%{http_code}' "$URL/v1/render?$q" >"$WORK/one.code"
+    curl -s -o "$WORK/mpi.png" -w '%{http_code}' "$MURL/v1/render?$q" >"$WORK/mpi.code"
+    if [ "$(cat "$WORK/one.code")" = 200 ] && [ "$(cat "$WORK/mpi.code")" = 200 ] && cmp -s "$WORK/one.png" "$WORK/mpi.png"; then
+        ok "$tag: the 3-rank PNG is the one-process PNG byte for byte"
+    else
+        bad "$tag: one-process $(cat "$WORK/one.code"), 3 ranks $(cat "$WORK/mpi.code"): $(head -c 300 "$WORK/mpi.png")"
+    fi
+}
+# same_post JSON TAG: the same for a POST /v1/render
+same_post() {
+    local j=$1 tag=$2
+    curl -s -o "$WORK/one.png" -w '%{http_code}' -X POST "$URL/v1/render" -d "$j" >"$WORK/one.code"
+    curl -s -o "$WORK/mpi.png" -w '%{http_code}' -X POST "$MURL/v1/render" -d "$j" >"$WORK/mpi.code"
+    if [ "$(cat "$WORK/one.code")" = 200 ] && [ "$(cat "$WORK/mpi.code")" = 200 ] && cmp -s "$WORK/one.png" "$WORK/mpi.png"; then
+        ok "$tag: the 3-rank PNG is the one-process PNG byte for byte"
+    else
+        bad "$tag: one-process $(cat "$WORK/one.code"), 3 ranks $(cat "$WORK/mpi.code"): $(head -c 300 "$WORK/mpi.png")"
+    fi
+}
+for cam in "azimuth=30&elevation=20" "azimuth=-70&elevation=55&zoom=1.4" "zoom=4"; do
+    same "grid=demo_blocks&width=160&height=120&$cam" "demo_blocks (8 blocks) $cam"
+done
+same_post '{"grid": "demo_blocks", "width": 150, "height": 100, "tile_size": 16,
+  "camera": {"azimuth": 115, "elevation": -25, "parallel_projection": true}}' "demo_blocks, parallel, tile 16"
+same "grid=demo&width=96&height=80&azimuth=40" "demo (1 block: rank 0 alone)"
+
+both() {   # both METHOD PATH [curl args]: the same request to each; status of each in $S1 $S2
+    local m=$1 p=$2; shift 2
+    S1=$(curl -s -o "$WORK/r1.json" -w '%{http_code}' -X "$m" "$URL$p" "$@")
+    S2=$(curl -s -o "$WORK/r2.json" -w '%{http_code}' -X "$m" "$MURL$p" "$@")
+}
+both POST /v1/grids -H 'Content-Type: application/json' \
+    -d '{"id": "hb", "generator": {"name": "warped_box", "dims": [17, 15, 13], "hole": true, "blocks": [3, 1, 2]}}'
+check "POST a 6-block grid to both ($S1 $S2)" [ "$S1" = 201 ] && [ "$S2" = 201 ]
+same "grid=hb&width=150&height=110&azimuth=25&elevation=30" "hb (6 blocks, IBLANK)"
+same_post '{"grid": "hb", "width": 150, "height": 110, "tile_size": 16, "camera": {"azimuth": 200, "elevation": -10}}' \
+    "hb, tile 16"
+
+# a PUT of one block reaches its owner: positions of block 4 moved
+curl -s -o "$WORK/b4.f32" "$URL/v1/grids/hb/blocks/4/vertices"
+python3 - "$WORK/b4.f32" <<'PY'
+import array, sys
+a = array.array('f'); a.frombytes(open(sys.argv[1], 'rb').read())
+for i in range(0, len(a), 3): a[i] += 0.05 * a[i + 2]
+open(sys.argv[1], 'wb').write(a.tobytes())
+PY
+both PUT /v1/grids/hb/blocks/4/vertices -H 'Content-Type: application/octet-stream' --data-binary "@$WORK/b4.f32"
+check "PUT block 4's vertices ($S1 $S2)" [ "$S1" = 200 ] && [ "$S2" = 200 ]
+same "grid=hb&width=150&height=110&azimuth=25&elevation=30" "hb after the PUT of block 4"
+
+# DELETE and a new grid under the same id: no rank keeps the old blocks
+both DELETE /v1/grids/hb
+check "DELETE hb ($S1 $S2)" [ "$S1" = 204 ] && [ "$S2" = 204 ]
+both POST /v1/grids -H 'Content-Type: application/json' \
+    -d '{"id": "hb", "generator": {"name": "annulus", "blocks": [2, 2, 1]}}'
+check "re-create hb as the annulus in 4 blocks ($S1 $S2)" [ "$S1" = 201 ] && [ "$S2" = 201 ]
+same "grid=hb&width=150&height=110&azimuth=25&elevation=50" "hb re-created"
+same "grid=hb&width=150&height=110&azimuth=25&elevation=50&field=linear" "hb re-created, its other field"
+
+# SIGTERM to rank 0: it stops as one cvrd does and ends the other ranks
+kill -TERM "$(sed -n 's|.*MPI: rank 0 of 3 (pid \([0-9]*\)).*|\1|p' "$MLOG" | head -1)"
+for _ in $(seq 200); do kill -0 "$JPID" 2>/dev/null || break; sleep 0.1; done
+wait "$JPID"; st=$?
+check "SIGTERM to rank 0: the job ends, exit status 0 ($st)" [ "$st" = 0 ]
+check "every rank ended" bash -c "! kill -0 $(rank_pid 1) 2>/dev/null && ! kill -0 $(rank_pid 2) 2>/dev/null"
+rm -f /dev/shm/"${P0#/}"* 2>/dev/null
+
+# ---- faults --------------------------------------------------------------
+TIMEOUT_MS=3000
+start_job || { bad "the 3-rank job starts with --mpi-timeout $TIMEOUT_MS"; finish; }
+R2=$(rank_pid 2)
+check "rank 2 named its pid" [ -n "$R2" ]
+kill -STOP "$R2"
+t0=$(date +%s%N)
+S=$(curl -s -m 30 -o "$WORK/hang.json" -w '%{http_code}' "$MURL/v1/render?grid=demo_blocks&width=120&height=90")
+ms=$(( ($(date +%s%N) - t0) / 1000000 ))
+check "a stopped rank: the render is a 5xx ($S) within the timeout ($ms ms <= $TIMEOUT_MS + 3000)" \
+    [ "${S:0:1}" = 5 ] && [ "$ms" -le $((TIMEOUT_MS + 3000)) ]
+check "the error is JSON naming the failure: $(head -c 200 "$WORK/hang.json")" \
+    grep -q '"error".*did not answer' "$WORK/hang.json"
+t0=$(date +%s%N)
+S=$(curl -s -m 30 -o "$WORK/down.json" -w '%{http_code}' "$MURL/v1/render?grid=demo_blocks&width=120&height=90")
+ms=$(( ($(date +%s%N) - t0) / 1000000 ))
+check "then every multi-block render fails at once ($S, $ms ms)" [ "${S:0:1}" = 5 ] && [ "$ms" -lt 1000 ] && \
+    grep -q 'down' "$WORK/down.json"
+S=$(curl -s -o /dev/null -w '%{http_code}' "$MURL/v1/render?grid=demo&width=64&height=64")
+check "a one-block grid still renders on rank 0 ($S)" [ "$S" = 200 ]
+S=$(curl -s -o /dev/null -w '%{http_code}' "$MURL/v1/grids")
+check "listings still work ($S)" [ "$S" = 200 ]
+kill -CONT "$R2"
+kill -TERM "$JPID"
+for _ in $(seq 200); do kill -0 "$JPID" 2>/dev/null || break; sleep 0.1; done
+check "SIGTERM ends the job that is down within 20 s" bash -c "! kill -0 $JPID 2>/dev/null"
+grep -q "down" "$MLOG" && ok "rank 0 logged why it aborts the job" || bad "no log line of the abort: $(tail -3 "$MLOG")"
+
+rm -f /dev/shm/"${P0#/}"* 2>/dev/null
+start_job || { bad "the 3-rank job starts again"; finish; }
+same "grid=demo_blocks&width=100&height=80&azimuth=60" "a new job after the old one ended"
+R1=$(rank_pid 1)
+kill -KILL "$R1"
+for _ in $(seq 200); do kill -0 "$JPID" 2>/dev/null || break; sleep 0.1; done
+check "a killed rank ends the whole job (Open MPI) within 20 s" bash -c "! kill -0 $JPID 2>/dev/null"
+S=$(curl -s -m 5 -o /dev/null -w '%{http_code}' "$MURL/v1/grids")
+check "and nothing answers on its port any more ($S)" [ "$S" = 000 ]
+finish
