@@ -918,7 +918,7 @@ typedef struct lane_consts {
     /* The transfer function's pieces (preint.h) by field, for 16 lookups
      * at once: with at most 64 pieces from these tables by permutes, else
      * by gathers from the pieces themselves. */
-    int     npieces, small;
+    int     npieces, small;   /* small: 1 up to 16 pieces, 2 up to 32, 3 up to 64, else 0 */
     float   pt[PF_N][64] __attribute__((aligned(64)));
 } lane_consts_t;
 
@@ -944,7 +944,7 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
     K->one_m6 = _mm512_set1_ps(1e-6f);
     K->tau_max = _mm512_set1_ps(rc->tau_max);
     const cvr_preint_t *pi = &rc->tf->pi;
-    K->npieces = pi->n, K->small = pi->n <= 64;
+    K->npieces = pi->n, K->small = pi->n <= 16 ? 1 : pi->n <= 32 ? 2 : pi->n <= 64 ? 3 : 0;
     if (K->small)
         for (int i = 0; i < 64; i++) {
             const cvr_pi_piece_t *pc = &pi->piece[i < pi->n ? i : pi->n - 1];
@@ -968,6 +968,9 @@ static inline __attribute__((always_inline)) __m512 pf_get(const lane_consts_t *
 {
     if (CVR_LIKELY(K->small)) {
         const float *t = K->pt[f];
+        /* one permute for up to 32 pieces (most transfer functions) */
+        if (K->small == 1) return _mm512_permutexvar_ps(idx, _mm512_load_ps(t));
+        if (K->small == 2) return _mm512_permutex2var_ps(_mm512_load_ps(t), idx, _mm512_load_ps(t + 16));
         const __m512 lo = _mm512_permutex2var_ps(_mm512_load_ps(t), idx, _mm512_load_ps(t + 16));
         const __m512 hi = _mm512_permutex2var_ps(_mm512_load_ps(t + 32), idx, _mm512_load_ps(t + 48));
         return _mm512_mask_blend_ps(_mm512_test_epi32_mask(idx, _mm512_set1_epi32(32)), lo, hi);
@@ -989,7 +992,7 @@ static inline __attribute__((always_inline)) __m512i pi_find16(const lane_consts
     if (CVR_LIKELY(K->small)) {
         /* the last piece whose first scalar is <= s (NaN: none, piece 0) */
         const __m512i last = _mm512_set1_epi32(K->npieces - 1);
-        for (int b = 32; b; b >>= 1) {
+        for (int b = K->npieces > 32 ? 32 : K->npieces > 16 ? 16 : 8; b; b >>= 1) {
             const __m512i c = _mm512_add_epi32(i, _mm512_set1_epi32(b));
             const __mmask16 ok = m & _mm512_cmple_epi32_mask(c, last) &
                                  _mm512_cmp_ps_mask(pf_get(K, pi, PF_ST, _mm512_min_epi32(c, last), m), s, _CMP_LE_OQ);
