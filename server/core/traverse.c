@@ -920,6 +920,7 @@ typedef struct lane_consts {
      * by gathers from the pieces themselves. */
     int     npieces, small;   /* small: 1 up to 16 pieces, 2 up to 32, 3 up to 64, else 0 */
     float   pt[PF_N][64] __attribute__((aligned(64)));
+    double  cum[32] __attribute__((aligned(64)));   /* pieces' cum, up to 32 pieces */
 } lane_consts_t;
 
 static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
@@ -953,6 +954,7 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
             K->pt[PF_ST][i] = i < pi->n ? pi->start[i] : INFINITY;
             K->pt[PF_ST1][i] = i < pi->n ? pi->start[i + 1] : INFINITY;
             memcpy(&K->pt[PF_NOPQ][i], &pc->nopaque, sizeof(int32_t));
+            if (i < 32) K->cum[i] = pc->cum;
         }
 }
 
@@ -982,6 +984,20 @@ static inline __attribute__((always_inline)) __m512 pf_get(const lane_consts_t *
     static const int off[PF_N] = { 8, 0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 9 };
     const __m512i di = _mm512_add_epi32(_mm512_mullo_epi32(idx, _mm512_set1_epi32(12)), _mm512_set1_epi32(off[f]));
     return _mm512_mask_i32gather_ps(_mm512_setzero_ps(), m, di, (const float *)pi->piece, 4);
+}
+
+/* The cumulative integrals (cvr_pi_piece_t.cum) of pieces idx, 8 lanes. */
+static inline __attribute__((always_inline)) __m512d cum_get(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                             __m512i idx, __mmask8 m)
+{
+    if (CVR_LIKELY(K->small == 1 || K->small == 2)) {
+        const __m512d lo = _mm512_permutex2var_pd(_mm512_load_pd(K->cum), idx, _mm512_load_pd(K->cum + 8));
+        if (K->small == 1) return lo;
+        const __m512d hi = _mm512_permutex2var_pd(_mm512_load_pd(K->cum + 16), idx, _mm512_load_pd(K->cum + 24));
+        return _mm512_mask_blend_pd(_mm512_test_epi64_mask(idx, _mm512_set1_epi64(16)), lo, hi);
+    }
+    const __m512i six = _mm512_set1_epi64(6);   /* a piece is 6 doubles */
+    return _mm512_mask_i64gather_pd(_mm512_setzero_pd(), m, _mm512_mullo_epi64(idx, six), &pi->piece[0].cum, 8);
 }
 
 /* cvr_pi_find for the lanes in m (the others 0). */
@@ -1181,10 +1197,8 @@ static inline __attribute__((always_inline)) __m512 segment16(const lane_consts_
 #define LO8(x) (h ? _mm512_extractf32x8_ps(x, 1) : _mm512_castps512_ps256(x))
         const __m256i ifh = h ? _mm512_extracti64x4_epi64(i_f, 1) : _mm512_castsi512_si256(i_f);
         const __m256i ibh = h ? _mm512_extracti64x4_epi64(i_b, 1) : _mm512_castsi512_si256(i_b);
-        const double *cum = &pi->piece[0].cum;
-        const __m512i six = _mm512_set1_epi64(6);   /* a piece is 6 doubles */
-        const __m512d cf = _mm512_mask_i64gather_pd(_mm512_setzero_pd(), mh, _mm512_mullo_epi64(_mm512_cvtepi32_epi64(ifh), six), cum, 8);
-        const __m512d cb = _mm512_mask_i64gather_pd(_mm512_setzero_pd(), mh, _mm512_mullo_epi64(_mm512_cvtepi32_epi64(ibh), six), cum, 8);
+        const __m512d cf = cum_get(K, pi, _mm512_cvtepi32_epi64(ifh), mh);
+        const __m512d cb = cum_get(K, pi, _mm512_cvtepi32_epi64(ibh), mh);
         const __m512d hf = _mm512_set1_pd(0.5);
         const __m512d Sf = _mm512_add_pd(cf, _mm512_mul_pd(_mm512_mul_pd(hf, _mm512_sub_pd(_mm512_cvtps_pd(LO8(s_f)), _mm512_cvtps_pd(LO8(s0f)))),
                                                           _mm512_add_pd(_mm512_cvtps_pd(LO8(v0f)), _mm512_cvtps_pd(LO8(sf)))));
