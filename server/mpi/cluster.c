@@ -44,6 +44,7 @@ typedef struct cmd {
     uint64_t          gen[CVR_MAX_BLOCKS];        /* each block's generation on rank 0 */
     uint8_t           ship[CVR_MAX_BLOCKS];       /* 1: rank 0 sends the block to its owner now */
     uint8_t           blank[CVR_MAX_BLOCKS];      /* the block has an IBLANK mask */
+    uint8_t           shared[CVR_MAX_BLOCKS];     /* with surfaces: each block's faces shared within the whole grid */
 } cmd_t;
 
 /* A block some rank holds: on rank 0 what it sent to the owner (g NULL), on
@@ -209,6 +210,7 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     cmd->opts.tf = NULL, cmd->opts.cancel = NULL, cmd->opts.trace = NULL, cmd->opts.on_segment = NULL;
     cmd->opts.on_segment_arg = NULL, cmd->opts.view_bounds = NULL, cmd->opts.run_sink = NULL;
     cmd->opts.run_sink_arg = NULL, cmd->opts.trace_x = cmd->opts.trace_y = -1;
+    cmd->opts.shared_faces = NULL;
     cmd->opts.field = o->field >= 0 ? 0 : -1;   /* an owner's copy holds the one field */
     cmd->tf = *o->tf;
     int owner[CVR_MAX_BLOCKS];
@@ -216,6 +218,11 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
         memcpy(cmd->dims[b], grid->b[b]->dims, sizeof cmd->dims[b]);
         cmd->gen[b] = grid->b[b]->generation;
         cmd->blank[b] = grid->b[b]->blank != NULL;
+    }
+    /* a face one block shares with a block of another rank is no wall either */
+    if (o->nsurfaces > 0) {
+        if (o->shared_faces) memcpy(cmd->shared, o->shared_faces, (size_t)grid->n);
+        else cvr_blocks_shared_faces(grid, cmd->shared);
     }
     owners(cmd, m->size, owner);
     pthread_mutex_lock(&c->table);
@@ -250,11 +257,14 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     cvr_grid_t *mineb[CVR_MAX_BLOCKS];
     uint32_t index[CVR_MAX_BLOCKS];
     cvr_blocks_t mine = { .b = mineb, .index = index, .nfields = grid->nfields };
+    uint8_t shared[CVR_MAX_BLOCKS];
     for (int b = 0; b < grid->n; b++)
-        if (owner[b] == 0) mineb[mine.n] = grid->b[b], index[mine.n++] = (uint32_t)b;
+        if (owner[b] == 0) mineb[mine.n] = grid->b[b], shared[mine.n] = cmd->shared[b], index[mine.n++] = (uint32_t)b;
     if (mine.n) cvr_blocks_update(&mine);
+    cvr_render_opts_t lo = *o;
+    lo.shared_faces = shared;
     cvr_mpi_frame_stats_t fs;
-    rc = cvr_mpi_frame(m, c->pool, &mine, grid->bounds, o, image, &fs, err);
+    rc = cvr_mpi_frame(m, c->pool, &mine, grid->bounds, &lo, image, &fs, err);
     if (!rc && st) {
         memset(st, 0, sizeof *st);
         st->lost_x = st->lost_y = -1;
@@ -396,16 +406,18 @@ int cvr_cluster_serve(cvr_cluster_t *c)
         cvr_grid_t *mineb[CVR_MAX_BLOCKS];
         uint32_t index[CVR_MAX_BLOCKS];
         cvr_blocks_t mine = { .b = mineb, .index = index, .nfields = cmd->field >= 0 ? 1 : 0 };
+        uint8_t shared[CVR_MAX_BLOCKS];
         int missing = 0;
         for (uint32_t b = 0; b < cmd->nblocks; b++) {
             if (owner[b] != m->rank) continue;
             held_t *h = find(c, cmd->id, (int)b);
             if (!h || !h->g || h->gen != cmd->gen[b] || h->field != cmd->field) missing = 1;
-            else mineb[mine.n] = h->g, index[mine.n++] = b;
+            else mineb[mine.n] = h->g, shared[mine.n] = cmd->shared[b], index[mine.n++] = b;
         }
         if (mine.n) cvr_blocks_update(&mine);
         cvr_render_opts_t o = cmd->opts;
         o.tf = &cmd->tf;
+        o.shared_faces = shared;
         cvr_image_t none;
         int rc = cvr_mpi_frame(m, c->pool, missing ? NULL : &mine, cmd->bounds, &o, &none, NULL, &err);
         cvr_image_free(&none);

@@ -90,6 +90,15 @@ check "POST a 6-block grid to both ($S1 $S2)" [ "$S1" = 201 ] && [ "$S2" = 201 ]
 same "grid=hb&width=150&height=110&azimuth=25&elevation=30" "hb (6 blocks, IBLANK)"
 same_post '{"grid": "hb", "width": 150, "height": 110, "tile_size": 16, "camera": {"azimuth": 200, "elevation": -10}}' \
     "hb, tile 16"
+# walls: a face one block shares with a block of another rank is inside the
+# volume there too (the whole grid's shared faces travel with the frame)
+same_post '{"grid": "hb", "width": 150, "height": 110, "camera": {"azimuth": 35, "elevation": 25},
+  "surfaces": [{"face": "imin"}, {"face": "imax", "color": [0.9, 0.3, 0.2]}, {"face": "kmin"}, {"face": "kmax"}]}' \
+    "hb with walls on the imin, imax, kmin, kmax faces of every block"
+same_post '{"grid": "demo_blocks", "width": 140, "height": 100, "camera": {"azimuth": -40, "elevation": 35},
+  "shading": {"ambient": 0.4},
+  "surfaces": [{"face": "jmin", "color": [0.2, 0.6, 0.9]}, {"face": "imax", "block": 5}]}' \
+    "demo_blocks with walls on the jmin faces and block 5's imax face"
 
 # a PUT of one block reaches its owner: positions of block 4 moved
 curl -s -o "$WORK/b4.f32" "$URL/v1/grids/hb/blocks/4/vertices"
