@@ -490,7 +490,13 @@ static void h_metrics(cvr_api_t *a, const cvr_http_req_t *req, cvr_http_resp_t *
                                .pool_threads = cvr_pool_size(a->cfg.pool) };
     cvr_store_totals(a->cfg.store, &g.grids, &g.shm_bytes);
     size_t len = 0;
-    char *text = cvr_metrics_text(a->cfg.metrics, &g, &len);
+    char *text = cvr_metrics_text(a->cfg.metrics, &g, &len), *more = a->cfg.metrics_fn ? a->cfg.metrics_fn(a->cfg.render_arg) : NULL;
+    if (text && more) {
+        const size_t ml = strlen(more);
+        char *t = realloc(text, len + ml + 1);
+        if (t) memcpy(t + len, more, ml + 1), text = t, len += ml;
+    }
+    free(more);
     if (!text) {
         fail(resp, CVR_ENOMEM, "", "out of memory building the metrics page");
         return;
@@ -554,8 +560,11 @@ static void h_grids_create(cvr_api_t *a, cvr_http_req_t *req, cvr_http_resp_t *r
                          "this cvrd has no --data-dir: PLOT3D files cannot be loaded");
     } else {
         cvr_blocks_t g;
-        rc = cvr_grid_source_load(&src, a->cfg.data_dir, 1, a->cfg.max_vertices, &g, &e);
+        cvr_grid_files_t files;
+        rc = cvr_grid_source_load_files(&src, a->cfg.data_dir, 1, a->cfg.max_vertices, &g, &files, &e);
         if (!rc) rc = cvr_store_create(a->cfg.store, src.id, &g, &e);
+        if (!rc && files.nfiles && a->cfg.grid_created_fn) a->cfg.grid_created_fn(a->cfg.render_arg, src.id, &g, &files);
+        cvr_grid_files_free(&files);
         cvr_blocks_free(&g);
     }
     cvr_grid_source_free(&src);

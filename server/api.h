@@ -17,6 +17,7 @@
 #include "metrics.h"
 #include "pool.h"
 #include "render.h"
+#include "gridsrc.h"
 #include "store.h"
 
 typedef struct cvr_api cvr_api_t;
@@ -39,6 +40,11 @@ typedef struct cvr_api_config {
     int          (*render_fn)(void *arg, const char *id, const cvr_blocks_t *grid, const cvr_render_opts_t *opts,
                               cvr_image_t *image, cvr_render_stats_t *st, cvr_err_t *err);
     void         (*grid_gone_fn)(void *arg, const char *id);
+    /* grid_created_fn hears of every grid POST /v1/grids made from PLOT3D
+     * files (where each block was read); metrics_fn's text (malloc'ed)
+     * ends GET /metrics. */
+    void         (*grid_created_fn)(void *arg, const char *id, const cvr_blocks_t *grid, const cvr_grid_files_t *files);
+    char        *(*metrics_fn)(void *arg);
     void          *render_arg;
 } cvr_api_config_t;
 

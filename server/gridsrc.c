@@ -282,9 +282,31 @@ int cvr_grid_source_reads_files(const cvr_grid_source_t *src)
 /* Loading                                                               */
 /* ===================================================================== */
 
-/* One source that is not a list. */
+/* files (may be NULL): the blocks of out, from first on, came from file
+ * pair xyz, q; 0 or CVR_ENOMEM. */
+static int note_file(cvr_grid_files_t *files, int first, const cvr_blocks_t *out, const char *xyz, const char *q,
+                     const cvr_plot3d_opts_t *o, cvr_err_t *err)
+{
+    if (!files) return 0;
+    cvr_grid_file_t *f = realloc(files->file, ((size_t)files->nfiles + 1) * sizeof *f);
+    if (!f) return cvr_err_set(err, CVR_ENOMEM, "", "out of memory");
+    files->file = f;
+    f += files->nfiles;
+    snprintf(f->xyz, sizeof f->xyz, "%s", xyz);
+    snprintf(f->q, sizeof f->q, "%s", q ? q : "");
+    f->iblank = o->iblank;
+    for (int b = 0; b < out->n && first + b < CVR_MAX_BLOCKS; b++) {   /* beyond: the list is refused */
+        files->file_of[first + b] = files->nfiles;
+        files->block_in_file[first + b] = o->block >= 0 ? o->block : b;
+    }
+    files->nfiles++;
+    return 0;
+}
+
+/* One source that is not a list; its blocks are blocks first.. of the
+ * grid (files, may be NULL: where they were read from). */
 static int load_one(const cvr_grid_source_t *src, const char *base_dir, int confine, int64_t max_vertices,
-                    cvr_blocks_t *out, cvr_err_t *err)
+                    cvr_blocks_t *out, cvr_grid_files_t *files, int first, cvr_err_t *err)
 {
     char f[64], g[64];
     switch (src->kind) {
@@ -300,6 +322,7 @@ static int load_one(const cvr_grid_source_t *src, const char *base_dir, int conf
         rc = cvr_plot3d_load_blocks(xyz, src->q[0] ? q : NULL, &o, out, err);
         if (rc && err && !strcmp(err->field, "block"))   /* the reader names its option: say where it is */
             snprintf(err->field, sizeof err->field, "%splot3d.block", src->at);
+        if (!rc && (rc = note_file(files, first, out, xyz, src->q[0] ? q : NULL, &o, err))) cvr_blocks_free(out);
         return rc;
     }
     case CVR_GRIDSRC_GENERATOR: {
@@ -357,12 +380,45 @@ static int load_one(const cvr_grid_source_t *src, const char *base_dir, int conf
     }
 }
 
+static int load_list(const cvr_grid_source_t *src, const char *base_dir, int confine, int64_t max_vertices,
+                     cvr_blocks_t *out, cvr_grid_files_t *files, cvr_err_t *err);
+
+void cvr_grid_files_free(cvr_grid_files_t *files)
+{
+    if (!files) return;
+    free(files->file);
+    files->file = NULL;
+    files->nfiles = 0;
+}
+
 int cvr_grid_source_load(const cvr_grid_source_t *src, const char *base_dir, int confine,
                          int64_t max_vertices, cvr_blocks_t *out, cvr_err_t *err)
 {
+    return cvr_grid_source_load_files(src, base_dir, confine, max_vertices, out, NULL, err);
+}
+
+int cvr_grid_source_load_files(const cvr_grid_source_t *src, const char *base_dir, int confine,
+                               int64_t max_vertices, cvr_blocks_t *out, cvr_grid_files_t *files, cvr_err_t *err)
+{
+    int rc = 0;
     cvr_blocks_init(out);
+    if (files) {
+        memset(files, 0, sizeof *files);
+        memset(files->file_of, 0xff, sizeof files->file_of);   /* -1: not from a file */
+    }
     if (max_vertices <= 0) max_vertices = CVR_DEFAULT_MAX_VERTICES;
-    if (src->kind != CVR_GRIDSRC_BLOCKS) return load_one(src, base_dir, confine, max_vertices, out, err);
+    if (src->kind != CVR_GRIDSRC_BLOCKS) rc = load_one(src, base_dir, confine, max_vertices, out, files, 0, err);
+    else rc = load_list(src, base_dir, confine, max_vertices, out, files, err);
+    if (files) {
+        files->nblocks = rc ? 0 : out->n;
+        if (rc) cvr_grid_files_free(files);
+    }
+    return rc;
+}
+
+static int load_list(const cvr_grid_source_t *src, const char *base_dir, int confine, int64_t max_vertices,
+                     cvr_blocks_t *out, cvr_grid_files_t *files, cvr_err_t *err)
+{
     /* A list: each part's blocks appended in order (cvr_blocks_add checks
      * the fields agree), all of them within max_vertices together.  A part
      * is loaded before the sum is checked, so at most twice max_vertices
@@ -370,7 +426,7 @@ int cvr_grid_source_load(const cvr_grid_source_t *src, const char *base_dir, int
     for (int i = 0; i < src->nparts; i++) {
         cvr_blocks_t part;
         cvr_blocks_init(&part);
-        int rc = load_one(&src->parts[i], base_dir, confine, max_vertices, &part, err);
+        int rc = load_one(&src->parts[i], base_dir, confine, max_vertices, &part, files, out->n, err);
         if (!rc && cvr_blocks_vertices(out) + cvr_blocks_vertices(&part) > max_vertices)
             rc = cvr_err_set(err, CVR_ELIMIT, "blocks", "blocks: %lld vertices in all blocks exceeds the limit "
                              "max_vertices=%lld", (long long)(cvr_blocks_vertices(out) + cvr_blocks_vertices(&part)),

@@ -11,6 +11,7 @@
 #define CVR_GRIDSRC_H
 
 #include <jansson.h>
+#include <limits.h>
 #include <stddef.h>
 #include <stdint.h>
 
@@ -70,5 +71,25 @@ int cvr_grid_source_reads_files(const cvr_grid_source_t *src);
  * 0 or a negative code with *out empty. */
 int cvr_grid_source_load(const cvr_grid_source_t *src, const char *base_dir, int confine,
                          int64_t max_vertices, cvr_blocks_t *out, cvr_err_t *err);
+
+/* The PLOT3D files the blocks of a loaded source were read from, for a
+ * process that reads its own blocks again (cvrd serve --mpi, MPI.md):
+ * block b of the set is block block_in_file[b] of file[file_of[b]] (real
+ * paths), or file_of[b] = -1 (a generator or an empty grid). */
+typedef struct cvr_grid_file {
+    char xyz[PATH_MAX], q[PATH_MAX];   /* q "": none */
+    int  iblank;                       /* cvr_plot3d_opts_t.iblank */
+} cvr_grid_file_t;
+typedef struct cvr_grid_files {
+    int              nblocks, nfiles;
+    int              file_of[CVR_MAX_BLOCKS], block_in_file[CVR_MAX_BLOCKS];
+    cvr_grid_file_t *file;             /* nfiles, owned: cvr_grid_files_free */
+} cvr_grid_files_t;
+
+/* cvr_grid_source_load, and where each block was read from into *files
+ * (freed with cvr_grid_files_free, on failure too). */
+int cvr_grid_source_load_files(const cvr_grid_source_t *src, const char *base_dir, int confine,
+                               int64_t max_vertices, cvr_blocks_t *out, cvr_grid_files_t *files, cvr_err_t *err);
+void cvr_grid_files_free(cvr_grid_files_t *files);   /* NULL-safe */
 
 #endif

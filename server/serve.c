@@ -394,6 +394,7 @@ int cvrd_cmd_serve(int argc, char **argv)
             goto out;
         }
         ac.render_fn = cvr_cluster_render, ac.grid_gone_fn = cvr_cluster_forget, ac.render_arg = cluster;
+        ac.grid_created_fn = cvr_cluster_created, ac.metrics_fn = cvr_cluster_metrics;
         cvr_log(CVR_LOG_INFO, "MPI: rank 0 of %d (pid %d); renders of multi-block grids use every rank (timeout %d ms)",
                 cvr_mpi_size(mpi), (int)getpid(), o.mpi_timeout_ms);
     }

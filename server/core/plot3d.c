@@ -11,11 +11,16 @@
  */
 #include "plot3d.h"
 
+#include <errno.h>
+#include <fcntl.h>
 #include <float.h>
 #include <math.h>
 #include <stdarg.h>
 #include <stdlib.h>
 #include <string.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 
 #include "cvr_file.h"
 #include "likely.h"
@@ -559,9 +564,11 @@ fail:
     return rc;
 }
 
-int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
-                               const void *q, size_t q_len, const char *q_name,
-                               const cvr_plot3d_opts_t *opts, cvr_blocks_t *out, cvr_err_t *err)
+/* The blocks want[0..nwant) (NULL: opts->block, or every block) of the
+ * pair in memory. */
+static int load_list_mem(const void *xyz, size_t xyz_len, const char *xyz_name, const void *q, size_t q_len,
+                         const char *q_name, const cvr_plot3d_opts_t *opts, const int *want, int nwant,
+                         cvr_blocks_t *out, cvr_err_t *err)
 {
     cvr_plot3d_opts_t o = { 0, CVR_IBLANK_HONOR, 0 };
     if (opts) o = *opts;
@@ -583,11 +590,25 @@ int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_
     if (o.block >= LX.nblocks)
         return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d does not exist (%d block%s)",
                            xyz_name, o.block, LX.nblocks, LX.nblocks == 1 ? "" : "s");
-    const int first = o.block >= 0 ? o.block : 0, last = o.block >= 0 ? o.block : LX.nblocks - 1;
-    if (last - first + 1 > CVR_MAX_BLOCKS)
-        return cvr_err_set(err, CVR_ELIMIT, "block",
-                           "%s: %d blocks exceeds the limit max_blocks=%d (load one with \"block\")",
-                           xyz_name, LX.nblocks, CVR_MAX_BLOCKS);
+    int range[CVR_MAX_BLOCKS];
+    if (!want) {
+        const int first = o.block >= 0 ? o.block : 0, last = o.block >= 0 ? o.block : LX.nblocks - 1;
+        if (last - first + 1 > CVR_MAX_BLOCKS)
+            return cvr_err_set(err, CVR_ELIMIT, "block",
+                               "%s: %d blocks exceeds the limit max_blocks=%d (load one with \"block\")",
+                               xyz_name, LX.nblocks, CVR_MAX_BLOCKS);
+        nwant = last - first + 1;
+        for (int i = 0; i < nwant; i++) range[i] = first + i;
+        want = range;
+    } else {
+        if (nwant < 1 || nwant > CVR_MAX_BLOCKS)
+            return cvr_err_set(err, CVR_ELIMIT, "block", "%s: %d blocks asked for (1..%d)", xyz_name, nwant,
+                               CVR_MAX_BLOCKS);
+        for (int i = 0; i < nwant; i++)
+            if (want[i] < 0 || want[i] >= LX.nblocks)
+                return cvr_err_set(err, CVR_EINVAL, "block", "%s: block %d does not exist (%d block%s)", xyz_name,
+                                   want[i], LX.nblocks, LX.nblocks == 1 ? "" : "s");
+    }
     if (qb) {
         rc = detect(qb, q_len, q_name, 'Q', &LQ, err);
         if (rc) return rc;
@@ -604,14 +625,15 @@ int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_
     /* Every size is checked before anything is allocated: the blocks
      * loaded together are bounded by max_vertices as one grid. */
     int64_t total = 0;
-    for (int b = first; b <= last; b++) {
+    for (int i = 0; i < nwant; i++) {
+        const int b = want[i];
         int64_t d64[3] = { lx[b].dims[0], lx[b].dims[1], lx[b].dims[2] };
         if ((rc = cvr_grid_check_dims(d64, o.max_vertices, xyz_name, err))) goto done;
         total += lx[b].n;
         if (total > o.max_vertices) {
             rc = cvr_err_set(err, CVR_ELIMIT, xyz_name,
                              "%s: blocks %d..%d hold more than the limit max_vertices=%lld vertices",
-                             xyz_name, first, b, (long long)o.max_vertices);
+                             xyz_name, want[0], b, (long long)o.max_vertices);
             goto done;
         }
         if (qb && memcmp(lq[b].dims, lx[b].dims, sizeof lx[b].dims)) {
@@ -624,7 +646,8 @@ int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_
     }
     cvr_blocks_t set;
     cvr_blocks_init(&set);
-    for (int b = first; b <= last && !rc; b++) {
+    for (int i = 0; i < nwant && !rc; i++) {
+        const int b = want[i];
         cvr_grid_t *g = NULL;
         rc = load_block(xb, &LX, &lx[b], xyz_name, qb, &LQ, qb ? &lq[b] : NULL, q_name, o.iblank, &g, err);
         if (!rc) rc = cvr_blocks_add(&set, g, xyz_name, err);
@@ -635,6 +658,13 @@ done:
     free(lx);
     free(lq);
     return rc;
+}
+
+int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
+                               const void *q, size_t q_len, const char *q_name,
+                               const cvr_plot3d_opts_t *opts, cvr_blocks_t *out, cvr_err_t *err)
+{
+    return load_list_mem(xyz, xyz_len, xyz_name, q, q_len, q_name, opts, NULL, 0, out, err);
 }
 
 int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
@@ -707,6 +737,39 @@ int cvr_plot3d_load_blocks(const char *xyz_path, const char *q_path, const cvr_p
     rc = cvr_plot3d_load_blocks_mem(xb, xl, xyz_path, qb, ql, q_path, opts, out, err);
     free(qb);
     free(xb);
+    return rc;
+}
+
+/* A file mapped read-only (only the pages the reader touches are read). */
+static int map_file(const char *path, int64_t cap, const uint8_t **buf, size_t *len, cvr_err_t *err)
+{
+    int fd = open(path, O_RDONLY | O_CLOEXEC);
+    struct stat sb;
+    if (fd < 0) return cvr_err_set(err, CVR_EIO, path, "%s: %s", path, strerror(errno));
+    if (fstat(fd, &sb) || !S_ISREG(sb.st_mode) || sb.st_size <= 0 || sb.st_size > cap) {
+        close(fd);
+        return cvr_err_set(err, CVR_EIO, path, "%s: not a regular file of 1..%lld bytes", path, (long long)cap);
+    }
+    void *p = mmap(NULL, (size_t)sb.st_size, PROT_READ, MAP_PRIVATE, fd, 0);
+    close(fd);
+    if (p == MAP_FAILED) return cvr_err_set(err, CVR_EIO, path, "%s: mmap: %s", path, strerror(errno));
+    *buf = p, *len = (size_t)sb.st_size;
+    return 0;
+}
+
+int cvr_plot3d_load_chosen(const char *xyz_path, const char *q_path, const cvr_plot3d_opts_t *opts,
+                           const int *want, int nwant, cvr_blocks_t *out, cvr_err_t *err)
+{
+    if (!xyz_path || !out || !want)
+        return cvr_err_set(err, CVR_EINVAL, "xyz", "cvr_plot3d_load_chosen: no XYZ path or blocks");
+    const int64_t cap = file_cap(opts && opts->max_vertices > 0 ? opts->max_vertices : CVR_DEFAULT_MAX_VERTICES);
+    const uint8_t *xb = NULL, *qb = NULL;
+    size_t xl = 0, ql = 0;
+    int rc = map_file(xyz_path, cap, &xb, &xl, err);
+    if (!rc && q_path && (rc = map_file(q_path, cap, &qb, &ql, err))) qb = NULL;
+    if (!rc) rc = load_list_mem(xb, xl, xyz_path, qb, ql, q_path, opts, want, nwant, out, err);
+    if (xb) munmap((void *)xb, xl);
+    if (qb) munmap((void *)qb, ql);
     return rc;
 }
 

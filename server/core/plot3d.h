@@ -72,6 +72,13 @@ int cvr_plot3d_load_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
  * frees with cvr_blocks_free), or a code with *out untouched. */
 int cvr_plot3d_load_blocks(const char *xyz_path, const char *q_path, const cvr_plot3d_opts_t *opts,
                            cvr_blocks_t *out, cvr_err_t *err);
+/* Blocks want[0..nwant) of the file pair, in that order (opts->block is
+ * not used; max_vertices bounds them together).  The files are mapped,
+ * not read whole: only the chosen blocks' bytes (and the headers) are
+ * read - a process loading its share of a large file (cvrd serve --mpi).
+ * Returns as cvr_plot3d_load_blocks. */
+int cvr_plot3d_load_chosen(const char *xyz_path, const char *q_path, const cvr_plot3d_opts_t *opts,
+                           const int *want, int nwant, cvr_blocks_t *out, cvr_err_t *err);
 int cvr_plot3d_load_blocks_mem(const void *xyz, size_t xyz_len, const char *xyz_name,
                                const void *q, size_t q_len, const char *q_name,
                                const cvr_plot3d_opts_t *opts, cvr_blocks_t *out, cvr_err_t *err);

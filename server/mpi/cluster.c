@@ -4,7 +4,8 @@
  * Every exchange starts with one command from rank 0 (MPI_Ibcast of a
  * fixed cmd_t, ~30 KB): a frame (grid id, block dims and generations, the
  * render options and compiled transfer function as bytes, which blocks
- * rank 0 sends now), a forget (grid deleted) or quit.  Rank 0 remembers
+ * rank 0 sends now), a load (a grid just made from PLOT3D files: the
+ * owners read their blocks themselves), a forget (grid deleted) or quit.  Rank 0 remembers
  * which generation of each block it sent to which owner; an owner keeps
  * its blocks' positions, the rendered field and IBLANK (not the other
  * fields: a frame of another field sends the block again).  So an upload
@@ -25,8 +26,10 @@
 #include <string.h>
 
 #include "cvr_clock.h"
+#include "plot3d.h"
 
-enum { CMD_FRAME = 1, CMD_FORGET = 2, CMD_QUIT = 3 };
+enum { CMD_FRAME = 1, CMD_FORGET = 2, CMD_QUIT = 3, CMD_LOAD = 4 };
+#define ALL_FIELDS (-2)   /* held.field of a copy read from the file: every field, the grid's order */
 #define CMD_MAGIC 0x31525643u   /* "CVR1" */
 #define ID_MAX 80
 
@@ -45,6 +48,12 @@ typedef struct cmd {
     uint8_t           ship[CVR_MAX_BLOCKS];       /* 1: rank 0 sends the block to its owner now */
     uint8_t           blank[CVR_MAX_BLOCKS];      /* the block has an IBLANK mask */
     uint8_t           shared[CVR_MAX_BLOCKS];     /* with surfaces: each block's faces shared within the whole grid */
+    /* CMD_LOAD: block b is block in_file[b] of file file_of[b] (-1: not
+     * read from a file) of the nfiles cvr_grid_file_t that follow. */
+    uint32_t          nfiles;
+    int64_t           max_vertices;
+    int16_t           file_of[CVR_MAX_BLOCKS];
+    int32_t           in_file[CVR_MAX_BLOCKS];
 } cmd_t;
 
 /* A block some rank holds: on rank 0 what it sent to the owner (g NULL), on
@@ -75,17 +84,22 @@ struct cvr_cluster {
     int             ngone;
     uint64_t        epoch;
     cmd_t          *cmd;
+    cvr_grid_t     *views;   /* ranks 1..: one field of a copy read from the file, per block of a frame */
+    /* rank 0, for GET /metrics (under table) */
+    uint64_t        blocks_sent, bytes_sent, *blocks_read;   /* blocks_read: per rank */
 };
 
 int cvr_cluster_create(cvr_mpi_t *m, cvr_pool_t *pool, cvr_cluster_t **out, cvr_err_t *err)
 {
     cvr_cluster_t *c = calloc(1, sizeof *c);
     cmd_t *cmd = aligned_alloc(64, (sizeof *cmd + 63) / 64 * 64);
-    if (!c || !cmd) {
-        free(c), free(cmd);
+    cvr_grid_t *views = calloc(CVR_MAX_BLOCKS, sizeof *views);
+    uint64_t *nread = calloc((size_t)cvr_mpi_size(m), sizeof *nread);
+    if (!c || !cmd || !views || !nread) {
+        free(c), free(cmd), free(views), free(nread);
         return cvr_err_set(err, CVR_ENOMEM, "", "out of memory");
     }
-    c->m = m, c->pool = pool, c->cmd = cmd;
+    c->m = m, c->pool = pool, c->cmd = cmd, c->views = views, c->blocks_read = nread;
     pthread_mutex_init(&c->lock, NULL);
     pthread_mutex_init(&c->table, NULL);
     *out = c;
@@ -105,6 +119,8 @@ void cvr_cluster_destroy(cvr_cluster_t *c)
     free(c->held);
     free(c->gone);
     free(c->cmd);
+    free(c->views);
+    free(c->blocks_read);
     pthread_mutex_destroy(&c->lock);
     pthread_mutex_destroy(&c->table);
     free(c);
@@ -231,8 +247,8 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     for (int b = 0; b < grid->n; b++) {
         if (owner[b] == 0) continue;
         const held_t *h = find(c, id, b);
-        cmd->ship[b] = !h || h->gen != cmd->gen[b] || h->field != o->field || h->owner != owner[b] ||
-                       h->epoch < gone_at;
+        cmd->ship[b] = !h || h->gen != cmd->gen[b] || (h->field != o->field && h->field != ALL_FIELDS) ||
+                       h->owner != owner[b] || h->epoch < gone_at;
     }
     pthread_mutex_unlock(&c->table);
     if ((rc = bcast_cmd(c, deadline, err))) goto out;
@@ -250,6 +266,8 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
         pthread_mutex_lock(&c->table);
         held_t *h = slot(c, id, b);
         if (h) h->gen = cmd->gen[b], h->field = o->field, h->owner = owner[b], h->epoch = cmd->epoch;
+        c->blocks_sent++;
+        c->bytes_sent += (uint64_t)grid->b[b]->n_vertices * (12 + (o->field >= 0 ? 4 : 0) + (grid->b[b]->blank ? 1 : 0));
         pthread_mutex_unlock(&c->table);
     }
     const double t_ship = cvr_now_ms() - t0;
@@ -279,6 +297,101 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
 out:
     pthread_mutex_unlock(&c->lock);
     return rc;
+}
+
+/* Rank 0, a grid just created from PLOT3D files: the owners of its other
+ * blocks read them from the same files (a shared file system), then say
+ * which they could read; those are never sent.  A block an owner could
+ * not read (another file system, the file changed) is sent by the first
+ * frame that needs it, as for a grid made any other way. */
+void cvr_cluster_created(void *ctx, const char *id, const cvr_blocks_t *grid, const cvr_grid_files_t *files)
+{
+    cvr_cluster_t *c = ctx;
+    cvr_mpi_t *m = c->m;
+    if (m->size == 1 || grid->n < 2 || !files || files->nfiles < 1 || files->nblocks != grid->n ||
+        strlen(id) >= ID_MAX)
+        return;
+    pthread_mutex_lock(&c->lock);
+    cmd_t *cmd = c->cmd;
+    memset(cmd, 0, sizeof *cmd);
+    cmd->magic = CMD_MAGIC, cmd->kind = CMD_LOAD;
+    snprintf(cmd->id, sizeof cmd->id, "%s", id);
+    cmd->nblocks = (uint32_t)grid->n;
+    cmd->nfiles = (uint32_t)files->nfiles;
+    cmd->max_vertices = cvr_blocks_vertices(grid);
+    for (int b = 0; b < grid->n; b++) memcpy(cmd->dims[b], grid->b[b]->dims, sizeof cmd->dims[b]);
+    int owner[CVR_MAX_BLOCKS], remote = 0;
+    owners(cmd, m->size, owner);
+    for (int b = 0; b < grid->n; b++) {
+        cmd->gen[b] = 1;   /* a created block's first generation (store.h) */
+        cmd->file_of[b] = (int16_t)(owner[b] ? files->file_of[b] : -1);
+        cmd->in_file[b] = files->block_in_file[b];
+        remote += cmd->file_of[b] >= 0;
+    }
+    uint8_t *got = remote && !m->down ? calloc((size_t)m->size, CVR_MAX_BLOCKS) : NULL;
+    if (!got) goto out;
+    pthread_mutex_lock(&c->table);
+    cmd->epoch = c->epoch;
+    pthread_mutex_unlock(&c->table);
+    const double deadline = cvr_now_ms() + m->timeout_ms;
+    cvr_err_t e = { 0 };
+    MPI_Request rq;
+    uint8_t none[CVR_MAX_BLOCKS] = { 0 };
+    int rc = bcast_cmd(c, deadline, &e), x;
+    if (!rc && (x = MPI_Ibcast(files->file, (int)(cmd->nfiles * sizeof *files->file), MPI_BYTE, 0, m->comm, &rq)))
+        rc = cvr_mpi_fail(m, x, "MPI_Ibcast of the files of a grid", &e);
+    else if (!rc)
+        rc = cvr_mpi_wait(m, &rq, deadline, "the broadcast of a grid's files", &e);
+    if (!rc && (x = MPI_Igather(none, CVR_MAX_BLOCKS, MPI_BYTE, got, CVR_MAX_BLOCKS, MPI_BYTE, 0, m->comm, &rq)))
+        rc = cvr_mpi_fail(m, x, "MPI_Igather of the blocks read", &e);
+    else if (!rc)
+        rc = cvr_mpi_wait(m, &rq, deadline, "the ranks reading their blocks", &e);
+    if (rc) {
+        fprintf(stderr, "cvrd: grid '%s': the ranks could not read their blocks: %s\n", id, e.msg);
+        goto out;
+    }
+    pthread_mutex_lock(&c->table);
+    int nread = 0;
+    for (int b = 0; b < grid->n; b++) {
+        if (cmd->file_of[b] < 0 || !got[(size_t)owner[b] * CVR_MAX_BLOCKS + (size_t)b]) continue;
+        held_t *h = slot(c, id, b);
+        if (!h) continue;   /* no memory for the record: the block is sent */
+        h->gen = cmd->gen[b], h->field = ALL_FIELDS, h->owner = owner[b], h->epoch = cmd->epoch;
+        c->blocks_read[owner[b]]++;
+        nread++;
+    }
+    pthread_mutex_unlock(&c->table);
+    if (nread < remote)
+        fprintf(stderr, "cvrd: grid '%s': %d of %d blocks were not read by their ranks (rank 0 sends them)\n", id,
+                remote - nread, remote);
+out:
+    free(got);
+    pthread_mutex_unlock(&c->lock);
+}
+
+char *cvr_cluster_metrics(void *ctx)
+{
+    cvr_cluster_t *c = ctx;
+    size_t cap = 1024 + 48 * (size_t)c->m->size, len = 0;
+    char *t = malloc(cap);
+    if (!t) return NULL;
+    pthread_mutex_lock(&c->table);
+    len += (size_t)snprintf(t + len, cap - len,
+        "# HELP cvrd_mpi_ranks Ranks of the MPI job\n# TYPE cvrd_mpi_ranks gauge\ncvrd_mpi_ranks %d\n"
+        "# HELP cvrd_mpi_down 1 once a rank stopped answering (multi-block renders fail)\n"
+        "# TYPE cvrd_mpi_down gauge\ncvrd_mpi_down %d\n"
+        "# HELP cvrd_mpi_blocks_sent_total Blocks rank 0 sent to the ranks that own them\n"
+        "# TYPE cvrd_mpi_blocks_sent_total counter\ncvrd_mpi_blocks_sent_total %llu\n"
+        "# HELP cvrd_mpi_block_bytes_sent_total Bytes of the blocks sent (positions, the rendered field, IBLANK)\n"
+        "# TYPE cvrd_mpi_block_bytes_sent_total counter\ncvrd_mpi_block_bytes_sent_total %llu\n"
+        "# HELP cvrd_mpi_blocks_read_total Blocks a rank read from PLOT3D files itself\n"
+        "# TYPE cvrd_mpi_blocks_read_total counter\n",
+        c->m->size, c->m->down, (unsigned long long)c->blocks_sent, (unsigned long long)c->bytes_sent);
+    for (int r = 1; r < c->m->size && len < cap; r++)
+        len += (size_t)snprintf(t + len, cap - len, "cvrd_mpi_blocks_read_total{rank=\"%d\"} %llu\n", r,
+                                (unsigned long long)c->blocks_read[r]);
+    pthread_mutex_unlock(&c->table);
+    return t;
 }
 
 static void send_simple(cvr_cluster_t *c, uint32_t kind, const char *id, uint64_t epoch)
@@ -364,6 +477,66 @@ static int receive_blocks(cvr_cluster_t *c, const cmd_t *cmd, const int *owner, 
     return 0;
 }
 
+/* CMD_LOAD: read this rank's blocks of the grid from its files, then tell
+ * rank 0 which it read.  0, or CVR_EIO (the job is down). */
+static int read_blocks(cvr_cluster_t *c, cvr_err_t *err)
+{
+    cvr_mpi_t *m = c->m;
+    const cmd_t *cmd = c->cmd;
+    const double deadline = cvr_now_ms() + m->timeout_ms;
+    const uint32_t nf = cmd->nfiles <= CVR_MAX_BLOCKS ? cmd->nfiles : 0;   /* more cannot happen: same build */
+    cvr_grid_file_t *files = calloc(nf ? nf : 1, sizeof *files);
+    if (!files) return cvr_mpi_fail(m, MPI_ERR_NO_MEM, "receiving the files of a grid", err);
+    MPI_Request rq;
+    int x = MPI_Ibcast(files, (int)(nf * sizeof *files), MPI_BYTE, 0, m->comm, &rq);
+    int rc = x ? cvr_mpi_fail(m, x, "MPI_Ibcast of the files of a grid", err)
+               : cvr_mpi_wait(m, &rq, deadline, "the broadcast of a grid's files", err);
+    if (rc) {
+        free(files);
+        return rc;
+    }
+    int owner[CVR_MAX_BLOCKS];
+    uint8_t got[CVR_MAX_BLOCKS] = { 0 };
+    owners(cmd, m->size, owner);
+    for (uint32_t f = 0; f < nf; f++) {
+        int want[CVR_MAX_BLOCKS], at[CVR_MAX_BLOCKS], n = 0;
+        for (uint32_t b = 0; b < cmd->nblocks; b++)
+            if (owner[b] == m->rank && cmd->file_of[b] == (int)f) want[n] = cmd->in_file[b], at[n++] = (int)b;
+        if (!n) continue;
+        files[f].xyz[PATH_MAX - 1] = files[f].q[PATH_MAX - 1] = 0;
+        cvr_plot3d_opts_t o = { .block = CVR_PLOT3D_ALL_BLOCKS, .iblank = files[f].iblank,
+                                .max_vertices = cmd->max_vertices };
+        cvr_blocks_t set;
+        cvr_err_t e = { 0 };
+        if (cvr_plot3d_load_chosen(files[f].xyz, files[f].q[0] ? files[f].q : NULL, &o, want, n, &set, &e)) {
+            fprintf(stderr, "cvrd: rank %d: grid '%s': %s (rank 0 sends its blocks)\n", m->rank, cmd->id, e.msg);
+            continue;
+        }
+        for (int i = 0; i < n; i++) {
+            const int b = at[i];
+            cvr_grid_t *g = set.b[i];
+            held_t *h = memcmp(g->dims, cmd->dims[b], sizeof g->dims) ? NULL : slot(c, cmd->id, b);
+            if (!h) {
+                fprintf(stderr, "cvrd: rank %d: grid '%s': block %d of %s is not rank 0's block %d (rank 0 sends it)\n",
+                        m->rank, cmd->id, want[i], files[f].xyz, b);
+                continue;   /* destroyed with the set */
+            }
+            g->generation = cmd->gen[b];
+            cvr_grid_destroy(h->g);
+            h->g = g, h->gen = cmd->gen[b], h->field = ALL_FIELDS, h->owner = m->rank, h->epoch = cmd->epoch;
+            set.b[i] = NULL;   /* the copy's now */
+            got[b] = 1;
+        }
+        for (int i = 0; i < n; i++) cvr_grid_destroy(set.b[i]);
+        set.owned = 0;
+        cvr_blocks_free(&set);
+    }
+    free(files);
+    x = MPI_Igather(got, CVR_MAX_BLOCKS, MPI_BYTE, NULL, CVR_MAX_BLOCKS, MPI_BYTE, 0, m->comm, &rq);
+    return x ? cvr_mpi_fail(m, x, "MPI_Igather of the blocks read", err)
+             : cvr_mpi_wait(m, &rq, deadline, "telling rank 0 the blocks read", err);
+}
+
 /* The job is down on this rank: rank 0 decides when it ends (MPI_Abort at
  * its shutdown, which ends every rank).  Leaving earlier would make
  * mpirun end the job at once, rank 0's HTTP service with it. */
@@ -393,6 +566,10 @@ int cvr_cluster_serve(cvr_cluster_t *c)
         }
         cmd->id[ID_MAX - 1] = 0;
         if (cmd->kind == CMD_QUIT) return 0;
+        if (cmd->kind == CMD_LOAD) {
+            if (read_blocks(c, &err)) return wait_for_the_end(c);
+            continue;
+        }
         if (cmd->kind == CMD_FORGET) {
             for (int i = c->nheld - 1; i >= 0; i--)
                 if (!strcmp(c->held[i].id, cmd->id) && c->held[i].epoch < cmd->epoch) drop(c, i);
@@ -411,8 +588,20 @@ int cvr_cluster_serve(cvr_cluster_t *c)
         for (uint32_t b = 0; b < cmd->nblocks; b++) {
             if (owner[b] != m->rank) continue;
             held_t *h = find(c, cmd->id, (int)b);
-            if (!h || !h->g || h->gen != cmd->gen[b] || h->field != cmd->field) missing = 1;
-            else mineb[mine.n] = h->g, shared[mine.n] = cmd->shared[b], index[mine.n++] = b;
+            if (!h || !h->g || h->gen != cmd->gen[b] || (h->field != cmd->field && h->field != ALL_FIELDS)) {
+                missing = 1;
+                continue;
+            }
+            cvr_grid_t *g = h->g;
+            if (h->field == ALL_FIELDS) {   /* the frame's field as field 0, as a sent copy holds it */
+                g = &c->views[mine.n];
+                *g = *h->g;
+                g->storage = NULL;
+                g->nfields = cmd->field >= 0 ? 1 : 0;
+                if (cmd->field >= 0 && cmd->field < h->g->nfields) g->fields[0] = h->g->fields[cmd->field];
+                else if (cmd->field >= 0) missing = 1;
+            }
+            mineb[mine.n] = g, shared[mine.n] = cmd->shared[b], index[mine.n++] = b;
         }
         if (mine.n) cvr_blocks_update(&mine);
         cvr_render_opts_t o = cmd->opts;

@@ -12,6 +12,7 @@
 
 #include "blocks.h"
 #include "cvr_mpi.h"
+#include "gridsrc.h"
 #include "pool.h"
 #include "render.h"
 
@@ -33,6 +34,16 @@ void cvr_cluster_destroy(cvr_cluster_t *c);
  * gather, entry_ms the block transfers. */
 int  cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, const cvr_render_opts_t *opts,
                         cvr_image_t *image, cvr_render_stats_t *st, cvr_err_t *err);
+/* Rank 0: grid `id` was just created (generation 1 of every block) from
+ * the PLOT3D files `files`: the owners of its blocks read their blocks
+ * from the same files (a shared file system) instead of getting them
+ * from rank 0.  Bounded by the timeout; a block an owner could not read
+ * is sent by the first frame that needs it.  ctx is the cvr_cluster_t. */
+void cvr_cluster_created(void *ctx, const char *id, const cvr_blocks_t *grid, const cvr_grid_files_t *files);
+/* Rank 0: the job's counters in the Prometheus text format (malloc'ed,
+ * caller frees; NULL when out of memory): ranks, down, blocks and bytes
+ * sent to owners, blocks each rank read from files.  ctx: the cluster. */
+char *cvr_cluster_metrics(void *ctx);
 /* Rank 0: grid `id` was deleted: the owners drop their copies.  ctx is the
  * cvr_cluster_t. */
 void cvr_cluster_forget(void *ctx, const char *id);

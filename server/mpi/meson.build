@@ -15,7 +15,8 @@ if have_mpi
       'frame.c',   # one frame: runs exchanged per tile, composited, gathered
       'cluster.c', # cvrd serve --mpi: rank 0's render hook, the other ranks' loop
     ),
-    dependencies : [core_dep, mpi_dep])
+    include_directories : include_directories('..'),   # gridsrc.h
+    dependencies : [core_dep, mpi_dep, jansson_dep])
   cvrmpi_dep = declare_dependency(link_with : libcvrmpi,
     include_directories : include_directories('.'),
     dependencies : [core_dep, mpi_dep],

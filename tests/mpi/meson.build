@@ -12,7 +12,7 @@ else
 endif
 if have_mpi
   test('mpi_serve', find_program('bash'),
-    args : [files('serve.sh'), cvrd, meson.current_build_dir() / 'serve.work'],
+    args : [files('serve.sh'), cvrd, meson.current_build_dir() / 'serve.work', cvrt],
     env : test_env, suite : 'mpi', timeout : 300, is_parallel : false)
 else
   test('mpi_serve', find_program('bash'), args : [files('serve.sh'), 'cvrd', 'none', '--no-mpi'],

@@ -14,7 +14,7 @@
 # job within a bound.  Last, a rank killed with SIGKILL: Open MPI ends the
 # whole job, within a bound.  Skipped (77) only without MPI.
 set -u
-CVRD=$1 WORK=$2
+CVRD=$1 WORK=$2 CVRT=${3:-}
 if [ "${3:-}" = "--no-mpi" ] || ! command -v mpirun >/dev/null 2>&1; then
   echo "SKIP: no MPI (cvr built without it, or no mpirun: install libopenmpi-dev openmpi-bin)"; exit 77
 fi
@@ -28,7 +28,7 @@ MLOG="$WORK/mpi.log"
 start_job() {
     : >"$MLOG"
     CVR_MPI_TEST_TIMEOUT=200 bash "$HERE/mpirun.sh" 3 "$CVRD" serve --mpi --mpi-timeout $TIMEOUT_MS --threads 1 \
-        --listen 127.0.0.1:0 --shm-prefix "$P0" >"$MLOG" 2>&1 &
+        --listen 127.0.0.1:0 --shm-prefix "$P0" --data-dir "$D" >"$MLOG" 2>&1 &
     JPID=$!
     ALL_PIDS+=("$JPID")
     for _ in $(seq 400); do
@@ -46,7 +46,13 @@ cleanup_job() {
 }
 trap 'cleanup_job; cleanup' EXIT
 
-start_daemon one --threads 1 || { bad "one-process cvrd starts"; finish; }
+# multi-block PLOT3D files, read by path: a box in 6 blocks with IBLANK, a
+# concave box in 4
+D="$WORK/data"
+mkdir -p "$D"
+"$CVRT" p3d warped_box 22 18 14 3 1 2 le iblank "$D/wb6.xyz" "$D/wb6.q" || bad "cvrt p3d wb6"
+"$CVRT" p3d concave_box 26 20 16 1 4 1 be noiblank "$D/cc4.xyz" "$D/cc4.q" || bad "cvrt p3d cc4"
+start_daemon one --threads 1 --data-dir "$D" || { bad "one-process cvrd starts"; finish; }
 start_job || { bad "the 3-rank job starts"; finish; }
 ok "a 3-rank job and a one-process daemon serve"
 
@@ -99,6 +105,45 @@ same_post '{"grid": "demo_blocks", "width": 140, "height": 100, "camera": {"azim
   "shading": {"ambient": 0.4},
   "surfaces": [{"face": "jmin", "color": [0.2, 0.6, 0.9]}, {"face": "imax", "block": 5}]}' \
     "demo_blocks with walls on the jmin faces and block 5's imax face"
+
+# PLOT3D by path: every rank reads its own blocks from the file; rank 0
+# sends none of them (its counters on GET /metrics), the images are equal
+metric() {   # metric NAME: its value (sum over labels) on the job's /metrics
+    curl -s "$MURL/metrics" | awk -v n="$1" '$1 == n || index($1, n "{") == 1 { s += $2 } END { print s + 0 }'
+}
+SENT0=$(metric cvrd_mpi_blocks_sent_total) BYTES0=$(metric cvrd_mpi_block_bytes_sent_total)
+both POST /v1/grids -H 'Content-Type: application/json' -d '{"id": "f6", "plot3d": {"xyz": "wb6.xyz", "q": "wb6.q"}}'
+check "POST the 6-block PLOT3D file by path to both ($S1 $S2)" [ "$S1" = 201 ] && [ "$S2" = 201 ]
+READ6=$(metric cvrd_mpi_blocks_read_total)
+both POST /v1/grids -H 'Content-Type: application/json' -d '{"id": "c4", "plot3d": {"xyz": "cc4.xyz", "q": "cc4.q"}}'
+check "POST the 4-block concave PLOT3D file by path to both ($S1 $S2)" [ "$S1" = 201 ] && [ "$S2" = 201 ]
+R1=$(curl -s "$MURL/metrics" | sed -n 's/^cvrd_mpi_blocks_read_total{rank="1"} //p')
+R2=$(curl -s "$MURL/metrics" | sed -n 's/^cvrd_mpi_blocks_read_total{rank="2"} //p')
+# by cell count, 6 and 4 blocks over 3 ranks: each rank owns at least one of each grid
+check "ranks 1 and 2 read their blocks of both grids from the files themselves (rank 1: $R1, rank 2: $R2 of 10; f6: $READ6)" \
+    [ "${R1:-0}" -ge 2 ] && [ "${R2:-0}" -ge 2 ] && [ $((R1 + R2)) -le 8 ] && [ "$READ6" -ge 2 ] && [ "$READ6" -le 5 ]
+F2=$(curl -s "$URL/v1/grids/f6" | python3 -c 'import json, sys; print(json.load(sys.stdin)["fields"][2])')
+same "grid=f6&width=150&height=110&azimuth=25&elevation=30" "f6 (6 blocks read by path, IBLANK)"
+same "grid=f6&width=150&height=110&azimuth=-120&elevation=-20&field=$F2" "f6, the field $F2"
+same "grid=c4&width=150&height=110&azimuth=70&elevation=15" "c4 (4 concave blocks read by path)"
+check "rank 0 sent none of the blocks read from files ($(metric cvrd_mpi_blocks_sent_total) sent, $SENT0 before)" \
+    [ "$(metric cvrd_mpi_blocks_sent_total)" = "$SENT0" ] && [ "$(metric cvrd_mpi_block_bytes_sent_total)" = "$BYTES0" ]
+# an upload of every block's vertices: the next frame sends the changed blocks to their owners
+curl -s -o "$WORK/f6.f32" "$URL/v1/grids/f6/vertices"
+python3 - "$WORK/f6.f32" <<'PY'
+import array, sys
+a = array.array('f'); a.frombytes(open(sys.argv[1], 'rb').read())
+for i in range(0, len(a), 3): a[i + 1] += 0.04 * a[i]
+open(sys.argv[1], 'wb').write(a.tobytes())
+PY
+both PUT /v1/grids/f6/vertices -H 'Content-Type: application/octet-stream' --data-binary "@$WORK/f6.f32"
+check "PUT every block's vertices of f6 ($S1 $S2)" [ "$S1" = 200 ] && [ "$S2" = 200 ]
+same "grid=f6&width=150&height=110&azimuth=25&elevation=30" "f6 after the PUT"
+SENT1=$(metric cvrd_mpi_blocks_sent_total)
+check "the frame after the PUT sent the changed blocks ranks 1 and 2 own, once ($((SENT1 - SENT0)) = $READ6)" \
+    [ $((SENT1 - SENT0)) -eq "$READ6" ]
+same "grid=f6&width=150&height=110&azimuth=60&elevation=10" "f6 after the PUT, another camera"
+check "and the next frame sent none ($(metric cvrd_mpi_blocks_sent_total) = $SENT1)" [ "$(metric cvrd_mpi_blocks_sent_total)" = "$SENT1" ]
 
 # a PUT of one block reaches its owner: positions of block 4 moved
 curl -s -o "$WORK/b4.f32" "$URL/v1/grids/hb/blocks/4/vertices"

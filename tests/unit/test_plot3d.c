@@ -468,6 +468,25 @@ static void test_encoding(const p3s_enc_t *e)
         }
         if (rc == 0) cvr_blocks_free(&set);
     }
+    /* Chosen blocks, last first (the mapped reader): each the block it names. */
+    if (nb > 1) {
+        int want[CVR_MAX_BLOCKS], nw = 0;
+        for (int b = nb - 1; b >= 0; b -= 2) want[nw++] = b;
+        cvr_plot3d_opts_t oc = { .block = CVR_PLOT3D_ALL_BLOCKS, .iblank = CVR_IBLANK_HONOR };
+        cvr_blocks_t set;
+        cvr_err_t err;
+        int rc = cvr_plot3d_load_chosen(xp, qp, &oc, want, nw, &set, &err);
+        TU_CHECK(rc == 0 && set.n == nw, "%s: load_chosen of %d blocks: %d %s", name, nw, rc, err.msg);
+        for (int i = 0; rc == 0 && i < set.n; i++) {
+            char what[160];
+            snprintf(what, sizeof what, "%s chosen: block %d", name, want[i]);
+            grid_matches(set.b[i], &blk[want[i]], 1, e->prec, e->iblank, what);
+        }
+        if (rc == 0) cvr_blocks_free(&set);
+        want[0] = nb;   /* one past the last: refused, nothing loaded */
+        rc = cvr_plot3d_load_chosen(xp, qp, &oc, want, 1, &set, &err);
+        TU_CHECK(rc == CVR_EINVAL && err.msg[0], "%s: load_chosen of block %d: %d %s", name, nb, rc, err.msg);
+    }
     /* One past the last block. */
     cvr_plot3d_opts_t o = { .block = nb };
     cvr_grid_t *sentinel = (cvr_grid_t *)&o, *g = sentinel;
