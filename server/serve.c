@@ -93,7 +93,9 @@ static void usage(FILE *f)
             "  --mpi                 one rank of an MPI job (mpirun -n N cvrd serve --mpi ...):\n"
             "                        rank 0 serves HTTP, the blocks of every grid are spread\n"
             "                        over all ranks, which render each frame together\n"
-            "                        (proto/MPI.md; needs a cvrd built with MPI)\n"
+            "                        (proto/MPI.md; needs a cvrd built with MPI); every rank\n"
+            "                        keeps the segments of its blocks under --shm-prefix, in\n"
+            "                        which %%r stands for the rank (one machine: /cvrd-%%r-)\n"
             "  --mpi-timeout MS      a rank that does not answer for MS ms fails the render\n"
             "                        and stops the distributed renderer; 100..%d (default %d)\n"
             "  -h, --help            this text\n"
@@ -284,7 +286,8 @@ static int serve_rank(const serve_opts_t *o, cvr_mpi_t *mpi)
     cvr_cluster_t *cluster = NULL;
     cvr_err_t e;
     int status = 1;
-    if (cvr_pool_create(o->threads, &pool, &e) || cvr_cluster_create(mpi, pool, &cluster, &e)) {
+    if (cvr_pool_create(o->threads, &pool, &e) || cvr_cluster_create(mpi, pool, &cluster, &e) ||
+        cvr_cluster_set_shm_prefix(cluster, o->shm_prefix, &e)) {
         fprintf(stderr, "cvrd serve: rank %d: %s\n", cvr_mpi_rank(mpi), e.msg);
     } else {
         cvr_log(CVR_LOG_INFO, "MPI: rank %d of %d (pid %d, %d render threads): rendering the blocks it owns",
@@ -351,10 +354,18 @@ int cvrd_cmd_serve(int argc, char **argv)
     /* After the signal mask: MPI's own threads must not take SIGTERM. */
     cvr_mpi_t *mpi = NULL;
     cvr_cluster_t *cluster = NULL;
+    char mpi_prefix[128];
     if (o.mpi) {
         if (cvr_mpi_start(NULL, NULL, o.mpi_timeout_ms, &mpi, &e)) {
             fprintf(stderr, "cvrd serve: %s\n", e.msg);
             goto out;
+        }
+        /* "%r" in the prefix: the rank (ranks sharing a machine keep apart) */
+        char *r = strstr(o.shm_prefix, "%r");
+        if (r) {
+            snprintf(mpi_prefix, sizeof mpi_prefix, "%.*s%d%s", (int)(r - o.shm_prefix), o.shm_prefix,
+                     cvr_mpi_rank(mpi), r + 2);
+            o.shm_prefix = mpi_prefix;
         }
         if (cvr_mpi_rank(mpi) != 0) {   /* no HTTP, no store on this rank */
             free(token), free(data_dir), free(web_dir);

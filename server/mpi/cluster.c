@@ -19,6 +19,7 @@
 
 #include <math.h>
 #include <pthread.h>
+#include <sys/mman.h>
 #include <unistd.h>
 #include <signal.h>
 #include <stdio.h>
@@ -26,6 +27,7 @@
 #include <string.h>
 
 #include "cvr_clock.h"
+#include "cvr_shm.h"
 #include "plot3d.h"
 
 enum { CMD_FRAME = 1, CMD_FORGET = 2, CMD_QUIT = 3, CMD_LOAD = 4 };
@@ -40,7 +42,6 @@ typedef struct cmd {
     uint32_t          nblocks;
     int32_t           field;                      /* the grid's field rendered, -1: none */
     char              field_name[CVR_FIELD_NAME_MAX];
-    float             bounds[6];                  /* the whole grid's */
     cvr_render_opts_t opts;                       /* pointers cleared */
     cvr_tf_t          tf;                         /* compiled */
     int32_t           dims[CVR_MAX_BLOCKS][3];
@@ -65,6 +66,9 @@ typedef struct held {
     int32_t     field;
     uint64_t    epoch;   /* the frame's epoch when it was sent */
     cvr_grid_t *g;
+    cvr_shm_t  *seg;     /* an owner's segment of the block on its machine (in situ), or NULL */
+    uint64_t    taken;   /* the segment's generation g holds */
+    int         no_seg;  /* creating the segment failed once: not tried again */
 } held_t;
 
 /* Rank 0: grid `id` was last deleted at epoch `epoch`. */
@@ -85,6 +89,7 @@ struct cvr_cluster {
     uint64_t        epoch;
     cmd_t          *cmd;
     cvr_grid_t     *views;   /* ranks 1..: one field of a copy read from the file, per block of a frame */
+    char            shm_prefix[CVR_SHM_PREFIX_MAX + 1];   /* ranks 1..: their blocks' segments ("": none) */
     /* rank 0, for GET /metrics (under table) */
     uint64_t        blocks_sent, bytes_sent, *blocks_read;   /* blocks_read: per rank */
 };
@@ -108,6 +113,12 @@ int cvr_cluster_create(cvr_mpi_t *m, cvr_pool_t *pool, cvr_cluster_t **out, cvr_
 
 static void drop(cvr_cluster_t *c, int i)
 {
+    held_t *h = &c->held[i];
+    if (h->seg) {   /* this rank made it */
+        char name[256];
+        if (!cvr_shm_block_name(c->shm_prefix, h->id, h->block, name, sizeof name)) shm_unlink(name);
+        cvr_shm_unmap(h->seg);
+    }
     cvr_grid_destroy(c->held[i].g);
     c->held[i] = c->held[--c->nheld];
 }
@@ -191,6 +202,26 @@ static int block_msgs(cvr_grid_t *g, int b, int field, MPI_Comm comm, int peer, 
     return e;
 }
 
+/* The whole grid's bounds from every rank's blocks (MPI_Iallreduce, on
+ * every rank of a frame): a block moved in situ on its owner's machine
+ * moves them for everyone, so the view is the one-process view of the
+ * blocks as they are. */
+static int whole_bounds(cvr_cluster_t *c, const cvr_blocks_t *mine, double deadline, float out[6], cvr_err_t *err)
+{
+    float v[6] = { INFINITY, INFINITY, INFINITY, INFINITY, INFINITY, INFINITY };   /* min, -max per axis */
+    for (int b = 0; b < mine->n; b++)
+        for (int a = 0; a < 3; a++) {
+            v[2 * a] = fminf(v[2 * a], mine->b[b]->bounds[2 * a]);
+            v[2 * a + 1] = fminf(v[2 * a + 1], -mine->b[b]->bounds[2 * a + 1]);
+        }
+    MPI_Request rq;
+    int e = MPI_Iallreduce(MPI_IN_PLACE, v, 6, MPI_FLOAT, MPI_MIN, c->m->comm, &rq);
+    if (e != MPI_SUCCESS) return cvr_mpi_fail(c->m, e, "MPI_Iallreduce of the bounds", err);
+    int rc = cvr_mpi_wait(c->m, &rq, deadline, "the grid's bounds", err);
+    for (int a = 0; !rc && a < 3; a++) out[2 * a] = v[2 * a], out[2 * a + 1] = -v[2 * a + 1];
+    return rc;
+}
+
 /* ---- rank 0 ------------------------------------------------------------------ */
 int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, const cvr_render_opts_t *o,
                        cvr_image_t *image, cvr_render_stats_t *st, cvr_err_t *err)
@@ -221,7 +252,6 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     cmd->nblocks = (uint32_t)grid->n;
     cmd->field = o->field;
     if (o->field >= 0) snprintf(cmd->field_name, sizeof cmd->field_name, "%s", grid->b[0]->fields[o->field].name);
-    memcpy(cmd->bounds, grid->bounds, sizeof cmd->bounds);
     cmd->opts = *o;
     cmd->opts.tf = NULL, cmd->opts.cancel = NULL, cmd->opts.trace = NULL, cmd->opts.on_segment = NULL;
     cmd->opts.on_segment_arg = NULL, cmd->opts.view_bounds = NULL, cmd->opts.run_sink = NULL;
@@ -281,8 +311,10 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     if (mine.n) cvr_blocks_update(&mine);
     cvr_render_opts_t lo = *o;
     lo.shared_faces = shared;
+    float bounds[6];
+    if ((rc = whole_bounds(c, &mine, deadline, bounds, err))) goto out;
     cvr_mpi_frame_stats_t fs;
-    rc = cvr_mpi_frame(m, c->pool, &mine, grid->bounds, &lo, image, &fs, err);
+    rc = cvr_mpi_frame(m, c->pool, &mine, bounds, &lo, image, &fs, err);
     if (!rc && st) {
         memset(st, 0, sizeof *st);
         st->lost_x = st->lost_y = -1;
@@ -440,6 +472,68 @@ void cvr_cluster_quit(cvr_cluster_t *c)
 
 /* ---- ranks 1.. --------------------------------------------------------------- */
 
+int cvr_cluster_set_shm_prefix(cvr_cluster_t *c, const char *prefix, cvr_err_t *err)
+{
+    const size_t n = strlen(prefix);
+    if (n < 2 || n > CVR_SHM_PREFIX_MAX || prefix[0] != '/' || strchr(prefix + 1, '/') || strchr(prefix, '@'))
+        return cvr_err_set(err, CVR_EINVAL, "shm-prefix", "shared-memory prefix '%s' must be '/' and 1..%d characters "
+                           "without '/' or '@'", prefix, CVR_SHM_PREFIX_MAX - 1);
+    snprintf(c->shm_prefix, sizeof c->shm_prefix, "%s", prefix);
+    return 0;
+}
+
+/* In situ: the segment {prefix}{id}@{b} of a block this rank holds, made
+ * from its copy (generation 1), so a simulator on this machine can publish
+ * the block's vertices there.  An object of that name already there (rank
+ * 0's own store on the same machine and prefix) is left alone: this rank
+ * then has no segment of the block. */
+static void make_segment(cvr_cluster_t *c, held_t *h, uint32_t nblocks)
+{
+    if (!c->shm_prefix[0] || h->seg || h->no_seg) return;
+    const cvr_grid_t *g = h->g;
+    char names[CVR_MAX_FIELDS][CVR_SHM_NAME_MAX];
+    const float *fields[CVR_MAX_FIELDS];
+    for (int f = 0; f < g->nfields; f++) {
+        snprintf(names[f], sizeof names[f], "%s", g->fields[f].name);
+        fields[f] = g->fields[f].values;
+    }
+    char msg[256];
+    if (cvr_shm_create(c->shm_prefix, h->id, h->block, (int)nblocks, g->dims, g->nfields,
+                       (const char (*)[CVR_SHM_NAME_MAX])names, g->xyz, fields, g->blank, &h->seg, msg, sizeof msg)) {
+        fprintf(stderr, "cvrd: rank %d: no segment of block %d of grid '%s' on this machine: %s\n", c->m->rank,
+                h->block, h->id, msg);
+        h->seg = NULL, h->no_seg = 1;
+        return;
+    }
+    h->taken = cvr_shm_generation(h->seg);
+}
+
+/* A copy that changed (sent by rank 0) is published into the segment too,
+ * so the segment always shows what this rank renders. */
+static void publish_copy(cvr_cluster_t *c, held_t *h)
+{
+    if (!h->seg) return;
+    char msg[256];
+    uint64_t gen;
+    if (cvr_shm_publish_vertices(h->seg, h->g->xyz, 3 * h->g->n_vertices, c->m->timeout_ms, &gen, msg, sizeof msg))
+        fprintf(stderr, "cvrd: rank %d: block %d of grid '%s': %s\n", c->m->rank, h->block, h->id, msg);
+    else
+        h->taken = gen;
+}
+
+/* Before a frame: a newer generation in the block's segment (a simulator
+ * published there) becomes the copy's positions. */
+static void take_segment(held_t *h)
+{
+    if (!h->seg || cvr_shm_generation(h->seg) == h->taken) return;
+    uint64_t gen;
+    const int slot = cvr_shm_read_begin(h->seg, &gen);
+    memcpy(h->g->xyz, cvr_shm_slot_xyz(h->seg, slot), (size_t)h->g->n_vertices * 3 * sizeof(float));
+    cvr_shm_read_end(h->seg, slot);
+    cvr_grid_update_bounds(h->g);
+    h->taken = gen;
+}
+
 /* Receive the shipped blocks this rank owns into new copies.  0, or
  * CVR_EIO (the job is down). */
 static int receive_blocks(cvr_cluster_t *c, const cmd_t *cmd, const int *owner, double deadline, cvr_err_t *err)
@@ -473,6 +567,8 @@ static int receive_blocks(cvr_cluster_t *c, const cmd_t *cmd, const int *owner, 
         if (cmd->field >= 0) cvr_grid_update_range(g, 0);
         cvr_grid_destroy(h->g);
         h->g = g, h->gen = cmd->gen[b], h->field = cmd->field, h->owner = m->rank, h->epoch = cmd->epoch;
+        if (h->seg) publish_copy(c, h);
+        else make_segment(c, h, cmd->nblocks);
     }
     return 0;
 }
@@ -526,6 +622,8 @@ static int read_blocks(cvr_cluster_t *c, cvr_err_t *err)
             h->g = g, h->gen = cmd->gen[b], h->field = ALL_FIELDS, h->owner = m->rank, h->epoch = cmd->epoch;
             set.b[i] = NULL;   /* the copy's now */
             got[b] = 1;
+            if (h->seg) publish_copy(c, h);
+            else make_segment(c, h, cmd->nblocks);
         }
         for (int i = 0; i < n; i++) cvr_grid_destroy(set.b[i]);
         set.owned = 0;
@@ -592,6 +690,7 @@ int cvr_cluster_serve(cvr_cluster_t *c)
                 missing = 1;
                 continue;
             }
+            take_segment(h);
             cvr_grid_t *g = h->g;
             if (h->field == ALL_FIELDS) {   /* the frame's field as field 0, as a sent copy holds it */
                 g = &c->views[mine.n];
@@ -607,8 +706,10 @@ int cvr_cluster_serve(cvr_cluster_t *c)
         cvr_render_opts_t o = cmd->opts;
         o.tf = &cmd->tf;
         o.shared_faces = shared;
+        float bounds[6];
+        if (whole_bounds(c, &mine, deadline, bounds, &err)) return wait_for_the_end(c);
         cvr_image_t none;
-        int rc = cvr_mpi_frame(m, c->pool, missing ? NULL : &mine, cmd->bounds, &o, &none, NULL, &err);
+        int rc = cvr_mpi_frame(m, c->pool, missing ? NULL : &mine, bounds, &o, &none, NULL, &err);
         cvr_image_free(&none);
         if (rc && m->down) return wait_for_the_end(c);
         if (rc) fprintf(stderr, "cvrd: rank %d: a frame of %s failed: %s\n", m->rank, cmd->id, err.msg);

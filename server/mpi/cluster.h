@@ -49,6 +49,12 @@ char *cvr_cluster_metrics(void *ctx);
 void cvr_cluster_forget(void *ctx, const char *id);
 /* Rank 0, at shutdown: the other ranks leave cvr_cluster_serve. */
 void cvr_cluster_quit(cvr_cluster_t *c);
+/* Ranks 1..: name the shared-memory segments of the blocks this rank
+ * holds {prefix}{id}@{b} (proto/SHM.md), made when it gets a block; a
+ * simulator on this machine publishes new vertices there, and the next
+ * frame renders them (proto/MPI.md, "In situ").  Without it this rank
+ * makes no segments.  0, or CVR_EINVAL for a malformed prefix. */
+int  cvr_cluster_set_shm_prefix(cvr_cluster_t *c, const char *prefix, cvr_err_t *err);
 /* Ranks 1..: take part in frames until rank 0 quits (returns 0).  SIGINT
  * and SIGTERM are ignored here (mpirun forwards them to every rank; rank 0
  * decides).  Once the job is down on this rank it never returns: it waits

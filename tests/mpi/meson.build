@@ -11,8 +11,10 @@ else
     env : test_env, suite : 'mpi', timeout : 30)
 endif
 if have_mpi
+  # a simulator rank's publish into the shared memory of the cvrd rank on its machine
+  insitu_pub = executable('insitu_pub', 'insitu_pub.c', dependencies : cvrclient_dep)
   test('mpi_serve', find_program('bash'),
-    args : [files('serve.sh'), cvrd, meson.current_build_dir() / 'serve.work', cvrt],
+    args : [files('serve.sh'), cvrd, meson.current_build_dir() / 'serve.work', cvrt, insitu_pub],
     env : test_env, suite : 'mpi', timeout : 300, is_parallel : false)
 else
   test('mpi_serve', find_program('bash'), args : [files('serve.sh'), 'cvrd', 'none', '--no-mpi'],

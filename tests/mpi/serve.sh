@@ -14,7 +14,7 @@
 # job within a bound.  Last, a rank killed with SIGKILL: Open MPI ends the
 # whole job, within a bound.  Skipped (77) only without MPI.
 set -u
-CVRD=$1 WORK=$2 CVRT=${3:-}
+CVRD=$1 WORK=$2 CVRT=${3:-} PUB=${4:-}
 if [ "${3:-}" = "--no-mpi" ] || ! command -v mpirun >/dev/null 2>&1; then
   echo "SKIP: no MPI (cvr built without it, or no mpirun: install libopenmpi-dev openmpi-bin)"; exit 77
 fi
@@ -28,7 +28,7 @@ MLOG="$WORK/mpi.log"
 start_job() {
     : >"$MLOG"
     CVR_MPI_TEST_TIMEOUT=200 bash "$HERE/mpirun.sh" 3 "$CVRD" serve --mpi --mpi-timeout $TIMEOUT_MS --threads 1 \
-        --listen 127.0.0.1:0 --shm-prefix "$P0" --data-dir "$D" >"$MLOG" 2>&1 &
+        --listen 127.0.0.1:0 --shm-prefix "${P0}%r-" --data-dir "$D" >"$MLOG" 2>&1 &
     JPID=$!
     ALL_PIDS+=("$JPID")
     for _ in $(seq 400); do
@@ -156,6 +156,50 @@ PY
 both PUT /v1/grids/hb/blocks/4/vertices -H 'Content-Type: application/octet-stream' --data-binary "@$WORK/b4.f32"
 check "PUT block 4's vertices ($S1 $S2)" [ "$S1" = 200 ] && [ "$S2" = 200 ]
 same "grid=hb&width=150&height=110&azimuth=25&elevation=30" "hb after the PUT of block 4"
+
+# In situ: a simulator publishes a block into the segment of the rank that
+# owns it, on its machine (here: every rank on this one, each its own
+# prefix "...-%r-"); the next frame renders it, as one cvrd renders the
+# same block PUT over HTTP
+both POST /v1/grids -H 'Content-Type: application/json' \
+    -d '{"id": "is", "generator": {"name": "warped_box", "dims": [19, 16, 13], "blocks": [2, 1, 3]}}'
+check "POST a 6-block grid for the in-situ case ($S1 $S2)" [ "$S1" = 201 ] && [ "$S2" = 201 ]
+same "grid=is&width=150&height=110&azimuth=35&elevation=25" "is (6 blocks)"
+Q=${P0#/}
+N1=$(ls /dev/shm | grep -cE "^${Q}1-is(@[0-9]+)?\$") N2=$(ls /dev/shm | grep -cE "^${Q}2-is(@[0-9]+)?\$")
+check "ranks 1 and 2 made the segments of the blocks they own ($N1, $N2)" [ "$N1" -ge 1 ] && [ "$N2" -ge 1 ] && [ $((N1 + N2)) -le 5 ]
+SEG=$(ls /dev/shm | grep -E "^${Q}2-is@[0-9]+\$" | head -1)
+B=${SEG##*@}
+curl -s -o "$WORK/is.f32" "$URL/v1/grids/is/blocks/$B/vertices"
+python3 - "$WORK/is.f32" <<'PY'
+import array, sys
+a = array.array('f'); a.frombytes(open(sys.argv[1], 'rb').read())
+for i in range(0, len(a), 3): a[i] += 0.3 * a[i + 2] + 0.2   # moves the grid's bounds too
+open(sys.argv[1], 'wb').write(a.tobytes())
+PY
+S=$(curl -s -o /dev/null -w '%{http_code}' -X PUT "$URL/v1/grids/is/blocks/$B/vertices" \
+    -H 'Content-Type: application/octet-stream' --data-binary "@$WORK/is.f32")
+check "one cvrd: PUT block $B ($S)" [ "$S" = 200 ]
+SENT2=$(metric cvrd_mpi_blocks_sent_total)
+G=$("$PUB" "${P0}2-" is "$B" "$WORK/is.f32" 2>&1)
+check "a simulator published block $B into rank 2's shared memory (generation $G)" [ "$G" = 2 ]
+same "grid=is&width=150&height=110&azimuth=35&elevation=25" "is after the publish into rank 2's segment"
+same "grid=is&width=140&height=100&azimuth=-50&elevation=60" "is after the publish, another camera"
+check "rank 0 sent nothing for it ($(metric cvrd_mpi_blocks_sent_total) = $SENT2)" [ "$(metric cvrd_mpi_blocks_sent_total)" = "$SENT2" ]
+G0=$(curl -s "$MURL/v1/grids/is" | python3 -c 'import json, sys; print(json.load(sys.stdin)["generation"])')
+check "rank 0's generation of the grid counts only what rank 0 saw ($G0)" [ "$G0" = 1 ]
+# then an upload to rank 0 of the same block: newer, it wins (and is published into rank 2's segment)
+python3 - "$WORK/is.f32" <<'PY'
+import array, sys
+a = array.array('f'); a.frombytes(open(sys.argv[1], 'rb').read())
+for i in range(0, len(a), 3): a[i + 1] -= 0.1 * a[i]
+open(sys.argv[1], 'wb').write(a.tobytes())
+PY
+both PUT "/v1/grids/is/blocks/$B/vertices" -H 'Content-Type: application/octet-stream' --data-binary "@$WORK/is.f32"
+check "then PUT block $B to both ($S1 $S2)" [ "$S1" = 200 ] && [ "$S2" = 200 ]
+same "grid=is&width=150&height=110&azimuth=35&elevation=25" "is after the PUT to rank 0 that followed"
+G=$("$PUB" "${P0}2-" is "$B" "$WORK/is.f32" 2>&1)
+check "rank 2's segment took the PUT as its generation 3, the next publish is 4 ($G)" [ "$G" = 4 ]
 
 # DELETE and a new grid under the same id: no rank keeps the old blocks
 both DELETE /v1/grids/hb
