@@ -17,6 +17,7 @@
 
 #include "cluster.h"
 
+#include <errno.h>
 #include <math.h>
 #include <pthread.h>
 #include <sys/mman.h>
@@ -497,9 +498,18 @@ static void make_segment(cvr_cluster_t *c, held_t *h, uint32_t nblocks)
         snprintf(names[f], sizeof names[f], "%s", g->fields[f].name);
         fields[f] = g->fields[f].values;
     }
-    char msg[256];
-    if (cvr_shm_create(c->shm_prefix, h->id, h->block, (int)nblocks, g->dims, g->nfields,
-                       (const char (*)[CVR_SHM_NAME_MAX])names, g->xyz, fields, g->blank, &h->seg, msg, sizeof msg)) {
+    char msg[256], name[256];
+    int rc = cvr_shm_create(c->shm_prefix, h->id, h->block, (int)nblocks, g->dims, g->nfields,
+                            (const char (*)[CVR_SHM_NAME_MAX])names, g->xyz, fields, g->blank, &h->seg, msg, sizeof msg);
+    cvr_shm_header_t hd;
+    if (rc == CVR_SHM_EEXIST && !cvr_shm_block_name(c->shm_prefix, h->id, h->block, name, sizeof name) &&
+        !cvr_shm_peek(name, &hd, NULL, 0) && hd.reader_pid && kill((pid_t)hd.reader_pid, 0) && errno == ESRCH) {
+        /* left by a rank of an earlier job that was ended (its process is gone): ours to replace */
+        shm_unlink(name);
+        rc = cvr_shm_create(c->shm_prefix, h->id, h->block, (int)nblocks, g->dims, g->nfields,
+                            (const char (*)[CVR_SHM_NAME_MAX])names, g->xyz, fields, g->blank, &h->seg, msg, sizeof msg);
+    }
+    if (rc) {
         fprintf(stderr, "cvrd: rank %d: no segment of block %d of grid '%s' on this machine: %s\n", c->m->rank,
                 h->block, h->id, msg);
         h->seg = NULL, h->no_seg = 1;
