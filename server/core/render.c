@@ -29,7 +29,12 @@
 #include "rctx.h"
 #include "traverse.h"
 
-#define SEG_CAP (1 << 15)          /* segments per ray lane before a flush: 512 KB */
+/* Segments per ray lane before a flush: 4096 x 24 bytes = 96 KB a lane.
+ * Why not more: a flush composites and changes no bit (compose.c), a ray
+ * of a 256^3 grid crosses some 800 cells, and a worker's buffers then stay
+ * in its L2; 32768 a lane (1.5 MB a worker) was memory of every render
+ * that only the longest rays ever filled. */
+#define SEG_CAP (1 << 12)
 #define FACES_PER_ITEM 1024
 
 void cvr_render_opts_init(cvr_render_opts_t *o)
