@@ -811,6 +811,13 @@ static void h_histogram(cvr_api_t *a, cvr_http_req_t *req, const route_info_t *r
 
 /* ---- the render path --------------------------------------------------- */
 
+/* opts.on_rows: the rows of finished tiles go into the PNG while the
+ * workers render the rest (a failed stream reports at its end). */
+static int encode_rows(void *arg, const cvr_image_t *im, int y0, int y1)
+{
+    return cvr_png_stream_rows(arg, im->rgba8, y0, y1);
+}
+
 static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_render_request_t *r,
                       cvr_http_resp_t *resp)
 {
@@ -845,10 +852,17 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     }
     cvr_image_t img;
     cvr_render_stats_t st;
+    cvr_png_stream_t *enc = NULL;
     memset(&img, 0, sizeof img);
     memset(&st, 0, sizeof st);
+    /* Encoding overlaps the render: this thread would only wait for the
+     * tiles otherwise (RENDERING.md, "PNG encoding"). */
+    if (!rc) rc = cvr_png_stream_begin(opts.width, opts.height, r->png_compression, &enc, &e);
     if (!rc) {
         opts.cancel = &req->cancel;
+        /* (a render hook - another process's renderer - may not hand rows
+         * on: the stream's end takes the rest from the image) */
+        opts.on_rows = encode_rows, opts.on_rows_arg = enc;
         rc = a->cfg.render_fn ? a->cfg.render_fn(a->cfg.render_arg, id, &ref.grid, &opts, &img, &st, &e)
                               : cvr_render_blocks(a->cfg.pool, &ref.grid, &opts, &img, &st, &e);
         if (!rc && atomic_load(&req->cancel)) rc = CVR_ECANCELED;
@@ -859,6 +873,7 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     if (rc) {
         atomic_fetch_sub(&a->queue, 1);
         cvr_image_free(&img);
+        cvr_png_stream_abort(enc);
         if (rc == CVR_ECANCELED) {
             cvr_metrics_render_failed(a->cfg.metrics, 1);
             resp->abort = 1;
@@ -871,7 +886,7 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
         return;
     }
     cvr_png_t png;
-    rc = cvr_png_encode(&img, r->png_compression, &png, &e);
+    rc = cvr_png_stream_end(enc, &img, &png, &e);
     cvr_image_free(&img);
     atomic_fetch_sub(&a->queue, 1);
     if (rc) {

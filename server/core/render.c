@@ -108,6 +108,11 @@ typedef struct render {
     int          *bin_local;
     int           nbin;
     const cvr_render_opts_t *o;
+    /* opts->on_rows: per row of tiles, its tiles finished (a worker adds
+     * one, releasing the tile's pixels); the first row not yet handed on,
+     * and whether on_rows asked for no more. */
+    atomic_int   *row_tiles;
+    int           row_next, rows_stop;
 } render_t;
 
 static void project_job(void *ctx, int job, int worker)
@@ -191,6 +196,7 @@ static void tile_job(void *ctx, int tile, int worker)
     cvr_compose_tile(rc, ws, x0, y0, w, h);
     st->t_comp += cvr_now_ms() - t2;
     st->scratch = ws->bytes;
+    if (R->row_tiles) atomic_fetch_add_explicit(&R->row_tiles[tile / rc->tx], 1, memory_order_release);
 }
 
 /* A tile of a multi-block grid: every block's runs, sorted and merged. */
@@ -231,9 +237,25 @@ static void tile_job_blocks(void *ctx, int tile, int worker)
         acc_clear(ws, npix);
         cvr_runs_merge(ws->runs_sorted, ws->pix_start, npix, 1.0f - rc0->et, ws->acc);
         cvr_compose_tile(rc0, ws, x0, y0, w, h);
+        if (R->row_tiles) atomic_fetch_add_explicit(&R->row_tiles[tile / rc0->tx], 1, memory_order_release);
     }
     st->t_comp += cvr_now_ms() - t;
     st->scratch = ws->bytes;
+}
+
+/* The pool's watch during the tile batch, on the caller's thread: hands
+ * every row of tiles whose tiles are all finished to opts->on_rows, in
+ * order (and, called once the batch is over, the rest). */
+static void rows_ready(void *ctx)
+{
+    render_t *R = ctx;
+    const cvr_rctx_t *rc = &R->rc[0];
+    while (R->row_next < rc->ty && !R->rows_stop &&
+           atomic_load_explicit(&R->row_tiles[R->row_next], memory_order_acquire) == rc->tx) {
+        const int y0 = R->row_next * rc->ts, y1 = y0 + rc->ts < rc->view.height ? y0 + rc->ts : rc->view.height;
+        R->row_next++;
+        if (R->o->on_rows(R->o->on_rows_arg, rc->img, y0, y1)) R->rows_stop = 1;
+    }
 }
 
 /* ---- the bin work list ------------------------------------------------------- */
@@ -454,6 +476,13 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
     }
     R.pj = calloc((size_t)R.npj, sizeof *R.pj);
     R.behind = calloc((size_t)R.npj, sizeof *R.behind);
+    if (o->on_rows && !o->run_sink) {
+        R.row_tiles = calloc((size_t)rc.ty, sizeof *R.row_tiles);
+        if (!R.row_tiles) {
+            rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory for the render context");
+            goto done;
+        }
+    }
     /* The projected vertices of all blocks in one buffer, the pool's spare;
      * each block's part starts on a cache line (for the streaming stores). */
     size_t pv_n = 0;
@@ -538,12 +567,14 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
                     rc.view.z_near, R.rc[b].need_clip, rc.view.f);
 
     /* 3. tiles: buckets, traversal, compositing (per block: runs, merged) */
-    rcode = cvr_pool_run(pool, rc.runs ? tile_job_blocks : tile_job, &R, rc.ntiles, workers, o->cancel);
+    rcode = cvr_pool_run_watch(pool, rc.runs ? tile_job_blocks : tile_job, &R, rc.ntiles, workers, o->cancel,
+                               R.row_tiles ? rows_ready : NULL, &R);
     if (rcode || cvr_rctx_canceled(&rc)) goto canceled;   /* (tiles stop part-way when cancelled) */
     if (R.rc[0].fail) {
         rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory in a tile job");
         goto done;
     }
+    if (R.row_tiles) rows_ready(&R);   /* the rows finished after the last look */
 
     if (stats) {
         memset(stats, 0, sizeof *stats);
@@ -595,6 +626,7 @@ done:
     free(R.behind);
     free(R.bin_block);
     free(R.bin_local);
+    free(R.row_tiles);
     free(rc.wst);
     if (rcode) cvr_image_free(image);
     return rcode;

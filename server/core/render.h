@@ -93,6 +93,14 @@ typedef struct cvr_render_opts {
      * holding some blocks must pass them: a face shared with a block held
      * elsewhere is not found here); NULL: found among the blocks given. */
     const uint8_t *shared_faces;
+    /* Optional (not with run_sink): rows [y0, y1) of the image are final -
+     * called on the thread that called the render, while the workers are
+     * still on later tiles, in order, each row once, every row of the image
+     * before a render returns 0 (none after a failure).  For encoding the
+     * image while it is being rendered.  A non-zero return: no more calls
+     * (the render goes on). */
+    int        (*on_rows)(void *arg, const cvr_image_t *image, int y0, int y1);
+    void        *on_rows_arg;
 } cvr_render_opts_t;
 
 typedef struct cvr_render_stats {

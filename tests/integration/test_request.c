@@ -512,7 +512,40 @@ static void test_png(void)
         TU_CHECK(back.width == 37 && back.height == 23 && !memcmp(back.rgba8, im.rgba8, 37 * 23 * 4),
                  "round trip level %d (row 0 top, straight RGBA)", level);
         cvr_image_free(&back);
+        /* the row stream, in bands of 1, 5 and all rows: the same bytes */
+        for (int band = 1; band <= 23; band = band == 1 ? 5 : band == 5 ? 23 : 24) {
+            cvr_png_stream_t *ps;
+            cvr_png_t sp;
+            TU_CHECK(cvr_png_stream_begin(37, 23, level, &ps, &err) == 0, "stream begin: %s", err.msg);
+            for (int y = 0; y < 23; y += band) cvr_png_stream_rows(ps, im.rgba8, y, y + band < 23 ? y + band : 23);
+            TU_CHECK(cvr_png_stream_end(ps, NULL, &sp, &err) == 0, "stream end: %s", err.msg);
+            TU_CHECK(sp.len == png.len && !memcmp(sp.data, png.data, png.len),
+                     "level %d in bands of %d rows: the bytes of the whole-image encode", level, band);
+            cvr_png_free(&sp);
+        }
         cvr_png_free(&png);
+    }
+    /* rows missing or out of order: an error at the end, nothing out */
+    {
+        cvr_png_stream_t *ps;
+        cvr_png_t sp;
+        TU_CHECK(cvr_png_stream_begin(37, 23, 1, &ps, &err) == 0, "stream begin: %s", err.msg);
+        TU_CHECK(cvr_png_stream_rows(ps, im.rgba8, 0, 10) == 0, "rows 0..9");
+        TU_CHECK(cvr_png_stream_end(ps, NULL, &sp, &err) == CVR_EINTERNAL && !sp.data, "rows 10..22 missing");
+        /* the rows not handed on, from the image at the end: the same bytes */
+        cvr_png_t whole;
+        TU_CHECK(cvr_png_encode(&im, 1, &whole, &err) == 0, "encode: %s", err.msg);
+        TU_CHECK(cvr_png_stream_begin(37, 23, 1, &ps, &err) == 0, "stream begin: %s", err.msg);
+        TU_CHECK(cvr_png_stream_rows(ps, im.rgba8, 0, 7) == 0, "rows 0..6");
+        TU_CHECK(cvr_png_stream_end(ps, &im, &sp, &err) == 0 && sp.len == whole.len &&
+                     !memcmp(sp.data, whole.data, whole.len), "rows 7..22 taken from the image at the end");
+        cvr_png_free(&sp);
+        cvr_png_free(&whole);
+        TU_CHECK(cvr_png_stream_begin(37, 23, 1, &ps, &err) == 0, "stream begin: %s", err.msg);
+        TU_CHECK(cvr_png_stream_rows(ps, im.rgba8, 5, 10) == -1, "rows 5..9 before 0..4");
+        TU_CHECK(cvr_png_stream_rows(ps, im.rgba8, 0, 23) == -1, "a failed stream takes no rows");
+        TU_CHECK(cvr_png_stream_end(ps, &im, &sp, &err) == CVR_EINTERNAL && !sp.data, "out of order");
+        cvr_png_stream_abort(NULL);
     }
     cvr_image_t bad;
     TU_CHECK(tu_png_decode("not a png", 9, &bad, &err) == CVR_EFORMAT, "decode garbage");

@@ -42,6 +42,25 @@ static double slab_chord(const double o[3], const double d[3])
     return t1 > t0 ? t1 - t0 : 0;
 }
 
+/* on_rows as the daemon's encoder sees it: a copy of each band when it is
+ * handed on (the render goes on meanwhile), and whether the bands came in
+ * order, each row once. */
+typedef struct rows_probe {
+    uint8_t *copy;
+    int      next, bad;
+} rows_probe_t;
+static rows_probe_t *rows_probe;   /* when set, render_scene passes it as on_rows */
+
+static int probe_rows(void *arg, const cvr_image_t *im, int y0, int y1)
+{
+    rows_probe_t *p = arg;
+    if (y0 != p->next || y1 <= y0 || y1 > im->height) p->bad = 1;
+    else memcpy(p->copy + (size_t)y0 * im->width * 4, im->rgba8 + (size_t)y0 * im->width * 4,
+                (size_t)(y1 - y0) * im->width * 4);
+    p->next = y1;
+    return 0;
+}
+
 static int render_scene(const scene_t *sc, cvr_grid_t *g, cvr_pool_t *pool, int tile, cvr_image_t *im,
                         cvr_render_stats_t *st)
 {
@@ -52,6 +71,7 @@ static int render_scene(const scene_t *sc, cvr_grid_t *g, cvr_pool_t *pool, int 
     o.width = sc->W, o.height = sc->H, o.camera = sc->cam, o.tf = tf, o.field = 0;
     o.early_termination = 1.0, o.keep_float = 1, o.tile_size = tile, o.scalar = force_scalar;
     o.sample_distance = sample_dist;
+    if (rows_probe) o.on_rows = probe_rows, o.on_rows_arg = rows_probe;
     /* CVR_TEST_TRACE=tag:x,y traces one pixel of one scene */
     const char *tr = getenv("CVR_TEST_TRACE");
     size_t tl = strlen(sc->tag);
@@ -759,23 +779,33 @@ static void check_determinism(const scene_t *sc)
         return;
     }
     const int tiles[] = { 4, 8, 13, 16, 64, 256 };
+    const size_t n = (size_t)sc->W * sc->H * 4;
+    rows_probe_t probe = { malloc(n), 0, 0 };
     for (int t = 0; t < 6; t++)
         for (int p = 0; p < 2; p++) {
             cvr_image_t im;
-            if (render_scene(sc, g, p ? pool2 : pool1, tiles[t], &im, &st)) {
+            /* every other render hands its rows on as they are finished */
+            probe.next = probe.bad = 0;
+            rows_probe = (t + p) % 2 ? &probe : NULL;
+            int rc = render_scene(sc, g, p ? pool2 : pool1, tiles[t], &im, &st);
+            rows_probe = NULL;
+            if (rc) {
                 TU_CHECK(0, "determinism: render failed");
                 continue;
             }
-            size_t n = (size_t)sc->W * sc->H * 4;
             TU_CHECK(memcmp(im.rgba8, ref.rgba8, n) == 0 && memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float)) == 0,
                      "%s: image differs with %d threads, tile %d", sc->tag, p + 1, tiles[t]);
+            if ((t + p) % 2)
+                TU_CHECK(!probe.bad && probe.next == sc->H && memcmp(probe.copy, im.rgba8, n) == 0,
+                         "%s: on_rows with %d threads, tile %d: rows in order, each once, all, final when handed on",
+                         sc->tag, p + 1, tiles[t]);
             cvr_image_free(&im);
         }
+    free(probe.copy);
     /* the scalar cell test must give the same bits as the SIMD one */
     cvr_image_t sim;
     force_scalar = 1;
     if (render_scene(sc, g, pool2, 16, &sim, &st) == 0) {
-        size_t n = (size_t)sc->W * sc->H * 4;
         TU_CHECK(memcmp(sim.rgba8, ref.rgba8, n) == 0 && memcmp(sim.rgbaf, ref.rgbaf, n * sizeof(float)) == 0,
                  "%s: scalar cell test differs from SIMD", sc->tag);
         cvr_image_free(&sim);
