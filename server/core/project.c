@@ -78,6 +78,7 @@ int cvr_view_setup(cvr_view_t *v, const cvr_camera_t *cam, int width, int height
     }
     v->sub_bits = bits;
     v->sub = (double)(1 << bits);
+    v->ray_a2 = v->ray_b2 = NULL;
     return 0;
 }
 
@@ -180,8 +181,22 @@ int64_t cvr_project_range(const cvr_view_t *v, const cvr_grid_t *g, const float 
 double cvr_view_ray_scale(const cvr_view_t *v, int x, int y)
 {
     if (v->parallel) return 1.0;
+    if (v->ray_a2) return sqrt(1.0 + v->ray_a2[x] + v->ray_b2[y]);   /* the same terms, tabled */
     double a = (x - v->cx) / v->f, b = (v->cy - y) / v->f;
     return sqrt(1.0 + a * a + b * b);
+}
+
+void cvr_view_ray_tables(cvr_view_t *v, double *buf)
+{
+    for (int x = 0; x < v->width; x++) {
+        const double a = (x - v->cx) / v->f;
+        buf[x] = a * a;
+    }
+    for (int y = 0; y < v->height; y++) {
+        const double b = (v->cy - y) / v->f;
+        buf[v->width + y] = b * b;
+    }
+    v->ray_a2 = buf, v->ray_b2 = buf + v->width;
 }
 
 void cvr_view_ray(const cvr_view_t *v, int x, int y, double org[3], double dir[3])

@@ -31,6 +31,10 @@ typedef struct cvr_view {
     double z_near;   /* > 0 perspective, 0 parallel */
     int    sub_bits; /* fixed-point sub-pixel bits of this frame */
     double sub;      /* 2^sub_bits */
+    /* NULL, or ((x - cx) / f)^2 for every column and ((cy - y) / f)^2 for
+     * every row (cvr_view_ray_tables): cvr_view_ray_scale from them is one
+     * sqrt a ray instead of two divisions and a sqrt, with the same bits. */
+    const double *ray_a2, *ray_b2;
 } cvr_view_t;
 
 /* Build the view for `cam` and the grid bounds.  Returns 0, or CVR_ECAMERA
@@ -72,6 +76,10 @@ int64_t cvr_project_range(const cvr_view_t *v, const cvr_grid_t *g, const float 
 
 /* World length of the ray of pixel (x, y) per unit of depth. */
 double cvr_view_ray_scale(const cvr_view_t *v, int x, int y);
+
+/* Fill buf (width + height doubles, the caller's, kept while v is used)
+ * with the terms of cvr_view_ray_scale and point v at them. */
+void cvr_view_ray_tables(cvr_view_t *v, double *buf);
 
 /* Camera-space origin and direction of the ray of pixel (x, y) (direction
  * has z component 1, so the ray parameter is the depth). */

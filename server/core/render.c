@@ -431,6 +431,9 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
     rcode = cvr_view_setup(&rc.view, &o->camera, o->width, o->height, o->view_bounds ? o->view_bounds : gs->bounds,
                            err);
     if (rcode) return rcode;
+    double *ray_terms = malloc(((size_t)o->width + (size_t)o->height) * sizeof *ray_terms);
+    if (!ray_terms) return cvr_err_set(err, CVR_ENOMEM, "", "out of memory for the render context");
+    cvr_view_ray_tables(&rc.view, ray_terms);   /* (before the blocks copy the view) */
     int workers = cvr_pool_size(pool);
     if (o->max_workers > 0 && o->max_workers < workers) workers = o->max_workers;
     rc.scalar = o->scalar;
@@ -461,6 +464,7 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
     if (!rc.wst || !R.rc) {
         free(rc.wst);
         free(R.rc);
+        free(ray_terms);
         return cvr_err_set(err, CVR_ENOMEM, "", "out of memory for the render context");
     }
     int64_t nvert = 0;
@@ -628,6 +632,7 @@ done:
     free(R.bin_local);
     free(R.row_tiles);
     free(rc.wst);
+    free(ray_terms);
     if (rcode) cvr_image_free(image);
     return rcode;
 }
