@@ -216,6 +216,8 @@ for _ in $(seq 200); do kill -0 "$JPID" 2>/dev/null || break; sleep 0.1; done
 wait "$JPID"; st=$?
 check "SIGTERM to rank 0: the job ends, exit status 0 ($st)" [ "$st" = 0 ]
 check "every rank ended" bash -c "! kill -0 $(rank_pid 1) 2>/dev/null && ! kill -0 $(rank_pid 2) 2>/dev/null"
+LEFT=$(ls /dev/shm | grep -cE "^${Q}[12]-")
+check "ranks 1 and 2 removed the segments of their blocks ($LEFT left)" [ "$LEFT" = 0 ]
 rm -f /dev/shm/"${P0#/}"* 2>/dev/null
 
 # ---- faults --------------------------------------------------------------
