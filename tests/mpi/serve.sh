@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# serve.sh CVRD WORK - `mpirun -n 3 cvrd serve --mpi` serves the images one
+# serve.sh CVRD WORK CVRT INSITU_PUB - `mpirun -n 3 cvrd serve --mpi` serves the images one
 # cvrd serves (proto/MPI.md), on this machine only (loopback, shared memory).
 #
 # Two daemons side by side, the same requests to both: the 3-rank job's PNG
@@ -7,7 +7,12 @@
 # within 1/255) - the demo grid in 8 blocks under several cameras, a
 # generated grid of 6 blocks with an IBLANK hole, after a PUT of one
 # block's vertices (forwarded to the rank that owns the block), after a
-# DELETE and a re-create under the same id with other blocks.  Then the
+# DELETE and a re-create under the same id with other blocks; walls (a
+# face shared with another rank's block is none); multi-block PLOT3D files
+# POSTed by path, whose blocks every rank reads itself (rank 0's
+# cvrd_mpi_* counters: none sent, until a PUT); in situ, a simulator's
+# publish into the shared memory of rank 2 (its own prefix "...-%r-"),
+# rendered as one cvrd renders the same block PUT over HTTP.  Then the
 # faults: a rank stopped with SIGSTOP makes the next multi-block render a
 # 500 with the JSON error within the timeout, later ones at once; one-block
 # grids, listings and uploads still work on rank 0; SIGTERM then ends the
