@@ -1139,13 +1139,23 @@ static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t 
     return _mm512_mask_blend_ps(opq, T, _mm512_setzero_ps());
 }
 
-/* cvr_pi_segment and cvr_pi_tau of the lanes in m: front scalars s_f in
- * pieces i_f, back scalars s_b in pieces i_b, lengths d.  Colour C[3],
- * transmittance (returned), optical depth *tau. */
-static inline __attribute__((always_inline)) __m512 segment16(const lane_consts_t *K, const cvr_preint_t *pi,
-                                                              const float *qt, __m512i i_f, __m512i i_b, __m512 s_f,
-                                                              __m512 s_b, __m512 d, __mmask16 m, __m512 C[3],
-                                                              __m512 *tau)
+/* A segment's integral in the making: its transmittance, colour and
+ * optical depth after the first piece, and for the lanes crossing pieces
+ * (multi) what the rest of cvr_pi_segment's loop needs. */
+typedef struct seg16 {
+    __m512    T, C[3], tau;
+    __m512i   i_f, i_b;                /* pieces of the front and back scalars */
+    __m512    s_f, s_b, d, k, v, sf;   /* scalars, length, length per scalar, first boundary, front sigma */
+    __mmask16 multi, up;               /* up: the scalar rises */
+} seg16_t;
+
+/* cvr_pi_segment and cvr_pi_tau of the lanes in m, the first piece: front
+ * scalars s_f in pieces i_f, back scalars s_b in pieces i_b, lengths d.
+ * Lanes whose segment crosses pieces (Q->multi) are finished by
+ * segment16_rest. */
+static inline __attribute__((always_inline)) void segment16(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                            const float *qt, __m512i i_f, __m512i i_b, __m512 s_f,
+                                                            __m512 s_b, __m512 d, __mmask16 m, seg16_t *Q)
 {
     const __mmask16 one = m & _mm512_cmpeq_epi32_mask(i_f, i_b), multi = m & ~one;
     __m512 sf, sb;
@@ -1158,15 +1168,34 @@ static inline __attribute__((always_inline)) __m512 segment16(const lane_consts_
         v = _mm512_mask_blend_ps(multi & ~up, v, pf_get(K, pi, PF_ST, i_f, multi & ~up));
         L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
     }
-    __m512 T = piece16(K, pi, qt, i_f, s_f, v, L0, m, C, &sf, &sb);
+    Q->T = piece16(K, pi, qt, i_f, s_f, v, L0, m, Q->C, &sf, &sb);
     /* optical depth: one piece, 0.5 (sigma_f + sigma_b) d */
-    *tau = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(sf, sb)), d);
-    if (CVR_LIKELY(!multi)) return T;
-    /* across pieces, front to back (cvr_pi_segment's loop) */
+    Q->tau = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(sf, sb)), d);
+    Q->multi = multi;
+    if (CVR_LIKELY(!multi)) return;
+    Q->i_f = i_f, Q->i_b = i_b, Q->s_f = s_f, Q->s_b = s_b, Q->d = d, Q->k = k, Q->v = v, Q->sf = sf, Q->up = up;
+}
+
+/* The lanes of Q->multi: the pieces after the first, front to back
+ * (cvr_pi_segment's loop), and the optical depth across pieces. */
+static inline __attribute__((always_inline)) void segment16_rest(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                                 const float *qt, seg16_t *Q)
+{
+    const __mmask16 multi = Q->multi, up = Q->up;
+    const __m512i i_f = Q->i_f, i_b = Q->i_b;
+    const __m512 s_f = Q->s_f, s_b = Q->s_b, d = Q->d, k = Q->k, sf = Q->sf;
+    __m512 T = Q->T, *C = Q->C;
     const __m512i step = _mm512_mask_blend_epi32(up, _mm512_set1_epi32(-1), _mm512_set1_epi32(1));
+    /* pieces after the first, per lane; the loop runs for the most.  Where
+     * cvr_pi_segment stops at T = 0 (an opaque piece) the lane goes on
+     * adding 0 * (finite colour) and multiplying 0 by finite transmittances,
+     * which changes no bit, and the loop's branch does not wait for T. */
+    const __m512i cnt = _mm512_abs_epi32(_mm512_sub_epi32(i_b, i_f));
+    const int n = _mm512_mask_reduce_max_epi32(multi, cnt);
     __m512i i = i_f;
-    __m512 u = v;
-    for (__mmask16 go = multi & _mm512_cmp_ps_mask(T, _mm512_setzero_ps(), _CMP_NEQ_UQ); go;) {
+    __m512 u = Q->v;
+    for (int it = 1; it <= n; it++) {
+        const __mmask16 go = multi & _mm512_cmpge_epi32_mask(cnt, _mm512_set1_epi32(it));
         i = _mm512_mask_add_epi32(i, go, i, step);
         const __mmask16 last = go & _mm512_cmpeq_epi32_mask(i, i_b);
         __m512 vv = _mm512_mask_blend_ps(up, pf_get(K, pi, PF_ST, i, go & ~up), pf_get(K, pi, PF_ST1, i, go & up));
@@ -1176,9 +1205,9 @@ static inline __attribute__((always_inline)) __m512 segment16(const lane_consts_
         const __m512 t = piece16(K, pi, qt, i, u, vv, Lp, go, c, &a0, &a1);
         for (int q = 0; q < 3; q++) C[q] = _mm512_mask_add_ps(C[q], go, C[q], _mm512_mul_ps(T, c[q]));
         T = _mm512_mask_mul_ps(T, go, T, t);
-        go &= ~last & _mm512_cmp_ps_mask(T, _mm512_setzero_ps(), _CMP_NEQ_UQ);
-        u = _mm512_mask_mov_ps(u, go, vv);
+        u = _mm512_mask_mov_ps(u, go & ~last, vv);
     }
+    Q->T = T;
     /* optical depth across pieces (cvr_pi_tau_at): the cumulative integral,
      * in double; +inf through an opaque piece */
     const __m512 sbb = _mm512_add_ps(pf_get(K, pi, PF_V0 + 3, i_b, multi),
@@ -1210,10 +1239,41 @@ static inline __attribute__((always_inline)) __m512 segment16(const lane_consts_
         const __m256 rf = _mm512_cvtpd_ps(r);
         tm = h ? _mm512_insertf32x8(tm, rf, 1) : _mm512_insertf32x8(tm, rf, 0);
     }
-    *tau = _mm512_mask_blend_ps(multi, *tau, _mm512_mask_blend_ps(opq, tm, inf));
-    return T;
+    Q->tau = _mm512_mask_blend_ps(multi, Q->tau, _mm512_mask_blend_ps(opq, tm, inf));
 }
 
+/* Both groups' lanes that cross pieces, finished together when they fit in
+ * one vector (compressed into it, the results expanded back), else each
+ * group's on its own: the rest of the integral is the costly part, and one
+ * lane in six of a group needs it (Blunt Fin; two in five on LOX Post). */
+static inline __attribute__((always_inline)) void segment16_rest2(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                                  const float *qt, seg16_t *A, seg16_t *B)
+{
+    const __mmask16 ma = A->multi, mb = B->multi;
+    const int na = __builtin_popcount(ma), nb = __builtin_popcount(mb);
+    if (!na || !nb || na + nb > NL) {
+        if (na) segment16_rest(K, pi, qt, A);
+        if (nb) segment16_rest(K, pi, qt, B);
+        return;
+    }
+    /* lanes 0..na-1 from A, na..na+nb-1 from B */
+    const __mmask16 hb = (__mmask16)(((1u << (na + nb)) - 1) & ~((1u << na) - 1));
+#define JOIN_PS(x) _mm512_mask_expand_ps(_mm512_maskz_compress_ps(ma, A->x), hb, _mm512_maskz_compress_ps(mb, B->x))
+#define JOIN_EPI(x) _mm512_mask_expand_epi32(_mm512_maskz_compress_epi32(ma, A->x), hb, _mm512_maskz_compress_epi32(mb, B->x))
+    seg16_t J;
+    J.T = JOIN_PS(T), J.C[0] = JOIN_PS(C[0]), J.C[1] = JOIN_PS(C[1]), J.C[2] = JOIN_PS(C[2]), J.tau = JOIN_PS(tau);
+    J.i_f = JOIN_EPI(i_f), J.i_b = JOIN_EPI(i_b);
+    J.s_f = JOIN_PS(s_f), J.s_b = JOIN_PS(s_b), J.d = JOIN_PS(d), J.k = JOIN_PS(k), J.v = JOIN_PS(v), J.sf = JOIN_PS(sf);
+#undef JOIN_PS
+#undef JOIN_EPI
+    J.multi = (__mmask16)((1u << (na + nb)) - 1);
+    J.up = (__mmask16)(_pext_u32(A->up, ma) | _pext_u32(B->up, mb) << na);
+    segment16_rest(K, pi, qt, &J);
+#define SPLIT_PS(x) (A->x = _mm512_mask_expand_ps(A->x, ma, J.x), \
+                     B->x = _mm512_mask_expand_ps(B->x, mb, _mm512_maskz_compress_ps(hb, J.x)))
+    SPLIT_PS(T), SPLIT_PS(C[0]), SPLIT_PS(C[1]), SPLIT_PS(C[2]), SPLIT_PS(tau);
+#undef SPLIT_PS
+}
 
 /* The corners' (X, Y) of every active lane's cell, gathered one group
  * ahead of their use (the gathers' latency overlaps the other group's
@@ -1266,43 +1326,26 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
     }
 }
 
-/* The segment hook of the lanes: for the lanes in m (a segment, length
- * len > 0) the exact integral from L->sin to s1 composited into the
- * lanes' accumulators and its optical depth added to L->tau, as seg_record
- * does for one ray; for all lanes in g (they crossed a face) the piece of
- * s1, their next L->pin. */
-static inline __attribute__((always_inline)) void lanes_segments(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
-                                                                 __mmask16 g, __mmask16 m, __m512 s1, __m512 len)
-{
-    const cvr_preint_t *pi = &tc->rc->tf->pi;
-    const __m512i ib = pi_next16(K, pi, L->pin.v, s1, g);
-    if (m) {
-        __m512 C[3], tau;
-        const __m512 T = segment16(K, pi, tc->qt, L->pin.v, ib, L->sin.v, s1, len, m, C, &tau);
-        /* cvr_compose_segs: C += T_acc C_s, T_acc *= T_s while T_acc > 1 - early_termination */
-        const __m512 aT = L->aT.v;
-        const __mmask16 live = m & _mm512_cmp_ps_mask(aT, _mm512_set1_ps(1.0f - tc->rc->et), _CMP_GT_OQ);
-        L->ar.v = _mm512_mask_add_ps(L->ar.v, live, L->ar.v, _mm512_mul_ps(aT, C[0]));
-        L->ag.v = _mm512_mask_add_ps(L->ag.v, live, L->ag.v, _mm512_mul_ps(aT, C[1]));
-        L->ab.v = _mm512_mask_add_ps(L->ab.v, live, L->ab.v, _mm512_mul_ps(aT, C[2]));
-        L->aT.v = _mm512_mask_mul_ps(aT, live, aT, T);
-        L->tau.v = _mm512_mask_add_ps(L->tau.v, m, L->tau.v, tau);
-    }
-    L->pin.v = _mm512_mask_mov_epi32(L->pin.v, g, ib);
-}
+/* A group's step between its two halves: the exit found, the segment's
+ * integral begun. */
+typedef struct lane_pend {
+    seg16_t   Q;
+    __m512    z, s;       /* exit depth and scalar */
+    __m512i   t, ib;      /* exit triangle, piece of s */
+    __mmask16 G, seg, slow;
+} lane_pend_t;
 
-/* One step of every active lane (act), from its gathered corners C.
- * Returns the masks of lanes that need a scalar step (*slow), leave the
- * grid (*leave, with their exit depth in zout) or are finished (*done). */
+/* The first half of a step of every active lane (act), from its gathered
+ * corners C: the exit (the lanes the vector test decides, P->G; the others
+ * need a scalar step, P->slow), and for the lanes with a segment (P->seg,
+ * length > 0, from L->sin to the exit scalar) its integral's first piece. */
 static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
                                                              const lane_corners_t *C, __mmask16 act,
-                                                             int parallel, __mmask16 *slow, __mmask16 *leave,
-                                                             __mmask16 *done, v16f_t *zout)
+                                                             int parallel, lane_pend_t *P)
 {
     const cvr_rctx_t *rc = tc->rc;
     const long long *pv64 = (const long long *)rc->pv;
     const __m512i base = L->base.v, base2 = _mm512_add_epi32(base, base);
-    const __m512i steps = L->steps.v;
     const __mmask16 F = C->F, s0 = act & (__mmask16)~F;
     /* corners relative to the pixel centres, and the per-lane float bound
      * 2^-20 max_c(|dx|+|dy|)^2 of cell_corners */
@@ -1347,7 +1390,7 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     const __mmask16 one = _mm512_test_epi32_mask(hw, hw) &
                           _mm512_testn_epi32_mask(hw, _mm512_and_si512(hw, _mm512_sub_epi32(hw, _mm512_set1_epi32(1))));
     const __mmask16 G = F & one & (__mmask16)~unsure;
-    *slow = s0 | (F & (__mmask16)~G);
+    P->slow = s0 | (F & (__mmask16)~G);
     const __m512i t = _mm512_sub_epi32(_mm512_set1_epi32(31), _mm512_lzcnt_epi32(hw));
     /* depth and scalar at the exit, as cvr_interp */
     __m512 q[3], sc[3], l[3] = { _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps() };
@@ -1383,7 +1426,37 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     z = _mm512_mask_blend_ps(_mm512_cmp_ps_mask(z, zlo, _CMP_GE_OQ), zin, z);   /* a hair behind: zero length */
     const __m512 len = _mm512_mul_ps(_mm512_sub_ps(z, zin), L->kray.v);
     const __mmask16 seg = G & _mm512_cmp_ps_mask(len, _mm512_setzero_ps(), _CMP_GT_OQ);
-    lanes_segments(tc, L, K, G, seg, s, len);
+    const cvr_preint_t *pi = &tc->rc->tf->pi;
+    P->ib = pi_next16(K, pi, L->pin.v, s, G);
+    P->Q.multi = 0;
+    if (seg) segment16(K, pi, tc->qt, L->pin.v, P->ib, L->sin.v, s, len, seg, &P->Q);
+    P->z = z, P->s = s, P->t = t, P->G = G, P->seg = seg;
+}
+
+/* The second half: the segments composited into the lanes' accumulators
+ * (as cvr_compose_segs, after segment16_rest2) and their optical depth
+ * added to L->tau, as seg_record does for one ray; the exit face crossed.
+ * Returns the masks of lanes that leave the grid (*leave, with their exit
+ * depth in P->z) or are finished (*done). */
+static inline __attribute__((always_inline)) void lanes_finish(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
+                                                               const lane_pend_t *P, __mmask16 *leave,
+                                                               __mmask16 *done)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    const __mmask16 G = P->G, seg = P->seg;
+    const __m512 z = P->z, s = P->s;
+    const __m512i t = P->t, base = L->base.v, steps = L->steps.v;
+    if (seg) {
+        /* cvr_compose_segs: C += T_acc C_s, T_acc *= T_s while T_acc > 1 - early_termination */
+        const __m512 aT = L->aT.v;
+        const __mmask16 live = seg & _mm512_cmp_ps_mask(aT, _mm512_set1_ps(1.0f - rc->et), _CMP_GT_OQ);
+        L->ar.v = _mm512_mask_add_ps(L->ar.v, live, L->ar.v, _mm512_mul_ps(aT, P->Q.C[0]));
+        L->ag.v = _mm512_mask_add_ps(L->ag.v, live, L->ag.v, _mm512_mul_ps(aT, P->Q.C[1]));
+        L->ab.v = _mm512_mask_add_ps(L->ab.v, live, L->ab.v, _mm512_mul_ps(aT, P->Q.C[2]));
+        L->aT.v = _mm512_mask_mul_ps(aT, live, aT, P->Q.T);
+        L->tau.v = _mm512_mask_add_ps(L->tau.v, seg, L->tau.v, P->Q.tau);
+    }
+    L->pin.v = _mm512_mask_mov_epi32(L->pin.v, G, P->ib);
     const __m512 tau = L->tau.v;
     L->steps.v = _mm512_mask_add_epi32(steps, G, steps, _mm512_set1_epi32(1));
     tc->cells += (uint64_t)__builtin_popcount(G);
@@ -1415,25 +1488,57 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     L->cj.v = _mm512_mask_mov_epi32(L->cj.v, cont, nj);
     L->ck.v = _mm512_mask_mov_epi32(L->ck.v, cont, nk);
     L->entry.v = _mm512_mask_xor_epi32(L->entry.v, cont, t, _mm512_set1_epi32(2));   /* ((f ^ 1) << 1) | (t & 1) */
-    L->zin.v = _mm512_mask_mov_ps(zin, cont, z);
+    L->zin.v = _mm512_mask_mov_ps(L->zin.v, cont, z);
     L->sin.v = _mm512_mask_mov_ps(L->sin.v, cont, s);
-    zout->v = z;
     *leave = out;
     *done = fin;
 }
 
-/* Two groups of 16 lanes, stepped in turn: each group's corner gathers
- * are issued before the other group's step, so their latency is hidden. */
+/* Two groups of 16 lanes, stepped side by side: each group's corner
+ * gathers are issued well before its step (the other group's work
+ * between hides their latency), and the two groups' segments that cross
+ * transfer-function pieces are finished together. */
 typedef struct lane_group {
     lanes_t        L;
     lane_corners_t C;
+    lane_pend_t    P;
     __mmask16      act;
 } lane_group_t;
+
+/* The lanes of group g that need a scalar step (slow), leave the grid at
+ * depth P->z (leave) or are finished (done): the scalar walk, then each
+ * goes on or takes the tile's next ray. */
+static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmask16 leave, __mmask16 done,
+                         int *next, int x0, int y0, int w, int npix)
+{
+    lanes_t *L = &g->L;
+    for (unsigned m = slow; m; m &= m - 1) {
+        const int l = __builtin_ctz(m);
+        lane_spill(L, l);
+        lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, next, x0, y0, w, npix);
+    }
+    if (leave) {
+        v16f_t z;
+        z.v = g->P.z;
+        for (unsigned m = leave; m; m &= m - 1) {
+            const int l = __builtin_ctz(m);
+            lane_spill(L, l);
+            L->walks[l].zcur = z.f[l];
+            lane_next(tc, L, l, walk_enter(tc, &L->walks[l]), &g->act, next, x0, y0, w, npix);
+        }
+    }
+    for (unsigned m = done; m; m &= m - 1) {
+        const int l = __builtin_ctz(m);
+        lane_spill(L, l);
+        lane_next(tc, L, l, 0, &g->act, next, x0, y0, w, npix);
+    }
+}
 
 /* The rays of a tile, 16 lanes at a time (see the banner above). */
 static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
 {
     const cvr_rctx_t *rc = tc->rc;
+    const cvr_preint_t *pi = &rc->tf->pi;
     lane_consts_t K;
     lane_consts_init(&K, rc);
     lane_group_t grp[2];
@@ -1445,35 +1550,31 @@ static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
         for (int l = 0; l < NL; l++) lane_next(tc, &grp[k].L, l, 0, &grp[k].act, &next, x0, y0, w, npix);
     }
     const int parallel = rc->view.parallel;
-    lanes_gather(rc, &grp[0].L, grp[0].act, &grp[0].C);
+    for (int k = 0; k < 2; k++)
+        if (grp[k].act) lanes_gather(rc, &grp[k].L, grp[k].act, &grp[k].C);
     for (unsigned round = 1; grp[0].act | grp[1].act; round++) {
         if (CVR_UNLIKELY(!(round & 255)) && cvr_rctx_canceled(rc)) return;   /* cancelled: drop the tile */
+        /* both groups' exits and first pieces, then the rest of their
+         * integrals together, then each group composites, crosses, and
+         * gathers its next corners */
         for (int k = 0; k < 2; k++) {
-            lane_group_t *g = &grp[k], *o = &grp[k ^ 1];
-            if (o->act) lanes_gather(rc, &o->L, o->act, &o->C);
+            lane_group_t *g = &grp[k];
+            if (!g->act) {
+                g->P.Q.multi = 0;
+                continue;
+            }
+            if (parallel) lanes_step(tc, &g->L, &K, &g->C, g->act, 1, &g->P);
+            else lanes_step(tc, &g->L, &K, &g->C, g->act, 0, &g->P);
+        }
+        if (grp[0].P.Q.multi | grp[1].P.Q.multi) segment16_rest2(&K, pi, tc->qt, &grp[0].P.Q, &grp[1].P.Q);
+        for (int k = 0; k < 2; k++) {
+            lane_group_t *g = &grp[k];
             if (!g->act) continue;
-            lanes_t *L = &g->L;
-            __mmask16 slow, leave, done;
-            v16f_t zout;
-            if (parallel) lanes_step(tc, L, &K, &g->C, g->act, 1, &slow, &leave, &done, &zout);
-            else lanes_step(tc, L, &K, &g->C, g->act, 0, &slow, &leave, &done, &zout);
-            if (CVR_LIKELY(!(slow | leave | done))) continue;
-            for (unsigned m = slow; m; m &= m - 1) {
-                const int l = __builtin_ctz(m);
-                lane_spill(L, l);
-                lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, &next, x0, y0, w, npix);
-            }
-            for (unsigned m = leave; m; m &= m - 1) {
-                const int l = __builtin_ctz(m);
-                lane_spill(L, l);
-                L->walks[l].zcur = zout.f[l];
-                lane_next(tc, L, l, walk_enter(tc, &L->walks[l]), &g->act, &next, x0, y0, w, npix);
-            }
-            for (unsigned m = done; m; m &= m - 1) {
-                const int l = __builtin_ctz(m);
-                lane_spill(L, l);
-                lane_next(tc, L, l, 0, &g->act, &next, x0, y0, w, npix);
-            }
+            __mmask16 leave, done;
+            lanes_finish(tc, &g->L, &K, &g->P, &leave, &done);
+            const __mmask16 slow = g->P.slow;
+            if (CVR_UNLIKELY(slow | leave | done)) lanes_events(tc, g, slow, leave, done, &next, x0, y0, w, npix);
+            if (g->act) lanes_gather(rc, &g->L, g->act, &g->C);
         }
     }
 }
