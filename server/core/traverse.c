@@ -910,7 +910,7 @@ enum { PF_S0, PF_V0, PF_DV = PF_V0 + 4, PF_ST = PF_DV + 4, PF_ST1, PF_NOPQ, PF_N
 
 /* Per-tile constants of the vector step. */
 typedef struct lane_consts {
-    __m512i toff2[3];                /* by triangle: its corners' offsets (qwords of the projected vertices) */
+    __m512i tcorner[3];              /* by triangle: its corners (CVR_TRI) */
     __m512i fstride, di, dj, dk;     /* by face */
     __m512i lim_i, lim_j, lim_k;     /* last cell index per axis */
     __m512i tmask[12], tpat[12];     /* edge set and exit sign pattern of each triangle */
@@ -925,10 +925,10 @@ typedef struct lane_consts {
 
 static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
 {
-    int32_t to[3][NL] = { { 0 } };
+    int32_t tc[3][NL] = { { 0 } };
     for (int t = 0; t < 12; t++)
-        for (int k = 0; k < 3; k++) to[k][t] = (int32_t)(2 * rc->toff[t][k]);
-    for (int k = 0; k < 3; k++) K->toff2[k] = _mm512_loadu_si512(to[k]);
+        for (int k = 0; k < 3; k++) tc[k][t] = CVR_TRI[t][k];
+    for (int k = 0; k < 3; k++) K->tcorner[k] = _mm512_loadu_si512(tc[k]);
     const int32_t fs[NL] = { -1, 1, (int32_t)-rc->sj, (int32_t)rc->sj, (int32_t)-rc->sk, (int32_t)rc->sk };
     const int32_t di[NL] = { -1, 1 }, dj[NL] = { 0, 0, -1, 1 }, dk[NL] = { 0, 0, 0, 0, -1, 1 };
     K->fstride = _mm512_loadu_si512(fs), K->di = _mm512_loadu_si512(di), K->dj = _mm512_loadu_si512(dj);
@@ -1280,6 +1280,7 @@ static inline __attribute__((always_inline)) void segment16_rest2(const lane_con
  * step); F: the lanes the vector step may take. */
 typedef struct lane_corners {
     __m512i   X[8], Y[8];
+    __m512    Q[8], S[8];   /* the corners' depth terms (cvr_pvert_t.q) and scalars */
     __mmask16 F;
 } lane_corners_t;
 
@@ -1294,7 +1295,9 @@ static const int32_t XY_IDX_F[2][NL] __attribute__((aligned(64))) = {
 
 /* Why loads and a transpose, not gathers: a gather costs about a cycle per
  * element; the 32 bytes of a corner pair (i, i+1) are one load per lane,
- * and 12 shuffles turn a pair's 16 loads into its 4 vectors. */
+ * and 12 shuffles turn a pair's 16 loads into its 4 vectors of (X, Y), 12
+ * more into those of (q, s), which the step then picks for its exit
+ * triangle without gathering them again. */
 static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t *rc, const lanes_t *L,
                                                                __mmask16 act, lane_corners_t *C)
 {
@@ -1307,7 +1310,7 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
     const __m512i va = _mm512_load_si512(XY_IDX_V[0]), vb = _mm512_load_si512(XY_IDX_V[1]);
     const __m512i fx = _mm512_load_si512(XY_IDX_F[0]), fy = _mm512_load_si512(XY_IDX_F[1]);
     for (int j = 0; j < 4; j++) {
-        __m512i U[4];
+        __m512i U[4], V[4];
         for (int m = 0; m < 4; m++) {
             __m512i Z[2];
             for (int h = 0; h < 2; h++) {
@@ -1317,12 +1320,19 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
                 Z[h] = _mm512_inserti64x4(_mm512_castsi256_si512(lo), hi, 1);
             }
             U[m] = _mm512_unpacklo_epi64(Z[0], Z[1]);   /* the (X, Y) qwords of lanes l, l+1, l+8, l+9 */
+            V[m] = _mm512_unpackhi_epi64(Z[0], Z[1]);   /* their (q, s) */
         }
         const __m512i a01 = _mm512_permutex2var_epi32(U[0], va, U[1]), a23 = _mm512_permutex2var_epi32(U[2], va, U[3]);
         const __m512i b01 = _mm512_permutex2var_epi32(U[0], vb, U[1]), b23 = _mm512_permutex2var_epi32(U[2], vb, U[3]);
         C->X[2 * j] = _mm512_permutex2var_epi32(a01, fx, a23), C->Y[2 * j] = _mm512_permutex2var_epi32(a01, fy, a23);
         C->X[2 * j + 1] = _mm512_permutex2var_epi32(b01, fx, b23);
         C->Y[2 * j + 1] = _mm512_permutex2var_epi32(b01, fy, b23);
+        const __m512i c01 = _mm512_permutex2var_epi32(V[0], va, V[1]), c23 = _mm512_permutex2var_epi32(V[2], va, V[3]);
+        const __m512i d01 = _mm512_permutex2var_epi32(V[0], vb, V[1]), d23 = _mm512_permutex2var_epi32(V[2], vb, V[3]);
+        C->Q[2 * j] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(c01, fx, c23));
+        C->S[2 * j] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(c01, fy, c23));
+        C->Q[2 * j + 1] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(d01, fx, d23));
+        C->S[2 * j + 1] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(d01, fy, d23));
     }
 }
 
@@ -1343,9 +1353,6 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
                                                              const lane_corners_t *C, __mmask16 act,
                                                              int parallel, lane_pend_t *P)
 {
-    const cvr_rctx_t *rc = tc->rc;
-    const long long *pv64 = (const long long *)rc->pv;
-    const __m512i base = L->base.v, base2 = _mm512_add_epi32(base, base);
     const __mmask16 F = C->F, s0 = act & (__mmask16)~F;
     /* corners relative to the pixel centres, and the per-lane float bound
      * 2^-20 max_c(|dx|+|dy|)^2 of cell_corners */
@@ -1393,10 +1400,25 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     P->slow = s0 | (F & (__mmask16)~G);
     const __m512i t = _mm512_sub_epi32(_mm512_set1_epi32(31), _mm512_lzcnt_epi32(hw));
     /* depth and scalar at the exit, as cvr_interp */
+    /* (corner k of the exit triangle per lane, from the gathered corners
+     * by a tree of blends on the corner number's bits) */
     __m512 q[3], sc[3], l[3] = { _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps() };
     for (int k = 0; k < 3; k++) {
-        const __m512i v2 = _mm512_add_epi32(base2, _mm512_permutexvar_epi32(t, K->toff2[k]));
-        lane_pair((const char *)pv64 + 8, v2, 8, G, &q[k], &sc[k]);
+        const __m512i ck = _mm512_permutexvar_epi32(t, K->tcorner[k]);
+        const __mmask16 b0 = _mm512_test_epi32_mask(ck, _mm512_set1_epi32(1));
+        const __mmask16 b1 = _mm512_test_epi32_mask(ck, _mm512_set1_epi32(2));
+        const __mmask16 b2 = _mm512_test_epi32_mask(ck, _mm512_set1_epi32(4));
+        __m512 x[4], y[4];
+        for (int c = 0; c < 4; c++) {
+            x[c] = _mm512_mask_blend_ps(b0, C->Q[2 * c], C->Q[2 * c + 1]);
+            y[c] = _mm512_mask_blend_ps(b0, C->S[2 * c], C->S[2 * c + 1]);
+        }
+        for (int c = 0; c < 2; c++) {
+            x[c] = _mm512_mask_blend_ps(b1, x[2 * c], x[2 * c + 1]);
+            y[c] = _mm512_mask_blend_ps(b1, y[2 * c], y[2 * c + 1]);
+        }
+        q[k] = _mm512_mask_blend_ps(b2, x[0], x[1]);
+        sc[k] = _mm512_mask_blend_ps(b2, y[0], y[1]);
     }
     /* the weights: |E| of the exit triangle's edges, picked per lane */
     for (int tt = 0; tt < 12; tt++) {
