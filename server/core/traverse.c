@@ -1160,14 +1160,12 @@ static inline __attribute__((always_inline)) void segment16(const lane_consts_t 
     const __mmask16 one = m & _mm512_cmpeq_epi32_mask(i_f, i_b), multi = m & ~one;
     __m512 sf, sb;
     /* one piece (the common case); for the others this is their first piece */
-    __m512 k = _mm512_setzero_ps(), v = s_b, L0 = d;
+    /* (without a branch: whether a group has such lanes is hard to predict) */
     const __mmask16 up = _mm512_cmpgt_epi32_mask(i_b, i_f);
-    if (multi) {
-        k = _mm512_div_ps(d, _mm512_abs_ps(_mm512_sub_ps(s_b, s_f)));
-        v = _mm512_mask_blend_ps(multi & up, v, pf_get(K, pi, PF_ST1, i_f, multi & up));
-        v = _mm512_mask_blend_ps(multi & ~up, v, pf_get(K, pi, PF_ST, i_f, multi & ~up));
-        L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
-    }
+    const __m512 k = _mm512_div_ps(d, _mm512_abs_ps(_mm512_sub_ps(s_b, s_f)));
+    __m512 v = _mm512_mask_blend_ps(multi & up, s_b, pf_get(K, pi, PF_ST1, i_f, multi & up));
+    v = _mm512_mask_blend_ps(multi & ~up, v, pf_get(K, pi, PF_ST, i_f, multi & ~up));
+    const __m512 L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
     Q->T = piece16(K, pi, qt, i_f, s_f, v, L0, m, Q->C, &sf, &sb);
     /* optical depth: one piece, 0.5 (sigma_f + sigma_b) d */
     Q->tau = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(sf, sb)), d);
