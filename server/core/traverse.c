@@ -798,13 +798,16 @@ static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *t
 /* ==== sixteen rays a vector ==============================================
  *
  * The AVX-512 walk: 16 rays of the tile, each in a cell of its own, step
- * together, one lane each.  A step gathers the 8 corners' (X, Y) of every
- * lane's cell, evaluates the 18 edge functions of all 16 lanes at once
- * (the same float formula as cvr_edge_eval, the same error bound), finds
- * each lane's triangle of exit orientation from the edge signs, gathers
- * that triangle's corners' depth terms and scalars and interpolates exactly
- * as cvr_interp, samples the transfer function, writes the segments and
- * crosses the face - all in vector form.  A lane the fast test cannot
+ * together, one lane each, in two groups of 16.  A step loads the 8
+ * corners of every lane's cell (X, Y, q, s; loads and a transpose),
+ * evaluates the 18 edge functions of all 16 lanes at once (the same float
+ * formula as cvr_edge_eval, the same error bound), finds each lane's
+ * triangle of exit orientation from the edge signs, picks that triangle's
+ * corners' depth terms and scalars and interpolates exactly as cvr_interp,
+ * integrates the segment's first transfer-function piece; then the
+ * segments of both groups that cross pieces are finished together in one
+ * vector, and each group composites and crosses the face - all in vector
+ * form.  A lane the fast test cannot
  * decide alone (an edge within its float error bound of zero, none or
  * several exits, a ray back in the cell of two steps ago, the step bound)
  * takes one step of the scalar walk above (walk_step) and rejoins; so do
