@@ -33,7 +33,7 @@
 #endif
 /* x86-64-v4 builds: the fast step does 16 edges and all 12 triangles per
  * instruction. */
-#if CVR_SIMD && defined(__AVX512F__) && defined(__AVX512DQ__) && defined(__AVX512VL__)
+#if CVR_SIMD && defined(__AVX512F__) && defined(__AVX512DQ__) && defined(__AVX512VL__) && defined(__BMI2__)
 #define CVR_SIMD512 1
 #else
 #define CVR_SIMD512 0
