@@ -30,7 +30,7 @@ typedef struct batch {
     cvr_job_fn          fn;
     void               *ctx;
     int                 njobs, next, done, running, max_workers, canceled;
-    int                 watched;    /* the caller looks at every finished job (cvr_pool_run_watch) */
+    int                 watch_every;   /* cvr_pool_run_watch: wake the caller every this many jobs (0: never) */
     const atomic_int   *cancel;
     double              worked;     /* worker time of its finished jobs (ms) */
     double              run_since;  /* sum of the start times of its running jobs (ms) */
@@ -169,7 +169,8 @@ static void *worker_main(void *arg)
             pthread_cond_signal(&b->cv);
             if (linger) timed_wait(&p->work_cv, &p->mu, LINGER_MS);
         } else {
-            if (b->watched) pthread_cond_signal(&b->cv);   /* (b lives until done == njobs) */
+            if (b->watch_every && b->done % b->watch_every == 0)
+                pthread_cond_signal(&b->cv);   /* (b lives until done == njobs) */
             if (b->running < b->max_workers && b->next < b->njobs) pthread_cond_signal(&p->work_cv);
         }
     }
@@ -266,14 +267,15 @@ int cvr_pool_size(const cvr_pool_t *p) { return p->nthreads; }
 int cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
                  const atomic_int *cancel)
 {
-    return cvr_pool_run_watch(p, fn, ctx, njobs, max_workers, cancel, NULL, NULL);
+    return cvr_pool_run_watch(p, fn, ctx, njobs, max_workers, cancel, NULL, NULL, 0);
 }
 
 int cvr_pool_run_watch(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
-                       const atomic_int *cancel, void (*watch)(void *arg), void *watch_arg)
+                       const atomic_int *cancel, void (*watch)(void *arg), void *watch_arg, int every)
 {
     if (njobs <= 0) return 0;
-    batch_t b = { .fn = fn, .ctx = ctx, .njobs = njobs, .cancel = cancel, .watched = watch != NULL,
+    batch_t b = { .fn = fn, .ctx = ctx, .njobs = njobs, .cancel = cancel,
+                  .watch_every = watch ? (every > 0 ? every : 1) : 0,
                   .max_workers = (max_workers <= 0 || max_workers > p->nthreads) ? p->nthreads
                                                                                  : max_workers };
     cond_init(&b.cv);

@@ -572,7 +572,7 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
 
     /* 3. tiles: buckets, traversal, compositing (per block: runs, merged) */
     rcode = cvr_pool_run_watch(pool, rc.runs ? tile_job_blocks : tile_job, &R, rc.ntiles, workers, o->cancel,
-                               R.row_tiles ? rows_ready : NULL, &R);
+                               R.row_tiles ? rows_ready : NULL, &R, rc.tx);   /* about a row of tiles a look */
     if (rcode || cvr_rctx_canceled(&rc)) goto canceled;   /* (tiles stop part-way when cancelled) */
     if (R.rc[0].fail) {
         rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory in a tile job");
