@@ -147,29 +147,66 @@ void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t 
 }
 
 /* Background under the accumulators, pixels out: one implementation for
- * renders and for runs composited by cvr_runs_write_tile. */
+ * renders and for runs composited by cvr_runs_write_tile.  Four pixels at a
+ * time as four channel vectors (transposed), each lane with exactly the
+ * operations of the one-pixel form below it (the same bits), which takes
+ * the rest of a row. */
+static inline void put_px(cvr_image_t *im, const __m128 bg, const float *acc4, size_t o)
+{
+    const __m128 one = _mm_set1_ps(1.0f), zero = _mm_setzero_ps();
+    const __m128 k255 = _mm_set1_ps(255.0f), half = _mm_set1_ps(0.5f);
+    /* premultiplied: C + T bg.rgb, A + T bg.a; then straight 8-bit */
+    const __m128 acc = _mm_loadu_ps(acc4);
+    const __m128 T = _mm_shuffle_ps(acc, acc, 0xff);
+    const __m128 base = _mm_blend_ps(acc, _mm_sub_ps(one, T), 0x8);   /* r g b A */
+    const __m128 pre = _mm_add_ps(base, _mm_mul_ps(T, bg));
+    if (im->rgbaf) _mm_storeu_ps(&im->rgbaf[o], pre);
+    const float pa = _mm_cvtss_f32(_mm_shuffle_ps(pre, pre, 0xff));
+    const __m128 inv = _mm_set1_ps(pa > 0 ? 1.0f / pa : 0.0f);
+    __m128 v = _mm_blend_ps(_mm_mul_ps(pre, inv), pre, 0x8);          /* straight r g b, alpha */
+    v = _mm_min_ps(_mm_max_ps(v, zero), one);
+    const __m128i q = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(v, k255), half));
+    const __m128i b8 = _mm_packus_epi16(_mm_packus_epi32(q, q), _mm_setzero_si128());
+    const uint32_t px = (uint32_t)_mm_cvtsi128_si32(b8);
+    memcpy(&im->rgba8[o], &px, 4);
+}
+
 static void put_tile(cvr_image_t *im, const float bgp[4], const float *accs, int x0, int y0, int w, int h)
 {
     const __m128 bg = _mm_loadu_ps(bgp), one = _mm_set1_ps(1.0f), zero = _mm_setzero_ps();
     const __m128 k255 = _mm_set1_ps(255.0f), half = _mm_set1_ps(0.5f);
-    for (int y = 0; y < h; y++)
-        for (int x = 0; x < w; x++) {
-            /* premultiplied: C + T bg.rgb, A + T bg.a; then straight 8-bit */
-            const __m128 acc = _mm_loadu_ps(&accs[4 * (y * w + x)]);
-            const __m128 T = _mm_shuffle_ps(acc, acc, 0xff);
-            const __m128 base = _mm_blend_ps(acc, _mm_sub_ps(one, T), 0x8);   /* r g b A */
-            const __m128 pre = _mm_add_ps(base, _mm_mul_ps(T, bg));
-            const size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)(x0 + x));
-            if (im->rgbaf) _mm_storeu_ps(&im->rgbaf[o], pre);
-            const float pa = _mm_cvtss_f32(_mm_shuffle_ps(pre, pre, 0xff));
-            const __m128 inv = _mm_set1_ps(pa > 0 ? 1.0f / pa : 0.0f);
-            __m128 v = _mm_blend_ps(_mm_mul_ps(pre, inv), pre, 0x8);          /* straight r g b, alpha */
-            v = _mm_min_ps(_mm_max_ps(v, zero), one);
-            const __m128i q = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(v, k255), half));
-            const __m128i b8 = _mm_packus_epi16(_mm_packus_epi32(q, q), _mm_setzero_si128());
-            const uint32_t px = (uint32_t)_mm_cvtsi128_si32(b8);
-            memcpy(&im->rgba8[o], &px, 4);
+    const __m128 bgr = _mm_set1_ps(bgp[0]), bgg = _mm_set1_ps(bgp[1]), bgb = _mm_set1_ps(bgp[2]),
+                 bga = _mm_set1_ps(bgp[3]);
+    for (int y = 0; y < h; y++) {
+        const float *a = &accs[4 * (size_t)y * w];
+        const size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)x0);
+        int x = 0;
+        for (; x + 4 <= w; x += 4) {
+            __m128 R = _mm_loadu_ps(a + 4 * x), G = _mm_loadu_ps(a + 4 * x + 4), B = _mm_loadu_ps(a + 4 * x + 8),
+                   T = _mm_loadu_ps(a + 4 * x + 12);
+            _MM_TRANSPOSE4_PS(R, G, B, T);   /* channels of four pixels */
+            __m128 pr = _mm_add_ps(R, _mm_mul_ps(T, bgr)), pg = _mm_add_ps(G, _mm_mul_ps(T, bgg));
+            __m128 pb = _mm_add_ps(B, _mm_mul_ps(T, bgb)), pa = _mm_add_ps(_mm_sub_ps(one, T), _mm_mul_ps(T, bga));
+            const __m128 inv = _mm_and_ps(_mm_cmpgt_ps(pa, zero), _mm_div_ps(one, pa));
+            __m128 vr = _mm_min_ps(_mm_max_ps(_mm_mul_ps(pr, inv), zero), one);
+            __m128 vg = _mm_min_ps(_mm_max_ps(_mm_mul_ps(pg, inv), zero), one);
+            __m128 vb = _mm_min_ps(_mm_max_ps(_mm_mul_ps(pb, inv), zero), one);
+            __m128 va = _mm_min_ps(_mm_max_ps(pa, zero), one);
+            if (im->rgbaf) {
+                _MM_TRANSPOSE4_PS(pr, pg, pb, pa);   /* back to pixels */
+                _mm_storeu_ps(&im->rgbaf[o + 4 * x], pr), _mm_storeu_ps(&im->rgbaf[o + 4 * x + 4], pg);
+                _mm_storeu_ps(&im->rgbaf[o + 4 * x + 8], pb), _mm_storeu_ps(&im->rgbaf[o + 4 * x + 12], pa);
+            }
+            _MM_TRANSPOSE4_PS(vr, vg, vb, va);
+            const __m128i q0 = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(vr, k255), half));
+            const __m128i q1 = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(vg, k255), half));
+            const __m128i q2 = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(vb, k255), half));
+            const __m128i q3 = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(va, k255), half));
+            _mm_storeu_si128((__m128i *)(void *)&im->rgba8[o + 4 * x],
+                             _mm_packus_epi16(_mm_packus_epi32(q0, q1), _mm_packus_epi32(q2, q3)));
         }
+        for (; x < w; x++) put_px(im, bg, a + 4 * x, o + 4 * (size_t)x);
+    }
 }
 
 void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h)
