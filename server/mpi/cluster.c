@@ -257,7 +257,7 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     cmd->opts.tf = NULL, cmd->opts.cancel = NULL, cmd->opts.trace = NULL, cmd->opts.on_segment = NULL;
     cmd->opts.on_segment_arg = NULL, cmd->opts.view_bounds = NULL, cmd->opts.run_sink = NULL;
     cmd->opts.run_sink_arg = NULL, cmd->opts.trace_x = cmd->opts.trace_y = -1;
-    cmd->opts.shared_faces = NULL;
+    cmd->opts.shared_faces = NULL, cmd->opts.on_rows = NULL, cmd->opts.on_rows_arg = NULL;
     cmd->opts.field = o->field >= 0 ? 0 : -1;   /* an owner's copy holds the one field */
     cmd->tf = *o->tf;
     int owner[CVR_MAX_BLOCKS];
