@@ -36,6 +36,7 @@
 #include <unistd.h>
 
 #include "httpc.h"
+#include "median.h"
 
 extern char **environ;
 
@@ -65,25 +66,12 @@ typedef struct sample {
     double rt, core, entry, trav, comp, enc;
 } sample_t;
 
-static int cmp_d(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return x < y ? -1 : x > y;
-}
-
-static double median(double *v, int n)
-{
-    if (n <= 0) return NAN;
-    qsort(v, (size_t)n, sizeof *v, cmp_d);
-    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 /* Median of one field of samples[0..n). */
 static double med_of(const sample_t *s, int n, size_t off)
 {
     double *v = malloc((size_t)n * sizeof *v);
     for (int i = 0; i < n; i++) v[i] = *(const double *)((const char *)&s[i] + off);
-    double m = median(v, n);
+    double m = bench_median(v, n);
     free(v);
     return m;
 }
@@ -375,8 +363,8 @@ int main(int argc, char **argv)
                         double sum = 0;
                         for (int f = 0; f < frames; f++) sum += ft[s][f];
                         fps[s] = frames / (sum / 1e3);
-                        med[s] = median(ft[s], frames);
-                        pm[s] = median(put[s], frames);
+                        med[s] = bench_median(ft[s], frames);
+                        pm[s] = bench_median(put[s], frames);
                     }
                     if (nsides == 2)
                         printf("%-20s %-12s %9.2f %9.2f %6.2fx   %9.2f %9.2f %6.2fx   (frames/s; frame ms = PUT "

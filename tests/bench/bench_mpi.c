@@ -28,6 +28,7 @@
 #include "cvr_mpi.h"
 #include "gen.h"
 #include "tf.h"
+#include "median.h"
 
 static long rss_kb(void)
 {
@@ -38,18 +39,6 @@ static long rss_kb(void)
         if (!strncmp(line, "VmRSS:", 6)) kb = atol(line + 6);
     if (f) fclose(f);
     return kb;
-}
-
-static int dcmp(const void *a, const void *b)
-{
-    double x = *(const double *)a, y = *(const double *)b;
-    return (x > y) - (x < y);
-}
-
-static double median(double *v, int n)
-{
-    qsort(v, (size_t)n, sizeof *v, dcmp);
-    return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
 }
 
 int main(int argc, char **argv)
@@ -172,12 +161,12 @@ int main(int argc, char **argv)
                    " runs/frame | MB exchanged/frame | largest rank's cells | RSS per rank MB (max) | RSS all ranks MB |\n"
                    "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
         printf("| %d | %d | %.1fM | %dx%d | %.1f | %.1f | %.1f | %.1f | %.1f | %.0f | %.2f | %.1fM | %.0f | %.0f |\n", N,
-               nblocks, total_cells / 1e6, W, H, median(t_total, n), median(t_render, n), median(t_exch, n),
-               median(t_comp, n), median(t_gather, n), median(runs, n), median(bytes, n) / 1e6, cmax / 1e6,
-               kbmax / 1024.0, kbsum / 1024.0);
+               nblocks, total_cells / 1e6, W, H, bench_median(t_total, n), bench_median(t_render, n),
+               bench_median(t_exch, n), bench_median(t_comp, n), bench_median(t_gather, n), bench_median(runs, n),
+               bench_median(bytes, n) / 1e6, cmax / 1e6, kbmax / 1024.0, kbsum / 1024.0);
         if (n1)
             printf("| (no MPI: cvr_render_blocks) | %d | %.1fM | %dx%d | %.1f | | | | | | | | | |\n", nblocks,
-                   total_cells / 1e6, W, H, median(t_one, n1));
+                   total_cells / 1e6, W, H, bench_median(t_one, n1));
         fflush(stdout);
     }
     for (int i = 0; i < mine.n; i++) cvr_grid_destroy(mineb[i]);

@@ -24,16 +24,7 @@ static cvr_mpi_t *M;
 static cvr_pool_t *pool;
 static int me, N;
 
-static cvr_tf_t *scene_tf(const float range[2])
-{
-    cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_init(tf);
-    double op[4] = { range[0], 0.0, range[1], 0.9 };
-    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
-    tf->unit_distance = 0.12;
-    cvr_tf_compile(tf, range, NULL);
-    return tf;
-}
+static cvr_tf_t *scene_tf(const float range[2]) { return tu_ramp_tf(range, 0.9, 0.12); }
 
 typedef struct cam_def {
     const char  *tag;

@@ -31,16 +31,7 @@ typedef struct scene {
 
 /* Cool to Warm over the field's range, opacity ramp 0 -> 0.9 with a short
  * unit distance: many rays reach early termination. */
-static cvr_tf_t *scene_tf(const float range[2])
-{
-    cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_init(tf);
-    double op[4] = { range[0], 0.0, range[1], 0.9 };
-    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
-    tf->unit_distance = 0.12;
-    cvr_tf_compile(tf, range, NULL);
-    return tf;
-}
+static cvr_tf_t *scene_tf(const float range[2]) { return tu_ramp_tf(range, 0.9, 0.12); }
 
 /* The render's style beyond the scene's defaults: field, shading,
  * surfaces (check_styled). */

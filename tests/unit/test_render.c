@@ -229,13 +229,20 @@ static void on_first(void *arg, double z0, double z1, double s0, double s1)
     if (f->n++ == 0) f->s0 = s0;
 }
 
-static void check_eye_start(void)
+/* The unit box generator's grid, n vertices along each axis. */
+static cvr_grid_t *unit_box(int n)
 {
     cvr_gen_opts_t go;
     cvr_gen_opts_init(&go);
-    go.dims[0] = go.dims[1] = go.dims[2] = 6;
+    go.dims[0] = go.dims[1] = go.dims[2] = n;
     cvr_grid_t *g;
     cvr_generate("box", &go, &g, NULL);
+    return g;
+}
+
+static void check_eye_start(void)
+{
+    cvr_grid_t *g = unit_box(6);
     cvr_tf_t *tf = malloc(sizeof *tf);
     tu_const_tf(tf, 0.01, 1);
     double worst = 0;
@@ -286,11 +293,7 @@ static void white_ramp_tf(cvr_tf_t *tf, float hi)
  * must not turn a pixel opaque. */
 static void check_ramp_to_one(void)
 {
-    cvr_gen_opts_t go;
-    cvr_gen_opts_init(&go);
-    go.dims[0] = go.dims[1] = go.dims[2] = 13;
-    cvr_grid_t *g;
-    cvr_generate("box", &go, &g, NULL);
+    cvr_grid_t *g = unit_box(13);
     cvr_camera_t cam;
     tu_cam(&cam, 2.3, 2.1, 2.6, 0.55, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
     cvr_tf_t *tf = malloc(sizeof *tf);
@@ -412,11 +415,7 @@ static int cube_chord(const double o[3], const double d[3], double eps, double *
 /* The oracles' grid: the unit box, 4^3 cells, field 1 = x over [0, 1]. */
 static cvr_grid_t *x_box(void)
 {
-    cvr_gen_opts_t go;
-    cvr_gen_opts_init(&go);
-    go.dims[0] = go.dims[1] = go.dims[2] = 5;
-    cvr_grid_t *g;
-    cvr_generate("box", &go, &g, NULL);
+    cvr_grid_t *g = unit_box(5);
     for (int64_t v = 0; v < g->n_vertices; v++) g->fields[1].values[v] = g->xyz[3 * v];
     g->fields[1].range[0] = 0, g->fields[1].range[1] = 1;
     return g;
@@ -857,11 +856,7 @@ static void check_zoom(void)
     cvr_camera_zoom(&c, 1e6);
     TU_CHECK(c.parallel_scale == 2000.0 / 1e6, "parallel zoom 1e6: scale %.17g (no clamp)", c.parallel_scale);
 
-    cvr_gen_opts_t go;
-    cvr_gen_opts_init(&go);
-    go.dims[0] = go.dims[1] = go.dims[2] = 4;
-    cvr_grid_t *g;
-    cvr_generate("box", &go, &g, NULL);
+    cvr_grid_t *g = unit_box(4);
     cvr_tf_t *tf = malloc(sizeof *tf);
     tu_const_tf(tf, 0.5, 1);
     cvr_render_opts_t o;

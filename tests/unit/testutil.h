@@ -79,6 +79,20 @@ static inline void tu_const_tf(cvr_tf_t *tf, double a, double u)
     cvr_tf_compile(tf, r, NULL);
 }
 
+/* The default colours (Cool to Warm) over range, opacity ramp 0 -> top over
+ * it, unit distance u; allocated, compiled (the scenes of the split-grid and
+ * distributed oracles). */
+static inline cvr_tf_t *tu_ramp_tf(const float range[2], double top, double u)
+{
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_init(tf);
+    double op[4] = { range[0], 0.0, range[1], top };
+    cvr_tf_set_opacity(tf, op, 2, "op", NULL);
+    tf->unit_distance = u;
+    cvr_tf_compile(tf, range, NULL);
+    return tf;
+}
+
 static inline void tu_cam(cvr_camera_t *c, double px, double py, double pz, double fx, double fy, double fz,
                           double ux, double uy, double uz, double angle, int parallel, double scale)
 {
