@@ -11,6 +11,7 @@
 #include <errno.h>
 #include <getopt.h>
 #include <limits.h>
+#include <malloc.h>
 #include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -312,6 +313,14 @@ int cvrd_cmd_serve(int argc, char **argv)
         return 2;
     }
     cvr_log_set_level((cvr_log_level_t)level);
+    /* A daemon's memory should not creep.  glibc gives each thread that
+     * allocates under contention an arena of its own (up to 8 per core), and
+     * each keeps the large blocks freed into it (images, PNG buffers,
+     * uploads: its mmap threshold rises with them) instead of giving them
+     * back: tests/bench/load had RSS 10 -> 100 MB in 90 s.  Two arenas keep
+     * that bounded (fixed mmap thresholds would too, but fault every large
+     * block in again on every render). */
+    mallopt(M_ARENA_MAX, 2);
 
     int status = 1, loopback = 0;
     char *token = NULL, *data_dir = NULL, *web_dir = NULL;

@@ -1,6 +1,7 @@
 /* load.c - cvrd under a mixed load on loopback, for a bounded time.
  *
  *   load --cvrd PATH [--seconds 60] [--clients 8] [--work DIR] [--check]
+ *        [--max-rss-growth MB]
  *
  * Starts its own cvrd (private --shm-prefix, 127.0.0.1, port 0), creates
  * the grids, then runs N client threads until the time is up.  Each thread
@@ -12,7 +13,9 @@
  * answers, and cvrd's RSS and open fds at the start and the end.
  * With --check it exits 1 unless every answer was the expected one (503
  * only for renders, the render queue's deliberate refusal), every kind
- * ran, and fds did not grow by more than 16 - the short run in the suite.
+ * ran, and fds did not grow by more than 16 - the short run in the suite;
+ * and, with --max-rss-growth, unless cvrd's RSS grew by at most MB (the
+ * suite's release build: its allocator must not hoard freed blocks).
  */
 #include <arpa/inet.h>
 #include <dirent.h>
@@ -229,16 +232,19 @@ int main(int argc, char **argv)
     const char *cvrd = NULL, *work = "load.work";
     double seconds = 60;
     int nclients = 8, check = 0;
+    long max_growth_mb = -1;
     for (int i = 1; i < argc; i++) {
         if (!strcmp(argv[i], "--cvrd") && i + 1 < argc) cvrd = argv[++i];
         else if (!strcmp(argv[i], "--seconds") && i + 1 < argc) seconds = atof(argv[++i]);
         else if (!strcmp(argv[i], "--clients") && i + 1 < argc) nclients = atoi(argv[++i]);
         else if (!strcmp(argv[i], "--work") && i + 1 < argc) work = argv[++i];
         else if (!strcmp(argv[i], "--check")) check = 1;
+        else if (!strcmp(argv[i], "--max-rss-growth") && i + 1 < argc) max_growth_mb = atol(argv[++i]);
         else cvrd = NULL, i = argc;
     }
-    if (!cvrd || seconds <= 0 || seconds > 600 || nclients < 1 || nclients > 64) {
-        fprintf(stderr, "usage: load --cvrd PATH [--seconds 1..600] [--clients 1..64] [--work DIR] [--check]\n");
+    if (!cvrd || seconds <= 0 || seconds > 600 || nclients < 1 || nclients > 64 || max_growth_mb > 100000) {
+        fprintf(stderr, "usage: load --cvrd PATH [--seconds 1..600] [--clients 1..64] [--work DIR] [--check]"
+                        " [--max-rss-growth MB]\n");
         return 2;
     }
     mkdir(work, 0755);
@@ -325,6 +331,10 @@ int main(int argc, char **argv)
     printf("cvrd: RSS %ld -> %ld KiB, fds %d -> %d; /healthz afterwards %ld\n", rss0, rss1, fds0, fds1, healthz);
     int st = httpc_daemon_stop(&d);
     int ok = unexpected == 0 && kinds_run == NKINDS && fds1 >= 0 && fds1 <= fds0 + 16 && healthz == 200 && st == 0;
+    if (max_growth_mb >= 0 && (rss0 < 0 || rss1 < 0 || rss1 - rss0 > max_growth_mb * 1024)) {
+        printf("cvrd's RSS grew by %ld KiB, more than %ld MB\n", rss1 - rss0, max_growth_mb);
+        ok = 0;
+    }
     if (check) printf("%s\n", ok ? "1 passed, 0 failed" : "0 passed, 1 failed");
     httpc_reply_free(&r);
     httpc_destroy(h);

@@ -112,9 +112,16 @@ run_target('bench-http', command : [bench_http, '--cvrd', cvrd, '--data', data_d
 # The load test (tests/bench/load.c): 8 clients, a mixed load with slow
 # clients and hang-ups, for 60 s when run by hand:
 #   build/tests/integration/load --cvrd build/server/cvrd
-# and for 8 s here, checked (every answer as expected, fds not growing).
+# and for 8 s here, checked (every answer as expected, fds not growing; in
+# a build without sanitizers, whose allocators keep memory on purpose, RSS
+# growing by at most 48 MB: glibc's per-thread arenas hoarding freed images
+# grew it by 55-61 MB in 8 s before cvrd limited them, 25-30 MB since).
 load = executable('load', '../bench/load.c',
   dependencies : [httpc_dep, m_dep, thread_dep], implicit_include_directories : false)
+load_args = ['--cvrd', cvrd, '--seconds', '8', '--work', meson.current_build_dir() / 'load.work', '--check']
+if get_option('b_sanitize') == 'none'
+  load_args += ['--max-rss-growth', '48']
+endif
 test('load', load,
-  args : ['--cvrd', cvrd, '--seconds', '8', '--work', meson.current_build_dir() / 'load.work', '--check'],
+  args : load_args,
   depends : [cvrd], suite : 'integration', env : test_env, timeout : 120, is_parallel : false)
