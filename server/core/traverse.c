@@ -23,6 +23,7 @@
 #include "bucket.h"
 #include "clip.h"
 #include "compose.h"
+#include "powf16.h"
 #include "preint.h"
 
 #if defined(__AVX2__) && defined(__FMA__)
@@ -434,9 +435,10 @@ static inline __attribute__((always_inline)) float seg_record(tile_ctx_t *tc, se
     const cvr_preint_t *pi = &rc->tf->pi;
     if (!sb) {
         /* a ray of the 16-lane walk: its segments are composited here, as
-         * cvr_compose_segs would (no shading, no sub-steps on that walk) */
+         * cvr_compose_segs would (no sub-steps on that walk) */
         __m128 C;
         const float T = cvr_pi_segment(pi, tc->qt, s0, s1, len, &C);
+        if (rc->shade) C = _mm_add_ps(_mm_mul_ps(C, _mm_set1_ps(lit)), _mm_set1_ps(spec * (1.0f - T)));
         if (acc[3] > 1.0f - rc->et) {
             float c[4];
             _mm_storeu_ps(c, C);
@@ -804,7 +806,9 @@ static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *t
  * formula as cvr_edge_eval, the same error bound), finds each lane's
  * triangle of exit orientation from the edge signs, picks that triangle's
  * corners' depth terms and scalars and interpolates exactly as cvr_interp,
- * integrates the segment's first transfer-function piece; then the
+ * with shading also the gradient there and the segment's headlight
+ * factors (lanes_shade), integrates the segment's first
+ * transfer-function piece; then the
  * segments of both groups that cross pieces are finished together in one
  * vector, and each group composites and crosses the face - all in vector
  * form.  A lane the fast test cannot
@@ -831,6 +835,7 @@ typedef struct lanes {
     v16i_t pin;                   /* transfer-function piece of sin (preint.h) */
     v16f_t zin, sin, tau, kray;
     v16f_t ar, ag, ab, aT;        /* the pixel's accumulator: premultiplied colour, transmittance */
+    v16f_t gx, gy, gz;            /* shading: the gradient where sin is (walk_t.g_in) */
     walk_t walks[NL];
 } lanes_t;
 
@@ -875,9 +880,10 @@ static void lane_fill(const cvr_rctx_t *rc, lanes_t *L, int l)
     L->prev_base.i[l] = (int32_t)w->prev_base, L->prev2_base.i[l] = (int32_t)w->prev2_base;
     L->prev_exit.i[l] = w->prev_exit, L->prev2_exit.i[l] = w->prev2_exit;
     L->zin.f[l] = w->z_in, L->sin.f[l] = w->s_in, L->tau.f[l] = w->tau, L->kray.f[l] = w->kray;
+    if (rc->shade) L->gx.f[l] = w->g_in[0], L->gy.f[l] = w->g_in[1], L->gz.f[l] = w->g_in[2];
 }
 
-static void lane_spill(lanes_t *L, int l)
+static void lane_spill(const cvr_rctx_t *rc, lanes_t *L, int l)
 {
     walk_t *w = &L->walks[l];
     w->base = L->base.i[l];
@@ -888,6 +894,7 @@ static void lane_spill(lanes_t *L, int l)
     w->prev_exit = L->prev_exit.i[l], w->prev2_exit = L->prev2_exit.i[l];
     w->z_in = w->z0 = L->zin.f[l], w->s_in = L->sin.f[l], w->tau = L->tau.f[l];
     w->acc[0] = L->ar.f[l], w->acc[1] = L->ag.f[l], w->acc[2] = L->ab.f[l], w->acc[3] = L->aT.f[l];
+    if (rc->shade) w->g_in[0] = L->gx.f[l], w->g_in[1] = L->gy.f[l], w->g_in[2] = L->gz.f[l];
 }
 
 /* Lane l's ray goes on (fill), or it is finished (its pixel gets the
@@ -918,6 +925,12 @@ typedef struct lane_consts {
     __m512i lim_i, lim_j, lim_k;     /* last cell index per axis */
     __m512i tmask[12], tpat[12];     /* edge set and exit sign pattern of each triangle */
     __m512  one_m6, tau_max;
+    /* shading: by triangle, its corners' vertex offsets (rctx.toff); the
+     * headlight; whether cvr_powf16 is libm's powf here (else the lanes
+     * call powf) */
+    __m512i tvoff[3];
+    float   light[3], ka, kd, ks, kp;
+    int     powf16;
     /* The transfer function's pieces (preint.h) by field, for 16 lookups
      * at once: with at most 64 pieces from these tables by permutes, else
      * by gathers from the pieces themselves. */
@@ -925,6 +938,34 @@ typedef struct lane_consts {
     float   pt[PF_N][64] __attribute__((aligned(64)));
     double  cum[32] __attribute__((aligned(64)));   /* pieces' cum, up to 32 pieces */
 } lane_consts_t;
+
+/* Whether cvr_powf16 gives this libm's powf bits (it is glibc's algorithm;
+ * another libm's powf would differ somewhere): checked once per process,
+ * 6 exponents (shading's default among them) x 8192 x over (0, 1]. */
+static int powf16_agrees(void)
+{
+    static _Atomic int state;   /* 0: not yet; 1: agrees; -1: does not */
+    const int st = atomic_load_explicit(&state, memory_order_relaxed);
+    if (CVR_LIKELY(st)) return st > 0;
+    static const float ys[] = { 10.0f, 1.0f, 0.5f, 2.5f, 37.3f, 128.0f };
+    int ok = 1;
+    for (size_t q = 0; q < sizeof ys / sizeof ys[0]; q++)
+        for (uint32_t b = 1; b <= 0x3f800000u - 16 * 0x1fc00u; b += 16 * 0x1fc00u) {
+            float x[NL], v[NL];
+            for (int l = 0; l < NL; l++) {
+                const uint32_t u = b + (uint32_t)l * 0x1fc00u;
+                memcpy(&x[l], &u, sizeof u);
+            }
+            __mmask16 rest;
+            _mm512_storeu_ps(v, cvr_powf16(_mm512_loadu_ps(x), ys[q], 0xffff, &rest));
+            for (int l = 0; l < NL; l++) {
+                const float p = powf(x[l], ys[q]);
+                ok &= (rest >> l & 1) || !memcmp(&p, &v[l], sizeof p);
+            }
+        }
+    atomic_store_explicit(&state, ok ? 1 : -1, memory_order_relaxed);
+    return ok;
+}
 
 static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
 {
@@ -947,6 +988,15 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
     }
     K->one_m6 = _mm512_set1_ps(1e-6f);
     K->tau_max = _mm512_set1_ps(rc->tau_max);
+    if (rc->shade) {
+        int32_t to[3][NL] = { { 0 } };
+        for (int t = 0; t < 12; t++)
+            for (int k = 0; k < 3; k++) to[k][t] = (int32_t)rc->toff[t][k];
+        for (int k = 0; k < 3; k++) K->tvoff[k] = _mm512_loadu_si512(to[k]);
+        for (int c = 0; c < 3; c++) K->light[c] = rc->light[c];
+        K->ka = rc->ka, K->kd = rc->kd, K->ks = rc->ks, K->kp = rc->kp;
+        K->powf16 = powf16_agrees();
+    }
     const cvr_preint_t *pi = &rc->tf->pi;
     K->npieces = pi->n, K->small = pi->n <= 16 ? 1 : pi->n <= 32 ? 2 : pi->n <= 64 ? 3 : 0;
     if (K->small)
@@ -1343,8 +1393,87 @@ typedef struct lane_pend {
     seg16_t   Q;
     __m512    z, s;       /* exit depth and scalar */
     __m512i   t, ib;      /* exit triangle, piece of s */
+    __m512    lit, spec;  /* shading: the segment's lighting (cvr_seg_t) */
     __mmask16 G, seg, slow;
 } lane_pend_t;
+
+/* ---- shading, 16 lanes ---------------------------------------------------
+ * crossing_grad and light_factors for the lanes in G, operation for
+ * operation: the exit crossing's gradient (the exit triangle's corners'
+ * gradients, weighted in double by the crossing's perspective-correct
+ * barycentric weights), the segment's normal as the mean of its ends'
+ * (the sum: only its direction counts), the headlight factors.  The
+ * corners' gradients are gathered: 9 per lane, one crossing a step. */
+static inline __attribute__((always_inline)) void lanes_shade(const cvr_rctx_t *rc, lanes_t *L,
+                                                              const lane_consts_t *K, __mmask16 G, __m512i t,
+                                                              const __m512i X[3], const __m512i Y[3],
+                                                              const __m512 q[3], int parallel, lane_pend_t *P)
+{
+    __m512 g[3];   /* the gradient at the exit, x y z */
+    {
+        __m512 gc[3][3];   /* corner k, component c */
+        for (int k = 0; k < 3; k++) {
+            const __m512i v = _mm512_add_epi32(L->base.v, _mm512_permutexvar_epi32(t, K->tvoff[k]));
+            const __m512i i3 = _mm512_add_epi32(v, _mm512_add_epi32(v, v));
+            for (int c = 0; c < 3; c++)
+                gc[k][c] = _mm512_mask_i32gather_ps(_mm512_setzero_ps(), G,
+                                                    _mm512_add_epi32(i3, _mm512_set1_epi32(c)), rc->grad, 4);
+        }
+        __m256 gh[2][3];
+        for (int h = 0; h < 2; h++) {
+#define HALF_PS(x) _mm512_cvtps_pd(h ? _mm512_extractf32x8_ps(x, 1) : _mm512_castps512_ps256(x))
+#define HALF_EPI(x) _mm512_cvtepi32_pd(h ? _mm512_extracti64x4_epi64(x, 1) : _mm512_castsi512_si256(x))
+            __m512d dx[3], dy[3], w[3];
+            for (int k = 0; k < 3; k++) {
+                dx[k] = HALF_EPI(_mm512_sub_epi32(X[k], L->px.v));
+                dy[k] = HALF_EPI(_mm512_sub_epi32(Y[k], L->py.v));
+            }
+            /* weight of corner k: |edge function of the opposite edge| (times its 1/depth) */
+            for (int k = 0; k < 3; k++) {
+                const int a = (k + 1) % 3, b = (k + 2) % 3;
+                w[k] = _mm512_abs_pd(_mm512_sub_pd(_mm512_mul_pd(dx[a], dy[b]), _mm512_mul_pd(dy[a], dx[b])));
+                if (!parallel) w[k] = _mm512_mul_pd(w[k], HALF_PS(q[k]));
+            }
+            __m512d sw = _mm512_add_pd(_mm512_add_pd(w[0], w[1]), w[2]);
+            const __mmask8 deg = (__mmask8)~_mm512_cmp_pd_mask(sw, _mm512_setzero_pd(), _CMP_GT_OQ);
+            for (int k = 0; k < 3; k++) w[k] = _mm512_mask_mov_pd(w[k], deg, _mm512_set1_pd(1.0));
+            sw = _mm512_mask_mov_pd(sw, deg, _mm512_set1_pd(3.0));
+            for (int c = 0; c < 3; c++) {
+                const __m512d num = _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(w[0], HALF_PS(gc[0][c])),
+                                                                _mm512_mul_pd(w[1], HALF_PS(gc[1][c]))),
+                                                  _mm512_mul_pd(w[2], HALF_PS(gc[2][c])));
+                gh[h][c] = _mm512_cvtpd_ps(_mm512_div_pd(num, sw));
+            }
+#undef HALF_PS
+#undef HALF_EPI
+        }
+        for (int c = 0; c < 3; c++) g[c] = _mm512_insertf32x8(_mm512_castps256_ps512(gh[0][c]), gh[1][c], 1);
+    }
+    const __m512 nx = _mm512_add_ps(L->gx.v, g[0]), ny = _mm512_add_ps(L->gy.v, g[1]), nz = _mm512_add_ps(L->gz.v, g[2]);
+    L->gx.v = _mm512_mask_mov_ps(L->gx.v, G, g[0]);
+    L->gy.v = _mm512_mask_mov_ps(L->gy.v, G, g[1]);
+    L->gz.v = _mm512_mask_mov_ps(L->gz.v, G, g[2]);
+    /* light_factors */
+    const __m512 n2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(nx, nx), _mm512_mul_ps(ny, ny)), _mm512_mul_ps(nz, nz));
+    const __m512 dot = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(nx, _mm512_set1_ps(K->light[0])),
+                                                   _mm512_mul_ps(ny, _mm512_set1_ps(K->light[1]))),
+                                     _mm512_mul_ps(nz, _mm512_set1_ps(K->light[2])));
+    const __m512 one = _mm512_set1_ps(1.0f);
+    __m512 nl = _mm512_mask_div_ps(one, _mm512_cmp_ps_mask(n2, _mm512_set1_ps(1e-30f), _CMP_GT_OQ),
+                                   _mm512_abs_ps(dot), _mm512_sqrt_ps(n2));
+    nl = _mm512_mask_mov_ps(nl, _mm512_cmp_ps_mask(nl, one, _CMP_GT_OQ), one);
+    P->lit = _mm512_add_ps(_mm512_set1_ps(K->ka), _mm512_mul_ps(_mm512_set1_ps(K->kd), nl));
+    __mmask16 rest = G;
+    __m512 pw = _mm512_setzero_ps();
+    if (CVR_LIKELY(K->powf16)) pw = cvr_powf16(nl, K->kp, G, &rest);
+    if (CVR_UNLIKELY(rest)) {   /* nl NaN, a zero power; or another libm */
+        v16f_t x, r;
+        x.v = nl, r.v = pw;
+        for (unsigned m = rest; m; m &= m - 1) r.f[__builtin_ctz(m)] = powf(x.f[__builtin_ctz(m)], K->kp);
+        pw = r.v;
+    }
+    P->spec = _mm512_mul_ps(_mm512_set1_ps(K->ks), pw);
+}
 
 /* The first half of a step of every active lane (act), from its gathered
  * corners C: the exit (the lanes the vector test decides, P->G; the others
@@ -1352,7 +1481,7 @@ typedef struct lane_pend {
  * length > 0, from L->sin to the exit scalar) its integral's first piece. */
 static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
                                                              const lane_corners_t *C, __mmask16 act,
-                                                             int parallel, lane_pend_t *P)
+                                                             int parallel, int shade, lane_pend_t *P)
 {
     const __mmask16 F = C->F, s0 = act & (__mmask16)~F;
     /* corners relative to the pixel centres, and the per-lane float bound
@@ -1404,6 +1533,7 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     /* (corner k of the exit triangle per lane, from the gathered corners
      * by a tree of blends on the corner number's bits) */
     __m512 q[3], sc[3], l[3] = { _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps() };
+    __m512i cx[3], cy[3];   /* shading: the corners' X, Y */
     for (int k = 0; k < 3; k++) {
         const __m512i ck = _mm512_permutexvar_epi32(t, K->tcorner[k]);
         const __mmask16 b0 = _mm512_test_epi32_mask(ck, _mm512_set1_epi32(1));
@@ -1420,6 +1550,19 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
         }
         q[k] = _mm512_mask_blend_ps(b2, x[0], x[1]);
         sc[k] = _mm512_mask_blend_ps(b2, y[0], y[1]);
+        if (shade) {
+            __m512i u[4], v[4];
+            for (int c = 0; c < 4; c++) {
+                u[c] = _mm512_mask_blend_epi32(b0, C->X[2 * c], C->X[2 * c + 1]);
+                v[c] = _mm512_mask_blend_epi32(b0, C->Y[2 * c], C->Y[2 * c + 1]);
+            }
+            for (int c = 0; c < 2; c++) {
+                u[c] = _mm512_mask_blend_epi32(b1, u[2 * c], u[2 * c + 1]);
+                v[c] = _mm512_mask_blend_epi32(b1, v[2 * c], v[2 * c + 1]);
+            }
+            cx[k] = _mm512_mask_blend_epi32(b2, u[0], u[1]);
+            cy[k] = _mm512_mask_blend_epi32(b2, v[0], v[1]);
+        }
     }
     /* the weights: |E| of the exit triangle's edges, picked per lane */
     for (int tt = 0; tt < 12; tt++) {
@@ -1452,6 +1595,7 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     const cvr_preint_t *pi = &tc->rc->tf->pi;
     P->ib = pi_next16(K, pi, L->pin.v, s, G);
     P->Q.multi = 0;
+    if (shade && G) lanes_shade(tc->rc, L, K, G, t, cx, cy, q, parallel, P);
     if (seg) segment16(K, pi, tc->qt, L->pin.v, P->ib, L->sin.v, s, len, seg, &P->Q);
     P->z = z, P->s = s, P->t = t, P->G = G, P->seg = seg;
 }
@@ -1462,8 +1606,8 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
  * Returns the masks of lanes that leave the grid (*leave, with their exit
  * depth in P->z) or are finished (*done). */
 static inline __attribute__((always_inline)) void lanes_finish(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
-                                                               const lane_pend_t *P, __mmask16 *leave,
-                                                               __mmask16 *done)
+                                                               const lane_pend_t *P, int shade,
+                                                               __mmask16 *leave, __mmask16 *done)
 {
     const cvr_rctx_t *rc = tc->rc;
     const __mmask16 G = P->G, seg = P->seg;
@@ -1473,9 +1617,14 @@ static inline __attribute__((always_inline)) void lanes_finish(tile_ctx_t *tc, l
         /* cvr_compose_segs: C += T_acc C_s, T_acc *= T_s while T_acc > 1 - early_termination */
         const __m512 aT = L->aT.v;
         const __mmask16 live = seg & _mm512_cmp_ps_mask(aT, _mm512_set1_ps(1.0f - rc->et), _CMP_GT_OQ);
-        L->ar.v = _mm512_mask_add_ps(L->ar.v, live, L->ar.v, _mm512_mul_ps(aT, P->Q.C[0]));
-        L->ag.v = _mm512_mask_add_ps(L->ag.v, live, L->ag.v, _mm512_mul_ps(aT, P->Q.C[1]));
-        L->ab.v = _mm512_mask_add_ps(L->ab.v, live, L->ab.v, _mm512_mul_ps(aT, P->Q.C[2]));
+        __m512 c[3] = { P->Q.C[0], P->Q.C[1], P->Q.C[2] };
+        if (shade) {   /* lit colour c lit + spec (1 - T), as cvr_compose_segs */
+            const __m512 sp = _mm512_mul_ps(P->spec, _mm512_sub_ps(_mm512_set1_ps(1.0f), P->Q.T));
+            for (int k = 0; k < 3; k++) c[k] = _mm512_add_ps(_mm512_mul_ps(c[k], P->lit), sp);
+        }
+        L->ar.v = _mm512_mask_add_ps(L->ar.v, live, L->ar.v, _mm512_mul_ps(aT, c[0]));
+        L->ag.v = _mm512_mask_add_ps(L->ag.v, live, L->ag.v, _mm512_mul_ps(aT, c[1]));
+        L->ab.v = _mm512_mask_add_ps(L->ab.v, live, L->ab.v, _mm512_mul_ps(aT, c[2]));
         L->aT.v = _mm512_mask_mul_ps(aT, live, aT, P->Q.T);
         L->tau.v = _mm512_mask_add_ps(L->tau.v, seg, L->tau.v, P->Q.tau);
     }
@@ -1537,7 +1686,7 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
     lanes_t *L = &g->L;
     for (unsigned m = slow; m; m &= m - 1) {
         const int l = __builtin_ctz(m);
-        lane_spill(L, l);
+        lane_spill(tc->rc, L, l);
         lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, next, x0, y0, w, npix);
     }
     if (leave) {
@@ -1545,20 +1694,23 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
         z.v = g->P.z;
         for (unsigned m = leave; m; m &= m - 1) {
             const int l = __builtin_ctz(m);
-            lane_spill(L, l);
+            lane_spill(tc->rc, L, l);
             L->walks[l].zcur = z.f[l];
             lane_next(tc, L, l, walk_enter(tc, &L->walks[l]), &g->act, next, x0, y0, w, npix);
         }
     }
     for (unsigned m = done; m; m &= m - 1) {
         const int l = __builtin_ctz(m);
-        lane_spill(L, l);
+        lane_spill(tc->rc, L, l);
         lane_next(tc, L, l, 0, &g->act, next, x0, y0, w, npix);
     }
 }
 
-/* The rays of a tile, 16 lanes at a time (see the banner above). */
-static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
+/* The rays of a tile, 16 lanes at a time (see the banner above).  shade
+ * is a constant at both calls (trace_tile_lanes): the unshaded walk
+ * carries no trace of shading. */
+static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h,
+                                                            const int shade)
 {
     const cvr_rctx_t *rc = tc->rc;
     const cvr_preint_t *pi = &rc->tf->pi;
@@ -1586,20 +1738,26 @@ static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
                 g->P.Q.multi = 0;
                 continue;
             }
-            if (parallel) lanes_step(tc, &g->L, &K, &g->C, g->act, 1, &g->P);
-            else lanes_step(tc, &g->L, &K, &g->C, g->act, 0, &g->P);
+            if (parallel) lanes_step(tc, &g->L, &K, &g->C, g->act, 1, shade, &g->P);
+            else lanes_step(tc, &g->L, &K, &g->C, g->act, 0, shade, &g->P);
         }
         if (grp[0].P.Q.multi | grp[1].P.Q.multi) segment16_rest2(&K, pi, tc->qt, &grp[0].P.Q, &grp[1].P.Q);
         for (int k = 0; k < 2; k++) {
             lane_group_t *g = &grp[k];
             if (!g->act) continue;
             __mmask16 leave, done;
-            lanes_finish(tc, &g->L, &K, &g->P, &leave, &done);
+            lanes_finish(tc, &g->L, &K, &g->P, shade, &leave, &done);
             const __mmask16 slow = g->P.slow;
             if (CVR_UNLIKELY(slow | leave | done)) lanes_events(tc, g, slow, leave, done, &next, x0, y0, w, npix);
             if (g->act) lanes_gather(rc, &g->L, g->act, &g->C);
         }
     }
+}
+
+static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
+{
+    if (tc->rc->shade) tile_lanes(tc, x0, y0, w, h, 1);
+    else tile_lanes(tc, x0, y0, w, h, 0);
 }
 #endif
 
@@ -1609,11 +1767,12 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
     tile_ctx_init(&tc, rc, ws, st);
 #if CVR_SIMD512
     /* the 16-lane walk covers the common case: no near-plane clipping, no
-     * sub-steps, no traced pixel, vertex indices within its 32-bit gathers,
-     * a single-block grid (it does not mark runs) */
+     * sub-steps, no traced pixel, vertex indices within its 32-bit gathers
+     * (shading: gradient indices, 3 a vertex), no opaque surfaces, a
+     * single-block grid (it does not mark runs) */
     const int traced = rc->trace_x >= x0 && rc->trace_x < x0 + w && rc->trace_y >= y0 && rc->trace_y < y0 + h;
-    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !rc->shade && !rc->nsurf && !traced &&
-        rc->n < ((int64_t)1 << 30) && !rc->runs) {
+    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !rc->nsurf && !traced && rc->n < ((int64_t)1 << 30) &&
+        (!rc->shade || rc->n <= INT32_MAX / 3) && !rc->runs) {
         trace_tile_lanes(&tc, x0, y0, w, h);
     } else
 #endif

@@ -10,7 +10,8 @@
  *     chord through that annulus (the seam points carry IBLANK -1, live);
  *   - no lost rays over an orbit, with the paper's transfer function;
  *   - bitwise identical images over thread counts, tile sizes, and the
- *     SIMD and scalar cell tests;
+ *     SIMD and scalar cell tests; shaded and with walls too (the 16-lane
+ *     walk against the scalar walk);
  *   - LOX Post's seam faces (jmin, jmax) are shared, so no wall; split into
  *     blocks, with the post as a wall, it renders as the one block does.
  */
@@ -294,6 +295,68 @@ static void orbit_and_paths(const char *name, const cvr_grid_t *g, const char *f
     free(tf);
 }
 
+/* Shading and walls (the faces in `walls`, a bit per face) through the
+ * 16-lane walk and the scalar walk, over threads and tiles: the same bytes. */
+static void shaded_paths(const char *name, const cvr_grid_t *g, const char *field_name, unsigned walls)
+{
+    const int field = cvr_grid_find_field(g, field_name);
+    TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
+    if (field < 0) return;
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_paper(tf, g->fields[field].range);
+    const int W = 100, H = 90;
+    int renders = 0, differ = 0;
+    for (int v = 0; v < 4; v++) {
+        cvr_camera_t cam;
+        default_cam(g, 30.0 + 95.0 * v, v == 1 ? -40 : 20, v == 3 ? 2.2 : 1.0, W, H, &cam);
+        for (int mode = 0; mode < 3; mode++) {   /* shading, walls, both */
+            cvr_render_opts_t o;
+            cvr_render_opts_init(&o);
+            o.width = W, o.height = H, o.camera = cam, o.tf = tf, o.field = field, o.keep_float = 1;
+            o.early_termination = v == 2 ? 0.95 : 1.0;
+            o.shading = (cvr_shading_t){ mode != 1, 0.1, 0.7, 0.2, v == 2 ? 100 : 10 };
+            if (mode) {
+                for (int f = 0; f < 6; f++)
+                    if (walls >> f & 1)
+                        o.surfaces[o.nsurfaces++] = (cvr_surface_t){ f, { 0.85f, 0.8f, 0.7f }, { 0, 0 },
+                                                                     { INT32_MAX, INT32_MAX }, -1 };
+            }
+            /* the reference: the 16-lane walk, two threads, tile 32 */
+            const struct { cvr_pool_t *p; int tile, scalar; } alt[] = { { pool2, 32, 1 }, { pool1, 8, 1 },
+                                                                         { pool1, 19, 0 }, { pool2, 64, 1 } };
+            cvr_image_t ref, im;
+            cvr_err_t err;
+            o.tile_size = 32, o.scalar = 0;
+            if (cvr_render(pool2, g, &o, &ref, NULL, &err)) {
+                TU_CHECK(0, "%s: render: %s", name, err.msg);
+                continue;
+            }
+            renders++;
+            for (int k = 0; k < 4; k++) {
+                o.tile_size = alt[k].tile, o.scalar = alt[k].scalar;
+                if (cvr_render(alt[k].p, g, &o, &im, NULL, &err)) {
+                    TU_CHECK(0, "%s: render: %s", name, err.msg);
+                    continue;
+                }
+                renders++;
+                const size_t n = (size_t)W * H * 4;
+                if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
+                    differ++;
+                    fprintf(stderr, "  %s view %d %s: the %s walk, tile %d, %d thread(s) differs from the 16-lane "
+                                    "walk's\n", name, v, mode == 0 ? "shaded" : mode == 1 ? "walls" : "shaded, walls",
+                            alt[k].scalar ? "scalar" : "16-lane", alt[k].tile, alt[k].p == pool1 ? 1 : 2);
+                }
+                cvr_image_free(&im);
+            }
+            cvr_image_free(&ref);
+        }
+    }
+    printf("  shaded %-10s %d renders (shading, walls, both; 4 views): 16-lane and scalar walks agree: %s\n", name,
+           renders, differ ? "NO" : "yes");
+    TU_CHECK(renders == 60 && differ == 0, "%s: %d of %d shaded / walled renders differ", name, differ, renders);
+    free(tf);
+}
+
 int main(void)
 {
     const char *dir = tu_data_dir();
@@ -322,6 +385,10 @@ int main(void)
     orbit_and_paths("loxpost", lox, "velocity_magnitude");
     orbit_and_paths("combustor", comb, "density");
     orbit_and_paths("delta", delta, "scalar");
+    printf("shading and walls, the 16-lane and the scalar walk:\n");
+    shaded_paths("bluntfin", bf, "density", 1u << 2 | 1u << 4);   /* jmin (the fin), kmin (the plate) */
+    shaded_paths("loxpost", lox, "velocity_magnitude", 1u << 0);  /* imin: the post */
+    shaded_paths("delta", delta, "scalar", 1u << 4);
     cvr_grid_destroy(bf);
     cvr_grid_destroy(lox);
     cvr_grid_destroy(comb);

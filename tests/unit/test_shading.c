@@ -8,12 +8,22 @@
  *   - surfaces on a hand-made box: the lit colour where rays reach the face
  *     (from inside, behind a volume of known opacity, and from outside),
  *     only within the given index range; bad surfaces and shading values
- *     are refused.
+ *     are refused;
+ *   - the 16-lane powf (powf16.h) gives libm's powf bits: one float in 13
+ *     of [0, 1] to the default specular power 10, a sample to other powers,
+ *     and the hard cases (where one fused operation taken apart changes
+ *     the result: found by sweeping every float);
+ *   - shaded and surfaced renders of the built-in grids give the same bytes
+ *     through the 16-lane walk and the scalar walk, over thread counts and
+ *     tile sizes (perspective and parallel, early termination on and off,
+ *     high and zero specular powers, walls entered from outside and left
+ *     from inside).
  */
 #include "gradient.h"
+#include "powf16.h"
 #include "testutil.h"
 
-static cvr_pool_t *pool;
+static cvr_pool_t *pool, *pool1;
 
 static cvr_grid_t *box(int n, double lo, double hi)
 {
@@ -206,14 +216,168 @@ static void check_surfaces(void)
     cvr_grid_destroy(g);
 }
 
+/* cvr_powf16 against powf: x from bit pattern lo to hi in steps of
+ * `stride`, 16 at a time; the lanes it leaves to powf are counted apart. */
+static void powf16_sweep(float y, uint32_t lo, uint32_t hi, uint32_t stride, uint64_t *n, uint64_t *bad,
+                         uint64_t *rest)
+{
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+    for (uint64_t b = lo; b <= hi; b += 16 * (uint64_t)stride) {
+        float x[16], v[16];
+        for (int l = 0; l < 16; l++) {
+            const uint64_t u64 = b + (uint64_t)l * stride;
+            const uint32_t u = u64 <= hi ? (uint32_t)u64 : hi;
+            memcpy(&x[l], &u, sizeof u);
+        }
+        __mmask16 r;
+        _mm512_storeu_ps(v, cvr_powf16(_mm512_loadu_ps(x), y, 0xffff, &r));
+        for (int l = 0; l < 16; l++) {
+            ++*n;
+            if (r >> l & 1) {
+                ++*rest;
+                continue;
+            }
+            const float p = powf(x[l], y);
+            if (memcmp(&p, &v[l], sizeof p) && ++*bad <= 3)
+                fprintf(stderr, "  powf16(%a, %a) = %a, powf %a\n", x[l], y, v[l], p);
+        }
+    }
+#else
+    (void)y, (void)lo, (void)hi, (void)stride, (void)n, (void)bad, (void)rest;
+#endif
+}
+
+static void check_powf16(void)
+{
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+    uint64_t n = 0, bad = 0, rest = 0;
+    /* x^10 with log2's z invc - 1 as a product and a difference */
+    static const uint32_t hard10[] = { 0x3f20f857u };
+    for (size_t q = 0; q < sizeof hard10 / sizeof hard10[0]; q++)
+        powf16_sweep(10.0f, hard10[q], hard10[q], 1, &n, &bad, &rest);
+    powf16_sweep(10.0f, 0, 0x3f800000u, 13, &n, &bad, &rest);
+    static const float ys[] = { 0.5f, 1.0f, 2.5f, 37.3f, 100.0f, 128.0f, 0.01f };
+    for (size_t q = 0; q < sizeof ys / sizeof ys[0]; q++) powf16_sweep(ys[q], 0, 0x3f800000u, 997, &n, &bad, &rest);
+    printf("  powf16: %llu x in [0, 1] against powf: %llu differ, %llu left to powf\n", (unsigned long long)n,
+           (unsigned long long)bad, (unsigned long long)rest);
+    TU_CHECK(bad == 0 && rest == 0, "powf16: %llu differ, %llu left to powf", (unsigned long long)bad,
+             (unsigned long long)rest);
+    /* beyond [0, 1] (shading never goes there): the same bits or left to powf */
+    uint64_t n2 = 0, bad2 = 0, rest2 = 0;
+    powf16_sweep(3.7f, 0x3f800000u, 0xffffffffu, 4093, &n2, &bad2, &rest2);
+    powf16_sweep(0.0f, 0, 0x3f800000u, 65537, &n2, &bad2, &rest2);
+    TU_CHECK(bad2 == 0, "powf16 beyond [0, 1]: %llu differ", (unsigned long long)bad2);
+#else
+    printf("  powf16: not built (no AVX-512)\n");
+#endif
+}
+
+/* The render of o on g by other paths - one and two threads, tile sizes,
+ * the scalar walk (o.scalar) and the 16-lane walk - against the 16-lane
+ * walk's on two threads: the number that differ in any byte. */
+static int paths_differ(const char *tag, const cvr_grid_t *g, const cvr_render_opts_t *o0)
+{
+    cvr_render_opts_t o = *o0;
+    o.keep_float = 1, o.tile_size = 32, o.scalar = 0;
+    cvr_image_t ref;
+    if (cvr_render(pool, g, &o, &ref, NULL, NULL)) {
+        TU_CHECK(0, "%s: render failed", tag);
+        return 1;
+    }
+    int covered = 0;   /* (the scene must show something) */
+    for (int p = 0; p < o.width * o.height; p++) covered += ref.rgbaf[4 * p + 3] > 0.02f;
+    TU_CHECK(covered > o.width * o.height / 20, "%s: only %d pixels covered", tag, covered);
+    const struct { cvr_pool_t *p; int tile, scalar; } alt[] = {
+        { pool, 32, 1 }, { pool1, 8, 1 }, { pool1, 19, 0 }, { pool, 64, 1 }, { pool, 256, 0 },
+    };
+    int differ = 0;
+    for (size_t k = 0; k < sizeof alt / sizeof alt[0]; k++) {
+        cvr_image_t im;
+        o.tile_size = alt[k].tile, o.scalar = alt[k].scalar;
+        if (cvr_render(alt[k].p, g, &o, &im, NULL, NULL)) {
+            TU_CHECK(0, "%s: render failed", tag);
+            differ++;
+            continue;
+        }
+        const size_t n = (size_t)o.width * o.height * 4;
+        if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
+            size_t p = 0;
+            while (p < n && !memcmp(&im.rgbaf[p & ~(size_t)3], &ref.rgbaf[p & ~(size_t)3], 4 * sizeof(float))) p += 4;
+            p /= 4;
+            fprintf(stderr, "  %s: %s walk, %d thread(s), tile %d differs from the 16-lane walk's (2 threads, "
+                            "tile 32) first at pixel %d,%d: r %a vs %a\n", tag, alt[k].scalar ? "scalar" : "16-lane",
+                    alt[k].p == pool1 ? 1 : 2, alt[k].tile, (int)(p % (size_t)o.width), (int)(p / (size_t)o.width),
+                    p < n / 4 ? im.rgbaf[4 * p] : 0.0f, p < n / 4 ? ref.rgbaf[4 * p] : 0.0f);
+            differ++;
+        }
+        cvr_image_free(&im);
+    }
+    cvr_image_free(&ref);
+    return differ;
+}
+
+static void check_walks_agree(void)
+{
+    static const char *const gens[] = { "warped_box", "concave_box", "annulus", "blunt_fin", "delta_wing" };
+    int renders = 0, differ = 0;
+    for (size_t q = 0; q < sizeof gens / sizeof gens[0]; q++) {
+        cvr_grid_t *g;
+        if (cvr_generate(gens[q], NULL, &g, NULL)) {
+            TU_CHECK(0, "generator %s", gens[q]);
+            continue;
+        }
+        const int field = 0;
+        cvr_tf_t *tf = malloc(sizeof *tf);
+        cvr_tf_paper(tf, g->fields[field].range);   /* 27 pieces, coloured */
+        for (int v = 0; v < 4; v++) {
+            cvr_render_opts_t o;
+            cvr_render_opts_init(&o);
+            o.width = 72, o.height = 60, o.tf = tf, o.field = field;
+            cvr_camera_init(&o.camera);
+            o.camera.parallel = v == 2;
+            cvr_camera_reset(&o.camera, g->bounds, (double)o.width / o.height);
+            cvr_camera_azimuth(&o.camera, 35.0 + 100.0 * v);
+            cvr_camera_elevation(&o.camera, v == 3 ? -60.0 : 20.0);
+            o.early_termination = v == 1 ? 0.9 : 1.0;
+            char tag[96];
+            /* shading alone */
+            o.shading = (cvr_shading_t){ 1, 0.1, 0.7, 0.2, 10 };
+            if (v == 1) o.shading = (cvr_shading_t){ 1, 0.3, 0.5, 0.6, 128 };   /* many underflowing powers */
+            if (v == 3) o.shading.specular_power = 0;
+            snprintf(tag, sizeof tag, "%s view %d shading", gens[q], v);
+            differ += paths_differ(tag, g, &o), renders++;
+            /* walls: left from inside and entered from outside; then shaded too */
+            o.shading.on = 0;
+            o.nsurfaces = 3;
+            o.surfaces[0] = (cvr_surface_t){ 4, { 0.8f, 0.5f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };
+            o.surfaces[1] = (cvr_surface_t){ 1, { 0.2f, 0.9f, 0.4f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };
+            o.surfaces[2] = (cvr_surface_t){ 2, { 0.6f, 0.6f, 0.9f }, { 1, 2 }, { 6, INT32_MAX }, -1 };
+            snprintf(tag, sizeof tag, "%s view %d surfaces", gens[q], v);
+            differ += paths_differ(tag, g, &o), renders++;
+            o.shading.on = 1;
+            snprintf(tag, sizeof tag, "%s view %d shading and surfaces", gens[q], v);
+            differ += paths_differ(tag, g, &o), renders++;
+        }
+        free(tf);
+        cvr_grid_destroy(g);
+    }
+    printf("  %d shaded / surfaced renders of 5 built-in grids: the scalar and 16-lane walks over threads and "
+           "tiles %s\n", renders, differ ? "DIFFER" : "agree byte for byte");
+    TU_CHECK(differ == 0, "walks: %d renders differ", differ);
+}
+
 int main(void)
 {
-    if (cvr_pool_create(2, &pool, NULL)) return 2;
+    if (cvr_pool_create(2, &pool, NULL) || cvr_pool_create(1, &pool1, NULL)) return 2;
     printf("gradients and shading:\n");
     check_linear_gradient();
     check_sphere();
     printf("opaque surfaces:\n");
     check_surfaces();
+    printf("the scalar and 16-lane walks:\n");
+    check_powf16();
+    check_walks_agree();
     cvr_pool_destroy(pool);
+    cvr_pool_destroy(pool1);
     return tu_summary("test_shading");
 }
