@@ -569,12 +569,24 @@ static void emit_surface(tile_ctx_t *tc, walk_t *w, const cvr_surface_t *sf, int
     const float n[3] = { e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0] };
     float lit, spec;
     light_factors(rc, n, &lit, &spec);
-    if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
-    cvr_seg_t *sg = w->sb->seg++;
     float c[3];
     for (int k = 0; k < 3; k++) c[k] = fminf(1.0f, sf->color[k] * lit + spec);
-    *sg = (cvr_seg_t){ c[0], c[1], -1.0f, (uint32_t)w->pix, c[2], 0.0f };
     if (w->trace) fprintf(rc->trace, "  surface (face %d): rgb %.4f %.4f %.4f\n", sf->face, c[0], c[1], c[2]);
+    if (!w->sb) {
+        /* a ray of the 16-lane walk: composited here as cvr_compose_segs
+         * would (C += T c, T = 0, unless terminated), and the pixel written
+         * at once (the ray ends; it may end inside walk_begin, whose caller
+         * then moves on to the next pixel) */
+        float *acc = w->acc;
+        if (acc[3] > 1.0f - rc->et) {
+            acc[0] = acc[0] + acc[3] * c[0], acc[1] = acc[1] + acc[3] * c[1], acc[2] = acc[2] + acc[3] * c[2];
+            acc[3] = acc[3] * 0.0f;
+        }
+        memcpy(&tc->ws->acc[4 * w->pix], acc, sizeof w->acc);
+        return;
+    }
+    if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
+    *w->sb->seg++ = (cvr_seg_t){ c[0], c[1], -1.0f, (uint32_t)w->pix, c[2], 0.0f };
     if (CVR_UNLIKELY(w->runs)) {
         run_segment(tc, w, INFINITY, z);
         run_close(tc, w, z);
@@ -816,8 +828,10 @@ static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *t
  * several exits, a ray back in the cell of two steps ago, the step bound)
  * takes one step of the scalar walk above (walk_step) and rejoins; so do
  * entries, re-entries and finished rays, which go through walk_begin /
- * walk_enter.  Every decision is the exact one and every float is computed
- * by the same operations in the same order, so the images are bit for bit
+ * walk_enter, and rays leaving the grid through an opaque surface
+ * (emit_surface, which composites it into the lane's pixel).  Every
+ * decision is the exact one and every float is computed by the same
+ * operations in the same order, so the images are bit for bit
  * those of the scalar walk; only the order in which pixels' segments
  * interleave in the (shared) segment buffer differs, which compositing,
  * per pixel, does not see. */
@@ -1690,13 +1704,24 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
         lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, next, x0, y0, w, npix);
     }
     if (leave) {
+        const cvr_rctx_t *rc = tc->rc;
         v16f_t z;
-        z.v = g->P.z;
+        v16i_t t;
+        z.v = g->P.z, t.v = g->P.t;
         for (unsigned m = leave; m; m &= m - 1) {
             const int l = __builtin_ctz(m);
-            lane_spill(tc->rc, L, l);
-            L->walks[l].zcur = z.f[l];
-            lane_next(tc, L, l, walk_enter(tc, &L->walks[l]), &g->act, next, x0, y0, w, npix);
+            walk_t *wk = &L->walks[l];
+            lane_spill(rc, L, l);
+            if (CVR_UNLIKELY(rc->nsurf)) {   /* an opaque surface ends the ray (as walk_advance) */
+                const cvr_surface_t *sf = surface_at(rc, wk->pos, t.i[l] >> 1);
+                if (sf) {
+                    emit_surface(tc, wk, sf, wk->base, t.i[l], z.f[l]);
+                    lane_next(tc, L, l, 0, &g->act, next, x0, y0, w, npix);
+                    continue;
+                }
+            }
+            wk->zcur = z.f[l];
+            lane_next(tc, L, l, walk_enter(tc, wk), &g->act, next, x0, y0, w, npix);
         }
     }
     for (unsigned m = done; m; m &= m - 1) {
@@ -1768,10 +1793,10 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
 #if CVR_SIMD512
     /* the 16-lane walk covers the common case: no near-plane clipping, no
      * sub-steps, no traced pixel, vertex indices within its 32-bit gathers
-     * (shading: gradient indices, 3 a vertex), no opaque surfaces, a
-     * single-block grid (it does not mark runs) */
+     * (shading: gradient indices, 3 a vertex), a single-block grid (it
+     * does not mark runs) */
     const int traced = rc->trace_x >= x0 && rc->trace_x < x0 + w && rc->trace_y >= y0 && rc->trace_y < y0 + h;
-    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !rc->nsurf && !traced && rc->n < ((int64_t)1 << 30) &&
+    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30) &&
         (!rc->shade || rc->n <= INT32_MAX / 3) && !rc->runs) {
         trace_tile_lanes(&tc, x0, y0, w, h);
     } else
