@@ -282,3 +282,218 @@ void cvr_blocks_shared_faces(const cvr_blocks_t *s, uint8_t *mask)
                 }
         }
 }
+
+/* ---- faces shared in part ---------------------------------------------------- */
+
+typedef struct fbox {
+    float lo[3], hi[3];
+} fbox_t;
+
+static fbox_t face_box(const face_t *F)
+{
+    fbox_t B = { { INFINITY, INFINITY, INFINITY }, { -INFINITY, -INFINITY, -INFINITY } };
+    for (int v = 0; v < F->nc; v++)
+        for (int u = 0; u < F->nb; u++) {
+            const float *p = face_xyz(F, u, v);
+            for (int c = 0; c < 3; c++) B.lo[c] = fminf(B.lo[c], p[c]), B.hi[c] = fmaxf(B.hi[c], p[c]);
+        }
+    return B;
+}
+
+static int in_box(const fbox_t *B, const float *p)
+{
+    return p[0] >= B->lo[0] && p[0] <= B->hi[0] && p[1] >= B->lo[1] && p[1] <= B->hi[1] && p[2] >= B->lo[2] &&
+           p[2] <= B->hi[2];
+}
+
+static int boxes_touch(const fbox_t *A, const fbox_t *B)
+{
+    for (int c = 0; c < 3; c++)
+        if (A->hi[c] < B->lo[c] || B->hi[c] < A->lo[c]) return 0;
+    return 1;
+}
+
+static uint64_t point_hash(const float *p)
+{
+    uint64_t x = 0x9e3779b97f4a7c15ull;
+    for (int c = 0; c < 3; c++) {
+        const float q = p[c] + 0.0f;   /* -0 as 0, as == compares */
+        uint32_t bits;
+        memcpy(&bits, &q, sizeof bits);
+        x = (x ^ bits) * 0xff51afd7ed558ccdull;
+        x ^= x >> 33;
+    }
+    return x;
+}
+
+/* Face G's vertices inside a box: position -> (u, v), the first of equal
+ * positions.  Open addressing; slot 0 empty, else 1 + u + nb v. */
+typedef struct vtab {
+    uint32_t *slot;
+    size_t    mask, n, dups;   /* vertices inside the box, those equal to an earlier one */
+    const face_t *G;
+} vtab_t;
+
+static int vtab_build(vtab_t *T, const face_t *G, const fbox_t *box)
+{
+    size_t n = 0;
+    for (int v = 0; v < G->nc; v++)
+        for (int u = 0; u < G->nb; u++) n += in_box(box, face_xyz(G, u, v));
+    size_t cap = 16;
+    while (cap < 2 * n) cap *= 2;
+    T->slot = calloc(cap, sizeof *T->slot);
+    if (!T->slot) return -1;
+    T->mask = cap - 1, T->G = G, T->n = n, T->dups = 0;
+    for (int v = 0; v < G->nc; v++)
+        for (int u = 0; u < G->nb; u++) {
+            const float *p = face_xyz(G, u, v);
+            if (!in_box(box, p)) continue;
+            for (size_t h = point_hash(p) & T->mask;; h = (h + 1) & T->mask) {
+                const uint32_t e = T->slot[h];
+                if (!e) {
+                    T->slot[h] = 1u + (uint32_t)u + (uint32_t)G->nb * (uint32_t)v;
+                    break;
+                }
+                const uint32_t k = e - 1;
+                if (same_point(face_xyz(G, (int)(k % (uint32_t)G->nb), (int)(k / (uint32_t)G->nb)), p)) {
+                    T->dups++;
+                    break;
+                }
+            }
+        }
+    return 0;
+}
+
+/* G's (u, v) at position p, or -1. */
+static int64_t vtab_find(const vtab_t *T, const float *p)
+{
+    for (size_t h = point_hash(p) & T->mask;; h = (h + 1) & T->mask) {
+        const uint32_t e = T->slot[h];
+        if (!e) return -1;
+        const uint32_t k = e - 1;
+        const int u = (int)(k % (uint32_t)T->G->nb), v = (int)(k / (uint32_t)T->G->nb);
+        if (same_point(face_xyz(T->G, u, v), p)) return (int64_t)u | (int64_t)v << 32;
+    }
+}
+
+/* Per face of a block, a bit per face cell: held by another face cell. */
+typedef struct cellbits {
+    uint8_t *bit;
+    int      nu, nv;   /* face cells */
+} cellbits_t;
+
+static int bits_get(cellbits_t *C, const face_t *F)
+{
+    if (C->bit) return 0;
+    C->nu = F->nb - 1, C->nv = F->nc - 1;
+    C->bit = calloc((size_t)C->nu * (size_t)C->nv, 1);
+    return C->bit ? 0 : -1;
+}
+
+/* The cells of F whose corners are a cell of G, vertex for vertex (not
+ * the same cell when G is F): marked in both faces' bits. */
+static int match_cells(const face_t *F, const fbox_t *BF, cellbits_t *CF, const face_t *G, const fbox_t *BG,
+                       cellbits_t *CG, int self)
+{
+    vtab_t T;
+    if (vtab_build(&T, G, BF)) return -1;
+    int rc = 0;
+    /* a cell of a face held by another cell of it needs equal positions */
+    if (T.n < 4 || (self && !T.dups)) goto out;
+    for (int v = 0; v + 1 < F->nc; v++)
+        for (int u = 0; u + 1 < F->nb; u++) {
+            const float *P[4] = { face_xyz(F, u, v), face_xyz(F, u + 1, v), face_xyz(F, u, v + 1),
+                                  face_xyz(F, u + 1, v + 1) };
+            int64_t q[4];
+            int ok = 1;
+            for (int k = 0; k < 4 && ok; k++) ok = in_box(BG, P[k]) && (q[k] = vtab_find(&T, P[k])) >= 0;
+            if (!ok) continue;
+            int gu[4], gv[4], mu = INT32_MAX, mv = INT32_MAX;
+            for (int k = 0; k < 4; k++) {
+                gu[k] = (int)(q[k] & 0xffffffff), gv[k] = (int)(q[k] >> 32);
+                mu = gu[k] < mu ? gu[k] : mu, mv = gv[k] < mv ? gv[k] : mv;
+            }
+            /* the four corners of one cell of G: within a 2 x 2 block, and
+             * F's diagonals G's (corners 0, 3 and 1, 2 differ in both) */
+            for (int k = 0; k < 4 && ok; k++) ok = gu[k] - mu <= 1 && gv[k] - mv <= 1;
+            ok = ok && mu + 1 < G->nb && mv + 1 < G->nc && gu[0] != gu[3] && gv[0] != gv[3] && gu[1] != gu[2] &&
+                 gv[1] != gv[2];
+            if (!ok || (self && mu == u && mv == v)) continue;
+            if (bits_get(CF, F) || bits_get(CG, G)) {
+                rc = -1;
+                goto out;
+            }
+            CF->bit[(size_t)v * (size_t)CF->nu + (size_t)u] = 1;
+            CG->bit[(size_t)mv * (size_t)CG->nu + (size_t)mu] = 1;
+        }
+out:
+    free(T.slot);
+    return rc;
+}
+
+/* The marked cells as rectangles, row-major greedy, up to CVR_FACE_PARTS;
+ * a face all marked is held whole. */
+static void bits_to_parts(cellbits_t *C, cvr_shared_t *sh, int f)
+{
+    size_t all = 1;
+    for (size_t i = 0; i < (size_t)C->nu * (size_t)C->nv && all; i++) all = C->bit[i];
+    if (all) {
+        sh->whole |= (uint8_t)(1u << f), sh->nparts[f] = 0;
+        return;
+    }
+    for (int v = 0; v < C->nv && sh->nparts[f] < CVR_FACE_PARTS; v++)
+        for (int u = 0; u < C->nu && sh->nparts[f] < CVR_FACE_PARTS; u++) {
+            if (!C->bit[(size_t)v * C->nu + u]) continue;
+            int u1 = u, v1 = v;
+            while (u1 + 1 < C->nu && C->bit[(size_t)v * C->nu + u1 + 1]) u1++;
+            for (int full = 1; full && v1 + 1 < C->nv;) {
+                for (int x = u; x <= u1 && full; x++) full = C->bit[(size_t)(v1 + 1) * C->nu + x];
+                if (full) v1++;
+            }
+            for (int y = v; y <= v1; y++) memset(&C->bit[(size_t)y * C->nu + u], 0, (size_t)(u1 - u + 1));
+            sh->part[f][sh->nparts[f]++] = (cvr_face_part_t){ { u, v }, { u1, v1 } };
+        }
+}
+
+int cvr_blocks_shared(const cvr_blocks_t *s, const uint8_t *want, cvr_shared_t *out)
+{
+    uint8_t mask[CVR_MAX_BLOCKS];
+    cvr_blocks_shared_faces(s, mask);
+    int need = 0;
+    for (int b = 0; b < s->n; b++) {
+        memset(&out[b], 0, sizeof out[b]);
+        out[b].whole = mask[b];
+        need |= (want ? want[b] : 0x3f) & ~mask[b] & 0x3f;
+    }
+    if (!need) return 0;
+    const int nf = 6 * s->n;
+    fbox_t *box = malloc((size_t)nf * sizeof *box);
+    cellbits_t *bits = calloc((size_t)nf, sizeof *bits);
+    int rc = box && bits ? 0 : CVR_ENOMEM;
+    for (int x = 0; !rc && x < nf; x++) {
+        const face_t F = face_of(s->b[x / 6], x % 6);
+        box[x] = face_box(&F);
+    }
+    for (int x = 0; !rc && x < nf; x++) {
+        const int b = x / 6, f = x % 6;
+        if (!((want ? want[b] : 0x3f) >> f & 1) || (mask[b] >> f & 1)) continue;
+        const face_t F = face_of(s->b[b], f);
+        if (F.nb < 2 || F.nc < 2) continue;
+        for (int y = 0; !rc && y < nf; y++) {
+            const int b2 = y / 6, f2 = y % 6;
+            if ((mask[b2] >> f2 & 1) || !boxes_touch(&box[x], &box[y])) continue;
+            const face_t G = face_of(s->b[b2], f2);
+            if (G.nb < 2 || G.nc < 2) continue;
+            if (match_cells(&F, &box[x], &bits[x], &G, &box[y], &bits[y], x == y)) rc = CVR_ENOMEM;
+        }
+    }
+    /* after every pass: a pass also marks the cells its lookups found in the
+     * other face (where equal positions within one face make the lookup one
+     * way miss a cell the other way finds) */
+    for (int x = 0; bits && x < nf; x++)
+        if (bits[x].bit && ((want ? want[x / 6] : 0x3f) >> (x % 6) & 1)) bits_to_parts(&bits[x], &out[x / 6], x % 6);
+    for (int x = 0; bits && x < nf; x++) free(bits[x].bit);
+    free(bits);
+    free(box);
+    return rc;
+}

@@ -76,9 +76,47 @@ int cvr_blocks_split(const cvr_grid_t *g, const int32_t parts[3], const char *wh
  * an O-grid seam) holds whole, vertex for vertex in some orientation
  * (positions compared exactly): split faces and block interfaces, which
  * are inside the volume.  mask[b] bit f (0..5 = imin, imax, jmin, jmax,
- * kmin, kmax) is set for such a face of block b.  A face shared only in
- * part counts as not shared.  Cost: the corner tests of every pair of
- * faces, then one pass over the vertices of each candidate pair. */
+ * kmin, kmax) is set for such a face of block b.  Cost: the corner tests
+ * of every pair of faces, then one pass over the vertices of each
+ * candidate pair.  cvr_blocks_shared also finds faces shared in part. */
 void cvr_blocks_shared_faces(const cvr_blocks_t *s, uint8_t *mask);
+
+/* Where a block's boundary is inside the volume: its faces held whole
+ * (as cvr_blocks_shared_faces) and, on the other faces, the face cells
+ * another boundary face cell holds, its four corners vertex for vertex (a
+ * patched interface where a face meets several blocks, an L- or T-shaped
+ * set of blocks, a C-grid's wake cut along one face of its own block), as
+ * up to CVR_FACE_PARTS rectangles per face: lo..hi, inclusive cell indices
+ * along the face's two axes in i, j, k order (as cvr_surface_t's ranges).
+ * Shared cells beyond the rectangles that fit count as not shared. */
+#define CVR_FACE_PARTS 4
+typedef struct cvr_face_part {
+    int32_t lo[2], hi[2];
+} cvr_face_part_t;
+typedef struct cvr_shared {
+    uint8_t         whole;      /* bit f: face f held whole */
+    uint8_t         nparts[6];  /* parts of face f (0 when whole) */
+    cvr_face_part_t part[6][CVR_FACE_PARTS];
+} cvr_shared_t;
+
+/* out[b] for each block b of s; parts are looked for on the faces in
+ * want[b] (bit f; NULL: every face), e.g. those a surface names.  Cost:
+ * cvr_blocks_shared_faces, then for each wanted face and each face whose
+ * bounding box touches it (itself included), a hash of that face's vertices
+ * inside the wanted one's box and a lookup per cell of the wanted face
+ * inside the other's box.  Returns 0, or CVR_ENOMEM (out then holds the
+ * whole faces and the parts found so far). */
+int cvr_blocks_shared(const cvr_blocks_t *s, const uint8_t *want, cvr_shared_t *out);
+
+/* Face cell (u, v) of face f is inside the volume. */
+static inline int cvr_shared_at(const cvr_shared_t *sh, int f, int u, int v)
+{
+    if (sh->whole >> f & 1) return 1;
+    for (int p = 0; p < sh->nparts[f]; p++) {
+        const cvr_face_part_t *q = &sh->part[f][p];
+        if (u >= q->lo[0] && u <= q->hi[0] && v >= q->lo[1] && v <= q->hi[1]) return 1;
+    }
+    return 0;
+}
 
 #endif

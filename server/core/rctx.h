@@ -66,7 +66,7 @@ typedef struct cvr_rctx {
     float                   *grad;         /* shading: per-vertex gradient, 3 floats (gradient.h) */
     int                      nsurf;        /* opaque boundary surfaces (render.h) */
     const cvr_surface_t     *surf;
-    uint8_t                  shared_faces; /* surfaces: bit f set, face f of this block is shared (blocks.h) */
+    cvr_shared_t             shared;       /* surfaces: where this block's boundary is shared (blocks.h) */
     int                      max_steps;
     cvr_image_t             *img;
     cvr_wstats_t            *wst;          /* per worker */

@@ -389,6 +389,17 @@ static int check_opts(const cvr_blocks_t *gs, const cvr_render_opts_t *o, cvr_er
     return 0;
 }
 
+void cvr_surfaces_want(const cvr_blocks_t *s, const cvr_render_opts_t *o, uint8_t *want)
+{
+    for (int b = 0; b < s->n; b++) {
+        const uint32_t index = s->index ? s->index[b] : (uint32_t)b;
+        want[b] = 0;
+        for (int q = 0; q < o->nsurfaces; q++)
+            if (o->surfaces[q].block < 0 || (uint32_t)o->surfaces[q].block == index)
+                want[b] |= (uint8_t)(1u << o->surfaces[q].face);
+    }
+}
+
 /* The per-block part of a render context. */
 static void block_setup(cvr_rctx_t *rc, const cvr_grid_t *g, uint32_t index)
 {
@@ -517,9 +528,24 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
     }
     for (int b = 0; b < nb; b++) R.rc[b].img = image;
     if (o->nsurfaces > 0) {   /* faces two blocks (or an O-grid seam) share are no walls */
-        uint8_t mask[CVR_MAX_BLOCKS];
-        if (!o->shared_faces) cvr_blocks_shared_faces(gs, mask);
-        for (int b = 0; b < nb; b++) R.rc[b].shared_faces = o->shared_faces ? o->shared_faces[b] : mask[b];
+        if (o->shared_faces) {
+            for (int b = 0; b < nb; b++) R.rc[b].shared = o->shared_faces[b];
+        } else {
+            uint8_t want[CVR_MAX_BLOCKS];
+            cvr_surfaces_want(gs, o, want);
+            cvr_shared_t *sh = malloc((size_t)nb * sizeof *sh);
+            if (!sh) {
+                rcode = cvr_err_set(err, CVR_ENOMEM, NULL, "out of memory (shared faces)");
+                goto done;
+            }
+            rcode = cvr_blocks_shared(gs, want, sh);
+            for (int b = 0; b < nb; b++) R.rc[b].shared = sh[b];
+            free(sh);
+            if (rcode) {
+                cvr_err_set(err, rcode, NULL, "out of memory (shared faces)");
+                goto done;
+            }
+        }
     }
 
     /* 1. project every vertex once */

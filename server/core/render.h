@@ -44,9 +44,10 @@ typedef struct cvr_shading {
 /* An opaque wall on a grid boundary face: face 0..5 = imin, imax, jmin,
  * jmax, kmin, kmax; lo/hi: inclusive cell-index ranges along the face's two
  * axes in i, j, k order (default: the whole face); block: that block's
- * face only, -1 (default) that face of every block.  A face that another
- * block face holds whole (a split face, a block interface, an O-grid seam:
- * cvr_blocks_shared_faces) is inside the volume and never a wall.  Lit
+ * face only, -1 (default) that face of every block.  Where another block
+ * face holds the face, whole or cell by cell (a split face, a block
+ * interface, an O-grid seam, a C-grid's wake cut: cvr_blocks_shared), it is
+ * inside the volume and never a wall.  Lit
  * like shading (with its coefficients, or the defaults when shading is
  * off). */
 #define CVR_MAX_SURFACES 16
@@ -88,11 +89,12 @@ typedef struct cvr_render_opts {
     const float *view_bounds;
     void       (*run_sink)(void *arg, int tile, const cvr_run_t *runs, size_t n);
     void        *run_sink_arg;
-    /* With surfaces: per block of the set, its shared faces as
-     * cvr_blocks_shared_faces gives them over the whole grid (a process
-     * holding some blocks must pass them: a face shared with a block held
-     * elsewhere is not found here); NULL: found among the blocks given. */
-    const uint8_t *shared_faces;
+    /* With surfaces: per block of the set, where its boundary is shared, as
+     * cvr_blocks_shared gives it over the whole grid for the faces the
+     * surfaces name (a process holding some blocks must pass them: a face
+     * shared with a block held elsewhere is not found here); NULL: found
+     * among the blocks given. */
+    const cvr_shared_t *shared_faces;
     /* Optional (not with run_sink): rows [y0, y1) of the image are final -
      * called on the thread that called the render, while the workers are
      * still on later tiles, in order, each row once, every row of the image
@@ -102,6 +104,10 @@ typedef struct cvr_render_opts {
     int        (*on_rows)(void *arg, const cvr_image_t *image, int y0, int y1);
     void        *on_rows_arg;
 } cvr_render_opts_t;
+
+/* want[b] for each block b of s: bit f set when a surface of o names face f
+ * of that block (the faces whose shared parts cvr_blocks_shared must find). */
+void cvr_surfaces_want(const cvr_blocks_t *s, const cvr_render_opts_t *o, uint8_t *want);
 
 typedef struct cvr_render_stats {
     double   entry_ms;        /* projection + binning + bucket building */

@@ -539,15 +539,15 @@ static void light_factors(const cvr_rctx_t *rc, const float n[3], float *lit, fl
 }
 
 /* The surface on face f of cell pos (i, j, k packed), or NULL: f must be a
- * block boundary face there that no other block face holds, the surface
- * this block's, and the cell inside the surface's ranges. */
+ * block boundary face there whose cell no other block face holds, the
+ * surface this block's, and the cell inside the surface's ranges. */
 static const cvr_surface_t *surface_at(const cvr_rctx_t *rc, uint64_t pos, int f)
 {
     const int ijk[3] = { POS_I(pos), POS_J(pos), POS_K(pos) }, n[3] = { rc->ni - 1, rc->nj - 1, rc->nk - 1 };
     const int a = f >> 1;
     if (ijk[a] != ((f & 1) ? n[a] - 1 : 0)) return NULL;   /* not on the boundary */
-    if (rc->shared_faces >> f & 1) return NULL;              /* inside the volume */
     const int b = a == 0 ? 1 : 0, c = a == 2 ? 1 : 2;
+    if (cvr_shared_at(&rc->shared, f, ijk[b], ijk[c])) return NULL;   /* inside the volume */
     for (int q = 0; q < rc->nsurf; q++) {
         const cvr_surface_t *sf = &rc->surf[q];
         if (sf->face == f && (sf->block < 0 || (uint32_t)sf->block == rc->block) && ijk[b] >= sf->lo[0] && ijk[b] <= sf->hi[0] && ijk[c] >= sf->lo[1] && ijk[c] <= sf->hi[1])

@@ -49,7 +49,6 @@ typedef struct cmd {
     uint64_t          gen[CVR_MAX_BLOCKS];        /* each block's generation on rank 0 */
     uint8_t           ship[CVR_MAX_BLOCKS];       /* 1: rank 0 sends the block to its owner now */
     uint8_t           blank[CVR_MAX_BLOCKS];      /* the block has an IBLANK mask */
-    uint8_t           shared[CVR_MAX_BLOCKS];     /* with surfaces: each block's faces shared within the whole grid */
     /* CMD_LOAD: block b is block in_file[b] of file file_of[b] (-1: not
      * read from a file) of the nfiles cvr_grid_file_t that follow. */
     uint32_t          nfiles;
@@ -89,6 +88,10 @@ struct cvr_cluster {
     int             ngone;
     uint64_t        epoch;
     cmd_t          *cmd;
+    /* with walls (surfaces): where each block's boundary is shared in the
+     * whole grid (found on rank 0, broadcast after the command), and the
+     * same of the blocks this rank renders */
+    cvr_shared_t    shared_all[CVR_MAX_BLOCKS], shared[CVR_MAX_BLOCKS];
     cvr_grid_t     *views;   /* ranks 1..: one field of a copy read from the file, per block of a frame */
     char            shm_prefix[CVR_SHM_PREFIX_MAX + 1];   /* ranks 1..: their blocks' segments ("": none) */
     /* rank 0, for GET /metrics (under table) */
@@ -187,6 +190,18 @@ static int bcast_cmd(cvr_cluster_t *c, double deadline, cvr_err_t *err)
     return cvr_mpi_wait(c->m, &rq, deadline, "the broadcast of a render", err);
 }
 
+/* With walls, a frame's command is followed by the shared faces of the
+ * grid's blocks (cvr_blocks_shared, on rank 0). */
+static int bcast_shared(cvr_cluster_t *c, double deadline, cvr_err_t *err)
+{
+    const cmd_t *cmd = c->cmd;
+    if (cmd->opts.nsurfaces <= 0) return 0;
+    MPI_Request rq;
+    int e = MPI_Ibcast(c->shared_all, (int)(cmd->nblocks * sizeof *c->shared_all), MPI_BYTE, 0, c->m->comm, &rq);
+    if (e != MPI_SUCCESS) return cvr_mpi_fail(c->m, e, "MPI_Ibcast of the shared faces", err);
+    return cvr_mpi_wait(c->m, &rq, deadline, "the broadcast of the shared faces", err);
+}
+
 /* The parts of block b that travel: positions, the field, the mask. */
 static int block_msgs(cvr_grid_t *g, int b, int field, MPI_Comm comm, int peer, int send, MPI_Request rq[3], int *nrq)
 {
@@ -268,8 +283,16 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     }
     /* a face one block shares with a block of another rank is no wall either */
     if (o->nsurfaces > 0) {
-        if (o->shared_faces) memcpy(cmd->shared, o->shared_faces, (size_t)grid->n);
-        else cvr_blocks_shared_faces(grid, cmd->shared);
+        if (o->shared_faces) {
+            memcpy(c->shared_all, o->shared_faces, (size_t)grid->n * sizeof *c->shared_all);
+        } else {
+            uint8_t want[CVR_MAX_BLOCKS];
+            cvr_surfaces_want(grid, o, want);
+            if ((rc = cvr_blocks_shared(grid, want, c->shared_all))) {
+                cvr_err_set(err, rc, "", "out of memory (shared faces)");
+                goto out;
+            }
+        }
     }
     owners(cmd, m->size, owner);
     pthread_mutex_lock(&c->table);
@@ -282,7 +305,7 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
                        h->owner != owner[b] || h->epoch < gone_at;
     }
     pthread_mutex_unlock(&c->table);
-    if ((rc = bcast_cmd(c, deadline, err))) goto out;
+    if ((rc = bcast_cmd(c, deadline, err)) || (rc = bcast_shared(c, deadline, err))) goto out;
     /* the blocks whose owners hold an older generation */
     for (int b = 0; b < grid->n; b++) {
         if (!cmd->ship[b]) continue;
@@ -306,9 +329,9 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
     cvr_grid_t *mineb[CVR_MAX_BLOCKS];
     uint32_t index[CVR_MAX_BLOCKS];
     cvr_blocks_t mine = { .b = mineb, .index = index, .nfields = grid->nfields };
-    uint8_t shared[CVR_MAX_BLOCKS];
+    cvr_shared_t *shared = c->shared;
     for (int b = 0; b < grid->n; b++)
-        if (owner[b] == 0) mineb[mine.n] = grid->b[b], shared[mine.n] = cmd->shared[b], index[mine.n++] = (uint32_t)b;
+        if (owner[b] == 0) mineb[mine.n] = grid->b[b], shared[mine.n] = c->shared_all[b], index[mine.n++] = (uint32_t)b;
     if (mine.n) cvr_blocks_update(&mine);
     cvr_render_opts_t lo = *o;
     lo.shared_faces = shared;
@@ -687,11 +710,12 @@ int cvr_cluster_serve(cvr_cluster_t *c)
         int owner[CVR_MAX_BLOCKS];
         if (cmd->nblocks < 1 || cmd->nblocks > CVR_MAX_BLOCKS) cmd->nblocks = 1;   /* cannot happen: same build */
         owners(cmd, m->size, owner);
-        if (receive_blocks(c, cmd, owner, deadline, &err)) return wait_for_the_end(c);
+        if (bcast_shared(c, deadline, &err) || receive_blocks(c, cmd, owner, deadline, &err))
+            return wait_for_the_end(c);
         cvr_grid_t *mineb[CVR_MAX_BLOCKS];
         uint32_t index[CVR_MAX_BLOCKS];
         cvr_blocks_t mine = { .b = mineb, .index = index, .nfields = cmd->field >= 0 ? 1 : 0 };
-        uint8_t shared[CVR_MAX_BLOCKS];
+        cvr_shared_t *shared = c->shared;
         int missing = 0;
         for (uint32_t b = 0; b < cmd->nblocks; b++) {
             if (owner[b] != m->rank) continue;
@@ -710,7 +734,7 @@ int cvr_cluster_serve(cvr_cluster_t *c)
                 if (cmd->field >= 0 && cmd->field < h->g->nfields) g->fields[0] = h->g->fields[cmd->field];
                 else if (cmd->field >= 0) missing = 1;
             }
-            mineb[mine.n] = g, shared[mine.n] = cmd->shared[b], index[mine.n++] = b;
+            mineb[mine.n] = g, shared[mine.n] = c->shared_all[b], index[mine.n++] = b;
         }
         if (mine.n) cvr_blocks_update(&mine);
         cvr_render_opts_t o = cmd->opts;

@@ -462,6 +462,130 @@ static void check_shared_faces(void)
     cvr_blocks_free(&s);
 }
 
+/* Block b of s, taken out of it (s keeps a NULL there). */
+static cvr_grid_t *take_block(cvr_blocks_t *s, int b)
+{
+    cvr_grid_t *g = s->b[b];
+    s->b[b] = NULL;
+    return g;
+}
+
+/* g split along i in two, the second half along j in two: an L of blocks
+ * whose first block's imax meets two blocks (a face shared in parts).  With
+ * drop_last, the third block is left out (the first's imax half shared). */
+static void l_blocks(const cvr_grid_t *g, int drop_last, cvr_blocks_t *out)
+{
+    cvr_blocks_t ab, cd;
+    cvr_err_t err;
+    TU_CHECK(cvr_blocks_split(g, (const int32_t[3]){ 2, 1, 1 }, "split", &ab, &err) == 0 &&
+                 cvr_blocks_split(ab.b[1], (const int32_t[3]){ 1, 2, 1 }, "split", &cd, &err) == 0,
+             "L split: %s", err.msg);
+    cvr_blocks_init(out);
+    cvr_blocks_add(out, take_block(&ab, 0), "a", NULL);
+    cvr_blocks_add(out, take_block(&cd, 0), "c", NULL);
+    if (!drop_last) cvr_blocks_add(out, take_block(&cd, 1), "d", NULL);
+    cvr_blocks_free(&ab);
+    cvr_blocks_free(&cd);
+}
+
+static int part_is(const cvr_shared_t *sh, int f, int p, int u0, int v0, int u1, int v1)
+{
+    const cvr_face_part_t *q = &sh->part[f][p];
+    return p < sh->nparts[f] && q->lo[0] == u0 && q->lo[1] == v0 && q->hi[0] == u1 && q->hi[1] == v1;
+}
+
+/* Faces shared in part (cvr_blocks_shared): an L of three blocks (every
+ * cell of the first's imax is held, by two blocks: shared whole), the same
+ * without its third block (half of that face: one part), a C-grid's wake
+ * cut (two cells of a face held by two other cells of the same face), a
+ * lone box (nothing); and a render of the L with walls on imax and kmin,
+ * shaded, against the unsplit grid, off ties within 1/255: the first
+ * block's imax, inside the volume, is no wall. */
+static void check_shared_parts(const scene_t *sc, const cam_def_t *cams, int ncams, int W, int H)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    go.dims[0] = 7, go.dims[1] = 5, go.dims[2] = 4;
+    cvr_grid_t *g;
+    cvr_err_t err;
+    TU_CHECK(cvr_generate("warped_box", &go, &g, &err) == 0, "warped_box 7x5x4");
+    cvr_blocks_t s;
+    cvr_shared_t sh[3];
+    l_blocks(g, 0, &s);
+    const int ci = s.b[0]->dims[0], cj = s.b[1]->dims[1];   /* vertices of a along i, of c along j */
+    TU_CHECK(cvr_blocks_shared(&s, NULL, sh) == 0, "L: cvr_blocks_shared");
+    printf("shared in part: L of blocks %dx5x4, %dx%dx4, %dx%dx4: whole %#x %#x %#x, parts %d %d %d\n", ci,
+           s.b[1]->dims[0], cj, s.b[2]->dims[0], s.b[2]->dims[1], sh[0].whole, sh[1].whole, sh[2].whole,
+           sh[0].nparts[1], sh[1].nparts[0], sh[2].nparts[0]);
+    TU_CHECK(sh[0].whole == 1 << 1 && sh[1].whole == (1 << 0 | 1 << 3) && sh[2].whole == (1 << 0 | 1 << 2),
+             "L: a's imax held by c and d together, c's imin and jmax, d's imin and jmin (whole %#x %#x %#x)",
+             sh[0].whole, sh[1].whole, sh[2].whole);
+    uint8_t mask[3];
+    cvr_blocks_shared_faces(&s, mask);
+    TU_CHECK(mask[0] == 0 && mask[1] == 1 << 3 && mask[2] == 1 << 2,
+             "L: held whole by one face: only c's jmax and d's jmin (%#x %#x %#x)", mask[0], mask[1], mask[2]);
+    const uint8_t want[3] = { 1 << 1, 0, 0 };
+    TU_CHECK(cvr_blocks_shared(&s, want, sh) == 0 && sh[0].whole == 1 << 1 && sh[1].whole == 1 << 3 &&
+                 sh[2].whole == 1 << 2,
+             "L, parts wanted on a's imax only: found there, elsewhere whole faces only (%#x %#x %#x)",
+             sh[0].whole, sh[1].whole, sh[2].whole);
+    cvr_blocks_free(&s);
+    l_blocks(g, 1, &s);
+    TU_CHECK(cvr_blocks_shared(&s, NULL, sh) == 0 && sh[0].whole == 0 && sh[0].nparts[1] == 1 &&
+                 part_is(&sh[0], 1, 0, 0, 0, cj - 2, 2) && sh[1].whole == 1 << 0,
+             "half of a's imax (j cells 0..%d, k 0..2) held by c: whole %#x, %d parts, first %d..%d x %d..%d",
+             cj - 2, sh[0].whole, sh[0].nparts[1], sh[0].part[1][0].lo[0], sh[0].part[1][0].hi[0],
+             sh[0].part[1][0].lo[1], sh[0].part[1][0].hi[1]);
+    cvr_blocks_free(&s);
+    /* a C-grid's wake: along jmin, vertices 5 and 6 are vertices 1 and 0 */
+    cvr_grid_t *c;
+    cvr_grid_create((const int32_t[3]){ 7, 3, 2 }, 0, NULL, 0, &c, NULL);
+    for (int k = 0; k < 2; k++)
+        for (int j = 0; j < 3; j++)
+            for (int i = 0; i < 7; i++) {
+                float *p = c->xyz + 3 * cvr_grid_index(c, i, j, k);
+                const int ii = j == 0 && i >= 5 ? 6 - i : i;
+                p[0] = 0.5f * ii, p[1] = 0.5f * j, p[2] = (float)k;
+            }
+    cvr_grid_update_bounds(c);
+    cvr_blocks_t one;
+    cvr_blocks_wrap(&one, c);
+    TU_CHECK(cvr_blocks_shared(&one, NULL, sh) == 0 && sh[0].whole == 0 && sh[0].nparts[2] == 2 &&
+                 part_is(&sh[0], 2, 0, 0, 0, 0, 0) && part_is(&sh[0], 2, 1, 5, 0, 5, 0),
+             "C-grid wake: jmin cells 0 and 5 held by each other (whole %#x, %d parts)", sh[0].whole,
+             sh[0].nparts[2]);
+    cvr_grid_destroy(c);
+    cvr_blocks_wrap(&one, g);
+    TU_CHECK(cvr_blocks_shared(&one, NULL, sh) == 0 && sh[0].whole == 0 &&
+                 !(sh[0].nparts[0] | sh[0].nparts[1] | sh[0].nparts[2] | sh[0].nparts[3] | sh[0].nparts[4] |
+                   sh[0].nparts[5]),
+             "a lone box shares nothing");
+    cvr_grid_destroy(g);
+
+    /* the L rendered with walls against the unsplit grid */
+    TU_CHECK(cvr_generate(sc->gen, &sc->go, &g, &err) == 0, "%s: generate", sc->tag);
+    cvr_blocks_wrap(&one, g);
+    l_blocks(g, 0, &s);
+    style = (struct style){ .field = 1, .shade = 1, .nsurf = 2 };
+    style.surf[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* kmin */
+    style.surf[1] = (cvr_surface_t){ 1, { 0.3f, 0.9f, 0.4f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* imax */
+    scene_t st = *sc;
+    char tag[48];
+    snprintf(tag, sizeof tag, "%s+walls", sc->tag);
+    st.tag = tag;
+    double wf = 0;
+    int worst = 0;
+    for (int q = 0; q < ncams; q++) {
+        /* ties: the split faces of a 2 x 2 x 1 split hold the L's (and more) */
+        const int w = compare(&st, "L", (const int32_t[3]){ 2, 2, 1 }, &one, &s, &cams[q], W, H, 0.99, &wf);
+        if (w > worst) worst = w;
+    }
+    printf("%s: an L of blocks, walls on imax and kmin: max 8-bit diff %d, max float diff %.2e\n", tag, worst, wf);
+    style = (struct style){ 0 };
+    cvr_blocks_free(&s);
+    cvr_grid_destroy(g);
+}
+
 /* ---- sets: assembly, splitting, sorting --------------------------------------- */
 
 static void check_sets(void)
@@ -592,6 +716,7 @@ int main(void)
     check_styled(&wb, box_cams, 4, W, H);
     check_styled(&an, ann_cams, 4, W, H);
     check_shared_faces();
+    check_shared_parts(&wb, box_cams, 4, W, H);
     check_apart(W, H, &ann_cams[0]);
     check_apart(W, H, &ann_cams[3]);
     check_determinism(&box_cams[3]);
