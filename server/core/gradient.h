@@ -22,4 +22,8 @@
  * count) into out[3 * v ...]. */
 void cvr_gradient_range(const cvr_grid_t *g, const float *field, int64_t first, int64_t count, float *out);
 
+/* The same, one vertex at a time (the definition; with AVX-512
+ * cvr_gradient_range takes eight at a time, the same bits). */
+void cvr_gradient_range_ref(const cvr_grid_t *g, const float *field, int64_t first, int64_t count, float *out);
+
 #endif

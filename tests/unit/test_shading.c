@@ -2,6 +2,10 @@
  *   - a field linear in physical space on a strongly warped grid has its
  *     constant gradient at every vertex (computational-space differences
  *     through the inverse Jacobian), to float tolerance;
+ *   - cvr_gradient_range (eight vertices at a time with AVX-512) gives the
+ *     bits of the one-vertex definition (cvr_gradient_range_ref) on warped,
+ *     concave, annulus and degenerate grids, in ranges that start and end
+ *     anywhere in a row;
  *   - a sphere-like field (distance from the centre, opaque inside radius
  *     0.5) under the headlight: each pixel follows ambient + diffuse cos +
  *     specular cos^p of the sphere's normal, falling off to the rim;
@@ -69,6 +73,51 @@ static void check_linear_gradient(void)
     TU_CHECK(fabs(naive - a[0]) > 10 * worst, "the test cannot tell (naive %.4g)", naive);
     free(gr);
     cvr_grid_destroy(g);
+}
+
+/* The gradient pass against its one-vertex definition, bit for bit. */
+static void check_gradient_lanes(void)
+{
+    static const struct {
+        const char *gen;
+        int         dims[3];
+    } G[] = { { "warped_box", { 37, 23, 19 } }, { "warped_box", { 3, 4, 5 } }, { "warped_box", { 2, 6, 6 } },
+              { "concave_box", { 21, 9, 12 } }, { "annulus", { 30, 11, 9 } },   { "blunt_fin", { 0, 0, 0 } } };
+    int worst = 0, grids = 0;
+    for (size_t q = 0; q < sizeof G / sizeof G[0]; q++) {
+        cvr_gen_opts_t go;
+        cvr_gen_opts_init(&go);
+        for (int a = 0; a < 3; a++)
+            if (G[q].dims[a]) go.dims[a] = G[q].dims[a];
+        cvr_grid_t *g;
+        if (cvr_generate(G[q].gen, &go, &g, NULL)) {
+            TU_CHECK(0, "generate %s", G[q].gen);
+            continue;
+        }
+        /* a vertex collapsed onto its neighbours: a singular Jacobian (0) */
+        memcpy(g->xyz + 3 * (g->dims[0] + 1), g->xyz + 3 * (g->dims[0] + 2), 3 * sizeof(float));
+        memcpy(g->xyz, g->xyz + 3, 3 * sizeof(float));
+        const int64_t n = g->n_vertices;
+        float *a = malloc((size_t)n * 3 * sizeof *a), *b = malloc((size_t)n * 3 * sizeof *b);
+        for (int f = 0; f < g->nfields; f++) {
+            cvr_gradient_range_ref(g, g->fields[f].values, 0, n, a);
+            memset(b, 0x7f, (size_t)n * 3 * sizeof *b);
+            /* in chunks of 1, 7, 29, ... vertices, as the render's jobs split them */
+            for (int64_t v = 0, c = 1; v < n; v += c, c = c * 4 + 3)
+                cvr_gradient_range(g, g->fields[f].values, v, v + c <= n ? c : n - v, b);
+            int64_t off = 0;
+            for (int64_t i = 0; i < 3 * n; i++) off += memcmp(&a[i], &b[i], sizeof a[i]) != 0;
+            if (off) printf("  %s %dx%dx%d field %d: %lld of %lld gradient components differ\n", G[q].gen, g->dims[0],
+                            g->dims[1], g->dims[2], f, (long long)off, (long long)(3 * n));
+            worst = off > worst ? (int)off : worst;
+        }
+        grids++;
+        free(a), free(b);
+        cvr_grid_destroy(g);
+    }
+    printf("  gradient pass, eight vertices at a time against one at a time: %d grids, %d components differ\n", grids,
+           worst);
+    TU_CHECK(worst == 0, "the gradient pass differs from its definition (%d components)", worst);
 }
 
 static int render(const cvr_grid_t *g, const cvr_render_opts_t *o0, cvr_image_t *im)
@@ -371,6 +420,7 @@ int main(void)
     if (cvr_pool_create(2, &pool, NULL) || cvr_pool_create(1, &pool1, NULL)) return 2;
     printf("gradients and shading:\n");
     check_linear_gradient();
+    check_gradient_lanes();
     check_sphere();
     printf("opaque surfaces:\n");
     check_surfaces();
