@@ -17,6 +17,11 @@
 #if defined(__AVX2__) && defined(__FMA__)
 #include <immintrin.h>
 #endif
+#if defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512BW__) && defined(__AVX512DQ__)
+#define RASTER16 1
+#else
+#define RASTER16 0
+#endif
 #include <stdlib.h>
 #include <string.h>
 
@@ -253,6 +258,165 @@ static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int lo
     return 0;
 }
 
+/* Room for `more` entries past ws->nent (ent and sorted grow together).
+ * Returns 0 or CVR_ENOMEM. */
+static int ent_reserve(cvr_wscratch_t *ws, size_t more)
+{
+    if (CVR_LIKELY(ws->nent + more <= ws->ent_cap)) return 0;
+    size_t cap = ws->ent_cap ? 2 * ws->ent_cap : 4096;
+    while (cap < ws->nent + more) cap *= 2;
+    cvr_bentry_t *e = realloc(ws->ent, cap * sizeof *e);
+    if (!e) return CVR_ENOMEM;
+    ws->ent = e;
+    cvr_bentry_t *s2 = realloc(ws->sorted, cap * sizeof *s2);
+    if (!s2) return CVR_ENOMEM;
+    ws->sorted = s2;
+    ws->bytes += (cap - ws->ent_cap) * 2 * sizeof *e;
+    ws->ent_cap = cap;
+    return 0;
+}
+
+#if RASTER16
+/* ---- sixteen pixels at once (AVX-512) -----------------------------------
+ * The lanes cover a block of the triangle's pixel box: 16 columns of one
+ * row, 8 of two rows or 4 of four rows, whichever takes the fewest blocks
+ * (most front triangles are a few pixels across).  Each lane does exactly
+ * the float arithmetic of cvr_edge_eval and cvr_interp (the same
+ * operations in the same order, -ffp-contract=off), with the exact int64
+ * sign where the float is unsure, so every decision, depth and scalar is
+ * the scalar path's; the hits leave as whole entries, compressed and
+ * interleaved in registers (their order in ws->ent does not matter: the
+ * buckets are sorted by pixel and then by (depth, cell, triangle)). */
+static int raster_tri16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_pvert_t *P[3], const int64_t id[3],
+                        int64_t base, int t, int xa, int xb, int ya, int yb, int x0, int y0, int w)
+{
+    const int bw = xb - xa + 1, bh = yb - ya + 1;
+    /* lane layout: 2^lw columns by 16 >> lw rows */
+    int lw = 4, best = ((bw + 15) >> 4) * bh;
+    for (int l = 3; l >= 2; l--) {
+        const int rows = 16 >> l, n = ((bw + (1 << l) - 1) >> l) * ((bh + rows - 1) / rows);
+        if (n < best) best = n, lw = l;
+    }
+    const int cols = 1 << lw, rows = 16 >> lw;
+    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const __m512i ldx = _mm512_and_si512(lane, _mm512_set1_epi32(cols - 1));
+    const __m512i ldy = _mm512_srli_epi32(lane, (unsigned)lw);
+    const int sb = rc->view.sub_bits;
+    int eu[3], ev[3], flip[3];
+    for (int e = 0; e < 3; e++) {
+        int u = e, v = (e + 1) % 3;
+        flip[e] = id[u] > id[v];
+        if (flip[e]) { const int tmp = u; u = v; v = tmp; }
+        eu[e] = u, ev[e] = v;
+    }
+    __m512i VX[3], VY[3];
+    for (int c = 0; c < 3; c++) VX[c] = _mm512_set1_epi32(P[c]->X), VY[c] = _mm512_set1_epi32(P[c]->Y);
+    const __m512 absm = _mm512_castsi512_ps(_mm512_set1_epi32(0x7fffffff));
+    const __m512 eps = _mm512_set1_ps(0x1p-20f);
+    const __m512 qa = _mm512_set1_ps(P[0]->q), qb = _mm512_set1_ps(P[1]->q), qc = _mm512_set1_ps(P[2]->q);
+    const __m512 sa = _mm512_set1_ps(P[0]->s), sbv = _mm512_set1_ps(P[1]->s), sc = _mm512_set1_ps(P[2]->s);
+    const int parallel = rc->view.parallel;
+    /* entry word 3: local | o_in << 8 | pix << 16; o_in = o2d * CVR_FACE_OUT */
+    const int o_face = CVR_FACE_OUT[t >> 1];
+    const __m512i w3p = _mm512_set1_epi32(t | (int)(uint8_t)(int8_t)o_face << 8);
+    const __m512i w3n = _mm512_set1_epi32(t | (int)(uint8_t)(int8_t)-o_face << 8);
+    const __m512i basev = _mm512_set1_epi32((int32_t)(uint32_t)base);
+    /* the hits' lanes 0..15 go to the lanes that the interleave below
+     * takes entry by entry (a 4x4 transpose of lane numbers) */
+    const __m512i tr = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
+    for (int ys = ya; ys <= yb; ys += rows)
+        for (int xs = xa; xs <= xb; xs += cols) {
+            const __m512i xv = _mm512_add_epi32(_mm512_set1_epi32(xs), ldx);
+            const __m512i yv = _mm512_add_epi32(_mm512_set1_epi32(ys), ldy);
+            const __mmask16 valid = _mm512_cmple_epi32_mask(xv, _mm512_set1_epi32(xb)) &
+                                    _mm512_cmple_epi32_mask(yv, _mm512_set1_epi32(yb));
+            const __m512i px = _mm512_slli_epi32(xv, (unsigned)sb), py = _mm512_slli_epi32(yv, (unsigned)sb);
+            __m512 E[3];
+            __mmask16 pos[3], neg[3];
+            for (int e = 0; e < 3; e++) {
+                const int u = eu[e], v = ev[e];
+                const __m512i ixu = _mm512_sub_epi32(VX[u], px), iyu = _mm512_sub_epi32(VY[u], py);
+                const __m512i ixv = _mm512_sub_epi32(VX[v], px), iyv = _mm512_sub_epi32(VY[v], py);
+                const __m512 fxu = _mm512_cvtepi32_ps(ixu), fyu = _mm512_cvtepi32_ps(iyu);
+                const __m512 fxv = _mm512_cvtepi32_ps(ixv), fyv = _mm512_cvtepi32_ps(iyv);
+                const __m512 Ee = _mm512_fmsub_ps(fxu, fyv, _mm512_mul_ps(fyu, fxv));
+                const __m512 bound = _mm512_mul_ps(
+                    _mm512_mul_ps(_mm512_add_ps(_mm512_and_ps(fxu, absm), _mm512_and_ps(fyu, absm)),
+                                  _mm512_add_ps(_mm512_and_ps(fxv, absm), _mm512_and_ps(fyv, absm))),
+                    eps);
+                __mmask16 p = _mm512_cmp_ps_mask(Ee, bound, _CMP_GT_OQ);
+                __mmask16 n = _mm512_cmp_ps_mask(Ee, _mm512_sub_ps(_mm512_setzero_ps(), bound), _CMP_LT_OQ);
+                unsigned unsure = (unsigned)(~(p | n) & valid);
+                if (CVR_UNLIKELY(unsure)) {   /* near a tie: exact */
+                    int32_t dxu[16], dyu[16], dxv[16], dyv[16];
+                    _mm512_storeu_si512(dxu, ixu), _mm512_storeu_si512(dyu, iyu);
+                    _mm512_storeu_si512(dxv, ixv), _mm512_storeu_si512(dyv, iyv);
+                    for (; unsure; unsure &= unsure - 1) {
+                        const int k = __builtin_ctz(unsure);
+                        int64_t val;
+                        const int sg = cvr_edge_sign(dxu[k], dyu[k], dxv[k], dyv[k], &val);
+                        p |= (__mmask16)((sg > 0) << k), n |= (__mmask16)((sg < 0) << k);
+                    }
+                }
+                if (flip[e]) {
+                    const __mmask16 tmp = p;
+                    p = n, n = tmp;
+                    E[e] = _mm512_sub_ps(_mm512_setzero_ps(), Ee);
+                } else {
+                    E[e] = Ee;
+                }
+                pos[e] = p, neg[e] = n;
+            }
+            const __mmask16 hitp = pos[0] & pos[1] & pos[2] & valid, hitn = neg[0] & neg[1] & neg[2] & valid;
+            const __mmask16 hits = hitp | hitn;
+            if (!hits) continue;
+            /* cvr_interp, lane by lane: corner weights |E1|, |E2|, |E0| */
+            const __m512 l0 = _mm512_and_ps(E[1], absm), l1 = _mm512_and_ps(E[2], absm), l2 = _mm512_and_ps(E[0], absm);
+            __m512 z, s;
+            if (parallel) {
+                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(l0, l1), l2));
+                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, sa), _mm512_mul_ps(l1, sbv)),
+                                                _mm512_mul_ps(l2, sc)), inv);
+                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, qa), _mm512_mul_ps(l1, qb)),
+                                                _mm512_mul_ps(l2, qc)), inv);
+            } else {
+                const __m512 w0 = _mm512_mul_ps(l0, qa), w1 = _mm512_mul_ps(l1, qb), w2 = _mm512_mul_ps(l2, qc);
+                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(w0, w1), w2));
+                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(w0, sa), _mm512_mul_ps(w1, sbv)),
+                                                _mm512_mul_ps(w2, sc)), inv);
+                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(l0, l1), l2), inv);
+            }
+            const __m512i pix = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_sub_epi32(yv, _mm512_set1_epi32(y0)),
+                                                                    _mm512_set1_epi32(w)),
+                                                 _mm512_sub_epi32(xv, _mm512_set1_epi32(x0)));
+            const __m512i w3 = _mm512_or_si512(_mm512_mask_mov_epi32(w3n, hitp, w3p), _mm512_slli_epi32(pix, 16));
+            /* compress the hits to lanes 0..n-1, then interleave
+             * (z, s, base, word 3) into 16-byte entries */
+            const int n = __builtin_popcount(hits);
+            if (ent_reserve(ws, 16)) return CVR_ENOMEM;
+            const __m512 zc = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, z));
+            const __m512 scv = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, s));
+            const __m512i wc = _mm512_permutexvar_epi32(tr, _mm512_maskz_compress_epi32(hits, w3));
+            const __m512 zs_lo = _mm512_unpacklo_ps(zc, scv), zs_hi = _mm512_unpackhi_ps(zc, scv);
+            const __m512 bw_lo = _mm512_castsi512_ps(_mm512_unpacklo_epi32(basev, wc));
+            const __m512 bw_hi = _mm512_castsi512_ps(_mm512_unpackhi_epi32(basev, wc));
+            float *out = (float *)(ws->ent + ws->nent);
+            _mm512_storeu_pd((double *)out, _mm512_unpacklo_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
+            if (n > 4)
+                _mm512_storeu_pd((double *)(out + 16),
+                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
+            if (n > 8)
+                _mm512_storeu_pd((double *)(out + 32),
+                                 _mm512_unpacklo_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
+            if (n > 12)
+                _mm512_storeu_pd((double *)(out + 48),
+                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
+            ws->nent += (size_t)n;
+        }
+    return 0;
+}
+#endif
+
 static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, int x0, int y0, int w, int h)
 {
     int64_t base = (int64_t)(ref >> 4);
@@ -275,7 +439,13 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
     tile_px_box(rc, bb, x0, y0, w, h, &xa, &xb, &ya, &yb);
     const int parallel = rc->view.parallel;
     const int64_t id[3] = { tc[0], tc[1], tc[2] };
-#if defined(__AVX2__) && defined(__FMA__)
+#if RASTER16
+    if (!clipped && !rc->scalar) {   /* (rc->scalar: the per-pixel code below, for the tests) */
+        if (xa > xb || ya > yb) return 0;
+        const cvr_pvert_t *P[3] = { a, b, c };
+        return raster_tri16(rc, ws, P, id, base, t, xa, xb, ya, yb, x0, y0, w);
+    }
+#elif defined(__AVX2__) && defined(__FMA__)
     if (!clipped && !rc->scalar) {   /* (rc->scalar: the per-pixel code below, for the tests) */
         /* Eight pixels of a row at once, with exactly the arithmetic of
          * cvr_tri_test3 (same canonical edges, same float formula, exact
