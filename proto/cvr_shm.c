@@ -277,15 +277,40 @@ static int reserve(int fd, uint64_t off, uint64_t len, char *msg, size_t msgsz)
     return fail(CVR_SHM_ESYS, msg, msgsz, "fallocate: %s", strerror(e));
 }
 
+/* The bounds of n finite vertices: each coordinate's first minimum and first
+ * maximum in vertex order (of a -0 and a 0 that tie, the first).  Why 16
+ * vertices a step, coordinate k % 3 in lane k: the compiler keeps the 48
+ * lanes in vector registers; one chain of compares per coordinate was some
+ * 14 cycles a vertex (0.14 ms of every 40k-vertex PUT).  Only a zero bound
+ * depends on the order (the sign of the first zero), so it is looked up. */
 static void bounds_of(const float *xyz, int64_t n, float b[6])
 {
-    float lo[3] = { INFINITY, INFINITY, INFINITY }, hi[3] = { -INFINITY, -INFINITY, -INFINITY };
-    for (int64_t v = 0; v < n; v++, xyz += 3)
-        for (int a = 0; a < 3; a++) {
-            lo[a] = xyz[a] < lo[a] ? xyz[a] : lo[a];
-            hi[a] = xyz[a] > hi[a] ? xyz[a] : hi[a];
+    float lo[48], hi[48];
+    for (int k = 0; k < 48; k++) lo[k] = INFINITY, hi[k] = -INFINITY;
+    int64_t v = 0;
+    for (; v + 16 <= n; v += 16)
+        for (int k = 0; k < 48; k++) {
+            const float x = xyz[3 * v + k];
+            lo[k] = x < lo[k] ? x : lo[k];
+            hi[k] = x > hi[k] ? x : hi[k];
         }
-    for (int a = 0; a < 3; a++) b[2 * a] = lo[a], b[2 * a + 1] = hi[a];
+    for (; v < n; v++)
+        for (int a = 0; a < 3; a++) {
+            const float x = xyz[3 * v + a];
+            lo[a] = x < lo[a] ? x : lo[a];
+            hi[a] = x > hi[a] ? x : hi[a];
+        }
+    for (int a = 0; a < 3; a++) {
+        float l = lo[a], h = hi[a];
+        for (int k = a + 3; k < 48; k += 3) l = lo[k] < l ? lo[k] : l, h = hi[k] > h ? hi[k] : h;
+        for (int64_t i = 0; (l == 0 || h == 0) && i < n; i++)   /* a zero bound: the first zero's sign */
+            if (xyz[3 * i + a] == 0) {
+                if (l == 0) l = xyz[3 * i + a];
+                if (h == 0) h = xyz[3 * i + a];
+                break;
+            }
+        b[2 * a] = l, b[2 * a + 1] = h;
+    }
 }
 
 static void range_of(const float *v, int64_t n, float r[2])
@@ -300,9 +325,22 @@ static void range_of(const float *v, int64_t n, float r[2])
 }
 
 /* Index of the first non-finite value, or -1. */
+/* Why blocks of 64 without a branch inside: the compiler vectorizes the
+ * test (an exponent of all ones), and only a block that has a non-finite
+ * value is searched one by one. */
 static int64_t first_nonfinite(const float *v, int64_t n)
 {
-    for (int64_t i = 0; i < n; i++)
+    int64_t i = 0;
+    for (; i + 64 <= n; i += 64) {
+        uint32_t any = 0;
+        for (int k = 0; k < 64; k++) {
+            uint32_t u;
+            memcpy(&u, v + i + k, sizeof u);
+            any |= (u & 0x7f800000u) == 0x7f800000u;
+        }
+        if (any) break;
+    }
+    for (; i < n; i++)
         if (!isfinite(v[i])) return i;
     return -1;
 }

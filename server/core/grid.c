@@ -113,7 +113,19 @@ int cvr_grid_find_field(const cvr_grid_t *g, const char *name)
 
 int cvr_all_finite(const float *v, int64_t n, int64_t *bad)
 {
-    for (int64_t i = 0; i < n; i++)
+    /* Blocks of 64 tested without a branch (the compiler vectorizes it: an
+     * exponent of all ones), only a failing block searched one by one. */
+    int64_t i = 0;
+    for (; i + 64 <= n; i += 64) {
+        uint32_t any = 0;
+        for (int k = 0; k < 64; k++) {
+            uint32_t u;
+            memcpy(&u, v + i + k, sizeof u);
+            any |= (u & 0x7f800000u) == 0x7f800000u;
+        }
+        if (any) break;
+    }
+    for (; i < n; i++)
         if (!isfinite(v[i])) {
             if (bad) *bad = i;
             return 0;
