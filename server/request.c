@@ -633,7 +633,7 @@ int cvr_request_resolve(cvr_render_request_t *r, const cvr_blocks_t *g, cvr_rend
     const float *fr = g->ranges[field];
     if (!(r->tf_compiled && r->tf_range[0] == fr[0] && r->tf_range[1] == fr[1])) {
         r->tf_compiled = 0;
-        if ((rc = cvr_tf_compile(r->tf, fr, err))) {
+        if ((rc = cvr_tf_compile_cached(r->tf, fr, err))) {
             if (err && !err->field[0]) snprintf(err->field, sizeof err->field, "transfer_function");
             return rc;
         }

@@ -6,6 +6,9 @@
 #include "tf.h"
 
 #include <math.h>
+#include <pthread.h>
+#include <stddef.h>
+#include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -271,6 +274,56 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
     if (!(bp[nbp - 1] > bp[0])) bp[0] = lo, bp[nbp++] = hi;   /* constant field: the padded span */
     tf->coarse = cvr_preint_build(&tf->pi, bp, nbp, model_eval, tf, tf->unit_distance,
                                   !tf->diverging && !tf->lab) != 0;
+    return 0;
+}
+
+/* ---- compiled transfer functions, kept -------------------------------------
+ * Why: a client streaming frames sends one transfer function with every
+ * request, and compiling it (the integrator's pieces) is some 0.08-0.1 ms
+ * of each Blunt Fin frame's serial part, before any worker starts; a copy
+ * of the 260 KB result is about a tenth of that.  TF_KEEP results, the
+ * least recently used replaced; the key is the inputs' bytes and the range
+ * (a miss where two inputs differ only in unused point slots is harmless). */
+#define TF_KEEP 4
+#define TF_IN   offsetof(cvr_tf_t, lo)   /* bytes of the inputs */
+static struct {
+    cvr_tf_t *in, *out;   /* the inputs as given, the compiled result (NULL: empty) */
+    float     range[2];
+    uint64_t  used;       /* last use, for the replacement */
+} kept[TF_KEEP];
+static uint64_t kept_clock;
+static pthread_mutex_t kept_mu = PTHREAD_MUTEX_INITIALIZER;
+
+int cvr_tf_compile_cached(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
+{
+    pthread_mutex_lock(&kept_mu);
+    for (int k = 0; k < TF_KEEP; k++)
+        if (kept[k].out && !memcmp(kept[k].range, data_range, sizeof kept[k].range) &&
+            !memcmp(kept[k].in, tf, TF_IN)) {
+            memcpy(tf, kept[k].out, sizeof *tf);
+            kept[k].used = ++kept_clock;
+            pthread_mutex_unlock(&kept_mu);
+            return 0;
+        }
+    pthread_mutex_unlock(&kept_mu);
+    cvr_tf_t *in = malloc(TF_IN);
+    if (in) memcpy(in, tf, TF_IN);
+    const int rc = cvr_tf_compile(tf, data_range, err);
+    cvr_tf_t *out = !rc && in ? malloc(sizeof *out) : NULL;
+    if (!out) {   /* failed, or no memory to keep it: compiled all the same */
+        free(in);
+        return rc;
+    }
+    memcpy(out, tf, sizeof *out);
+    pthread_mutex_lock(&kept_mu);
+    int v = 0;
+    for (int k = 1; k < TF_KEEP; k++)
+        if (kept[k].used < kept[v].used) v = k;
+    free(kept[v].in), free(kept[v].out);
+    kept[v].in = in, kept[v].out = out;
+    memcpy(kept[v].range, data_range, sizeof kept[v].range);
+    kept[v].used = ++kept_clock;
+    pthread_mutex_unlock(&kept_mu);
     return 0;
 }
 

@@ -32,7 +32,7 @@ typedef struct cvr_tf {
     double range[2];
     int    preset_range;                   /* rgb came from a preset: rescale to data range */
     double unit_distance;                  /* > 0, default 1 */
-    /* compiled */
+    /* compiled (the members above are the inputs: cvr_tf_compile_cached) */
     double lo, hi;                         /* span of the points */
     int    coarse;                         /* too many pieces for the error bound (see preint.h) */
     cvr_preint_t pi;                       /* the segment integrator */
@@ -58,6 +58,13 @@ int cvr_tf_set_opacity(cvr_tf_t *tf, const double *pts, int n, const char *field
  * (used for presets without an explicit range and for the default opacity
  * ramp).  Returns 0 or CVR_ETF. */
 int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err);
+
+/* cvr_tf_compile, remembering the last few results process-wide (thread
+ * safe): the same inputs (every member before `lo`, byte for byte) and
+ * data_range again give a copy of the kept result, the very bytes
+ * cvr_tf_compile would write.  For the daemon, whose clients send the same
+ * transfer function with every frame.  Returns 0 or CVR_ETF (nothing kept). */
+int cvr_tf_compile_cached(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err);
 
 /* The paper's kind of transfer function (Hong & Kaufman's figures, `cvrd
  * bench`): green at range[0] to red at range[1], opacity ramp 0 -> 0.5 over

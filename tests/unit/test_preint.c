@@ -231,6 +231,37 @@ static void check_colour_bar(void)
     TU_CHECK(worst_rgb > 4.0 / 255, "a bar from RGBPoints in RGB would differ visibly (%.1f/255)", 255 * worst_rgb);
 }
 
+/* cvr_tf_compile_cached gives the bytes of cvr_tf_compile: presets at two
+ * ranges, with and without opacity points, each three times running (kept
+ * ones found again), more of them than are kept (the oldest replaced), and
+ * the same opacity points but one value. */
+static void check_compile_cached(void)
+{
+    const char *const *names = cvr_tf_preset_names();
+    cvr_tf_t *a = malloc(sizeof *a), *b = malloc(sizeof *b);
+    int differ = 0, cases = 0;
+    for (int p = 0; names[p] && p < 6; p++)
+        for (int r = 0; r < 2; r++)
+            for (int pass = 0; pass < 3; pass++) {
+                const float range[2] = { r ? -2.5f : 0.1926f, r ? 7.0f : 4.9775f };
+                cvr_tf_init(a);
+                cvr_tf_set_preset(a, names[p], NULL);
+                if (p % 2) {
+                    const double op[6] = { range[0], 0.0, 0.5 * (range[0] + range[1]), pass == 2 ? 0.3 : 0.2, range[1], 0.6 };
+                    cvr_tf_set_opacity(a, op, 3, "opacity_points", NULL);
+                }
+                memcpy(b, a, sizeof *a);
+                TU_CHECK(cvr_tf_compile(a, range, NULL) == 0 && cvr_tf_compile_cached(b, range, NULL) == 0,
+                         "%s: compiles", names[p]);
+                differ += memcmp(a, b, sizeof *a) != 0;
+                cases++;
+            }
+    free(a);
+    free(b);
+    printf("  cached compile: %d of %d transfer functions differ from a fresh compile\n", differ, cases);
+    TU_CHECK(differ == 0 && cases > 12, "cached compile: %d of %d differ", differ, cases);
+}
+
 int main(void)
 {
     printf("pre-integration (preint.h):\n");
@@ -238,5 +269,6 @@ int main(void)
     check_segments();
     check_opaque();
     check_colour_bar();
+    check_compile_cached();
     return tu_summary("test_preint");
 }
