@@ -30,7 +30,6 @@ typedef struct batch {
     cvr_job_fn          fn;
     void               *ctx;
     int                 njobs, next, done, running, max_workers, canceled;
-    int                 watch_every;   /* cvr_pool_run_watch: wake the caller every this many jobs (0: never) */
     const atomic_int   *cancel;
     double              worked;     /* worker time of its finished jobs (ms) */
     double              run_since;  /* sum of the start times of its running jobs (ms) */
@@ -168,10 +167,8 @@ static void *worker_main(void *arg)
             const int linger = b->worked < SHORT_MS && others_pending(p, b);
             pthread_cond_signal(&b->cv);
             if (linger) timed_wait(&p->work_cv, &p->mu, LINGER_MS);
-        } else {
-            if (b->watch_every && b->done % b->watch_every == 0)
-                pthread_cond_signal(&b->cv);   /* (b lives until done == njobs) */
-            if (b->running < b->max_workers && b->next < b->njobs) pthread_cond_signal(&p->work_cv);
+        } else if (b->running < b->max_workers && b->next < b->njobs) {
+            pthread_cond_signal(&p->work_cv);
         }
     }
     pthread_mutex_unlock(&p->mu);
@@ -267,15 +264,8 @@ int cvr_pool_size(const cvr_pool_t *p) { return p->nthreads; }
 int cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
                  const atomic_int *cancel)
 {
-    return cvr_pool_run_watch(p, fn, ctx, njobs, max_workers, cancel, NULL, NULL, 0);
-}
-
-int cvr_pool_run_watch(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
-                       const atomic_int *cancel, void (*watch)(void *arg), void *watch_arg, int every)
-{
     if (njobs <= 0) return 0;
     batch_t b = { .fn = fn, .ctx = ctx, .njobs = njobs, .cancel = cancel,
-                  .watch_every = watch ? (every > 0 ? every : 1) : 0,
                   .max_workers = (max_workers <= 0 || max_workers > p->nthreads) ? p->nthreads
                                                                                  : max_workers };
     cond_init(&b.cv);
@@ -292,17 +282,9 @@ int cvr_pool_run_watch(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int m
     pthread_cond_broadcast(&p->work_cv);
     /* With a cancel flag, look at it every 10 ms as well: when every worker
      * is busy elsewhere, no worker would notice it for this batch. */
-    int seen = 0;   /* jobs done when watch last ran */
     while (b.done < b.njobs) {
         if (cancel && atomic_load_explicit(cancel, memory_order_relaxed) && b.next < b.njobs) cancel_rest(&b);
         if (b.done == b.njobs) break;
-        if (watch && b.done != seen && !b.canceled) {   /* the caller's own work, without the lock */
-            seen = b.done;
-            pthread_mutex_unlock(&p->mu);
-            watch(watch_arg);
-            pthread_mutex_lock(&p->mu);
-            continue;
-        }
         if (!cancel) pthread_cond_wait(&b.cv, &p->mu);
         else timed_wait(&b.cv, &p->mu, 10);
     }

@@ -35,16 +35,6 @@ int  cvr_pool_size(const cvr_pool_t *p);
 int  cvr_pool_run(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
                   const atomic_int *cancel);
 
-/* cvr_pool_run, and while it waits the caller runs watch(watch_arg) (on its
- * own thread, without the pool's lock) when jobs have finished since the
- * last call - woken after every `every` jobs (<= 0: 1): work that overlaps
- * the batch, such as encoding the part of an image whose tiles are done.
- * Why not after every job: each wake-up is a futex call and a context
- * switch, some 1% of a small render at one a tile.  Not called once the
- * batch is cancelled, nor after its last job. */
-int  cvr_pool_run_watch(cvr_pool_t *p, cvr_job_fn fn, void *ctx, int njobs, int max_workers,
-                        const atomic_int *cancel, void (*watch)(void *arg), void *watch_arg, int every);
-
 /* The pool's spare buffer, for a render's big per-frame array (the
  * projected vertices: 16 bytes a vertex, 268 MB for 16.7M vertices).  Why:
  * a fresh allocation that size is fresh pages every frame, and their faults

@@ -109,10 +109,11 @@ typedef struct render {
     int           nbin;
     const cvr_render_opts_t *o;
     /* opts->on_rows: per row of tiles, its tiles finished (a worker adds
-     * one, releasing the tile's pixels); the first row not yet handed on,
-     * and whether on_rows asked for no more. */
+     * one, releasing the tile's pixels); who hands rows on now (rows_busy,
+     * a try-lock), the first row not yet handed on, and whether on_rows
+     * asked for no more (both written only under rows_busy). */
     atomic_int   *row_tiles;
-    int           row_next, rows_stop;
+    atomic_int    rows_busy, row_next, rows_stop;
 } render_t;
 
 static void project_job(void *ctx, int job, int worker)
@@ -140,6 +141,44 @@ static void bin_job(void *ctx, int job, int worker)
 {
     render_t *R = ctx;
     cvr_bin_job(&R->rc[R->bin_block[job]], R->bin_local[job], worker);
+}
+
+/* ---- rows handed on as they are finished (opts->on_rows) ---------------- */
+/* Is the first row not yet handed on finished (all its tiles)? */
+static int row_ready(render_t *R)
+{
+    const cvr_rctx_t *rc = &R->rc[0];
+    const int r = atomic_load(&R->row_next);
+    return r < rc->ty && !atomic_load(&R->rows_stop) && atomic_load(&R->row_tiles[r]) == rc->tx;
+}
+
+/* Hands every row of tiles whose tiles are all finished to opts->on_rows,
+ * in order, unless another thread is doing so (it then takes these rows
+ * too: whoever lets go of rows_busy looks again).  Called by the worker
+ * that finished a row's last tile, and by the render once the tiles are
+ * done.  Why on the workers rather than on the waiting caller's thread: the
+ * caller woken for each row was a third thread on the workers' cores; it
+ * got the CPU late, and at the end of a Blunt Fin frame 4-6 of its 16 rows
+ * of tiles were still to encode, after the last tile. */
+static void rows_ready(render_t *R)
+{
+    const cvr_rctx_t *rc = &R->rc[0];
+    while (row_ready(R)) {
+        if (atomic_exchange(&R->rows_busy, 1)) return;   /* the holder looks again when it lets go */
+        while (row_ready(R)) {
+            const int r = atomic_load_explicit(&R->row_next, memory_order_relaxed);
+            const int y0 = r * rc->ts, y1 = y0 + rc->ts < rc->view.height ? y0 + rc->ts : rc->view.height;
+            atomic_store_explicit(&R->row_next, r + 1, memory_order_relaxed);
+            if (R->o->on_rows(R->o->on_rows_arg, rc->img, y0, y1)) atomic_store(&R->rows_stop, 1);
+        }
+        atomic_store(&R->rows_busy, 0);
+    }
+}
+
+/* A tile of row `row` is finished: its pixels are final. */
+static void tile_done(render_t *R, const cvr_rctx_t *rc, int row)
+{
+    if (atomic_fetch_add(&R->row_tiles[row], 1) + 1 == rc->tx && !cvr_rctx_canceled(rc)) rows_ready(R);
 }
 
 /* The tile's pixel rectangle. */
@@ -196,7 +235,7 @@ static void tile_job(void *ctx, int tile, int worker)
     cvr_compose_tile(rc, ws, x0, y0, w, h);
     st->t_comp += cvr_now_ms() - t2;
     st->scratch = ws->bytes;
-    if (R->row_tiles) atomic_fetch_add_explicit(&R->row_tiles[tile / rc->tx], 1, memory_order_release);
+    if (R->row_tiles) tile_done(R, rc, tile / rc->tx);
 }
 
 /* A tile of a multi-block grid: every block's runs, sorted and merged. */
@@ -237,25 +276,10 @@ static void tile_job_blocks(void *ctx, int tile, int worker)
         acc_clear(ws, npix);
         cvr_runs_merge(ws->runs_sorted, ws->pix_start, npix, 1.0f - rc0->et, ws->acc);
         cvr_compose_tile(rc0, ws, x0, y0, w, h);
-        if (R->row_tiles) atomic_fetch_add_explicit(&R->row_tiles[tile / rc0->tx], 1, memory_order_release);
+        if (R->row_tiles) tile_done(R, rc0, tile / rc0->tx);
     }
     st->t_comp += cvr_now_ms() - t;
     st->scratch = ws->bytes;
-}
-
-/* The pool's watch during the tile batch, on the caller's thread: hands
- * every row of tiles whose tiles are all finished to opts->on_rows, in
- * order (and, called once the batch is over, the rest). */
-static void rows_ready(void *ctx)
-{
-    render_t *R = ctx;
-    const cvr_rctx_t *rc = &R->rc[0];
-    while (R->row_next < rc->ty && !R->rows_stop &&
-           atomic_load_explicit(&R->row_tiles[R->row_next], memory_order_acquire) == rc->tx) {
-        const int y0 = R->row_next * rc->ts, y1 = y0 + rc->ts < rc->view.height ? y0 + rc->ts : rc->view.height;
-        R->row_next++;
-        if (R->o->on_rows(R->o->on_rows_arg, rc->img, y0, y1)) R->rows_stop = 1;
-    }
 }
 
 /* ---- the bin work list ------------------------------------------------------- */
@@ -597,14 +621,13 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
                     rc.view.z_near, R.rc[b].need_clip, rc.view.f);
 
     /* 3. tiles: buckets, traversal, compositing (per block: runs, merged) */
-    rcode = cvr_pool_run_watch(pool, rc.runs ? tile_job_blocks : tile_job, &R, rc.ntiles, workers, o->cancel,
-                               R.row_tiles ? rows_ready : NULL, &R, rc.tx);   /* about a row of tiles a look */
+    rcode = cvr_pool_run(pool, rc.runs ? tile_job_blocks : tile_job, &R, rc.ntiles, workers, o->cancel);
     if (rcode || cvr_rctx_canceled(&rc)) goto canceled;   /* (tiles stop part-way when cancelled) */
     if (R.rc[0].fail) {
         rcode = cvr_err_set(err, CVR_ENOMEM, "", "out of memory in a tile job");
         goto done;
     }
-    if (R.row_tiles) rows_ready(&R);   /* the rows finished after the last look */
+    if (R.row_tiles) rows_ready(&R);   /* (every row is handed on by now, unless on_rows said stop) */
 
     if (stats) {
         memset(stats, 0, sizeof *stats);

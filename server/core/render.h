@@ -96,11 +96,12 @@ typedef struct cvr_render_opts {
      * among the blocks given. */
     const cvr_shared_t *shared_faces;
     /* Optional (not with run_sink): rows [y0, y1) of the image are final -
-     * called on the thread that called the render, while the workers are
-     * still on later tiles, in order, each row once, every row of the image
-     * before a render returns 0 (none after a failure).  For encoding the
-     * image while it is being rendered.  A non-zero return: no more calls
-     * (the render goes on). */
+     * called on the render's worker that finished their last tile (or on
+     * the thread that called the render), one call at a time, while other
+     * workers are still on later tiles, in order, each row once, every row
+     * of the image before a render returns 0 (none after a failure).  For
+     * encoding the image while it is being rendered.  A non-zero return:
+     * no more calls (the render goes on). */
     int        (*on_rows)(void *arg, const cvr_image_t *image, int y0, int y1);
     void        *on_rows_arg;
 } cvr_render_opts_t;
