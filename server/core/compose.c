@@ -181,6 +181,52 @@ static void put_tile(cvr_image_t *im, const float bgp[4], const float *accs, int
         const float *a = &accs[4 * (size_t)y * w];
         const size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)x0);
         int x = 0;
+#if defined(__AVX512F__) && defined(__AVX512BW__)
+        /* Sixteen pixels at a time (8-bit out only): four registers of four
+         * pixels transposed within their 128-bit lanes, so lane L of the
+         * channel vectors holds pixels L, 4+L, 8+L, 12+L; the same
+         * operations as below, lane by lane; transposed back, packed, and
+         * the pixels put in order by one permute.  Half the instructions of
+         * the four-pixel form for a 32-pixel tile row. */
+        if (!im->rgbaf) {
+            const __m512 one16 = _mm512_set1_ps(1.0f), zero16 = _mm512_setzero_ps();
+            const __m512 k25516 = _mm512_set1_ps(255.0f), half16 = _mm512_set1_ps(0.5f);
+            const __m512 br = _mm512_set1_ps(bgp[0]), bgv = _mm512_set1_ps(bgp[1]), bb = _mm512_set1_ps(bgp[2]),
+                         ba = _mm512_set1_ps(bgp[3]);
+            const __m512i order = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
+            for (; x + 16 <= w; x += 16) {
+                const float *p = a + 4 * x;
+                const __m512 z0 = _mm512_loadu_ps(p), z1 = _mm512_loadu_ps(p + 16), z2 = _mm512_loadu_ps(p + 32),
+                             z3 = _mm512_loadu_ps(p + 48);
+#define TRANSPOSE4_LANES(r0, r1, r2, r3, o0, o1, o2, o3)                                                       \
+    do {                                                                                                      \
+        const __m512d t0 = _mm512_castps_pd(_mm512_unpacklo_ps(r0, r1)), t1 = _mm512_castps_pd(_mm512_unpacklo_ps(r2, r3)); \
+        const __m512d t2 = _mm512_castps_pd(_mm512_unpackhi_ps(r0, r1)), t3 = _mm512_castps_pd(_mm512_unpackhi_ps(r2, r3)); \
+        o0 = _mm512_castpd_ps(_mm512_unpacklo_pd(t0, t1)), o1 = _mm512_castpd_ps(_mm512_unpackhi_pd(t0, t1));   \
+        o2 = _mm512_castpd_ps(_mm512_unpacklo_pd(t2, t3)), o3 = _mm512_castpd_ps(_mm512_unpackhi_pd(t2, t3));   \
+    } while (0)
+                __m512 R, G, B, T;
+                TRANSPOSE4_LANES(z0, z1, z2, z3, R, G, B, T);
+                const __m512 pr = _mm512_add_ps(R, _mm512_mul_ps(T, br)), pg = _mm512_add_ps(G, _mm512_mul_ps(T, bgv));
+                const __m512 pb = _mm512_add_ps(B, _mm512_mul_ps(T, bb));
+                const __m512 pa = _mm512_add_ps(_mm512_sub_ps(one16, T), _mm512_mul_ps(T, ba));
+                const __m512 inv = _mm512_maskz_div_ps(_mm512_cmp_ps_mask(pa, zero16, _CMP_GT_OS), one16, pa);
+                const __m512 vr = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(pr, inv), zero16), one16);
+                const __m512 vg = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(pg, inv), zero16), one16);
+                const __m512 vb = _mm512_min_ps(_mm512_max_ps(_mm512_mul_ps(pb, inv), zero16), one16);
+                const __m512 va = _mm512_min_ps(_mm512_max_ps(pa, zero16), one16);
+                __m512 u0, u1, u2, u3;
+                TRANSPOSE4_LANES(vr, vg, vb, va, u0, u1, u2, u3);
+#undef TRANSPOSE4_LANES
+                const __m512i q0 = _mm512_cvttps_epi32(_mm512_add_ps(_mm512_mul_ps(u0, k25516), half16));
+                const __m512i q1 = _mm512_cvttps_epi32(_mm512_add_ps(_mm512_mul_ps(u1, k25516), half16));
+                const __m512i q2 = _mm512_cvttps_epi32(_mm512_add_ps(_mm512_mul_ps(u2, k25516), half16));
+                const __m512i q3 = _mm512_cvttps_epi32(_mm512_add_ps(_mm512_mul_ps(u3, k25516), half16));
+                const __m512i b8 = _mm512_packus_epi16(_mm512_packus_epi32(q0, q1), _mm512_packus_epi32(q2, q3));
+                _mm512_storeu_si512((void *)&im->rgba8[o + 4 * x], _mm512_permutexvar_epi32(order, b8));
+            }
+        }
+#endif
         for (; x + 4 <= w; x += 4) {
             __m128 R = _mm_loadu_ps(a + 4 * x), G = _mm_loadu_ps(a + 4 * x + 4), B = _mm_loadu_ps(a + 4 * x + 8),
                    T = _mm_loadu_ps(a + 4 * x + 12);

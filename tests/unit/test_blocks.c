@@ -325,6 +325,51 @@ static void check_apart(int W, int H, const cam_def_t *cd)
     cvr_blocks_free(&all);
 }
 
+/* The pixels out (cvr_runs_write_tile, as a render writes its tiles): every
+ * pixel of random accumulators over tile widths 1..40 - the 16-pixel, the
+ * 4-pixel and the one-pixel forms, with and without the float image - is
+ * the straight 8-bit colour of the one-pixel formula, written out here in
+ * scalar floats (the same operations; -ffp-contract=off). */
+static void check_pixels_out(void)
+{
+    const float bgs[2][4] = { { 0.1f, 0.2f, 0.3f, 1.0f }, { 0.7f, 0.05f, 0.9f, 0.35f } };
+    uint32_t seed = 12345;
+    int bad = 0, n = 0;
+    for (int keep = 0; keep < 2; keep++)
+        for (int w = 1; w <= 40; w++) {
+            const int h = 24, W = w + 5, x0 = 5;
+            cvr_image_t im;
+            cvr_image_init(&im, W, h, keep, NULL);
+            float *acc = malloc((size_t)w * h * 4 * sizeof *acc);
+            for (int q = 0; q < 4 * w * h; q++) {
+                seed = seed * 1664525u + 1013904223u;
+                const float u = (float)(seed >> 8) / 16777216.0f;   /* [0, 1) */
+                acc[q] = (q % 4 == 3) ? (seed & 7) == 0 ? 1.0f : (seed & 7) == 1 ? 0.0f : u : u * 1.2f - 0.1f;
+            }
+            const float *bgp = bgs[w % 2];
+            float bg[4];
+            for (int i = 0; i < 3; i++) bg[i] = bgp[i] * bgp[3];
+            bg[3] = bgp[3];
+            cvr_runs_write_tile(&im, bgp, acc, x0, 0, w, h);
+            for (int q = 0; q < w * h; q++, n++) {
+                const float *a = acc + 4 * q, T = a[3];
+                float pre[4] = { a[0] + T * bg[0], a[1] + T * bg[1], a[2] + T * bg[2], (1.0f - T) + T * bg[3] };
+                const float inv = pre[3] > 0 ? 1.0f / pre[3] : 0.0f;
+                const uint8_t *px = &im.rgba8[4 * ((size_t)(q / w) * W + x0 + q % w)];
+                for (int c = 0; c < 4; c++) {
+                    float v = c < 3 ? pre[c] * inv : pre[c];
+                    v = v < 0 ? 0 : v > 1 ? 1 : v;
+                    if (px[c] != (uint8_t)(int)(v * 255.0f + 0.5f)) bad++;
+                }
+            }
+            free(acc);
+            cvr_image_free(&im);
+        }
+    printf("  pixels out: %d channel values of %d pixels (tile widths 1..40, with and without the float image) "
+           "off the one-pixel formula\n", bad, n);
+    TU_CHECK(bad == 0, "pixels out: %d channel values off the one-pixel formula", bad);
+}
+
 /* A multi-block image is the same for any thread count and tile size. */
 static void check_determinism(const cam_def_t *cd)
 {
@@ -722,6 +767,7 @@ int main(void)
     check_determinism(&box_cams[3]);
     check_sets();
     check_sort();
+    check_pixels_out();
     cvr_pool_destroy(pool1);
     cvr_pool_destroy(pool2);
     return tu_summary("test_blocks");
