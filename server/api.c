@@ -855,8 +855,8 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     cvr_png_stream_t *enc = NULL;
     memset(&img, 0, sizeof img);
     memset(&st, 0, sizeof st);
-    /* Encoding overlaps the render: this thread would only wait for the
-     * tiles otherwise (RENDERING.md, "PNG encoding"). */
+    /* Encoding overlaps the render: the worker that finishes a row of
+     * tiles hands its rows to the stream (RENDERING.md, "PNG encoding"). */
     if (!rc) rc = cvr_png_stream_begin(opts.width, opts.height, r->png_compression, &enc, &e);
     if (!rc) {
         opts.cancel = &req->cancel;
