@@ -239,25 +239,6 @@ void cvr_bin_job(void *ctx, int job, int worker)
 
 /* ---- per-tile buckets ---------------------------------------------------- */
 
-static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int local, int o_in, int pix)
-{
-    if (CVR_UNLIKELY(ws->nent == ws->ent_cap)) {
-        size_t cap = ws->ent_cap ? 2 * ws->ent_cap : 4096;
-        cvr_bentry_t *e = realloc(ws->ent, cap * sizeof *e);
-        if (!e) return CVR_ENOMEM;
-        ws->ent = e;
-        cvr_bentry_t *s2 = realloc(ws->sorted, cap * sizeof *s2);
-        if (!s2) return CVR_ENOMEM;
-        ws->sorted = s2;
-        ws->bytes += (cap - ws->ent_cap) * 2 * sizeof *e;
-        ws->ent_cap = cap;
-    }
-    cvr_bentry_t *e = &ws->ent[ws->nent++];
-    e->z = z, e->s = s, e->base = (uint32_t)base, e->local = (uint8_t)local, e->o_in = (int8_t)o_in;
-    e->pix = (uint16_t)pix;
-    return 0;
-}
-
 /* Room for `more` entries past ws->nent (ent and sorted grow together).
  * Returns 0 or CVR_ENOMEM. */
 static int ent_reserve(cvr_wscratch_t *ws, size_t more)
@@ -273,6 +254,15 @@ static int ent_reserve(cvr_wscratch_t *ws, size_t more)
     ws->sorted = s2;
     ws->bytes += (cap - ws->ent_cap) * 2 * sizeof *e;
     ws->ent_cap = cap;
+    return 0;
+}
+
+static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int local, int o_in, int pix)
+{
+    if (CVR_UNLIKELY(ws->nent == ws->ent_cap) && ent_reserve(ws, 1)) return CVR_ENOMEM;
+    cvr_bentry_t *e = &ws->ent[ws->nent++];
+    e->z = z, e->s = s, e->base = (uint32_t)base, e->local = (uint8_t)local, e->o_in = (int8_t)o_in;
+    e->pix = (uint16_t)pix;
     return 0;
 }
 
