@@ -856,9 +856,8 @@ typedef struct lanes {
 #define LB(b) { 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), \
                1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b) }
 /* bit b in every lane (memory operands, not 18 registers) */
-static const int32_t LANE_BIT[18][NL] __attribute__((aligned(64))) = {
-    LB(0), LB(1), LB(2), LB(3), LB(4), LB(5), LB(6), LB(7), LB(8), LB(9), LB(10), LB(11), LB(12), LB(13), LB(14),
-    LB(15), LB(16), LB(17),
+static const int32_t LANE_BIT[12][NL] __attribute__((aligned(64))) = {
+    LB(0), LB(1), LB(2), LB(3), LB(4), LB(5), LB(6), LB(7), LB(8), LB(9), LB(10), LB(11),
 };
 #undef LB
 static const int32_t EVEN32[NL] __attribute__((aligned(64))) = { 0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30 };
@@ -1510,32 +1509,44 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     for (int w = 4; w > 0; w >>= 1)
         for (int c = 0; c < w; c++) n1[c] = _mm512_max_ps(n1[c], n1[c + w]);
     const __m512 S = _mm512_mul_ps(_mm512_mul_ps(n1[0], n1[0]), _mm512_set1_ps(0x1p-20f));
-    /* the 18 edge functions: signs into epos (bit e), the smallest |E| */
+    /* the 18 edge functions and the smallest |E|; lanes entered with o_in
+     * = -1 negate their x first, which negates every E exactly (rounding
+     * is symmetric) and so flips o2d: their exits then have the signs of
+     * the others' */
     /* (E lives in memory: the weights below read three of the 18 per
      * lane with masked loads; registers hold the corners meanwhile) */
+    const __mmask16 oneg = _mm512_test_epi32_mask(L->oneg.v, L->oneg.v);
+    for (int c = 0; c < 8; c++) fx[c] = _mm512_mask_xor_ps(fx[c], oneg, fx[c], _mm512_set1_ps(-0.0f));
     float E[18][NL] __attribute__((aligned(64)));
-    __m512i ep3[3] = { _mm512_setzero_si512(), _mm512_setzero_si512(), _mm512_setzero_si512() };
+    __m512 Ev[18];
     __m512 em3[3] = { _mm512_set1_ps(INFINITY), _mm512_set1_ps(INFINITY), _mm512_set1_ps(INFINITY) };
     for (int e = 0; e < 18; e++) {
         const int a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
-        const __m512 Ee = _mm512_fmsub_ps(fx[a], fy[b], _mm512_mul_ps(fy[a], fx[b]));
-        _mm512_store_ps(E[e], Ee);
-        em3[e % 3] = _mm512_range_ps(em3[e % 3], Ee, 0x0a);   /* min(|.|, |.|) */
-        ep3[e % 3] = _mm512_mask_or_epi32(ep3[e % 3], _mm512_cmp_ps_mask(Ee, _mm512_setzero_ps(), _CMP_GT_OQ),
-                                          ep3[e % 3], _mm512_load_si512(LANE_BIT[e]));
+        Ev[e] = _mm512_fmsub_ps(fx[a], fy[b], _mm512_mul_ps(fy[a], fx[b]));
+        _mm512_store_ps(E[e], Ev[e]);
+        em3[e % 3] = _mm512_range_ps(em3[e % 3], Ev[e], 0x0a);   /* min(|.|, |.|) */
     }
     const __m512 emin = _mm512_range_ps(_mm512_range_ps(em3[0], em3[1], 0x0a), em3[2], 0x0a);
     const __mmask16 unsure = _mm512_cmp_ps_mask(emin, S, _CMP_LE_OQ);
-    const __m512i epos = _mm512_ternarylogic_epi32(ep3[0], ep3[1], ep3[2], 0xfe);   /* a | b | c */
     /* triangles of exit orientation, less the entry: exactly one is the
-     * common case */
-    const __m512i ep = _mm512_xor_si512(epos, L->oneg.v);
+     * common case.  A triangle is hit when its three edges have the signs
+     * of its exit pattern (CVR_TRI_EPOS, CVR_TRI_OUTWARD): one ternary
+     * logic of the three E on their sign bits, whose truth table is 0 only
+     * at the wanted signs (a lane whose E may be 0 is unsure, so the sign
+     * bit is the sign); the tables' derivation is checked by the images
+     * matching the scalar walk's (test_render). */
     __m512i hw2[2] = { _mm512_setzero_si512(), _mm512_setzero_si512() };
-    for (int t = 0; t < 12; t++) {
-        const __m512i d = _mm512_ternarylogic_epi32(ep, K->tmask[t], K->tpat[t], 0x6a);   /* (a & b) ^ c */
-        hw2[t & 1] = _mm512_mask_or_epi32(hw2[t & 1], _mm512_testn_epi32_mask(d, d), hw2[t & 1],
-                                          _mm512_load_si512(LANE_BIT[t]));
-    }
+#define TRI_HIT(t, imm)                                                                                          \
+    do {                                                                                                         \
+        const __m512i d = _mm512_ternarylogic_epi32(_mm512_castps_si512(Ev[CVR_TRI_EDGE[t][0]]),                 \
+                                                    _mm512_castps_si512(Ev[CVR_TRI_EDGE[t][1]]),                 \
+                                                    _mm512_castps_si512(Ev[CVR_TRI_EDGE[t][2]]), imm);           \
+        hw2[t & 1] = _mm512_mask_or_epi32(hw2[t & 1], _mm512_cmpge_epi32_mask(d, _mm512_setzero_si512()),       \
+                                          hw2[t & 1], _mm512_load_si512(LANE_BIT[t]));                           \
+    } while (0)
+    TRI_HIT(0, 0xfd); TRI_HIT(1, 0xf7); TRI_HIT(2, 0xbf); TRI_HIT(3, 0xef); TRI_HIT(4, 0xbf); TRI_HIT(5, 0xef);
+    TRI_HIT(6, 0xfd); TRI_HIT(7, 0xf7); TRI_HIT(8, 0xfd); TRI_HIT(9, 0xf7); TRI_HIT(10, 0xbf); TRI_HIT(11, 0xef);
+#undef TRI_HIT
     __m512i hw = _mm512_or_si512(hw2[0], hw2[1]);
     hw = _mm512_andnot_si512(_mm512_sllv_epi32(_mm512_set1_epi32(1), L->entry.v), hw);
     const __mmask16 one = _mm512_test_epi32_mask(hw, hw) &
