@@ -947,7 +947,7 @@ typedef struct lane_consts {
     /* The transfer function's pieces (preint.h) by field, for 16 lookups
      * at once: with at most 64 pieces from these tables by permutes, else
      * by gathers from the pieces themselves. */
-    int     npieces, small;   /* small: 1 up to 16 pieces, 2 up to 32, 3 up to 64, else 0 */
+    int     npieces, small;   /* small: 1 up to 32 pieces, 2 up to 64, else 0 */
     float   pt[PF_N][64] __attribute__((aligned(64)));
     double  cum[32] __attribute__((aligned(64)));   /* pieces' cum, up to 32 pieces */
 } lane_consts_t;
@@ -1011,7 +1011,7 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
         K->powf16 = powf16_agrees();
     }
     const cvr_preint_t *pi = &rc->tf->pi;
-    K->npieces = pi->n, K->small = pi->n <= 16 ? 1 : pi->n <= 32 ? 2 : pi->n <= 64 ? 3 : 0;
+    K->npieces = pi->n, K->small = pi->n <= 32 ? 1 : pi->n <= 64 ? 2 : 0;
     if (K->small)
         for (int i = 0; i < 64; i++) {
             const cvr_pi_piece_t *pc = &pi->piece[i < pi->n ? i : pi->n - 1];
@@ -1036,9 +1036,10 @@ static inline __attribute__((always_inline)) __m512 pf_get(const lane_consts_t *
 {
     if (CVR_LIKELY(K->small)) {
         const float *t = K->pt[f];
-        /* one permute for up to 32 pieces (most transfer functions) */
-        if (K->small == 1) return _mm512_permutexvar_ps(idx, _mm512_load_ps(t));
-        if (K->small == 2) return _mm512_permutex2var_ps(_mm512_load_ps(t), idx, _mm512_load_ps(t + 16));
+        /* one permute for up to 32 pieces (most transfer functions; one
+         * case for up to 16 too: fewer branches in the step, the same
+         * element) */
+        if (CVR_LIKELY(K->small == 1)) return _mm512_permutex2var_ps(_mm512_load_ps(t), idx, _mm512_load_ps(t + 16));
         const __m512 lo = _mm512_permutex2var_ps(_mm512_load_ps(t), idx, _mm512_load_ps(t + 16));
         const __m512 hi = _mm512_permutex2var_ps(_mm512_load_ps(t + 32), idx, _mm512_load_ps(t + 48));
         return _mm512_mask_blend_ps(_mm512_test_epi32_mask(idx, _mm512_set1_epi32(32)), lo, hi);
@@ -1056,9 +1057,8 @@ static inline __attribute__((always_inline)) __m512 pf_get(const lane_consts_t *
 static inline __attribute__((always_inline)) __m512d cum_get(const lane_consts_t *K, const cvr_preint_t *pi,
                                                              __m512i idx, __mmask8 m)
 {
-    if (CVR_LIKELY(K->small == 1 || K->small == 2)) {
+    if (CVR_LIKELY(K->small == 1)) {
         const __m512d lo = _mm512_permutex2var_pd(_mm512_load_pd(K->cum), idx, _mm512_load_pd(K->cum + 8));
-        if (K->small == 1) return lo;
         const __m512d hi = _mm512_permutex2var_pd(_mm512_load_pd(K->cum + 16), idx, _mm512_load_pd(K->cum + 24));
         return _mm512_mask_blend_pd(_mm512_test_epi64_mask(idx, _mm512_set1_epi64(16)), lo, hi);
     }
