@@ -1513,17 +1513,13 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
      * = -1 negate their x first, which negates every E exactly (rounding
      * is symmetric) and so flips o2d: their exits then have the signs of
      * the others' */
-    /* (E lives in memory: the weights below read three of the 18 per
-     * lane with masked loads; registers hold the corners meanwhile) */
     const __mmask16 oneg = _mm512_test_epi32_mask(L->oneg.v, L->oneg.v);
     for (int c = 0; c < 8; c++) fx[c] = _mm512_mask_xor_ps(fx[c], oneg, fx[c], _mm512_set1_ps(-0.0f));
-    float E[18][NL] __attribute__((aligned(64)));
     __m512 Ev[18];
     __m512 em3[3] = { _mm512_set1_ps(INFINITY), _mm512_set1_ps(INFINITY), _mm512_set1_ps(INFINITY) };
     for (int e = 0; e < 18; e++) {
         const int a = CVR_EDGE[e][0], b = CVR_EDGE[e][1];
         Ev[e] = _mm512_fmsub_ps(fx[a], fy[b], _mm512_mul_ps(fy[a], fx[b]));
-        _mm512_store_ps(E[e], Ev[e]);
         em3[e % 3] = _mm512_range_ps(em3[e % 3], Ev[e], 0x0a);   /* min(|.|, |.|) */
     }
     const __m512 emin = _mm512_range_ps(_mm512_range_ps(em3[0], em3[1], 0x0a), em3[2], 0x0a);
@@ -1589,13 +1585,21 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
             cy[k] = _mm512_mask_blend_epi32(b2, v[0], v[1]);
         }
     }
-    /* the weights: |E| of the exit triangle's edges, picked per lane */
-    for (int tt = 0; tt < 12; tt++) {
-        const __mmask16 mt = _mm512_test_epi32_mask(hw, _mm512_load_si512(LANE_BIT[tt]));
-        const uint8_t *te = CVR_TRI_EDGE[tt];
-        l[0] = _mm512_mask_load_ps(l[0], mt, E[te[1]]);
-        l[1] = _mm512_mask_load_ps(l[1], mt, E[te[2]]);
-        l[2] = _mm512_mask_load_ps(l[2], mt, E[te[0]]);
+    /* the weights: |E| of the exit triangle's edges, picked per lane by a
+     * tree of blends on the bits of t (11 a weight, and E never goes to
+     * memory: fewer operations than 12 masked loads a weight from it) */
+    {
+        const __mmask16 t0 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(1)), t1 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(2));
+        const __mmask16 t2 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(4)), t3 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(8));
+        for (int k = 0; k < 3; k++) {
+            const int kk = (k + 1) % 3;
+            __m512 x[6];
+            for (int c = 0; c < 6; c++)
+                x[c] = _mm512_mask_blend_ps(t0, Ev[CVR_TRI_EDGE[2 * c][kk]], Ev[CVR_TRI_EDGE[2 * c + 1][kk]]);
+            for (int c = 0; c < 3; c++) x[c] = _mm512_mask_blend_ps(t1, x[2 * c], x[2 * c + 1]);
+            x[0] = _mm512_mask_blend_ps(t2, x[0], x[1]);
+            l[k] = _mm512_mask_blend_ps(t3, x[0], x[2]);
+        }
     }
     for (int k = 0; k < 3; k++) l[k] = _mm512_abs_ps(l[k]);
     __m512 z, s;
