@@ -27,15 +27,10 @@
 #include "preint.h"
 #include "runs.h"
 
-/* A run ends (multi-block): the pixel's accumulator becomes a run record
- * unless nothing was composited into it, and starts afresh. */
-static __attribute__((noinline)) void run_end(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *sg)
+void cvr_run_close_acc(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint32_t pix, float z0, float z1, float acc[4])
 {
-    const uint32_t pix = sg->pix & ~CVR_SEG_RUN_END;
-    float *acc = &ws->acc[4 * pix], z[2];
-    memcpy(z, sg, sizeof z);
     if (acc[3] < 1.0f || acc[0] != 0.0f || acc[1] != 0.0f || acc[2] != 0.0f) {
-        if (ws->nruns == ws->runs_cap) {
+        if (CVR_UNLIKELY(ws->nruns == ws->runs_cap)) {
             size_t cap = ws->runs_cap ? 2 * ws->runs_cap : 4096;
             cvr_run_t *r = realloc(ws->runs, cap * sizeof *r);
             if (r) ws->runs = r;
@@ -48,10 +43,19 @@ static __attribute__((noinline)) void run_end(const cvr_rctx_t *rc, cvr_wscratch
             ws->bytes += (cap - ws->runs_cap) * 2 * sizeof *r;
             ws->runs_cap = cap;
         }
-        ws->runs[ws->nruns++] = (cvr_run_t){ z[0], z[1], { acc[0], acc[1], acc[2], 1.0f - acc[3] }, rc->block, pix };
+        ws->runs[ws->nruns++] = (cvr_run_t){ z0, z1, { acc[0], acc[1], acc[2], 1.0f - acc[3] }, rc->block, pix };
     }
 reset:
     acc[0] = acc[1] = acc[2] = 0.0f, acc[3] = 1.0f;
+}
+
+/* A run end in a segment buffer: the pixel's accumulator becomes a run. */
+static __attribute__((noinline)) void run_end(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *sg)
+{
+    const uint32_t pix = sg->pix & ~CVR_SEG_RUN_END;
+    float z[2];
+    memcpy(z, sg, sizeof z);
+    cvr_run_close_acc(rc, ws, pix, z[0], z[1], &ws->acc[4 * pix]);
 }
 
 /* Sub-steps no longer than sample_distance: one segment at a time, the

@@ -37,6 +37,14 @@ static inline void cvr_seg_run_end(cvr_seg_t *sg, uint32_t pix, float z0, float 
     *sg = (cvr_seg_t){ z0, z1, 0.0f, pix | CVR_SEG_RUN_END, 1.0f, 0.0f };
 }
 
+/* A run ends (multi-block): the accumulator acc (premultiplied r, g, b,
+ * transmittance) becomes a run record [z0, z1] of pixel pix in ws->runs
+ * unless nothing was composited into it (0, 0, 0, 1), and is reset to
+ * (0, 0, 0, 1).  Out of memory: the record is dropped and ws->runs_fail
+ * set (the render fails).  The segment buffers' run ends come here, and
+ * the 16-lane walk's runs, whose accumulators are the lanes' own. */
+void cvr_run_close_acc(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint32_t pix, float z0, float z1, float acc[4]);
+
 /* Composites nseg segments (and run ends) into ws->acc. */
 void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t *segs, size_t nseg);
 

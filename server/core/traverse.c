@@ -470,18 +470,30 @@ static inline __attribute__((always_inline)) float seg_record(tile_ctx_t *tc, se
 static void run_close(tile_ctx_t *tc, walk_t *w, float z1)
 {
     if (!w->run_segs) return;   /* nothing composited: no run */
-    if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
-    cvr_seg_run_end(w->sb->seg++, (uint32_t)w->pix, w->run_z0, z1);
+    if (!w->sb) {   /* a ray of the 16-lane walk: its accumulator is the run's */
+        cvr_run_close_acc(tc->rc, tc->ws, (uint32_t)w->pix, w->run_z0, z1, w->acc);
+    } else {
+        if (CVR_UNLIKELY(w->sb->seg == w->sb->end)) sb_flush(tc, w->sb);
+        cvr_seg_run_end(w->sb->seg++, (uint32_t)w->pix, w->run_z0, z1);
+    }
     w->run_segs = 0;
 }
 
 /* The segment just recorded (optical depth dt, starting at depth z)
  * joins the open run, or ends it and opens the next one.  An opaque
  * surface is a segment of infinite optical depth: a run of its own, so the
- * merge stops in front of it exactly where a single block's ray would. */
+ * merge stops in front of it exactly where a single block's ray would.
+ * A ray of the 16-lane walk (no segment buffer) comes here before the
+ * segment is composited into its accumulator, which then is the open
+ * run's. */
 static __attribute__((noinline)) void run_segment(tile_ctx_t *tc, walk_t *w, float dt, float z)
 {
     if (w->run_segs && w->run_tau + dt > tc->rc->run_split) {
+        if (!w->sb) {
+            cvr_run_close_acc(tc->rc, tc->ws, (uint32_t)w->pix, w->run_z0, z, w->acc);
+            w->run_z0 = z, w->run_tau = 0;
+            goto join;
+        }
         cvr_seg_t *sg = w->sb->seg - 1;
         const cvr_seg_t keep = *sg;   /* the run end takes its slot; it moves one on */
         cvr_seg_run_end(sg, (uint32_t)w->pix, w->run_z0, z);
@@ -489,6 +501,7 @@ static __attribute__((noinline)) void run_segment(tile_ctx_t *tc, walk_t *w, flo
         *w->sb->seg++ = keep;
         w->run_z0 = z, w->run_tau = 0;
     }
+join:
     w->run_tau += dt;
     w->run_segs++;
 }
@@ -578,10 +591,14 @@ static void emit_surface(tile_ctx_t *tc, walk_t *w, const cvr_surface_t *sf, int
          * at once (the ray ends; it may end inside walk_begin, whose caller
          * then moves on to the next pixel) */
         float *acc = w->acc;
+        /* in a block of several: the surface joins the run as the
+         * segment buffer's path has it (run_segment, then the run ends) */
+        if (CVR_UNLIKELY(w->runs)) run_segment(tc, w, INFINITY, z);
         if (acc[3] > 1.0f - rc->et) {
             acc[0] = acc[0] + acc[3] * c[0], acc[1] = acc[1] + acc[3] * c[1], acc[2] = acc[2] + acc[3] * c[2];
             acc[3] = acc[3] * 0.0f;
         }
+        if (CVR_UNLIKELY(w->runs)) run_close(tc, w, z);
         memcpy(&tc->ws->acc[4 * w->pix], acc, sizeof w->acc);
         return;
     }
@@ -690,8 +707,10 @@ static inline __attribute__((always_inline)) int walk_advance(tile_ctx_t *tc, wa
         w->g_in[0] = g_out[0], w->g_in[1] = g_out[1], w->g_in[2] = g_out[2];
     }
     if (len > 0) {
+        /* a ray of the 16-lane walk: the run splits before the segment is composited into it */
+        if (runs && !w->sb) run_segment(tc, w, cvr_pi_tau(&rc->tf->pi, w->s_in, ex->s, len), w->z0);
         const float dt = seg_record(tc, w->sb, w->acc, &w->tau, (uint32_t)w->pix, w->s_in, ex->s, len, lit, spec);
-        if (runs) run_segment(tc, w, dt, w->z0);
+        if (runs && w->sb) run_segment(tc, w, dt, w->z0);
         if (w->tau >= rc->tau_max) {
             if (w->trace) fprintf(rc->trace, "  early termination (optical depth %.6g)\n", w->tau);
             if (runs) run_close(tc, w, ex->z);
@@ -850,6 +869,8 @@ typedef struct lanes {
     v16f_t zin, sin, tau, kray;
     v16f_t ar, ag, ab, aT;        /* the pixel's accumulator: premultiplied colour, transmittance */
     v16f_t gx, gy, gz;            /* shading: the gradient where sin is (walk_t.g_in) */
+    v16f_t rtau;                  /* runs: the open run's optical depth (walk_t.run_tau) */
+    __mmask16 ropen;              /* runs: lanes whose open run has segments (walk_t.run_segs > 0) */
     walk_t walks[NL];
 } lanes_t;
 
@@ -894,6 +915,10 @@ static void lane_fill(const cvr_rctx_t *rc, lanes_t *L, int l)
     L->prev_exit.i[l] = w->prev_exit, L->prev2_exit.i[l] = w->prev2_exit;
     L->zin.f[l] = w->z_in, L->sin.f[l] = w->s_in, L->tau.f[l] = w->tau, L->kray.f[l] = w->kray;
     if (rc->shade) L->gx.f[l] = w->g_in[0], L->gy.f[l] = w->g_in[1], L->gz.f[l] = w->g_in[2];
+    if (rc->runs) {
+        L->rtau.f[l] = w->run_tau;
+        L->ropen = (__mmask16)((L->ropen & ~(1u << l)) | (w->run_segs ? 1u << l : 0u));
+    }
 }
 
 static void lane_spill(const cvr_rctx_t *rc, lanes_t *L, int l)
@@ -908,6 +933,7 @@ static void lane_spill(const cvr_rctx_t *rc, lanes_t *L, int l)
     w->z_in = w->z0 = L->zin.f[l], w->s_in = L->sin.f[l], w->tau = L->tau.f[l];
     w->acc[0] = L->ar.f[l], w->acc[1] = L->ag.f[l], w->acc[2] = L->ab.f[l], w->acc[3] = L->aT.f[l];
     if (rc->shade) w->g_in[0] = L->gx.f[l], w->g_in[1] = L->gy.f[l], w->g_in[2] = L->gz.f[l];
+    if (rc->runs) w->run_tau = L->rtau.f[l], w->run_segs = (L->ropen >> l) & 1;
 }
 
 /* Lane l's ray goes on (fill), or it is finished (its pixel gets the
@@ -1629,19 +1655,42 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     P->z = z, P->s = s, P->t = t, P->G = G, P->seg = seg;
 }
 
+/* Runs (multi-block): the lanes in m close their open run before this
+ * step's segment (it would raise the run's optical depth above
+ * run_split), as run_segment does for one ray: the accumulator becomes a
+ * run [run_z0, zin], and the next run opens at zin (the segment's start). */
+static __attribute__((noinline)) void lanes_split(tile_ctx_t *tc, lanes_t *L, __mmask16 m)
+{
+    for (; m; m &= m - 1) {
+        const int l = __builtin_ctz(m);
+        walk_t *w = &L->walks[l];
+        float a[4] = { L->ar.f[l], L->ag.f[l], L->ab.f[l], L->aT.f[l] };
+        cvr_run_close_acc(tc->rc, tc->ws, (uint32_t)w->pix, w->run_z0, L->zin.f[l], a);
+        L->ar.f[l] = a[0], L->ag.f[l] = a[1], L->ab.f[l] = a[2], L->aT.f[l] = a[3];
+        w->run_z0 = L->zin.f[l], L->rtau.f[l] = 0.0f;
+    }
+}
+
 /* The second half: the segments composited into the lanes' accumulators
  * (as cvr_compose_segs, after segment16_rest2) and their optical depth
  * added to L->tau, as seg_record does for one ray; the exit face crossed.
  * Returns the masks of lanes that leave the grid (*leave, with their exit
  * depth in P->z) or are finished (*done). */
 static inline __attribute__((always_inline)) void lanes_finish(tile_ctx_t *tc, lanes_t *L, const lane_consts_t *K,
-                                                               const lane_pend_t *P, int shade,
+                                                               const lane_pend_t *P, int shade, const int runs,
                                                                __mmask16 *leave, __mmask16 *done)
 {
     const cvr_rctx_t *rc = tc->rc;
     const __mmask16 G = P->G, seg = P->seg;
     const __m512 z = P->z, s = P->s;
     const __m512i t = P->t, base = L->base.v, steps = L->steps.v;
+    if (runs && seg) {   /* run_segment, before the segment joins the run */
+        const __m512 rt = _mm512_add_ps(L->rtau.v, P->Q.tau);
+        const __mmask16 split = seg & L->ropen & _mm512_cmp_ps_mask(rt, _mm512_set1_ps(rc->run_split), _CMP_GT_OQ);
+        if (CVR_UNLIKELY(split)) lanes_split(tc, L, split);
+        L->rtau.v = _mm512_mask_add_ps(L->rtau.v, seg, L->rtau.v, P->Q.tau);
+        L->ropen |= seg;
+    }
     if (seg) {
         /* cvr_compose_segs: C += T_acc C_s, T_acc *= T_s while T_acc > 1 - early_termination */
         const __m512 aT = L->aT.v;
@@ -1713,10 +1762,12 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
                          int *next, int x0, int y0, int w, int npix)
 {
     lanes_t *L = &g->L;
+    const int runs = tc->rc->runs;
     for (unsigned m = slow; m; m &= m - 1) {
         const int l = __builtin_ctz(m);
         lane_spill(tc->rc, L, l);
-        lane_next(tc, L, l, walk_step(tc, &L->walks[l], 0), &g->act, next, x0, y0, w, npix);
+        const int alive = CVR_UNLIKELY(runs) ? walk_step(tc, &L->walks[l], 1) : walk_step(tc, &L->walks[l], 0);
+        lane_next(tc, L, l, alive, &g->act, next, x0, y0, w, npix);
     }
     if (leave) {
         const cvr_rctx_t *rc = tc->rc;
@@ -1736,21 +1787,27 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
                 }
             }
             wk->zcur = z.f[l];
+            if (CVR_UNLIKELY(runs)) run_close(tc, wk, z.f[l]);
             lane_next(tc, L, l, walk_enter(tc, wk), &g->act, next, x0, y0, w, npix);
         }
     }
     for (unsigned m = done; m; m &= m - 1) {
         const int l = __builtin_ctz(m);
         lane_spill(tc->rc, L, l);
+        if (CVR_UNLIKELY(runs)) {   /* early termination: the run ends at the exit (as walk_advance) */
+            v16f_t z;
+            z.v = g->P.z;
+            run_close(tc, &L->walks[l], z.f[l]);
+        }
         lane_next(tc, L, l, 0, &g->act, next, x0, y0, w, npix);
     }
 }
 
 /* The rays of a tile, 16 lanes at a time (see the banner above).  shade
- * is a constant at both calls (trace_tile_lanes): the unshaded walk
- * carries no trace of shading. */
+ * and runs are constants at every call (trace_tile_lanes): the unshaded
+ * walk carries no trace of shading, the single-block one none of runs. */
 static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h,
-                                                            const int shade)
+                                                            const int shade, const int runs)
 {
     const cvr_rctx_t *rc = tc->rc;
     const cvr_preint_t *pi = &rc->tf->pi;
@@ -1761,6 +1818,7 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
     for (int k = 0; k < 2; k++) {
         grp[k].act = 0xffff;
         grp[k].L.base.v = _mm512_setzero_si512();   /* idle lanes read cell 0 */
+        grp[k].L.ropen = 0;
         for (int l = 0; l < NL; l++) grp[k].L.walks[l].pix = -1;
         for (int l = 0; l < NL; l++) lane_next(tc, &grp[k].L, l, 0, &grp[k].act, &next, x0, y0, w, npix);
     }
@@ -1786,7 +1844,7 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
             lane_group_t *g = &grp[k];
             if (!g->act) continue;
             __mmask16 leave, done;
-            lanes_finish(tc, &g->L, &K, &g->P, shade, &leave, &done);
+            lanes_finish(tc, &g->L, &K, &g->P, shade, runs, &leave, &done);
             const __mmask16 slow = g->P.slow;
             if (CVR_UNLIKELY(slow | leave | done)) lanes_events(tc, g, slow, leave, done, &next, x0, y0, w, npix);
             if (g->act) lanes_gather(rc, &g->L, g->act, &g->C);
@@ -1796,8 +1854,11 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
 
 static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
 {
-    if (tc->rc->shade) tile_lanes(tc, x0, y0, w, h, 1);
-    else tile_lanes(tc, x0, y0, w, h, 0);
+    if (CVR_UNLIKELY(tc->rc->runs)) {
+        if (tc->rc->shade) tile_lanes(tc, x0, y0, w, h, 1, 1);
+        else tile_lanes(tc, x0, y0, w, h, 0, 1);
+    } else if (tc->rc->shade) tile_lanes(tc, x0, y0, w, h, 1, 0);
+    else tile_lanes(tc, x0, y0, w, h, 0, 0);
 }
 #endif
 
@@ -1808,11 +1869,11 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
 #if CVR_SIMD512
     /* the 16-lane walk covers the common case: no near-plane clipping, no
      * sub-steps, no traced pixel, vertex indices within its 32-bit gathers
-     * (shading: gradient indices, 3 a vertex), a single-block grid (it
-     * does not mark runs) */
+     * (shading: gradient indices, 3 a vertex); in a multi-block grid it
+     * closes runs itself (lanes_split, run_close) */
     const int traced = rc->trace_x >= x0 && rc->trace_x < x0 + w && rc->trace_y >= y0 && rc->trace_y < y0 + h;
     if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30) &&
-        (!rc->shade || rc->n <= INT32_MAX / 3) && !rc->runs) {
+        (!rc->shade || rc->n <= INT32_MAX / 3)) {
         trace_tile_lanes(&tc, x0, y0, w, h);
     } else
 #endif

@@ -12,7 +12,8 @@
  * Also: the runs of a grid's blocks rendered apart (as processes holding
  * some blocks would, run_sink) and merged give the same image bit for bit;
  * splitting and block assembly; images identical across thread counts and
- * tile sizes.  Failing pixels print the command that re-renders them.
+ * tile sizes; the 16-lane walk's runs are the scalar walk's, record for
+ * record.  Failing pixels print the command that re-renders them.
  */
 #include "testutil.h"
 
@@ -368,6 +369,118 @@ static void check_pixels_out(void)
     printf("  pixels out: %d channel values of %d pixels (tile widths 1..40, with and without the float image) "
            "off the one-pixel formula\n", bad, n);
     TU_CHECK(bad == 0, "pixels out: %d channel values off the one-pixel formula", bad);
+}
+
+/* ---- the 16-lane walk's runs against the scalar walk's ------------------- */
+
+/* One render of s with o (scalar walk or not), its tiles' runs into sk
+ * (ntiles), the image into im.  Returns the render's status. */
+static int render_runs(cvr_pool_t *pool, const cvr_blocks_t *s, const cvr_render_opts_t *o0, int scalar, int ntiles,
+                       sink_t *sk, cvr_image_t *im)
+{
+    cvr_render_opts_t o = *o0;
+    o.scalar = scalar;
+    sk->tile_runs = calloc((size_t)ntiles, sizeof *sk->tile_runs);
+    sk->tile_n = calloc((size_t)ntiles, sizeof *sk->tile_n);
+    o.run_sink = collect, o.run_sink_arg = sk;
+    cvr_image_t none;
+    cvr_err_t err;
+    int rc = cvr_render_blocks(pool, s, &o, &none, NULL, &err);
+    if (!rc) cvr_image_free(&none);
+    o.run_sink = NULL;
+    return rc || cvr_render_blocks(pool, s, &o, im, NULL, &err);
+}
+
+static void sink_free(sink_t *sk, int ntiles)
+{
+    for (int t = 0; t < ntiles; t++) free(sk->tile_runs[t]);
+    free(sk->tile_runs), free(sk->tile_n);
+}
+
+/* Multi-block renders through the 16-lane walk and the scalar walk
+ * (o.scalar) give the same runs, record for record (the same splits by
+ * the early-termination rule, the same depths and sums), and the same
+ * image bytes, over thread counts and tile sizes: splits of a warped box,
+ * one with holes, the annulus (rays leaving a block and coming back),
+ * shaded, with walls, an opaque transfer function (runs split often),
+ * early termination 0.9, 0.99 and off. */
+static void check_walks(const cam_def_t *box_cams, const cam_def_t *ann_cams)
+{
+    static const struct { const char *gen; int hole, n; int32_t split[3]; } sc[] = {
+        { "warped_box", 0, 16, { 2, 2, 2 } }, { "warped_box", 1, 13, { 1, 3, 2 } }, { "annulus", 0, 0, { 2, 2, 2 } },
+    };
+    const int W = 90, H = 70;
+    int renders = 0, differ = 0;
+    size_t nruns = 0;
+    for (size_t q = 0; q < sizeof sc / sizeof sc[0]; q++) {
+        cvr_gen_opts_t go;
+        cvr_gen_opts_init(&go);
+        if (sc[q].n) go.dims[0] = go.dims[1] = go.dims[2] = sc[q].n;
+        go.hole = sc[q].hole;
+        memcpy(go.blocks, sc[q].split, sizeof go.blocks);
+        cvr_blocks_t s;
+        cvr_err_t err;
+        if (cvr_generate_blocks(sc[q].gen, &go, &s, &err)) {
+            TU_CHECK(0, "%s: %s", sc[q].gen, err.msg);
+            continue;
+        }
+        const cam_def_t *cams = strcmp(sc[q].gen, "annulus") ? box_cams : ann_cams;
+        for (int v = 0; v < 8; v++) {
+            const int field = v & 1;
+            /* v 0-1: the ramp; 2-3: opaque (a short unit distance); shading on odd views, walls from 4 */
+            cvr_tf_t *tf = tu_ramp_tf(s.ranges[field], v & 2 ? 1.0 : 0.9, v & 2 ? 0.02 : 0.12);
+            cvr_render_opts_t o;
+            cvr_render_opts_init(&o);
+            o.width = W, o.height = H, o.camera = cams[v % 3].cam, o.tf = tf, o.field = field, o.keep_float = 1;
+            o.early_termination = v % 3 == 0 ? 0.99 : v % 3 == 1 ? 0.9 : 1.0;
+            o.shading.on = v & 1;
+            if (v >= 4) {
+                o.nsurfaces = 2;
+                o.surfaces[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };
+                o.surfaces[1] = (cvr_surface_t){ 1, { 0.3f, 0.9f, 0.4f }, { 1, 0 }, { 5, INT32_MAX }, -1 };
+            }
+            static const int tiles[3] = { 16, 7, 32 };
+            for (int k = 0; k < 3; k++) {
+                const int ts = tiles[k], tx = (W + ts - 1) / ts, ntiles = tx * ((H + ts - 1) / ts);
+                o.tile_size = ts;
+                sink_t a, b;
+                cvr_image_t ia, ib;
+                cvr_pool_t *p = k == 1 ? pool1 : pool2;
+                int bad = render_runs(p, &s, &o, 1, ntiles, &a, &ia) | render_runs(p, &s, &o, 0, ntiles, &b, &ib);
+                TU_CHECK(!bad, "%s view %d: render failed", sc[q].gen, v);
+                for (int t = 0; !bad && t < ntiles; t++) {
+                    nruns += a.tile_n[t];
+                    if (a.tile_n[t] != b.tile_n[t] || memcmp(a.tile_runs[t], b.tile_runs[t], a.tile_n[t] * sizeof(cvr_run_t))) {
+                        fprintf(stderr, "  %s split %dx%dx%d view %d tile size %d: tile %d has %zu runs by the scalar walk, "
+                                        "%zu by the 16-lane walk, or different ones\n", sc[q].gen, sc[q].split[0],
+                                sc[q].split[1], sc[q].split[2], v, ts, t, a.tile_n[t], b.tile_n[t]);
+                        bad = 1;
+                        for (size_t i = 0; i < a.tile_n[t] && i < b.tile_n[t]; i++) {
+                            const cvr_run_t *x = &a.tile_runs[t][i], *y = &b.tile_runs[t][i];
+                            if (!memcmp(x, y, sizeof *x)) continue;
+                            fprintf(stderr, "    first at record %zu: pixel %u block %u z %a..%a a %a (scalar), pixel %u "
+                                            "block %u z %a..%a a %a (16-lane)\n", i, x->pix, x->block, x->z0, x->z1,
+                                    x->c[3], y->pix, y->block, y->z0, y->z1, y->c[3]);
+                            break;
+                        }
+                    }
+                }
+                if (!bad && (memcmp(ia.rgba8, ib.rgba8, (size_t)W * H * 4) ||
+                             memcmp(ia.rgbaf, ib.rgbaf, (size_t)W * H * 4 * sizeof(float)))) {
+                    fprintf(stderr, "  %s view %d tile size %d: images differ\n", sc[q].gen, v, ts);
+                    bad = 1;
+                }
+                differ += bad, renders++;
+                sink_free(&a, ntiles), sink_free(&b, ntiles);
+                cvr_image_free(&ia), cvr_image_free(&ib);
+            }
+            free(tf);
+        }
+        cvr_blocks_free(&s);
+    }
+    printf("  walks: %d multi-block renders (%zu runs), the scalar and the 16-lane walk: %s\n", renders, nruns,
+           differ ? "DIFFER" : "the same runs and bytes");
+    TU_CHECK(differ == 0, "walks: %d multi-block renders differ between the scalar and the 16-lane walk", differ);
 }
 
 /* A multi-block image is the same for any thread count and tile size. */
@@ -765,6 +878,7 @@ int main(void)
     check_apart(W, H, &ann_cams[0]);
     check_apart(W, H, &ann_cams[3]);
     check_determinism(&box_cams[3]);
+    check_walks(box_cams, ann_cams);
     check_sets();
     check_sort();
     check_pixels_out();
