@@ -76,8 +76,8 @@ typedef struct cvr_rctx {
     int                      fail;         /* a job ran out of memory */
     /* Multi-block grids (RENDERING.md): the traversal closes a run where
      * the ray leaves this block, and before a segment that would raise the
-     * run's optical depth above run_split; the compositor turns each run
-     * into a cvr_run_t.  runs == 0: the single-block path, pixels directly. */
+     * run's optical depth above run_split; each run becomes a cvr_run_t
+     * (the compositor's, or the 16-lane walk's: cvr_run_close_acc).  runs == 0: the single-block path, pixels directly. */
     int                      runs;
     uint32_t                 block;        /* this block's index in its grid */
     float                    run_split;    /* optical depth per run (INFINITY: no split) */

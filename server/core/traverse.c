@@ -465,8 +465,11 @@ static inline __attribute__((always_inline)) float seg_record(tile_ctx_t *tc, se
  * would raise the run's optical depth above rc->run_split (the merge can
  * stop a pixel between runs only, so runs are kept thin enough that
  * stopping at a run's end rather than inside it changes the pixel by less
- * than RENDERING.md's bound).  The end travels in the segment buffer
- * (cvr_seg_run_end); the compositor makes the run record. */
+ * than RENDERING.md's bound).  In the scalar walk the end travels in the
+ * segment buffer (cvr_seg_run_end) and the compositor makes the record; in
+ * the 16-lane walk the lane's accumulator is the open run's and becomes
+ * the record at once (cvr_run_close_acc; lanes_split) - the same records,
+ * which the tile's sort puts in the same order. */
 static void run_close(tile_ctx_t *tc, walk_t *w, float z1)
 {
     if (!w->run_segs) return;   /* nothing composited: no run */
