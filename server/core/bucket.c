@@ -560,6 +560,7 @@ int cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0,
             for (uint32_t r = bj->cap_start[tile]; r < bj->cap_start[tile + 1]; r++)
                 if (raster_cap(rc, ws, bj->cap[r], x0, y0, w, h)) return CVR_ENOMEM;
     }
+    if (!ws->nent) return 0;   /* no ray to cast (most tiles of most blocks of many) */
     /* Counting sort by pixel, then insertion sort of each bucket by depth
      * (ties by cell and triangle, so the order never depends on tiling). */
     int npix = w * h;

@@ -54,7 +54,8 @@ void cvr_bin_job(void *ctx, int job, int worker);
 
 /* Scan-converts the binned triangles and caps of tile `tile` (pixels
  * [x0, x0+w) x [y0, y0+h)) into ws->sorted / ws->pix_start.  Returns 0, or
- * CVR_ENOMEM (the buckets are then incomplete). */
+ * CVR_ENOMEM (the buckets are then incomplete).  Without entries
+ * (ws->nent == 0) pix_start is left as it was: there is no ray to cast. */
 int cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0, int y0, int w, int h);
 
 #endif
