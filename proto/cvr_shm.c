@@ -9,6 +9,7 @@
  * by the caller's timeout; nothing here ever blocks forever.
  */
 #include "cvr_shm.h"
+#include "cvr_finite.h"
 
 #include <errno.h>
 #include <fcntl.h>
@@ -322,27 +323,6 @@ static void range_of(const float *v, int64_t n, float r[2])
     }
     if (lo > hi) lo = hi = 0;
     r[0] = lo, r[1] = hi;
-}
-
-/* Index of the first non-finite value, or -1. */
-/* Why blocks of 64 without a branch inside: the compiler vectorizes the
- * test (an exponent of all ones), and only a block that has a non-finite
- * value is searched one by one. */
-static int64_t first_nonfinite(const float *v, int64_t n)
-{
-    int64_t i = 0;
-    for (; i + 64 <= n; i += 64) {
-        uint32_t any = 0;
-        for (int k = 0; k < 64; k++) {
-            uint32_t u;
-            memcpy(&u, v + i + k, sizeof u);
-            any |= (u & 0x7f800000u) == 0x7f800000u;
-        }
-        if (any) break;
-    }
-    for (; i < n; i++)
-        if (!isfinite(v[i])) return i;
-    return -1;
 }
 
 /* "{prefix}@new.{id}[@{block}]": where a segment is built before it gets
@@ -659,7 +639,7 @@ static int prepare(cvr_shm_write_t *w, char *msg, size_t msgsz)
     cvr_shm_slot_t *B = &h->slot[back], *F = &h->slot[front];
     /* 4a. validate what was written: a failed publish changes nothing. */
     if (w->xyz_touched) {
-        int64_t bad = first_nonfinite(cvr_shm_slot_xyz(s, back), 3 * n);
+        int64_t bad = cvr_first_nonfinite(cvr_shm_slot_xyz(s, back), 3 * n);
         if (bad >= 0) {
             cvr_shm_write_abort(w);
             return fail(CVR_SHM_ENONFINITE, msg, msgsz, "vertex coordinate %lld is not finite",
@@ -668,7 +648,7 @@ static int prepare(cvr_shm_write_t *w, char *msg, size_t msgsz)
     }
     for (uint32_t f = 0; f < w->nfields; f++) {
         if (!(w->fields_touched >> f & 1)) continue;
-        int64_t bad = first_nonfinite(cvr_shm_slot_field(s, back, (int)f), n);
+        int64_t bad = cvr_first_nonfinite(cvr_shm_slot_field(s, back, (int)f), n);
         if (bad >= 0) {
             cvr_shm_write_abort(w);
             return fail(CVR_SHM_ENONFINITE, msg, msgsz, "field '%s' value %lld is not finite",
@@ -751,7 +731,7 @@ int cvr_shm_publish_vertices(cvr_shm_t *s, const float *xyz, int64_t n_floats, i
     if (n_floats != 3 * n)
         return fail(CVR_SHM_ESIZE, msg, msgsz, "%lld floats given, the grid needs 3 x %lld = %lld",
                     (long long)n_floats, (long long)n, (long long)(3 * n));
-    int64_t bad = first_nonfinite(xyz, n_floats);
+    int64_t bad = cvr_first_nonfinite(xyz, n_floats);
     if (bad >= 0)
         return fail(CVR_SHM_ENONFINITE, msg, msgsz, "vertex coordinate %lld is not finite", (long long)bad);
     cvr_shm_write_t w;

@@ -239,6 +239,20 @@ static int faces_match(const face_t *F, const face_t *G)
     return 0;
 }
 
+/* A hash of a position's bits (equal positions, as == compares, hash alike). */
+static uint64_t point_hash(const float *p)
+{
+    uint64_t x = 0x9e3779b97f4a7c15ull;
+    for (int c = 0; c < 3; c++) {
+        const float q = p[c] + 0.0f;   /* -0 as 0, as == compares */
+        uint32_t bits;
+        memcpy(&bits, &q, sizeof bits);
+        x = (x ^ bits) * 0xff51afd7ed558ccdull;
+        x ^= x >> 33;
+    }
+    return x;
+}
+
 /* A hash of a face's vertex positions that no orientation changes (a sum
  * over its vertices): faces compared vertex by vertex only when equal. */
 static uint64_t face_hash(const face_t *F)
@@ -246,16 +260,7 @@ static uint64_t face_hash(const face_t *F)
     uint64_t h = 0;
     for (int v = 0; v < F->nc; v++)
         for (int u = 0; u < F->nb; u++) {
-            const float *p = face_xyz(F, u, v);
-            uint64_t x = 0x9e3779b97f4a7c15ull;
-            for (int c = 0; c < 3; c++) {
-                const float q = p[c] + 0.0f;   /* -0 as 0, as == compares */
-                uint32_t bits;
-                memcpy(&bits, &q, sizeof bits);
-                x = (x ^ bits) * 0xff51afd7ed558ccdull;
-                x ^= x >> 33;
-            }
-            h += x;
+            h += point_hash(face_xyz(F, u, v));
         }
     return h;
 }
@@ -311,19 +316,6 @@ static int boxes_touch(const fbox_t *A, const fbox_t *B)
     for (int c = 0; c < 3; c++)
         if (A->hi[c] < B->lo[c] || B->hi[c] < A->lo[c]) return 0;
     return 1;
-}
-
-static uint64_t point_hash(const float *p)
-{
-    uint64_t x = 0x9e3779b97f4a7c15ull;
-    for (int c = 0; c < 3; c++) {
-        const float q = p[c] + 0.0f;   /* -0 as 0, as == compares */
-        uint32_t bits;
-        memcpy(&bits, &q, sizeof bits);
-        x = (x ^ bits) * 0xff51afd7ed558ccdull;
-        x ^= x >> 33;
-    }
-    return x;
 }
 
 /* Face G's vertices inside a box: position -> (u, v), the first of equal

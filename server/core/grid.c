@@ -1,6 +1,8 @@
 /* grid.c - owning grid allocation, bounds and field ranges. */
 #include "grid.h"
 
+#include "cvr_finite.h"
+
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -113,22 +115,7 @@ int cvr_grid_find_field(const cvr_grid_t *g, const char *name)
 
 int cvr_all_finite(const float *v, int64_t n, int64_t *bad)
 {
-    /* Blocks of 64 tested without a branch (the compiler vectorizes it: an
-     * exponent of all ones), only a failing block searched one by one. */
-    int64_t i = 0;
-    for (; i + 64 <= n; i += 64) {
-        uint32_t any = 0;
-        for (int k = 0; k < 64; k++) {
-            uint32_t u;
-            memcpy(&u, v + i + k, sizeof u);
-            any |= (u & 0x7f800000u) == 0x7f800000u;
-        }
-        if (any) break;
-    }
-    for (; i < n; i++)
-        if (!isfinite(v[i])) {
-            if (bad) *bad = i;
-            return 0;
-        }
-    return 1;
+    const int64_t i = cvr_first_nonfinite(v, n);
+    if (i >= 0 && bad) *bad = i;
+    return i < 0;
 }

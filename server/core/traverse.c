@@ -1517,6 +1517,16 @@ static inline __attribute__((always_inline)) void lanes_shade(const cvr_rctx_t *
     P->spec = _mm512_mul_ps(_mm512_set1_ps(K->ks), pw);
 }
 
+/* Per lane, corner c of v[0..8) where c's bits are b[0..2] (a tree of
+ * blends: corner 0..7 picked without gathers). */
+static inline __attribute__((always_inline)) __m512 corner_pick(const __mmask16 b[3], const __m512 *v)
+{
+    __m512 x[4];
+    for (int c = 0; c < 4; c++) x[c] = _mm512_mask_blend_ps(b[0], v[2 * c], v[2 * c + 1]);
+    for (int c = 0; c < 2; c++) x[c] = _mm512_mask_blend_ps(b[1], x[2 * c], x[2 * c + 1]);
+    return _mm512_mask_blend_ps(b[2], x[0], x[1]);
+}
+
 /* The first half of a step of every active lane (act), from its gathered
  * corners C: the exit (the lanes the vector test decides, P->G; the others
  * need a scalar step, P->slow), and for the lanes with a segment (P->seg,
@@ -1586,32 +1596,13 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     __m512i cx[3], cy[3];   /* shading: the corners' X, Y */
     for (int k = 0; k < 3; k++) {
         const __m512i ck = _mm512_permutexvar_epi32(t, K->tcorner[k]);
-        const __mmask16 b0 = _mm512_test_epi32_mask(ck, _mm512_set1_epi32(1));
-        const __mmask16 b1 = _mm512_test_epi32_mask(ck, _mm512_set1_epi32(2));
-        const __mmask16 b2 = _mm512_test_epi32_mask(ck, _mm512_set1_epi32(4));
-        __m512 x[4], y[4];
-        for (int c = 0; c < 4; c++) {
-            x[c] = _mm512_mask_blend_ps(b0, C->Q[2 * c], C->Q[2 * c + 1]);
-            y[c] = _mm512_mask_blend_ps(b0, C->S[2 * c], C->S[2 * c + 1]);
-        }
-        for (int c = 0; c < 2; c++) {
-            x[c] = _mm512_mask_blend_ps(b1, x[2 * c], x[2 * c + 1]);
-            y[c] = _mm512_mask_blend_ps(b1, y[2 * c], y[2 * c + 1]);
-        }
-        q[k] = _mm512_mask_blend_ps(b2, x[0], x[1]);
-        sc[k] = _mm512_mask_blend_ps(b2, y[0], y[1]);
-        if (shade) {
-            __m512i u[4], v[4];
-            for (int c = 0; c < 4; c++) {
-                u[c] = _mm512_mask_blend_epi32(b0, C->X[2 * c], C->X[2 * c + 1]);
-                v[c] = _mm512_mask_blend_epi32(b0, C->Y[2 * c], C->Y[2 * c + 1]);
-            }
-            for (int c = 0; c < 2; c++) {
-                u[c] = _mm512_mask_blend_epi32(b1, u[2 * c], u[2 * c + 1]);
-                v[c] = _mm512_mask_blend_epi32(b1, v[2 * c], v[2 * c + 1]);
-            }
-            cx[k] = _mm512_mask_blend_epi32(b2, u[0], u[1]);
-            cy[k] = _mm512_mask_blend_epi32(b2, v[0], v[1]);
+        const __mmask16 b[3] = { _mm512_test_epi32_mask(ck, _mm512_set1_epi32(1)),
+                                 _mm512_test_epi32_mask(ck, _mm512_set1_epi32(2)),
+                                 _mm512_test_epi32_mask(ck, _mm512_set1_epi32(4)) };
+        q[k] = corner_pick(b, C->Q), sc[k] = corner_pick(b, C->S);
+        if (shade) {   /* (blends select bits: the same for integers) */
+            cx[k] = _mm512_castps_si512(corner_pick(b, (const __m512 *)C->X));
+            cy[k] = _mm512_castps_si512(corner_pick(b, (const __m512 *)C->Y));
         }
     }
     /* the weights: |E| of the exit triangle's edges, picked per lane by a
