@@ -112,31 +112,52 @@ static inline __m128 cvr_pi_at(const cvr_pi_piece_t *p, float s)
  * -x log2 e, the integer part in the exponent bits, 2^f by a degree-6 fit. */
 static inline float cvr_pi_exp_neg(float x)
 {
-    float t = -x * 1.44269504088896341f;
+    float t = x * -1.44269504088896341f;
     if (!(t > -126.0f)) return 0.0f;
     const float n = __builtin_floorf(t), f = t - n, f2 = f * f;
-    const float p01 = 1.0f + 0.693146914f * f, p23 = 0.240230308f + 0.0554821503f * f;
-    const float p45 = 0.00967998526f + 0.00124379463f * f, p6 = 0.000216834314f;
-    const float p = p01 + f2 * (p23 + f2 * (p45 + f2 * p6));
+    /* (fused multiply-adds: exactly rounded, the same bits in exp_neg16) */
+    const float p01 = __builtin_fmaf(0.693146914f, f, 1.0f), p23 = __builtin_fmaf(0.0554821503f, f, 0.240230308f);
+    const float p45 = __builtin_fmaf(0.00124379463f, f, 0.00967998526f), p6 = 0.000216834314f;
+    const float p = __builtin_fmaf(f2, __builtin_fmaf(f2, __builtin_fmaf(f2, p6, p45), p23), p01);
     union { float f; int32_t i; } v = { .f = p };
     v.i += (int32_t)((uint32_t)(int32_t)n << 23);
     return v.f;
 }
+
+/* The series' coefficients: Q = sum of CVR_PI_Qij a^i c^j, c = (b - a) / 2
+ * (from m1 - m2/2 + m3/6 - m4/24; test_preint checks the series against
+ * the quadrature). */
+#define CVR_PI_Q01 (1.0f / 3)
+#define CVR_PI_Q02 (-1.0f / 10)
+#define CVR_PI_Q03 (1.0f / 42)
+#define CVR_PI_Q04 (-1.0f / 216)
+#define CVR_PI_Q10 0.5f
+#define CVR_PI_Q11 (-0.25f)
+#define CVR_PI_Q12 (1.0f / 12)
+#define CVR_PI_Q13 (-1.0f / 48)
+#define CVR_PI_Q20 (-1.0f / 6)
+#define CVR_PI_Q21 (1.0f / 10)
+#define CVR_PI_Q22 (-1.0f / 28)
+#define CVR_PI_Q30 (1.0f / 24)
+#define CVR_PI_Q31 (-1.0f / 36)
+#define CVR_PI_Q40 (-1.0f / 120)
 
 /* Q for a piece: the series below CVR_PI_SERIES_TAU, else the table. */
 static inline float cvr_pi_q(const float *qt, float a, float b)
 {
     const float tau = 0.5f * (a + b);
     if (tau < CVR_PI_SERIES_TAU) {
-        /* Q = m1 - m2/2 + m3/6 - m4/24, m_n = int_0^1 g^n, g = a u + c u^2;
-         * the next term is below tau^5/120 */
-        const float c = 0.5f * (b - a), a2 = a * a, c2 = c * c;
-        const float m1 = 0.5f * a + c * (1.0f / 3);
-        const float m2 = a2 * (1.0f / 3) + 0.5f * a * c + 0.2f * c2;
-        const float m3 = a * a2 * 0.25f + 0.6f * a2 * c + 0.5f * a * c2 + c * c2 * (1.0f / 7);
-        const float m4 = a2 * a2 * 0.2f + a * a2 * c * (2.0f / 3) + a2 * c2 * (6.0f / 7) + 0.5f * a * c * c2 +
-                         c2 * c2 * (1.0f / 9);
-        return m1 - 0.5f * m2 + m3 * (1.0f / 6) - m4 * (1.0f / 24);
+        /* Q = m1 - m2/2 + m3/6 - m4/24, m_n = int_0^1 g^n, g = a u + c u^2
+         * (the next term is below tau^5/120), as a polynomial in a whose
+         * coefficients are polynomials in c, by Horner's rule in fused
+         * multiply-adds (exactly rounded, so the 16-lane walk's q16 gets
+         * the same bits): 16 operations where the moments took 41. */
+        const float c = 0.5f * (b - a);
+        const float p0 = c * __builtin_fmaf(c, __builtin_fmaf(c, __builtin_fmaf(c, CVR_PI_Q04, CVR_PI_Q03), CVR_PI_Q02), CVR_PI_Q01);
+        const float p1 = __builtin_fmaf(c, __builtin_fmaf(c, __builtin_fmaf(c, CVR_PI_Q13, CVR_PI_Q12), CVR_PI_Q11), CVR_PI_Q10);
+        const float p2 = __builtin_fmaf(c, __builtin_fmaf(c, CVR_PI_Q22, CVR_PI_Q21), CVR_PI_Q20);
+        const float p3 = __builtin_fmaf(c, CVR_PI_Q31, CVR_PI_Q30);
+        return __builtin_fmaf(a, __builtin_fmaf(a, __builtin_fmaf(a, __builtin_fmaf(a, CVR_PI_Q40, p3), p2), p1), p0);
     }
     const float sc = (float)(CVR_PI_QN - 1);
     float x = (1.0f - 1.0f / sqrtf(1.0f + a * (1.0f / CVR_PI_QK))) * sc;

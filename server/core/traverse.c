@@ -1148,21 +1148,21 @@ static inline __attribute__((always_inline)) __m512i pi_next16(const lane_consts
     return i;
 }
 
-/* cvr_pi_exp_neg */
+/* cvr_pi_exp_neg (2^n by vscalefps: the exponent add's bits wherever the
+ * result is normal, which t > -126 makes sure of) */
 static inline __attribute__((always_inline)) __m512 exp_neg16(__m512 x)
 {
-    const __m512 t = _mm512_mul_ps(_mm512_xor_ps(x, _mm512_set1_ps(-0.0f)), _mm512_set1_ps(1.44269504088896341f));
+    const __m512 t = _mm512_mul_ps(x, _mm512_set1_ps(-1.44269504088896341f));
     const __mmask16 ok = _mm512_cmp_ps_mask(t, _mm512_set1_ps(-126.0f), _CMP_GT_OQ);
     const __m512 n = _mm512_roundscale_ps(t, _MM_FROUND_TO_NEG_INF | _MM_FROUND_NO_EXC), f = _mm512_sub_ps(t, n);
     const __m512 f2 = _mm512_mul_ps(f, f);
-    const __m512 p01 = _mm512_add_ps(_mm512_set1_ps(1.0f), _mm512_mul_ps(_mm512_set1_ps(0.693146914f), f));
-    const __m512 p23 = _mm512_add_ps(_mm512_set1_ps(0.240230308f), _mm512_mul_ps(_mm512_set1_ps(0.0554821503f), f));
-    const __m512 p45 = _mm512_add_ps(_mm512_set1_ps(0.00967998526f), _mm512_mul_ps(_mm512_set1_ps(0.00124379463f), f));
-    __m512 p = _mm512_add_ps(p45, _mm512_mul_ps(f2, _mm512_set1_ps(0.000216834314f)));
-    p = _mm512_add_ps(p23, _mm512_mul_ps(f2, p));
-    p = _mm512_add_ps(p01, _mm512_mul_ps(f2, p));
-    const __m512i e = _mm512_slli_epi32(_mm512_cvttps_epi32(n), 23);
-    return _mm512_maskz_mov_ps(ok, _mm512_castsi512_ps(_mm512_add_epi32(_mm512_castps_si512(p), e)));
+    const __m512 p01 = _mm512_fmadd_ps(_mm512_set1_ps(0.693146914f), f, _mm512_set1_ps(1.0f));
+    const __m512 p23 = _mm512_fmadd_ps(_mm512_set1_ps(0.0554821503f), f, _mm512_set1_ps(0.240230308f));
+    const __m512 p45 = _mm512_fmadd_ps(_mm512_set1_ps(0.00124379463f), f, _mm512_set1_ps(0.00967998526f));
+    __m512 p = _mm512_fmadd_ps(f2, _mm512_set1_ps(0.000216834314f), p45);
+    p = _mm512_fmadd_ps(f2, p, p23);
+    p = _mm512_fmadd_ps(f2, p, p01);
+    return _mm512_maskz_scalef_ps(ok, p, n);
 }
 
 /* cvr_pi_q for the lanes in m */
@@ -1171,25 +1171,17 @@ static inline __attribute__((always_inline)) __m512 q16(const float *qt, __m512 
     const __m512 h = _mm512_set1_ps(0.5f);
     const __m512 tau = _mm512_mul_ps(h, _mm512_add_ps(a, b));
     const __mmask16 tab = m & _mm512_cmp_ps_mask(tau, _mm512_set1_ps(CVR_PI_SERIES_TAU), _CMP_NLT_UQ);
-    const __m512 c = _mm512_mul_ps(h, _mm512_sub_ps(b, a)), a2 = _mm512_mul_ps(a, a), c2 = _mm512_mul_ps(c, c);
-    const __m512 ha = _mm512_mul_ps(h, a), aa2 = _mm512_mul_ps(a, a2);
-    const __m512 m1 = _mm512_add_ps(ha, _mm512_mul_ps(c, _mm512_set1_ps(1.0f / 3)));
-    const __m512 m2 = _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(a2, _mm512_set1_ps(1.0f / 3)), _mm512_mul_ps(ha, c)),
-                                    _mm512_mul_ps(_mm512_set1_ps(0.2f), c2));
-    const __m512 m3 = _mm512_add_ps(
-        _mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(aa2, _mm512_set1_ps(0.25f)),
-                                    _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.6f), a2), c)),
-                      _mm512_mul_ps(ha, c2)),
-        _mm512_mul_ps(_mm512_mul_ps(c, c2), _mm512_set1_ps(1.0f / 7)));
-    const __m512 m4 = _mm512_add_ps(
-        _mm512_add_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(_mm512_mul_ps(a2, a2), _mm512_set1_ps(0.2f)),
-                                                  _mm512_mul_ps(_mm512_mul_ps(aa2, c), _mm512_set1_ps(2.0f / 3))),
-                                    _mm512_mul_ps(_mm512_mul_ps(a2, c2), _mm512_set1_ps(6.0f / 7))),
-                      _mm512_mul_ps(_mm512_mul_ps(ha, c), c2)),
-        _mm512_mul_ps(_mm512_mul_ps(c2, c2), _mm512_set1_ps(1.0f / 9)));
-    __m512 q = _mm512_sub_ps(_mm512_add_ps(_mm512_sub_ps(m1, _mm512_mul_ps(h, m2)),
-                                           _mm512_mul_ps(m3, _mm512_set1_ps(1.0f / 6))),
-                             _mm512_mul_ps(m4, _mm512_set1_ps(1.0f / 24)));
+    /* the series as cvr_pi_q: Horner's rule in a over polynomials in c */
+#define FM(x, y, z) _mm512_fmadd_ps(x, y, z)
+#define K1(v) _mm512_set1_ps(v)
+    const __m512 c = _mm512_mul_ps(h, _mm512_sub_ps(b, a));
+    const __m512 p0 = _mm512_mul_ps(c, FM(c, FM(c, FM(c, K1(CVR_PI_Q04), K1(CVR_PI_Q03)), K1(CVR_PI_Q02)), K1(CVR_PI_Q01)));
+    const __m512 p1 = FM(c, FM(c, FM(c, K1(CVR_PI_Q13), K1(CVR_PI_Q12)), K1(CVR_PI_Q11)), K1(CVR_PI_Q10));
+    const __m512 p2 = FM(c, FM(c, K1(CVR_PI_Q22), K1(CVR_PI_Q21)), K1(CVR_PI_Q20));
+    const __m512 p3 = FM(c, K1(CVR_PI_Q31), K1(CVR_PI_Q30));
+    __m512 q = FM(a, FM(a, FM(a, FM(a, K1(CVR_PI_Q40), p3), p2), p1), p0);
+#undef FM
+#undef K1
     if (CVR_UNLIKELY(tab)) {   /* the table, bilinear */
         const __m512 one = _mm512_set1_ps(1.0f), sc = _mm512_set1_ps((float)(CVR_PI_QN - 1));
         const __m512 ik = _mm512_set1_ps(1.0f / CVR_PI_QK);
