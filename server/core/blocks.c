@@ -423,15 +423,17 @@ out:
     return rc;
 }
 
-/* The marked cells as rectangles, row-major greedy, up to CVR_FACE_PARTS;
- * a face all marked is held whole. */
-static void bits_to_parts(cellbits_t *C, cvr_shared_t *sh, int f)
+/* The marked cells as rectangles, row-major greedy, up to CVR_FACE_PARTS,
+ * and the cells they leave as rest bits; a face all marked is held whole.
+ * 0, or -1 (no memory for the bits: the rectangles only). */
+static int bits_to_parts(cellbits_t *C, cvr_shared_t *sh, int f)
 {
+    const size_t ncell = (size_t)C->nu * (size_t)C->nv;
     size_t all = 1;
-    for (size_t i = 0; i < (size_t)C->nu * (size_t)C->nv && all; i++) all = C->bit[i];
+    for (size_t i = 0; i < ncell && all; i++) all = C->bit[i];
     if (all) {
         sh->whole |= (uint8_t)(1u << f), sh->nparts[f] = 0;
-        return;
+        return 0;
     }
     for (int v = 0; v < C->nv && sh->nparts[f] < CVR_FACE_PARTS; v++)
         for (int u = 0; u < C->nu && sh->nparts[f] < CVR_FACE_PARTS; u++) {
@@ -444,6 +446,24 @@ static void bits_to_parts(cellbits_t *C, cvr_shared_t *sh, int f)
             }
             for (int y = v; y <= v1; y++) memset(&C->bit[(size_t)y * C->nu + u], 0, (size_t)(u1 - u + 1));
             sh->part[f][sh->nparts[f]++] = (cvr_face_part_t){ { u, v }, { u1, v1 } };
+        }
+    size_t left = 0;   /* cells beyond the rectangles (cleared as they were taken) */
+    for (size_t i = 0; i < ncell && !left; i++) left = C->bit[i];
+    if (!left) return 0;
+    uint8_t *r = calloc((ncell + 7) / 8, 1);
+    if (!r) return -1;
+    for (size_t i = 0; i < ncell; i++)
+        if (C->bit[i]) r[i >> 3] |= (uint8_t)(1u << (i & 7));
+    sh->rest[f] = r, sh->rest_nu[f] = C->nu;
+    return 0;
+}
+
+void cvr_shared_free(cvr_shared_t *out, int n)
+{
+    for (int b = 0; out && b < n; b++)
+        for (int f = 0; f < 6; f++) {
+            free((void *)out[b].rest[f]);   /* cvr_blocks_shared's own allocation */
+            out[b].rest[f] = NULL, out[b].rest_nu[f] = 0;
         }
 }
 
@@ -483,9 +503,125 @@ int cvr_blocks_shared(const cvr_blocks_t *s, const uint8_t *want, cvr_shared_t *
      * other face (where equal positions within one face make the lookup one
      * way miss a cell the other way finds) */
     for (int x = 0; bits && x < nf; x++)
-        if (bits[x].bit && ((want ? want[x / 6] : 0x3f) >> (x % 6) & 1)) bits_to_parts(&bits[x], &out[x / 6], x % 6);
+        if (bits[x].bit && ((want ? want[x / 6] : 0x3f) >> (x % 6) & 1) && bits_to_parts(&bits[x], &out[x / 6], x % 6))
+            rc = CVR_ENOMEM;
     for (int x = 0; bits && x < nf; x++) free(bits[x].bit);
     free(bits);
     free(box);
     return rc;
+}
+
+/* ---- the shared cells as bytes ------------------------------------------------ */
+
+/* Cells of face f of a block of these vertex dims along the face's two axes. */
+static void face_cells(const int32_t d[3], int f, int *nu, int *nv)
+{
+    const int a = f >> 1, b = a == 0 ? 1 : 0, c = a == 2 ? 1 : 2;
+    *nu = d[b] > 1 ? d[b] - 1 : 0, *nv = d[c] > 1 ? d[c] - 1 : 0;
+}
+
+static size_t rest_bytes(const int32_t d[3], int f)
+{
+    int nu, nv;
+    face_cells(d, f, &nu, &nv);
+    return ((size_t)nu * (size_t)nv + 7) / 8;
+}
+
+#define PACK_HEAD 8   /* whole, rest faces, nparts[6] */
+
+size_t cvr_shared_packed_size(const cvr_shared_t *sh, int n, const int32_t (*dims)[3])
+{
+    size_t z = 0;
+    for (int b = 0; b < n; b++) {
+        z += PACK_HEAD;
+        for (int f = 0; f < 6; f++) {
+            z += (size_t)sh[b].nparts[f] * sizeof(cvr_face_part_t);
+            if (sh[b].rest[f]) z += rest_bytes(dims[b], f);
+        }
+    }
+    return z;
+}
+
+size_t cvr_shared_packed_max(int n, const int32_t (*dims)[3])
+{
+    size_t z = 0;
+    for (int b = 0; b < n; b++) {
+        z += PACK_HEAD + 6 * CVR_FACE_PARTS * sizeof(cvr_face_part_t);
+        for (int f = 0; f < 6; f++) z += rest_bytes(dims[b], f);
+    }
+    return z;
+}
+
+void cvr_shared_pack(const cvr_shared_t *sh, int n, const int32_t (*dims)[3], uint8_t *buf)
+{
+    for (int b = 0; b < n; b++) {
+        const cvr_shared_t *s = &sh[b];
+        uint8_t rmask = 0;
+        for (int f = 0; f < 6; f++) rmask |= (uint8_t)((s->rest[f] != NULL) << f);
+        *buf++ = s->whole, *buf++ = rmask;
+        memcpy(buf, s->nparts, 6), buf += 6;
+        for (int f = 0; f < 6; f++) {
+            memcpy(buf, s->part[f], (size_t)s->nparts[f] * sizeof *s->part[f]);
+            buf += (size_t)s->nparts[f] * sizeof *s->part[f];
+        }
+        for (int f = 0; f < 6; f++)
+            if (s->rest[f]) {
+                const size_t z = rest_bytes(dims[b], f);
+                memcpy(buf, s->rest[f], z), buf += z;
+            }
+    }
+}
+
+int cvr_shared_unpack(const uint8_t *buf, size_t len, int n, const int32_t (*dims)[3], cvr_shared_t *out)
+{
+    /* checked in full before out is written: a bad message changes nothing */
+    size_t at = 0;
+    for (int b = 0; b < n; b++) {
+        if (len - at < PACK_HEAD) return CVR_EINVAL;
+        const uint8_t whole = buf[at], rmask = buf[at + 1], *np = buf + at + 2;
+        if ((whole | rmask) & 0xc0 || whole & rmask) return CVR_EINVAL;
+        at += PACK_HEAD;
+        for (int f = 0; f < 6; f++) {
+            int nu, nv;
+            face_cells(dims[b], f, &nu, &nv);
+            if (np[f] > CVR_FACE_PARTS || (np[f] && whole >> f & 1) ||
+                len - at < (size_t)np[f] * sizeof(cvr_face_part_t))
+                return CVR_EINVAL;
+            for (int p = 0; p < np[f]; p++, at += sizeof(cvr_face_part_t)) {
+                cvr_face_part_t q;
+                memcpy(&q, buf + at, sizeof q);
+                if (q.lo[0] < 0 || q.lo[1] < 0 || q.lo[0] > q.hi[0] || q.lo[1] > q.hi[1] || q.hi[0] >= nu ||
+                    q.hi[1] >= nv)
+                    return CVR_EINVAL;
+            }
+        }
+        for (int f = 0; f < 6; f++)
+            if (rmask >> f & 1) {
+                const size_t z = rest_bytes(dims[b], f);
+                if (!z || np[f] != CVR_FACE_PARTS || len - at < z) return CVR_EINVAL;
+                at += z;
+            }
+    }
+    if (at != len) return CVR_EINVAL;
+    at = 0;
+    for (int b = 0; b < n; b++) {
+        cvr_shared_t *s = &out[b];
+        memset(s, 0, sizeof *s);
+        s->whole = buf[at];
+        const uint8_t rmask = buf[at + 1];
+        memcpy(s->nparts, buf + at + 2, 6);
+        at += PACK_HEAD;
+        for (int f = 0; f < 6; f++) {
+            memcpy(s->part[f], buf + at, (size_t)s->nparts[f] * sizeof *s->part[f]);
+            at += (size_t)s->nparts[f] * sizeof *s->part[f];
+        }
+        for (int f = 0; f < 6; f++)
+            if (rmask >> f & 1) {
+                int nu, nv;
+                face_cells(dims[b], f, &nu, &nv);
+                s->rest[f] = buf + at, s->rest_nu[f] = nu;
+                at += rest_bytes(dims[b], f);
+            }
+    }
+    return 0;
 }

@@ -85,10 +85,18 @@ void cvr_blocks_shared_faces(const cvr_blocks_t *s, uint8_t *mask);
  * (as cvr_blocks_shared_faces) and, on the other faces, the face cells
  * another boundary face cell holds, its four corners vertex for vertex (a
  * patched interface where a face meets several blocks, an L- or T-shaped
- * set of blocks, a C-grid's wake cut along one face of its own block), as
- * up to CVR_FACE_PARTS rectangles per face: lo..hi, inclusive cell indices
- * along the face's two axes in i, j, k order (as cvr_surface_t's ranges).
- * Shared cells beyond the rectangles that fit count as not shared. */
+ * set of blocks, a C-grid's wake cut along one face of its own block).
+ * Exact, any number of cells: up to CVR_FACE_PARTS rectangles per face
+ * (lo..hi, inclusive cell indices along the face's two axes in i, j, k
+ * order, as cvr_surface_t's ranges) and, only when those do not cover
+ * them all, rest[f]: one bit per face cell of the cells the rectangles
+ * leave (cell (u, v) is bit i & 7 of byte i >> 3, i = u + rest_nu[f] v,
+ * rest_nu[f] the face's cells along its first axis).  Why both: a split
+ * face or an L needs one or two rectangles and no memory; a face meeting
+ * 5 or more blocks needs the bits.  Memory: at most one bit per cell of
+ * the faces looked at.  rest points to storage someone owns: the caller
+ * of cvr_blocks_shared (cvr_shared_free), or a buffer cvr_shared_unpack
+ * read.  A struct copy is a view of the same bits. */
 #define CVR_FACE_PARTS 4
 typedef struct cvr_face_part {
     int32_t lo[2], hi[2];
@@ -97,6 +105,8 @@ typedef struct cvr_shared {
     uint8_t         whole;      /* bit f: face f held whole */
     uint8_t         nparts[6];  /* parts of face f (0 when whole) */
     cvr_face_part_t part[6][CVR_FACE_PARTS];
+    const uint8_t  *rest[6];    /* NULL, or the cells of face f the parts leave (bits, above) */
+    int32_t         rest_nu[6];
 } cvr_shared_t;
 
 /* out[b] for each block b of s; parts are looked for on the faces in
@@ -104,9 +114,38 @@ typedef struct cvr_shared {
  * cvr_blocks_shared_faces, then for each wanted face and each face whose
  * bounding box touches it (itself included), a hash of that face's vertices
  * inside the wanted one's box and a lookup per cell of the wanted face
- * inside the other's box.  Returns 0, or CVR_ENOMEM (out then holds the
- * whole faces and the parts found so far). */
+ * inside the other's box.  out's rest bits are malloc'ed (caller frees:
+ * cvr_shared_free).  Returns 0, or CVR_ENOMEM (out then holds the whole
+ * faces and the parts found so far, and must still be freed). */
 int cvr_blocks_shared(const cvr_blocks_t *s, const uint8_t *want, cvr_shared_t *out);
+
+/* Free the rest bits cvr_blocks_shared allocated in out[0..n-1] and clear
+ * them (the parts stay).  Only for sets cvr_blocks_shared filled; NULL is
+ * a no-op. */
+void cvr_shared_free(cvr_shared_t *out, int n);
+
+/* ---- the shared cells as bytes (a process sends them to others) ----
+ * Per block: whole, a byte of the faces with rest bits, nparts[6], the
+ * parts (4 int32 each, this build's byte order: sender and receivers are
+ * one build), then each rest's bytes in face order; their sizes follow
+ * from the block's dims. */
+
+/* Bytes cvr_shared_pack writes for sh[0..n-1] of blocks of these dims
+ * (dims[b] the vertex counts of block b). */
+size_t cvr_shared_packed_size(const cvr_shared_t *sh, int n, const int32_t (*dims)[3]);
+
+/* The most bytes n blocks of these dims can pack to: a receiver refuses
+ * a longer message before allocating it. */
+size_t cvr_shared_packed_max(int n, const int32_t (*dims)[3]);
+
+/* Write sh[0..n-1] to buf (cvr_shared_packed_size bytes). */
+void cvr_shared_pack(const cvr_shared_t *sh, int n, const int32_t (*dims)[3], uint8_t *buf);
+
+/* Read n blocks of these dims from buf[0..len), checked: every count,
+ * range and size must be one cvr_shared_pack writes for such blocks, and
+ * len exactly theirs.  Returns 0 and out[0..n-1], whose rest bits point
+ * into buf (valid while buf is), or CVR_EINVAL (out untouched). */
+int cvr_shared_unpack(const uint8_t *buf, size_t len, int n, const int32_t (*dims)[3], cvr_shared_t *out);
 
 /* Face cell (u, v) of face f is inside the volume. */
 static inline int cvr_shared_at(const cvr_shared_t *sh, int f, int u, int v)
@@ -116,7 +155,10 @@ static inline int cvr_shared_at(const cvr_shared_t *sh, int f, int u, int v)
         const cvr_face_part_t *q = &sh->part[f][p];
         if (u >= q->lo[0] && u <= q->hi[0] && v >= q->lo[1] && v <= q->hi[1]) return 1;
     }
-    return 0;
+    const uint8_t *r = sh->rest[f];
+    if (!r) return 0;
+    const size_t i = (size_t)u + (size_t)sh->rest_nu[f] * (size_t)v;
+    return r[i >> 3] >> (i & 7) & 1;
 }
 
 #endif

@@ -461,6 +461,7 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
     size_t pv_cap = 0;
     cvr_pvert_t *pv = NULL;   /* the projected vertices of all blocks */
     cvr_rctx_t rc = { 0 };   /* what the blocks share */
+    cvr_shared_t *own_sh = NULL;   /* shared faces found here (o->shared_faces NULL) */
     rc.o = o, rc.pool = pool, rc.tf = o->tf;
     /* The union bounds of one block are its own, bit for bit. */
     rcode = cvr_view_setup(&rc.view, &o->camera, o->width, o->height, o->view_bounds ? o->view_bounds : gs->bounds,
@@ -557,14 +558,13 @@ int cvr_render_blocks(cvr_pool_t *pool, const cvr_blocks_t *gs, const cvr_render
         } else {
             uint8_t want[CVR_MAX_BLOCKS];
             cvr_surfaces_want(gs, o, want);
-            cvr_shared_t *sh = malloc((size_t)nb * sizeof *sh);
-            if (!sh) {
+            own_sh = calloc((size_t)nb, sizeof *own_sh);   /* its rest bits live until the end */
+            if (!own_sh) {
                 rcode = cvr_err_set(err, CVR_ENOMEM, NULL, "out of memory (shared faces)");
                 goto done;
             }
-            rcode = cvr_blocks_shared(gs, want, sh);
-            for (int b = 0; b < nb; b++) R.rc[b].shared = sh[b];
-            free(sh);
+            rcode = cvr_blocks_shared(gs, want, own_sh);
+            for (int b = 0; b < nb; b++) R.rc[b].shared = own_sh[b];
             if (rcode) {
                 cvr_err_set(err, rcode, NULL, "out of memory (shared faces)");
                 goto done;
@@ -682,6 +682,8 @@ done:
     free(R.row_tiles);
     free(rc.wst);
     free(ray_terms);
+    cvr_shared_free(own_sh, own_sh ? nb : 0);
+    free(own_sh);
     if (rcode) cvr_image_free(image);
     return rcode;
 }

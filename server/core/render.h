@@ -92,8 +92,9 @@ typedef struct cvr_render_opts {
     /* With surfaces: per block of the set, where its boundary is shared, as
      * cvr_blocks_shared gives it over the whole grid for the faces the
      * surfaces name (a process holding some blocks must pass them: a face
-     * shared with a block held elsewhere is not found here); NULL: found
-     * among the blocks given. */
+     * shared with a block held elsewhere is not found here; a daemon
+     * keeps them per grid generation), their rest bits alive until the
+     * render returns; NULL: found among the blocks given, per render. */
     const cvr_shared_t *shared_faces;
     /* Optional (not with run_sink): rows [y0, y1) of the image are final -
      * called on the render's worker that finished their last tile (or on

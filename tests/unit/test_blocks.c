@@ -129,6 +129,10 @@ static int is_tie(const split_tris_t *st, const double o[3], const double d[3], 
 
 /* ---- the oracle -------------------------------------------------------------- */
 
+/* The ties compare() excuses when set: these faces' instead of the split
+ * faces of `parts` (a set of blocks no regular split describes). */
+static const split_tris_t *given_ties;
+
 typedef struct cam_def {
     const char  *tag;
     cvr_camera_t cam;
@@ -170,7 +174,7 @@ static int compare(const scene_t *sc, const char *split, const int32_t parts[3],
                 if (d8 > worst) worst = d8;
                 continue;
             }
-            if (!st.t)   /* the split faces, only once a pixel needs them: the */
+            if (!st.t && !given_ties)   /* the split faces, only once a pixel needs them: the */
                 for (int k = 0; k < set->n; k++) {   /* upper faces of all but the last blocks */
                     const int bidx[3] = { k % parts[0], (k / parts[0]) % parts[1], k / (parts[0] * parts[1]) };
                     for (int ax = 0; ax < 3; ax++)
@@ -178,7 +182,7 @@ static int compare(const scene_t *sc, const char *split, const int32_t parts[3],
                 }
             double ro[3], rd[3];
             tu_ray(&cd->cam, W, H, x, y, ro, rd);
-            if (is_tie(&st, ro, rd, 1e-3)) {
+            if (is_tie(given_ties ? given_ties : &st, ro, rd, 1e-3)) {
                 ties++;
                 continue;
             }
@@ -744,6 +748,141 @@ static void check_shared_parts(const scene_t *sc, const cam_def_t *cams, int nca
     cvr_grid_destroy(g);
 }
 
+/* g's first half along i whole, then the even ones of its second half cut
+ * along j in 9 (a 2 x 9 split's blocks 1, 5, 9, 13, 17): a comb whose first
+ * block's imax meets 5 blocks, with gaps between them, more than
+ * CVR_FACE_PARTS rectangles of shared cells.  oracle: the same volume with
+ * the first half in its 9 j blocks too, every face held whole or not at
+ * all (no parts). */
+static void comb_blocks(const cvr_grid_t *g, cvr_blocks_t *comb, cvr_blocks_t *oracle)
+{
+    cvr_blocks_t half, s1, s2;
+    cvr_err_t err;
+    TU_CHECK(cvr_blocks_split(g, (const int32_t[3]){ 2, 1, 1 }, "split", &half, &err) == 0 &&
+                 cvr_blocks_split(g, (const int32_t[3]){ 2, 9, 1 }, "split", &s1, &err) == 0 &&
+                 cvr_blocks_split(g, (const int32_t[3]){ 2, 9, 1 }, "split", &s2, &err) == 0,
+             "comb split: %s", err.msg);
+    cvr_blocks_init(comb);
+    cvr_blocks_init(oracle);
+    cvr_blocks_add(comb, take_block(&half, 0), "a", NULL);
+    for (int p = 0; p < 9; p++) cvr_blocks_add(oracle, take_block(&s2, 2 * p), "a", NULL);
+    for (int p = 0; p < 9; p += 2) {
+        cvr_blocks_add(comb, take_block(&s1, 2 * p + 1), "tooth", NULL);
+        cvr_blocks_add(oracle, take_block(&s2, 2 * p + 1), "tooth", NULL);
+    }
+    cvr_blocks_free(&half);
+    cvr_blocks_free(&s1);
+    cvr_blocks_free(&s2);
+}
+
+/* Every cell of every face answers alike in a and b. */
+static int same_answers(const cvr_blocks_t *s, const cvr_shared_t *a, const cvr_shared_t *b)
+{
+    for (int k = 0; k < s->n; k++)
+        for (int f = 0; f < 6; f++) {
+            const int ax = f >> 1, u = ax == 0 ? 1 : 0, v = ax == 2 ? 1 : 2;
+            for (int y = 0; y + 1 < s->b[k]->dims[v]; y++)
+                for (int x = 0; x + 1 < s->b[k]->dims[u]; x++)
+                    if (cvr_shared_at(&a[k], f, x, y) != cvr_shared_at(&b[k], f, x, y)) return 0;
+        }
+    return 1;
+}
+
+/* A face meeting 5 blocks (a patched interface, the comb above): every
+ * cell of its first block's imax is shared exactly where a tooth holds it
+ * (rectangles beyond CVR_FACE_PARTS: the rest bits); the shared cells as
+ * bytes and back (cvr_shared_pack / unpack) answer alike, and a damaged
+ * message is refused; rendered with walls on imax and kmin, shaded, the
+ * comb is the oracle's image (off ties within 1/255): no wall inside the
+ * volume. */
+static void check_patched(const scene_t *sc, const cam_def_t *cams, int ncams, int W, int H)
+{
+    cvr_gen_opts_t go = sc->go;
+    go.dims[0] = 13, go.dims[1] = 19, go.dims[2] = 6;   /* j: 18 cells, 9 blocks of 2 */
+    cvr_grid_t *g;
+    cvr_err_t err;
+    TU_CHECK(cvr_generate(sc->gen, &go, &g, &err) == 0, "%s 13x19x6", sc->gen);
+    cvr_blocks_t comb, oracle;
+    comb_blocks(g, &comb, &oracle);
+    cvr_shared_t sh[6];
+    TU_CHECK(cvr_blocks_shared(&comb, NULL, sh) == 0, "comb: cvr_blocks_shared");
+    int wrong = 0, shared = 0;
+    for (int v = 0; v < 5; v++)
+        for (int u = 0; u < 18; u++) {
+            const int want = (u / 2) % 2 == 0, got = cvr_shared_at(&sh[0], 1, u, v);
+            wrong += want != got, shared += got;
+        }
+    int teeth = 1;
+    for (int t = 1; t < 6; t++) teeth &= sh[t].whole == 1 << 0 && !sh[t].rest[0];
+    printf("patched: a's imax meets 5 blocks: %d of 90 cells shared (%d parts, rest bits %s), %d wrong\n", shared,
+           sh[0].nparts[1], sh[0].rest[1] ? "yes" : "no", wrong);
+    TU_CHECK(wrong == 0 && !(sh[0].whole >> 1 & 1) && teeth,
+             "comb: a's imax shared exactly where the 5 teeth hold it (%d of 90 cells wrong), each tooth's imin whole",
+             wrong);
+    /* as bytes: the same answers; damaged bytes refused, out untouched */
+    int32_t dims[6][3];
+    for (int b = 0; b < comb.n; b++) memcpy(dims[b], comb.b[b]->dims, sizeof dims[b]);
+    const size_t len = cvr_shared_packed_size(sh, comb.n, (const int32_t(*)[3])dims);
+    uint8_t *buf = malloc(len + 1);
+    cvr_shared_pack(sh, comb.n, (const int32_t(*)[3])dims, buf);
+    cvr_shared_t back[6];
+    TU_CHECK(len <= cvr_shared_packed_max(comb.n, (const int32_t(*)[3])dims) &&
+                 cvr_shared_unpack(buf, len, comb.n, (const int32_t(*)[3])dims, back) == 0 &&
+                 same_answers(&comb, sh, back),
+             "comb: packed (%zu bytes) and unpacked, the same answers on every face cell", len);
+    memset(back, 0x5a, sizeof back);
+    int refused = cvr_shared_unpack(buf, len - 1, comb.n, (const int32_t(*)[3])dims, back) == CVR_EINVAL;
+    buf[len] = 0;
+    refused += cvr_shared_unpack(buf, len + 1, comb.n, (const int32_t(*)[3])dims, back) == CVR_EINVAL;
+    int32_t small[6][3];
+    memcpy(small, dims, sizeof small);
+    small[0][1] = 10;   /* a's rest bits are longer than such a block's face */
+    refused += cvr_shared_unpack(buf, len, comb.n, (const int32_t(*)[3])small, back) == CVR_EINVAL;
+    buf[2 + 1] = CVR_FACE_PARTS + 1;   /* nparts of a's imax */
+    refused += cvr_shared_unpack(buf, len, comb.n, (const int32_t(*)[3])dims, back) == CVR_EINVAL;
+    cvr_shared_pack(sh, comb.n, (const int32_t(*)[3])dims, buf);
+    int32_t hi = 18;   /* a's first imax part ends beyond its 18 j cells */
+    memcpy(buf + 8 + 8, &hi, sizeof hi);
+    refused += cvr_shared_unpack(buf, len, comb.n, (const int32_t(*)[3])dims, back) == CVR_EINVAL;
+    cvr_shared_pack(sh, comb.n, (const int32_t(*)[3])dims, buf);
+    buf[0] |= 1 << 1;   /* a's imax whole and with parts */
+    refused += cvr_shared_unpack(buf, len, comb.n, (const int32_t(*)[3])dims, back) == CVR_EINVAL;
+    const uint8_t *raw = (const uint8_t *)back;
+    int untouched = 1;
+    for (size_t i = 0; i < sizeof back; i++) untouched &= raw[i] == 0x5a;
+    TU_CHECK(refused == 6 && untouched, "comb: %d of 6 damaged messages refused, out untouched: %d", refused,
+             untouched);
+    free(buf);
+    cvr_shared_free(sh, comb.n);
+
+    /* rendered against the oracle; ties: a's imax and the oracle's j splits */
+    style = (struct style){ .field = 1, .shade = 1, .nsurf = 2 };
+    style.surf[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* kmin */
+    style.surf[1] = (cvr_surface_t){ 1, { 0.3f, 0.9f, 0.4f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* imax */
+    split_tris_t ties = { 0 };
+    add_face_tris(&ties, comb.b[0], 0);
+    for (int p = 0; p < 8; p++) add_face_tris(&ties, oracle.b[p], 1);
+    given_ties = &ties;
+    scene_t st = *sc;
+    char tag[48];
+    snprintf(tag, sizeof tag, "%s+walls", sc->tag);
+    st.tag = tag;
+    double wf = 0;
+    int worst = 0;
+    for (int q = 0; q < ncams; q++) {
+        const int w = compare(&st, "comb", (const int32_t[3]){ 1, 1, 1 }, &oracle, &comb, &cams[q], W, H, 0.99, &wf);
+        if (w > worst) worst = w;
+    }
+    printf("%s: a face meeting 5 blocks, walls on imax and kmin: max 8-bit diff %d, max float diff %.2e\n", tag, worst,
+           wf);
+    given_ties = NULL;
+    free(ties.t);
+    style = (struct style){ 0 };
+    cvr_blocks_free(&comb);
+    cvr_blocks_free(&oracle);
+    cvr_grid_destroy(g);
+}
+
 /* ---- sets: assembly, splitting, sorting --------------------------------------- */
 
 static void check_sets(void)
@@ -875,6 +1014,7 @@ int main(void)
     check_styled(&an, ann_cams, 4, W, H);
     check_shared_faces();
     check_shared_parts(&wb, box_cams, 4, W, H);
+    check_patched(&wb, box_cams, 4, W, H);
     check_apart(W, H, &ann_cams[0]);
     check_apart(W, H, &ann_cams[3]);
     check_determinism(&box_cams[3]);
