@@ -855,6 +855,16 @@ static void do_render(cvr_api_t *a, cvr_http_req_t *req, const char *id, cvr_ren
     cvr_png_stream_t *enc = NULL;
     memset(&img, 0, sizeof img);
     memset(&st, 0, sizeof st);
+    if (!rc && opts.nsurfaces > 0) {
+        /* walls: where the blocks' faces are shared, found once for these
+         * vertices and walls and kept with the grid (store.h) */
+        uint8_t want[CVR_MAX_BLOCKS];
+        int found = 0;
+        cvr_surfaces_want(&ref.grid, &opts, want);
+        rc = cvr_store_shared(&ref, want, &opts.shared_faces, &found);
+        if (rc) cvr_err_set(&e, rc, "", "out of memory (shared faces)");
+        if (found) cvr_metrics_shared_found(a->cfg.metrics);
+    }
     /* Encoding overlaps the render: the worker that finishes a row of
      * tiles hands its rows to the stream (RENDERING.md, "PNG encoding"). */
     if (!rc) rc = cvr_png_stream_begin(opts.width, opts.height, r->png_compression, &enc, &e);

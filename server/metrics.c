@@ -32,7 +32,7 @@ struct cvr_metrics {
     uint64_t dropped;
     uint64_t hist[NBUCKETS + 1];   /* non-cumulative; last = +Inf */
     double   hist_sum;
-    uint64_t renders, renders_failed, renders_canceled, rejected, tiles, updates;
+    uint64_t renders, renders_failed, renders_canceled, rejected, tiles, updates, shared_found;
     double   phase_ms[5];          /* entry traversal composite render encode */
 };
 
@@ -113,6 +113,13 @@ void cvr_metrics_update(cvr_metrics_t *m)
     pthread_mutex_unlock(&m->mu);
 }
 
+void cvr_metrics_shared_found(cvr_metrics_t *m)
+{
+    pthread_mutex_lock(&m->mu);
+    m->shared_found++;
+    pthread_mutex_unlock(&m->mu);
+}
+
 typedef struct sbuf {
     char  *p;
     size_t len, cap;
@@ -187,6 +194,9 @@ char *cvr_metrics_text(cvr_metrics_t *m, const cvr_metrics_gauges_t *g, size_t *
     put_one(&b, "cvrd_renders_rejected_total", "counter", "Renders refused with 503 because the queue was full.", m->rejected);
     put_one(&b, "cvrd_tiles_rendered_total", "counter", "Tile jobs of completed renders.", m->tiles);
     put_one(&b, "cvrd_grid_updates_total", "counter", "New generations published through the API.", m->updates);
+    put_one(&b, "cvrd_shared_faces_found_total", "counter",
+            "Renders with walls that found the shared face cells (new vertices or walls; others reuse them).",
+            m->shared_found);
     put_one(&b, "cvrd_metrics_dropped_total", "counter", "Request counter keys dropped (table full).", m->dropped);
     pthread_mutex_unlock(&m->mu);
     put_one(&b, "cvrd_render_queue_depth", "gauge", "Renders admitted (running or waiting for workers).", g->queue_depth);

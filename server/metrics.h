@@ -36,6 +36,7 @@ void cvr_metrics_render(cvr_metrics_t *m, double total_ms, double entry_ms, doub
 void cvr_metrics_render_failed(cvr_metrics_t *m, int canceled);
 void cvr_metrics_rejected(cvr_metrics_t *m);     /* 503: queue full */
 void cvr_metrics_update(cvr_metrics_t *m);       /* one new generation via the API */
+void cvr_metrics_shared_found(cvr_metrics_t *m); /* a render with walls found the shared face cells */
 
 /* The exposition text (malloc'ed, caller frees), or NULL. */
 char *cvr_metrics_text(cvr_metrics_t *m, const cvr_metrics_gauges_t *g, size_t *len);

@@ -39,6 +39,22 @@
 _Static_assert(CVR_SHM_MAX_FIELDS == CVR_MAX_FIELDS, "shm and core agree on the field count");
 _Static_assert(CVR_SHM_NAME_MAX == CVR_FIELD_NAME_MAX, "shm and core agree on field names");
 
+/* The shared face cells (cvr_blocks_shared) of one version of a grid's
+ * vertices for one set of wanted faces: per block, the xyz_version of the
+ * slot it was found on (proto/cvr_shm.h: the generation that wrote those
+ * positions; a field update keeps it), and want. */
+typedef struct memo {
+    int           refs;                    /* under the entry's memo_mu: its list one, each ref using it one */
+    uint64_t      used;                    /* the entry's memo_tick when last found */
+    uint64_t      xyz[CVR_MAX_BLOCKS];
+    uint8_t       want[CVR_MAX_BLOCKS];
+    struct memo  *next;
+    cvr_shared_t  sh[];                    /* nblocks, rest bits owned */
+} memo_t;
+
+/* Memos kept per grid: a few clients' wall sets on the current vertices. */
+#define MEMO_MAX 4
+
 typedef struct entry {
     char             id[CVR_ID_MAX + 1];
     int              nblocks;      /* 0 for a grid refused at start */
@@ -46,6 +62,9 @@ typedef struct entry {
     char             refused[CVR_SHM_MSG_MAX];
     pthread_rwlock_t pub;          /* see the banner */
     atomic_int       refs;
+    pthread_mutex_t  memo_mu;      /* memos, memo_tick, every memo's refs */
+    memo_t          *memos;        /* at most MEMO_MAX */
+    uint64_t         memo_tick;
     struct entry    *next;
 } entry_t;
 
@@ -86,9 +105,30 @@ static void shm_name(const cvr_store_t *st, const char *id, int b, char *out, si
     if (cvr_shm_block_name(st->prefix, id, b, out, n)) out[0] = '\0';
 }
 
+static void memo_free(memo_t *m, int nblocks)
+{
+    cvr_shared_free(m->sh, nblocks);
+    free(m);
+}
+
+/* Drop one reference to m (the list's or a ref's). */
+static void memo_unref(entry_t *e, memo_t *m)
+{
+    pthread_mutex_lock(&e->memo_mu);
+    const int last = --m->refs == 0;
+    pthread_mutex_unlock(&e->memo_mu);
+    if (last) memo_free(m, e->nblocks);
+}
+
 static void entry_unref(entry_t *e)
 {
     if (atomic_fetch_sub(&e->refs, 1) == 1) {
+        while (e->memos) {   /* no ref is left to hold one */
+            memo_t *m = e->memos;
+            e->memos = m->next;
+            memo_free(m, e->nblocks);
+        }
+        pthread_mutex_destroy(&e->memo_mu);
         for (int b = 0; b < e->nblocks; b++) cvr_shm_unmap(e->shm[b]);
         free(e->shm);
         pthread_rwlock_destroy(&e->pub);
@@ -137,6 +177,7 @@ static entry_t *entry_new(const char *id, int nblocks, cvr_shm_t **shm)
     e->nblocks = nblocks;
     e->shm = shm;
     pthread_rwlock_init(&e->pub, NULL);
+    pthread_mutex_init(&e->memo_mu, NULL);
     atomic_init(&e->refs, 1);
     return e;
 }
@@ -754,10 +795,76 @@ void cvr_store_release(cvr_store_ref_t *ref)
 {
     if (!ref || !ref->entry_) return;
     entry_t *e = ref->entry_;
+    if (ref->memo_) memo_unref(e, ref->memo_);
     for (int b = 0; b < e->nblocks; b++) cvr_shm_read_end(e->shm[b], ref->slots_[b]);
     free(ref->views_), free(ref->ptrs_), free(ref->slots_);
     memset(ref, 0, sizeof *ref);
     entry_unref(e);
+}
+
+/* ---- shared face cells, found once per vertex version -------------------- */
+
+int cvr_store_shared(cvr_store_ref_t *ref, const uint8_t *want, const cvr_shared_t **out, int *found)
+{
+    entry_t *e = ref->entry_;
+    const int n = e->nblocks;
+    uint64_t xyz[CVR_MAX_BLOCKS];
+    int keep = 1;
+    for (int b = 0; b < n; b++) {
+        /* the pinned slot's: no writer touches it while the ref holds it */
+        xyz[b] = e->shm[b]->hdr->slot[ref->slots_[b]].xyz_version;
+        keep &= xyz[b] != 0;   /* 0: not known (a slot a writer died in) - not kept */
+    }
+    *found = 0;
+    if (ref->memo_) memo_unref(e, ref->memo_), ref->memo_ = NULL;
+    memo_t *m = NULL;
+    pthread_mutex_lock(&e->memo_mu);
+    for (m = keep ? e->memos : NULL; m; m = m->next)
+        if (!memcmp(m->xyz, xyz, (size_t)n * sizeof *xyz) && !memcmp(m->want, want, (size_t)n)) break;
+    if (m) m->refs++, m->used = ++e->memo_tick;
+    pthread_mutex_unlock(&e->memo_mu);
+    if (!m) {
+        /* Found outside the lock (25 ms for a 256^3 grid in blocks): two
+         * renders of a new version may both find it; the first one kept stays. */
+        m = calloc(1, sizeof *m + (size_t)n * sizeof *m->sh);
+        if (!m) return CVR_ENOMEM;
+        int rc = cvr_blocks_shared(&ref->grid, want, m->sh);
+        if (rc) {
+            memo_free(m, n);
+            return rc;
+        }
+        *found = 1;
+        memcpy(m->xyz, xyz, (size_t)n * sizeof *xyz);
+        memcpy(m->want, want, (size_t)n);
+        m->refs = 1;
+        memo_t *lru = NULL, *dup = NULL;
+        pthread_mutex_lock(&e->memo_mu);
+        int count = 0;
+        for (memo_t *q = keep ? e->memos : NULL; q; q = q->next) {
+            if (!memcmp(q->xyz, xyz, (size_t)n * sizeof *xyz) && !memcmp(q->want, want, (size_t)n)) dup = q;
+            if (!lru || q->used < lru->used) lru = q;
+            count++;
+        }
+        if (keep && !dup) {
+            m->refs++, m->used = ++e->memo_tick;
+            m->next = e->memos, e->memos = m;
+            if (count + 1 > MEMO_MAX) {   /* the least recently found goes (freed by its last ref) */
+                memo_t **p = &e->memos;
+                while (*p != lru) p = &(*p)->next;
+                *p = lru->next;
+                if (--lru->refs > 0) lru = NULL;
+            } else {
+                lru = NULL;
+            }
+        } else {
+            lru = NULL;
+        }
+        pthread_mutex_unlock(&e->memo_mu);
+        if (lru) memo_free(lru, n);
+    }
+    ref->memo_ = m;
+    *out = m->sh;
+    return 0;
 }
 
 /* ---- writers ----------------------------------------------------------- */

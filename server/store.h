@@ -29,6 +29,7 @@ typedef struct cvr_store_ref {
     cvr_grid_t  *views_;
     cvr_grid_t **ptrs_;
     int         *slots_;
+    void        *memo_;       /* cvr_store_shared's */
 } cvr_store_ref_t;
 
 typedef struct cvr_store_block_info {
@@ -92,6 +93,18 @@ void cvr_store_totals(cvr_store_t *st, int *grids, uint64_t *bytes);
  * unknown; CVR_ENOMEM. */
 int  cvr_store_acquire(cvr_store_t *st, const char *id, cvr_store_ref_t *ref, cvr_err_t *err);
 void cvr_store_release(cvr_store_ref_t *ref);   /* NULL / empty ref: no-op */
+
+/* Where the pinned blocks' boundaries are shared (cvr_blocks_shared) for
+ * the faces in want[b] (the render's walls: cvr_surfaces_want), found once
+ * per version of every block's vertices and want set, then kept with the
+ * grid (a few sets, the least recently used dropped; a deleted grid's go
+ * with it).  Keyed by each pinned slot's xyz_version (proto/cvr_shm.h), so
+ * vertices changed by PUT or by a simulator, or a grid made anew under the
+ * same id, never see another version's; a field update keeps them.
+ * Returns 0 and *out (ref->grid.n entries, valid until cvr_store_release
+ * or the next call on ref), *found 1 when they were found now, not kept
+ * from before; or CVR_ENOMEM. */
+int  cvr_store_shared(cvr_store_ref_t *ref, const uint8_t *want, const cvr_shared_t **out, int *found);
 
 /* Replace positions: of block `block` (3 n_b floats), or with block < 0 of
  * every block (all blocks' vertices concatenated in block order), as one

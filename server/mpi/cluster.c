@@ -55,6 +55,9 @@ typedef struct cmd {
     int64_t           max_vertices;
     int16_t           file_of[CVR_MAX_BLOCKS];
     int32_t           in_file[CVR_MAX_BLOCKS];
+    /* CMD_FRAME with walls: the bytes of the blocks' shared face cells
+     * (cvr_shared_pack) broadcast after the command */
+    uint64_t          shared_bytes;
 } cmd_t;
 
 /* A block some rank holds: on rank 0 what it sent to the owner (g NULL), on
@@ -89,9 +92,12 @@ struct cvr_cluster {
     uint64_t        epoch;
     cmd_t          *cmd;
     /* with walls (surfaces): where each block's boundary is shared in the
-     * whole grid (found on rank 0, broadcast after the command), and the
-     * same of the blocks this rank renders */
+     * whole grid (found on rank 0, broadcast after the command as bytes,
+     * wire, which shared_all's rest bits point into, on every rank), and
+     * the same of the blocks this rank renders */
     cvr_shared_t    shared_all[CVR_MAX_BLOCKS], shared[CVR_MAX_BLOCKS];
+    uint8_t        *wire;
+    size_t          wire_cap;
     cvr_grid_t     *views;   /* ranks 1..: one field of a copy read from the file, per block of a frame */
     char            shm_prefix[CVR_SHM_PREFIX_MAX + 1];   /* ranks 1..: their blocks' segments ("": none) */
     /* rank 0, for GET /metrics (under table) */
@@ -134,6 +140,7 @@ void cvr_cluster_destroy(cvr_cluster_t *c)
     free(c->held);
     free(c->gone);
     free(c->cmd);
+    free(c->wire);
     free(c->views);
     free(c->blocks_read);
     pthread_mutex_destroy(&c->lock);
@@ -190,16 +197,50 @@ static int bcast_cmd(cvr_cluster_t *c, double deadline, cvr_err_t *err)
     return cvr_mpi_wait(c->m, &rq, deadline, "the broadcast of a render", err);
 }
 
-/* With walls, a frame's command is followed by the shared faces of the
- * grid's blocks (cvr_blocks_shared, on rank 0). */
+/* The most bytes of shared face cells a frame of these blocks sends. */
+static size_t shared_max(const cmd_t *cmd)
+{
+    const size_t z = cvr_shared_packed_max((int)cmd->nblocks, (const int32_t(*)[3])cmd->dims);
+    return z < INT32_MAX ? z : INT32_MAX;
+}
+
+/* c->wire holds at least n bytes.  0, or -1 (no memory). */
+static int wire_room(cvr_cluster_t *c, size_t n)
+{
+    if (n <= c->wire_cap) return 0;
+    uint8_t *w = realloc(c->wire, n);
+    if (!w) return -1;
+    c->wire = w, c->wire_cap = n;
+    return 0;
+}
+
+/* With walls, a frame's command is followed by the shared face cells of
+ * the grid's blocks (cmd->shared_bytes of cvr_shared_pack, in c->wire on
+ * rank 0), read on every rank into c->shared_all.  A length beyond what
+ * such blocks can pack to, or bytes that are not theirs, take the job
+ * down (cannot happen between ranks of one build). */
 static int bcast_shared(cvr_cluster_t *c, double deadline, cvr_err_t *err)
 {
     const cmd_t *cmd = c->cmd;
     if (cmd->opts.nsurfaces <= 0) return 0;
+    cvr_mpi_t *m = c->m;
+    const size_t len = (size_t)cmd->shared_bytes;
+    if (cmd->shared_bytes > shared_max(cmd) || wire_room(c, len ? len : 1)) {
+        m->down = 1;
+        snprintf(m->why, sizeof m->why, "rank %d: %llu bytes of shared faces for %u blocks: refused", m->rank,
+                 (unsigned long long)cmd->shared_bytes, cmd->nblocks);
+        return cvr_err_set(err, CVR_EIO, "", "the distributed renderer is down: %s", m->why);
+    }
     MPI_Request rq;
-    int e = MPI_Ibcast(c->shared_all, (int)(cmd->nblocks * sizeof *c->shared_all), MPI_BYTE, 0, c->m->comm, &rq);
-    if (e != MPI_SUCCESS) return cvr_mpi_fail(c->m, e, "MPI_Ibcast of the shared faces", err);
-    return cvr_mpi_wait(c->m, &rq, deadline, "the broadcast of the shared faces", err);
+    int e = MPI_Ibcast(c->wire, (int)len, MPI_BYTE, 0, m->comm, &rq);
+    if (e != MPI_SUCCESS) return cvr_mpi_fail(m, e, "MPI_Ibcast of the shared faces", err);
+    int rc = cvr_mpi_wait(m, &rq, deadline, "the broadcast of the shared faces", err);
+    if (!rc && cvr_shared_unpack(c->wire, len, (int)cmd->nblocks, (const int32_t(*)[3])cmd->dims, c->shared_all)) {
+        m->down = 1;
+        snprintf(m->why, sizeof m->why, "rank %d: the shared faces of a frame do not fit its blocks", m->rank);
+        rc = cvr_err_set(err, CVR_EIO, "", "the distributed renderer is down: %s", m->why);
+    }
+    return rc;
 }
 
 /* The parts of block b that travel: positions, the field, the mask. */
@@ -281,18 +322,31 @@ int cvr_cluster_render(void *ctx, const char *id, const cvr_blocks_t *grid, cons
         cmd->gen[b] = grid->b[b]->generation;
         cmd->blank[b] = grid->b[b]->blank != NULL;
     }
-    /* a face one block shares with a block of another rank is no wall either */
+    /* a face one block shares with a block of another rank is no wall
+     * either: the shared cells (the daemon's, kept per grid version, or
+     * found here) go to every rank as bytes */
     if (o->nsurfaces > 0) {
-        if (o->shared_faces) {
-            memcpy(c->shared_all, o->shared_faces, (size_t)grid->n * sizeof *c->shared_all);
-        } else {
+        cvr_shared_t *own = NULL;
+        const cvr_shared_t *sh = o->shared_faces;
+        if (!sh) {
             uint8_t want[CVR_MAX_BLOCKS];
             cvr_surfaces_want(grid, o, want);
-            if ((rc = cvr_blocks_shared(grid, want, c->shared_all))) {
-                cvr_err_set(err, rc, "", "out of memory (shared faces)");
-                goto out;
-            }
+            own = calloc((size_t)grid->n, sizeof *own);
+            rc = own ? cvr_blocks_shared(grid, want, own) : CVR_ENOMEM;
+            sh = own;
         }
+        const size_t len = rc ? 0 : cvr_shared_packed_size(sh, grid->n, (const int32_t(*)[3])cmd->dims);
+        if (!rc && len > shared_max(cmd))
+            rc = cvr_err_set(err, CVR_ELIMIT, "surfaces", "the shared faces (%zu bytes) are too large to send between "
+                             "ranks", len);
+        else if (!rc && wire_room(c, len ? len : 1))
+            rc = CVR_ENOMEM;
+        if (!rc) cvr_shared_pack(sh, grid->n, (const int32_t(*)[3])cmd->dims, c->wire);
+        cmd->shared_bytes = len;
+        cvr_shared_free(own, own ? grid->n : 0);
+        free(own);
+        if (rc == CVR_ENOMEM) cvr_err_set(err, rc, "", "out of memory (shared faces)");
+        if (rc) goto out;
     }
     owners(cmd, m->size, owner);
     pthread_mutex_lock(&c->table);

@@ -171,6 +171,53 @@ http PUT /v1/grids/wb8/blocks/3/fields/extra -H 'Content-Type: application/octet
 expect_status "PUT blocks/3/fields/extra (an existing field, one block)" 200
 check "  ... the grid's generation + 1" test "$(jget generation)" = $((g + 1))
 
+# ---- walls on a patched interface: the shared cells found once per vertices ---
+# cvrt p3dpatch: block 1's imax meets blocks 2..6 with gaps between them
+# (more than 4 rectangles of shared cells).  The daemon finds where faces
+# are shared once per version of the vertices and set of walls
+# (cvrd_shared_faces_found_total), never reusing another version's: after a
+# PUT that moves a block, and for a grid made anew under the same id, the
+# walls are those of a grid that never rendered before.
+p3dpatch() { "$CVRT" p3dpatch "$@" || bad "cvrt p3dpatch $*"; }
+p3dpatch warped_box 25 19 10 9 0,2,4,6,8 "$D/comb.xyz" "$D/comb.q"
+p3dpatch warped_box 25 19 10 9 0,2,4,6,7 "$D/comb7.xyz" "$D/comb7.q"
+post comb comb.xyz comb.q; expect_status "POST a patched interface (a face meeting 5 blocks)" 201
+post comb2 comb.xyz comb.q; expect_status "POST the same again as comb2" 201
+post comb7 comb7.xyz comb7.q; expect_status "POST another patched interface (the last two blocks side by side)" 201
+wrender() {   # wrender GRID OUT: with walls on imax and kmin
+    http POST "/v1/grids/$1/render" -d '{"width":160,"height":140,"field":"density","camera":{"azimuth":-50,"elevation":25},
+      "surfaces":[{"face":"imax","color":[0.3,0.9,0.4]},{"face":"kmin","color":[0.9,0.8,0.2]}]}'
+    [ "$CODE" = 200 ] || bad "render $1 with walls: $CODE $(head -c 300 "$WORK/body")"
+    save "$2"
+}
+found() { curl -s "$URL/metrics" | sed -n 's/^cvrd_shared_faces_found_total //p'; }
+f0=$(found)
+wrender comb comb-1.png; wrender comb comb-2.png
+check "two renders with the same walls: the shared cells found once ($f0 -> $(found))" test "$(found)" = $((f0 + 1))
+check "  ... the same PNG" cmp -s "$WORK/comb-1.png" "$WORK/comb-2.png"
+http GET /v1/grids/comb/fields/density; save comb-rho.f32
+http PUT /v1/grids/comb/fields/density -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/comb-rho.f32"
+expect_status "PUT comb's density (a new generation, the same vertices)" 200
+wrender comb comb-3.png
+check "  ... the shared cells are kept ($(found) found)" test "$(found)" = $((f0 + 1))
+http GET /v1/grids/comb/blocks/4/vertices; save comb-4.f32
+"$CVRT" shift "$WORK/comb-4.f32" "$WORK/comb-4-moved.f32" 0.02 0 0
+for g in comb comb2; do
+    http PUT /v1/grids/$g/blocks/4/vertices -H 'Content-Type: application/octet-stream' --data-binary @"$WORK/comb-4-moved.f32"
+    expect_status "PUT $g's block 4 moved off block 1's imax by 0.02 in x" 200
+done
+wrender comb comb-moved.png; wrender comb2 comb2-moved.png
+check "  ... the shared cells of the moved vertices are found anew ($(found) found)" test "$(found)" = $((f0 + 3))
+check "  ... comb's walls are comb2's, which never rendered before" cmp -s "$WORK/comb-moved.png" "$WORK/comb2-moved.png"
+check "  ... and not the image before (a wall where block 4 was)" eval '! cmp -s "$WORK/comb-1.png" "$WORK/comb-moved.png"'
+wrender comb7 comb7.png
+http DELETE /v1/grids/comb; expect_status "DELETE comb" 204
+post comb comb7.xyz comb7.q; expect_status "POST comb anew from the other file (generation 1 again)" 201
+wrender comb comb-anew.png
+check "  ... its walls are its own (comb7's), not the deleted grid's" cmp -s "$WORK/comb-anew.png" "$WORK/comb7.png"
+check "  ... which differ from the first comb's" eval '! cmp -s "$WORK/comb-1.png" "$WORK/comb7.png"'
+for g in comb comb2 comb7; do http DELETE /v1/grids/$g; done
+
 # ---- bad input: each a 4xx JSON error, nothing changed -------------------------
 probe() {   # PROBE = generation, block generations, vertex bytes hash, render hash of wb8
     http GET /v1/grids/wb8; local g="$(jget generation) $(jget blocks.0.generation) $(jget blocks.7.generation)"

@@ -25,6 +25,14 @@
  *                              GEN "file:XYZ:Q" (NI NJ NK ignored): block 0
  *                              of that PLOT3D pair instead, its own Q arrays
  *                              (and IBLANK, with iblank).
+ *   cvrt p3dpatch GEN NI NJ NK N KEEP XYZ Q
+ *                              a patched interface (big-endian, no IBLANK,
+ *                              Q as p3d's): GEN's first half along i, its
+ *                              third quarter, then of its last quarter cut
+ *                              along j in N blocks those listed in KEEP
+ *                              ("0,2,4"): the third quarter's imax meets the
+ *                              kept blocks (N 2 KEEP 0: an L; 9 and
+ *                              0,2,4,6,8: five blocks with gaps between)
  *   cvrt shmset NAME OFFSET V  write the uint32 V at byte OFFSET of the shared-memory
  *                              object NAME ("/cvrd-x"), as an old or foreign writer would
  */
@@ -306,6 +314,70 @@ static int cmd_p3d(char **a)
     return rc;
 }
 
+/* The blocks of a set as a big-endian PLOT3D XYZ + Q pair, no IBLANK, Q
+ * from a generated grid's fields as cmd_p3d writes them. */
+static int write_set(const cvr_blocks_t *set, const char *xyz, const char *qpath)
+{
+    const int nb = set->n;
+    p3s_block_t *blk = calloc((size_t)nb, sizeof *blk);
+    for (int b = 0; b < nb; b++) {
+        const cvr_grid_t *k = set->b[b];
+        p3s_block_make(&blk[b], k->dims[0], k->dims[1], k->dims[2], (uint32_t)b);
+        for (int64_t v = 0; v < k->n_vertices; v++) {
+            for (int x = 0; x < 3; x++) blk[b].xyz[x][v] = k->xyz[3 * v + x];
+            const double sc = k->fields[0].values[v], lin = k->fields[1].values[v];
+            blk[b].q[0][v] = 1.0 + sc, blk[b].q[1][v] = lin, blk[b].q[2][v] = 0.5, blk[b].q[3][v] = -0.25;
+            blk[b].q[4][v] = 3.0 + sc;
+            blk[b].ib[v] = 1;
+        }
+    }
+    p3s_enc_t enc = { .be = 1, .multi = nb > 1, .prec = 4, .iblank = 0 };
+    p3s_buf_t x = { 0 }, q = { 0 };
+    p3s_write_xyz(&x, &enc, blk, nb);
+    p3s_write_q(&q, &enc, blk, nb);
+    int rc = write_file(xyz, &x) || write_file(qpath, &q);
+    if (rc) fprintf(stderr, "cvrt: cannot write %s / %s\n", xyz, qpath);
+    for (int b = 0; b < nb; b++) p3s_block_free(&blk[b]);
+    free(blk), free(x.p), free(q.p);
+    return rc;
+}
+
+static int cmd_p3dpatch(char **a)
+{
+    cvr_gen_opts_t go;
+    cvr_gen_opts_init(&go);
+    for (int k = 0; k < 3; k++) go.dims[k] = atoi(a[1 + k]);
+    const int n = atoi(a[4]);
+    cvr_grid_t *g = NULL;
+    cvr_blocks_t h, q, t, out;
+    cvr_err_t e;
+    const int32_t halves[3] = { 2, 1, 1 }, cut[3] = { 1, n, 1 };
+    if (cvr_generate(a[0], &go, &g, &e) || cvr_blocks_split(g, halves, "split", &h, &e) ||
+        cvr_blocks_split(h.b[1], halves, "split", &q, &e) || cvr_blocks_split(q.b[1], cut, "split", &t, &e)) {
+        fprintf(stderr, "cvrt p3dpatch: %s\n", e.msg);
+        return 1;
+    }
+    cvr_blocks_init(&out);
+    out.owned = 0;   /* views of h, q, t's blocks */
+    cvr_blocks_add(&out, h.b[0], "half", NULL);
+    cvr_blocks_add(&out, q.b[0], "quarter", NULL);
+    for (const char *p = a[5]; *p;) {
+        char *end;
+        const long k = strtol(p, &end, 10);
+        if (end == p || k < 0 || k >= t.n) {
+            fprintf(stderr, "cvrt p3dpatch: KEEP '%s': block numbers 0..%d, comma separated\n", a[5], t.n - 1);
+            return 1;
+        }
+        cvr_blocks_add(&out, t.b[k], "kept", NULL);
+        p = *end == ',' ? end + 1 : end;
+    }
+    const int rc = write_set(&out, a[6], a[7]);
+    cvr_blocks_free(&out);
+    cvr_blocks_free(&t), cvr_blocks_free(&q), cvr_blocks_free(&h);
+    cvr_grid_destroy(g);
+    return rc;
+}
+
 static int cmd_shmset(const char *name, const char *off, const char *val)
 {
     char path[512];
@@ -331,9 +403,11 @@ int main(int argc, char **argv)
     if (argc == 7 && !strcmp(argv[1], "shift")) return cmd_shift(argv[2], argv[3], argv[4], argv[5], argv[6]);
     if (argc == 5 && !strcmp(argv[1], "tojson")) return cmd_tojson(argv[2], argv[3], argv[4]);
     if (argc == 13 && !strcmp(argv[1], "p3d")) return cmd_p3d(argv + 2);
+    if (argc == 10 && !strcmp(argv[1], "p3dpatch")) return cmd_p3dpatch(argv + 2);
     if (argc == 5 && !strcmp(argv[1], "shmset")) return cmd_shmset(argv[2], argv[3], argv[4]);
     fprintf(stderr, "usage: cvrt json FILE PATH | pnghash FILE | pngdiff A B | pngmaxdiff A B | pngalpha FILE |\n"
                     "       floats N VALUE OUT | shift IN OUT DX DY DZ | tojson IN KEY OUT |\n"
-                    "       p3d GEN NI NJ NK BI BJ BK be|le iblank|noiblank XYZ Q | shmset NAME OFFSET V\n");
+                    "       p3d GEN NI NJ NK BI BJ BK be|le iblank|noiblank XYZ Q | shmset NAME OFFSET V |\n"
+                    "       p3dpatch GEN NI NJ NK N KEEP XYZ Q\n");
     return 2;
 }
