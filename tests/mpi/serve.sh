@@ -150,6 +150,24 @@ check "the frame after the PUT sent the changed blocks ranks 1 and 2 own, once (
 same "grid=f6&width=150&height=110&azimuth=60&elevation=10" "f6 after the PUT, another camera"
 check "and the next frame sent none ($(metric cvrd_mpi_blocks_sent_total) = $SENT1)" [ "$(metric cvrd_mpi_blocks_sent_total)" = "$SENT1" ]
 
+# walls on faces shared in part (cvrt p3dpatch): block 1's imax meets the
+# blocks after it - an L (half of it held by one block), two blocks (held
+# whole by both together), five blocks with gaps between them (more than
+# four rectangles: the cells as bits).  By cell count block 0 is rank 0's,
+# block 1 rank 1's and the others rank 2's: the shared cells of block 1's
+# face, found on rank 0, reach rank 1 with the frame.
+for v in "l 2 0" "l2 2 0,1" "comb 9 0,2,4,6,8"; do
+    set -- $v
+    "$CVRT" p3dpatch warped_box 25 19 10 "$2" "$3" "$D/$1.xyz" "$D/$1.q" || bad "cvrt p3dpatch $v"
+    both POST /v1/grids -H 'Content-Type: application/json' -d "{\"id\": \"$1\", \"plot3d\": {\"xyz\": \"$1.xyz\", \"q\": \"$1.q\"}}"
+    check "POST the patched interface $1 to both ($S1 $S2)" [ "$S1" = 201 ] && [ "$S2" = 201 ]
+    for cam in '"azimuth": -50, "elevation": 25' '"azimuth": 20, "elevation": -30, "zoom": 1.3'; do
+        same_post "{\"grid\": \"$1\", \"width\": 150, \"height\": 110, \"camera\": {$cam},
+          \"surfaces\": [{\"face\": \"imax\", \"color\": [0.3, 0.9, 0.4]}, {\"face\": \"kmin\"}, {\"face\": \"jmax\"}]}" \
+            "$1 ($2 cut, kept $3) with walls on imax, kmin, jmax, camera $cam"
+    done
+done
+
 # a PUT of one block reaches its owner: positions of block 4 moved
 curl -s -o "$WORK/b4.f32" "$URL/v1/grids/hb/blocks/4/vertices"
 python3 - "$WORK/b4.f32" <<'PY'
