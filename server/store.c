@@ -15,6 +15,9 @@
  * simulator's alike.  The lock per grid (pub) adds one thing: an update
  * that pins its new generation for a render (inline vertices) pins the
  * blocks it did not write in the same step, holding it exclusively.
+ * Each entry also keeps a few memos of where its blocks' faces are shared
+ * (cvr_store_shared), per version of the vertices and set of walls, freed
+ * with the entry.
  */
 #include "store.h"
 
