@@ -328,18 +328,18 @@ typedef struct vtab {
 
 static int vtab_build(vtab_t *T, const face_t *G, const fbox_t *box)
 {
-    size_t n = 0;
-    for (int v = 0; v < G->nc; v++)
-        for (int u = 0; u < G->nb; u++) n += in_box(box, face_xyz(G, u, v));
+    /* sized for every vertex of G, so one pass fills it (a pass over a
+     * face is the cost: its vertices are strided in the block) */
     size_t cap = 16;
-    while (cap < 2 * n) cap *= 2;
+    while (cap < 2 * (size_t)G->nb * (size_t)G->nc) cap *= 2;
     T->slot = calloc(cap, sizeof *T->slot);
     if (!T->slot) return -1;
-    T->mask = cap - 1, T->G = G, T->n = n, T->dups = 0;
+    T->mask = cap - 1, T->G = G, T->n = 0, T->dups = 0;
     for (int v = 0; v < G->nc; v++)
         for (int u = 0; u < G->nb; u++) {
             const float *p = face_xyz(G, u, v);
             if (!in_box(box, p)) continue;
+            T->n++;
             for (size_t h = point_hash(p) & T->mask;; h = (h + 1) & T->mask) {
                 const uint32_t e = T->slot[h];
                 if (!e) {
@@ -482,10 +482,13 @@ int cvr_blocks_shared(const cvr_blocks_t *s, const uint8_t *want, cvr_shared_t *
     fbox_t *box = malloc((size_t)nf * sizeof *box);
     cellbits_t *bits = calloc((size_t)nf, sizeof *bits);
     int rc = box && bits ? 0 : CVR_ENOMEM;
-    for (int x = 0; !rc && x < nf; x++) {
-        const face_t F = face_of(s->b[x / 6], x % 6);
-        box[x] = face_box(&F);
-    }
+    /* boxes of the faces not held whole only: the others take no part
+     * (most faces of a grid split in blocks; each box is a pass over a face) */
+    for (int x = 0; !rc && x < nf; x++)
+        if (!(mask[x / 6] >> (x % 6) & 1)) {
+            const face_t F = face_of(s->b[x / 6], x % 6);
+            box[x] = face_box(&F);
+        }
     for (int x = 0; !rc && x < nf; x++) {
         const int b = x / 6, f = x % 6;
         if (!((want ? want[b] : 0x3f) >> f & 1) || (mask[b] >> f & 1)) continue;

@@ -184,9 +184,10 @@ p3dpatch warped_box 25 19 10 9 0,2,4,6,7 "$D/comb7.xyz" "$D/comb7.q"
 post comb comb.xyz comb.q; expect_status "POST a patched interface (a face meeting 5 blocks)" 201
 post comb2 comb.xyz comb.q; expect_status "POST the same again as comb2" 201
 post comb7 comb7.xyz comb7.q; expect_status "POST another patched interface (the last two blocks side by side)" 201
-wrender() {   # wrender GRID OUT: with walls on imax and kmin
-    http POST "/v1/grids/$1/render" -d '{"width":160,"height":140,"field":"density","camera":{"azimuth":-50,"elevation":25},
-      "surfaces":[{"face":"imax","color":[0.3,0.9,0.4]},{"face":"kmin","color":[0.9,0.8,0.2]}]}'
+IK='{"face":"imax","color":[0.3,0.9,0.4]},{"face":"kmin","color":[0.9,0.8,0.2]}'
+wrender() {   # wrender GRID OUT [SURFACES]: with walls (default: on imax and kmin)
+    http POST "/v1/grids/$1/render" -d "{\"width\":160,\"height\":140,\"field\":\"density\",
+      \"camera\":{\"azimuth\":-50,\"elevation\":25},\"surfaces\":[${3:-$IK}]}"
     [ "$CODE" = 200 ] || bad "render $1 with walls: $CODE $(head -c 300 "$WORK/body")"
     save "$2"
 }
@@ -216,7 +217,17 @@ post comb comb7.xyz comb7.q; expect_status "POST comb anew from the other file (
 wrender comb comb-anew.png
 check "  ... its walls are its own (comb7's), not the deleted grid's" cmp -s "$WORK/comb-anew.png" "$WORK/comb7.png"
 check "  ... which differ from the first comb's" eval '! cmp -s "$WORK/comb-1.png" "$WORK/comb7.png"'
-for g in comb comb2 comb7; do http DELETE /v1/grids/$g; done
+# other walls are looked for apart: kmin alone first, then imax too (block
+# 1's imax shared in part: found for these walls, not taken from kmin's)
+post combw comb.xyz comb.q; expect_status "POST the first comb again as combw" 201
+f1=$(found)
+wrender combw combw-k.png '{"face":"kmin","color":[0.9,0.8,0.2]}'; wrender combw combw-ik.png
+check "other walls on the same vertices: found for each set ($f1 -> $(found))" test "$(found)" = $((f1 + 2))
+check "  ... with imax too, the first comb's image" cmp -s "$WORK/combw-ik.png" "$WORK/comb-1.png"
+wrender combw combw-k2.png '{"face":"kmin","color":[0.9,0.8,0.2]}'
+check "  ... kmin alone again: kept ($(found) found), the same image" \
+    eval '[ "$(found)" = $((f1 + 2)) ] && cmp -s "$WORK/combw-k.png" "$WORK/combw-k2.png"'
+for g in comb comb2 comb7 combw; do http DELETE /v1/grids/$g; done
 
 # ---- bad input: each a 4xx JSON error, nothing changed -------------------------
 probe() {   # PROBE = generation, block generations, vertex bytes hash, render hash of wb8
