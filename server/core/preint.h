@@ -103,9 +103,17 @@ static inline int cvr_pi_find(const cvr_preint_t *pi, float s)
     return i;
 }
 
+/* v0 + (s - s0) dv in fused multiply-adds (exactly rounded: the 16-lane
+ * walk's piece16 gets the same bits; without FMA instructions fmaf). */
 static inline __m128 cvr_pi_at(const cvr_pi_piece_t *p, float s)
 {
-    return _mm_add_ps(_mm_load_ps(p->v0), _mm_mul_ps(_mm_set1_ps(s - p->s0), _mm_loadu_ps(p->dv)));
+#ifdef __FMA__
+    return _mm_fmadd_ps(_mm_set1_ps(s - p->s0), _mm_loadu_ps(p->dv), _mm_load_ps(p->v0));
+#else
+    const float d = s - p->s0;
+    return _mm_setr_ps(fmaf(d, p->dv[0], p->v0[0]), fmaf(d, p->dv[1], p->v0[1]), fmaf(d, p->dv[2], p->v0[2]),
+                       fmaf(d, p->dv[3], p->v0[3]));
+#endif
 }
 
 /* exp(-x) for x >= 0 (relative error ~1e-7, 0 beyond x = 87): 2^t, t =
@@ -185,7 +193,17 @@ static inline float cvr_pi_piece_eval(const float *qt, const cvr_pi_piece_t *p, 
     }
     const float a = sf * L, b = sb * L, T = cvr_pi_exp_neg(0.5f * (a + b));
     const float q = cvr_pi_q(qt, a, b);
-    *C = _mm_add_ps(_mm_mul_ps(vb, _mm_set1_ps(1.0f - T)), _mm_mul_ps(_mm_sub_ps(vf, vb), _mm_set1_ps(q)));
+    /* (vf - vb) q + vb (1 - T), the sum fused */
+#ifdef __FMA__
+    *C = _mm_fmadd_ps(_mm_sub_ps(vf, vb), _mm_set1_ps(q), _mm_mul_ps(vb, _mm_set1_ps(1.0f - T)));
+#else
+    {
+        float f[4], b[4];
+        _mm_storeu_ps(f, vf), _mm_storeu_ps(b, vb);
+        for (int k = 0; k < 4; k++) f[k] = fmaf(f[k] - b[k], q, b[k] * (1.0f - T));
+        *C = _mm_loadu_ps(f);
+    }
+#endif
     return T;
 }
 

@@ -1214,7 +1214,7 @@ static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t 
     __m512 vf[4], vb[4];
     for (int k = 0; k < 4; k++) {
         const __m512 v0 = pf_get(K, pi, PF_V0 + k, idx, m), dv = pf_get(K, pi, PF_DV + k, idx, m);
-        vf[k] = _mm512_add_ps(v0, _mm512_mul_ps(df, dv)), vb[k] = _mm512_add_ps(v0, _mm512_mul_ps(db, dv));
+        vf[k] = _mm512_fmadd_ps(df, dv, v0), vb[k] = _mm512_fmadd_ps(db, dv, v0);   /* cvr_pi_at */
     }
     *sf = vf[3], *sb = vb[3];
     const __mmask16 opq = m & ~_mm512_cmp_ps_mask(vf[3], _mm512_set1_ps(INFINITY), _CMP_LT_OQ);
@@ -1222,7 +1222,7 @@ static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t 
     const __m512 T = exp_neg16(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(a, b)));
     const __m512 q = q16(qt, a, b, m & ~opq), omt = _mm512_sub_ps(_mm512_set1_ps(1.0f), T);
     for (int k = 0; k < 3; k++)   /* opaque: the colour where the ray meets it */
-        c[k] = _mm512_mask_blend_ps(opq, _mm512_add_ps(_mm512_mul_ps(vb[k], omt), _mm512_mul_ps(_mm512_sub_ps(vf[k], vb[k]), q)), vf[k]);
+        c[k] = _mm512_mask_blend_ps(opq, _mm512_fmadd_ps(_mm512_sub_ps(vf[k], vb[k]), q, _mm512_mul_ps(vb[k], omt)), vf[k]);
     return _mm512_mask_blend_ps(opq, T, _mm512_setzero_ps());
 }
 
@@ -1295,9 +1295,8 @@ static inline __attribute__((always_inline)) void segment16_rest(const lane_cons
     Q->T = T;
     /* optical depth across pieces (cvr_pi_tau_at): the cumulative integral,
      * in double; +inf through an opaque piece */
-    const __m512 sbb = _mm512_add_ps(pf_get(K, pi, PF_V0 + 3, i_b, multi),
-                                     _mm512_mul_ps(_mm512_sub_ps(s_b, pf_get(K, pi, PF_S0, i_b, multi)),
-                                                   pf_get(K, pi, PF_DV + 3, i_b, multi)));
+    const __m512 sbb = _mm512_fmadd_ps(_mm512_sub_ps(s_b, pf_get(K, pi, PF_S0, i_b, multi)),
+                                       pf_get(K, pi, PF_DV + 3, i_b, multi), pf_get(K, pi, PF_V0 + 3, i_b, multi));
     const __m512 inf = _mm512_set1_ps(INFINITY);
     const __mmask16 opq = multi & (_mm512_cmpneq_epi32_mask(_mm512_castps_si512(pf_get(K, pi, PF_NOPQ, i_f, multi)),
                                                             _mm512_castps_si512(pf_get(K, pi, PF_NOPQ, i_b, multi))) |
