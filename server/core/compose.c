@@ -162,15 +162,16 @@ static inline void put_px(cvr_image_t *im, const __m128 bg, const float *acc4, s
     /* premultiplied: C + T bg.rgb, A + T bg.a; then straight 8-bit */
     const __m128 acc = _mm_loadu_ps(acc4);
     const __m128 T = _mm_shuffle_ps(acc, acc, 0xff);
-    const __m128 base = _mm_blend_ps(acc, _mm_sub_ps(one, T), 0x8);   /* r g b A */
+    const __m128 base = cvr_sel_w(acc, _mm_sub_ps(one, T));   /* r g b A */
     const __m128 pre = _mm_add_ps(base, _mm_mul_ps(T, bg));
     if (im->rgbaf) _mm_storeu_ps(&im->rgbaf[o], pre);
     const float pa = _mm_cvtss_f32(_mm_shuffle_ps(pre, pre, 0xff));
     const __m128 inv = _mm_set1_ps(pa > 0 ? 1.0f / pa : 0.0f);
-    __m128 v = _mm_blend_ps(_mm_mul_ps(pre, inv), pre, 0x8);          /* straight r g b, alpha */
+    __m128 v = cvr_sel_w(_mm_mul_ps(pre, inv), pre);          /* straight r g b, alpha */
     v = _mm_min_ps(_mm_max_ps(v, zero), one);
     const __m128i q = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(v, k255), half));
-    const __m128i b8 = _mm_packus_epi16(_mm_packus_epi32(q, q), _mm_setzero_si128());
+    /* (0..255: the signed pack of SSE2 gives the unsigned one's values) */
+    const __m128i b8 = _mm_packus_epi16(_mm_packs_epi32(q, q), _mm_setzero_si128());
     const uint32_t px = (uint32_t)_mm_cvtsi128_si32(b8);
     memcpy(&im->rgba8[o], &px, 4);
 }
@@ -253,7 +254,7 @@ static void put_tile(cvr_image_t *im, const float bgp[4], const float *accs, int
             const __m128i q2 = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(vb, k255), half));
             const __m128i q3 = _mm_cvttps_epi32(_mm_add_ps(_mm_mul_ps(va, k255), half));
             _mm_storeu_si128((__m128i *)(void *)&im->rgba8[o + 4 * x],
-                             _mm_packus_epi16(_mm_packus_epi32(q0, q1), _mm_packus_epi32(q2, q3)));
+                             _mm_packus_epi16(_mm_packs_epi32(q0, q1), _mm_packs_epi32(q2, q3)));
         }
         for (; x < w; x++) put_px(im, bg, a + 4 * x, o + 4 * (size_t)x);
     }

@@ -103,6 +103,14 @@ static inline int cvr_pi_find(const cvr_preint_t *pi, float s)
     return i;
 }
 
+/* (x, y, z of rgb; w of a), in SSE2: builds for any x86-64 (-Dsimd=off),
+ * where _mm_blend_ps (SSE4.1) is not there. */
+static inline __m128 cvr_sel_w(__m128 rgb, __m128 a)
+{
+    const __m128 m = _mm_castsi128_ps(_mm_setr_epi32(0, 0, 0, -1));
+    return _mm_or_ps(_mm_andnot_ps(m, rgb), _mm_and_ps(m, a));
+}
+
 /* v0 + (s - s0) dv in fused multiply-adds (exactly rounded: the 16-lane
  * walk's piece16 gets the same bits; without FMA instructions fmaf). */
 static inline __m128 cvr_pi_at(const cvr_pi_piece_t *p, float s)
@@ -188,7 +196,7 @@ static inline float cvr_pi_piece_eval(const float *qt, const cvr_pi_piece_t *p, 
     const __m128 vf = cvr_pi_at(p, uf), vb = cvr_pi_at(p, ub);
     const float sf = _mm_cvtss_f32(_mm_shuffle_ps(vf, vf, 0xff)), sb = _mm_cvtss_f32(_mm_shuffle_ps(vb, vb, 0xff));
     if (CVR_UNLIKELY(!(sf < INFINITY))) {   /* opaque: the colour where the ray meets it */
-        *C = _mm_blend_ps(vf, _mm_setzero_ps(), 0x8);
+        *C = cvr_sel_w(vf, _mm_setzero_ps());
         return 0.0f;
     }
     const float a = sf * L, b = sb * L, T = cvr_pi_exp_neg(0.5f * (a + b));

@@ -265,12 +265,12 @@ static void check_surfaces(void)
     cvr_grid_destroy(g);
 }
 
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
 /* cvr_powf16 against powf: x from bit pattern lo to hi in steps of
  * `stride`, 16 at a time; the lanes it leaves to powf are counted apart. */
 static void powf16_sweep(float y, uint32_t lo, uint32_t hi, uint32_t stride, uint64_t *n, uint64_t *bad,
                          uint64_t *rest)
 {
-#if defined(__AVX512F__) && defined(__AVX512DQ__)
     for (uint64_t b = lo; b <= hi; b += 16 * (uint64_t)stride) {
         float x[16], v[16];
         for (int l = 0; l < 16; l++) {
@@ -291,10 +291,8 @@ static void powf16_sweep(float y, uint32_t lo, uint32_t hi, uint32_t stride, uin
                 fprintf(stderr, "  powf16(%a, %a) = %a, powf %a\n", x[l], y, v[l], p);
         }
     }
-#else
-    (void)y, (void)lo, (void)hi, (void)stride, (void)n, (void)bad, (void)rest;
-#endif
 }
+#endif
 
 static void check_powf16(void)
 {
