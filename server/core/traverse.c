@@ -847,8 +847,9 @@ static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *t
  * vector, and each group composites and crosses the face - all in vector
  * form.  A lane the fast test cannot
  * decide alone (an edge within its float error bound of zero, none or
- * several exits, a ray back in the cell of two steps ago, the step bound)
- * takes one step of the scalar walk above (walk_step) and rejoins; so do
+ * several exits, a ray back in the cell of two steps ago, the step bound,
+ * a cell touching the near plane or a ray starting at a cap there) takes
+ * one step of the scalar walk above (walk_step) and rejoins; so do
  * entries, re-entries and finished rays, which go through walk_begin /
  * walk_enter, and rays leaving the grid through an opaque surface
  * (emit_surface, which composites it into the lane's pixel).  Every
@@ -933,7 +934,8 @@ static void lane_spill(const cvr_rctx_t *rc, lanes_t *L, int l)
     w->steps = L->steps.i[l];
     w->prev_base = L->prev_base.i[l], w->prev2_base = L->prev2_base.i[l];
     w->prev_exit = L->prev_exit.i[l], w->prev2_exit = L->prev2_exit.i[l];
-    w->z_in = w->z0 = L->zin.f[l], w->s_in = L->sin.f[l], w->tau = L->tau.f[l];
+    w->z_in = L->zin.f[l], w->s_in = L->sin.f[l], w->tau = L->tau.f[l];
+    w->z0 = w->entry < 0 ? 0.0f : w->z_in;   /* a cap start integrates from the eye (walk_enter) */
     w->acc[0] = L->ar.f[l], w->acc[1] = L->ag.f[l], w->acc[2] = L->ab.f[l], w->acc[3] = L->aT.f[l];
     if (rc->shade) w->g_in[0] = L->gx.f[l], w->g_in[1] = L->gy.f[l], w->g_in[2] = L->gz.f[l];
     if (rc->runs) w->run_tau = L->rtau.f[l], w->run_segs = (L->ropen >> l) & 1;
@@ -1381,9 +1383,15 @@ static const int32_t XY_IDX_F[2][NL] __attribute__((aligned(64))) = {
  * element; the 32 bytes of a corner pair (i, i+1) are one load per lane,
  * and 12 shuffles turn a pair's 16 loads into its 4 vectors of (X, Y), 12
  * more into those of (q, s), which the step then picks for its exit
- * triangle without gathering them again. */
+ * triangle without gathering them again.  clip (rc->need_clip, a constant
+ * at every call) also sends to the scalar step the lanes whose cell has a
+ * corner behind the near plane (X == CVR_PV_INVALID): its clipped
+ * triangles are cell_exit's, and so are rays starting at a cap (entry -1,
+ * o_in 0, z0 0), which lie only in such cells (the near plane cuts them).
+ * Why the test even where the float error bound, grown by that corner's
+ * X, usually sends the lane there: next to the eye it does not. */
 static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t *rc, const lanes_t *L,
-                                                               __mmask16 act, lane_corners_t *C)
+                                                               __mmask16 act, lane_corners_t *C, const int clip)
 {
     /* scalar steps: back in the cell of two steps ago, or the step bound */
     const __mmask16 s0 = _mm512_cmpeq_epi32_mask(L->base.v, L->prev2_base.v) |
@@ -1417,6 +1425,12 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
         C->S[2 * j] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(c01, fy, c23));
         C->Q[2 * j + 1] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(d01, fx, d23));
         C->S[2 * j + 1] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(d01, fy, d23));
+    }
+    if (clip) {
+        const __m512i inv = _mm512_set1_epi32(CVR_PV_INVALID);
+        __mmask16 behind = 0;
+        for (int c = 0; c < 8; c++) behind |= _mm512_cmpeq_epi32_mask(C->X[c], inv);
+        C->F &= (__mmask16)~behind;
     }
 }
 
@@ -1788,11 +1802,12 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
     }
 }
 
-/* The rays of a tile, 16 lanes at a time (see the banner above).  shade
- * and runs are constants at every call (trace_tile_lanes): the unshaded
- * walk carries no trace of shading, the single-block one none of runs. */
+/* The rays of a tile, 16 lanes at a time (see the banner above).  shade,
+ * runs and clip are constants at every call (trace_tile_lanes): the
+ * unshaded walk carries no trace of shading, the single-block one none of
+ * runs, the unclipped one none of the near plane. */
 static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h,
-                                                            const int shade, const int runs)
+                                                            const int shade, const int runs, const int clip)
 {
     const cvr_rctx_t *rc = tc->rc;
     const cvr_preint_t *pi = &rc->tf->pi;
@@ -1809,7 +1824,7 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
     }
     const int parallel = rc->view.parallel;
     for (int k = 0; k < 2; k++)
-        if (grp[k].act) lanes_gather(rc, &grp[k].L, grp[k].act, &grp[k].C);
+        if (grp[k].act) lanes_gather(rc, &grp[k].L, grp[k].act, &grp[k].C, clip);
     for (unsigned round = 1; grp[0].act | grp[1].act; round++) {
         if (CVR_UNLIKELY(!(round & 255)) && cvr_rctx_canceled(rc)) return;   /* cancelled: drop the tile */
         /* both groups' exits and first pieces, then the rest of their
@@ -1832,18 +1847,25 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
             lanes_finish(tc, &g->L, &K, &g->P, shade, runs, &leave, &done);
             const __mmask16 slow = g->P.slow;
             if (CVR_UNLIKELY(slow | leave | done)) lanes_events(tc, g, slow, leave, done, &next, x0, y0, w, npix);
-            if (g->act) lanes_gather(rc, &g->L, g->act, &g->C);
+            if (g->act) lanes_gather(rc, &g->L, g->act, &g->C, clip);
         }
     }
 }
 
 static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
 {
-    if (CVR_UNLIKELY(tc->rc->runs)) {
-        if (tc->rc->shade) tile_lanes(tc, x0, y0, w, h, 1, 1);
-        else tile_lanes(tc, x0, y0, w, h, 0, 1);
-    } else if (tc->rc->shade) tile_lanes(tc, x0, y0, w, h, 1, 0);
-    else tile_lanes(tc, x0, y0, w, h, 0, 0);
+    const int shade = tc->rc->shade;
+    if (CVR_UNLIKELY(tc->rc->need_clip)) {
+        if (tc->rc->runs) {
+            if (shade) tile_lanes(tc, x0, y0, w, h, 1, 1, 1);
+            else tile_lanes(tc, x0, y0, w, h, 0, 1, 1);
+        } else if (shade) tile_lanes(tc, x0, y0, w, h, 1, 0, 1);
+        else tile_lanes(tc, x0, y0, w, h, 0, 0, 1);
+    } else if (CVR_UNLIKELY(tc->rc->runs)) {
+        if (shade) tile_lanes(tc, x0, y0, w, h, 1, 1, 0);
+        else tile_lanes(tc, x0, y0, w, h, 0, 1, 0);
+    } else if (shade) tile_lanes(tc, x0, y0, w, h, 1, 0, 0);
+    else tile_lanes(tc, x0, y0, w, h, 0, 0, 0);
 }
 #endif
 
@@ -1852,12 +1874,14 @@ void cvr_trace_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, 
     tile_ctx_t tc;
     tile_ctx_init(&tc, rc, ws, st);
 #if CVR_SIMD512
-    /* the 16-lane walk covers the common case: no near-plane clipping, no
-     * sub-steps, no traced pixel, vertex indices within its 32-bit gathers
-     * (shading: gradient indices, 3 a vertex); in a multi-block grid it
-     * closes runs itself (lanes_split, run_close) */
+    /* the 16-lane walk covers every tile but those of renders with
+     * sub-steps, with vertex indices beyond its 32-bit gathers (shading:
+     * gradient indices, 3 a vertex), and the traced pixel's; in a
+     * multi-block grid it closes runs itself (lanes_split, run_close); with
+     * near-plane clipping the cells it cuts take the scalar step
+     * (lanes_gather) */
     const int traced = rc->trace_x >= x0 && rc->trace_x < x0 + w && rc->trace_y >= y0 && rc->trace_y < y0 + h;
-    if (!rc->scalar && !rc->need_clip && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30) &&
+    if (!rc->scalar && rc->sdist <= 0 && !traced && rc->n < ((int64_t)1 << 30) &&
         (!rc->shade || rc->n <= INT32_MAX / 3)) {
         trace_tile_lanes(&tc, x0, y0, w, h);
     } else

@@ -11,7 +11,8 @@
  *   - no lost rays over an orbit, with the paper's transfer function;
  *   - bitwise identical images over thread counts, tile sizes, and the
  *     SIMD and scalar cell tests; shaded and with walls too (the 16-lane
- *     walk against the scalar walk);
+ *     walk against the scalar walk); with the eye inside and beside the
+ *     grid (near-plane clipping) too;
  *   - LOX Post's seam faces (jmin, jmax) are shared, so no wall; split into
  *     blocks, with the post as a wall, it renders as the one block does.
  */
@@ -357,6 +358,79 @@ static void shaded_paths(const char *name, const cvr_grid_t *g, const char *fiel
     free(tf);
 }
 
+/* The eye inside the grid and beside it (some vertices behind the near
+ * plane: clipped triangles, rays starting at caps), unshaded and shaded:
+ * the 16-lane walk (cells touching the near plane take the scalar step)
+ * against the scalar walk, over threads and tiles - the same bytes. */
+static void eye_paths(const char *name, const cvr_grid_t *g, const char *field_name)
+{
+    const int field = cvr_grid_find_field(g, field_name);
+    TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
+    if (field < 0) return;
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_paper(tf, g->fields[field].range);
+    const int W = 100, H = 90;
+    /* eye and focal point as fractions of the bounding box; the view angle */
+    static const double views[][7] = {
+        { 0.5, 0.5, 0.5, 0.9, 0.7, 0.2, 90 },    { 0.3, 0.6, 0.4, 0.3, 0.1, 0.9, 70 },
+        { 0.7, 0.2, 0.6, -0.4, 0.8, 0.5, 110 },  { 0.15, 0.85, 0.8, 0.9, 0.2, 0.1, 60 },
+        { 1.03, 0.5, 0.5, 0.9, 0.95, 0.45, 100 },   /* beside the box, the grid beside and behind the eye */
+    };
+    const int nv = (int)(sizeof views / sizeof views[0]);
+    int renders = 0, differ = 0, clipped = 0;
+    for (int v = 0; v < nv; v++) {
+        cvr_camera_t cam;
+        double e[3], f[3];
+        for (int a = 0; a < 3; a++) {
+            const double lo = g->bounds[2 * a], w = (double)g->bounds[2 * a + 1] - lo;
+            e[a] = lo + views[v][a] * w, f[a] = lo + views[v][3 + a] * w;
+        }
+        tu_cam(&cam, e[0], e[1], e[2], f[0], f[1], f[2], 0, 0, 1, views[v][6], 0, 1);
+        if (fabs(f[0] - e[0]) + fabs(f[1] - e[1]) < 1e-3 * (fabs(f[2] - e[2]) + 1e-30)) cam.view_up[1] = 1;
+        for (int shade = 0; shade < 2; shade++) {
+            cvr_render_opts_t o;
+            cvr_render_opts_init(&o);
+            o.width = W, o.height = H, o.camera = cam, o.tf = tf, o.field = field, o.keep_float = 1;
+            o.early_termination = shade ? 0.97 : 1.0;
+            o.shading = (cvr_shading_t){ shade, 0.1, 0.7, 0.2, 10 };
+            if (!shade) clipped += tu_need_clip(pool1, g, &o) == 1;
+            /* the reference: the 16-lane walk, two threads, tile 32 */
+            const struct { cvr_pool_t *p; int tile, scalar; } alt[] = { { pool2, 64, 1 }, { pool1, 8, 1 },
+                                                                         { pool1, 19, 0 }, { pool2, 13, 0 } };
+            cvr_image_t ref, im;
+            cvr_err_t err;
+            o.tile_size = 32, o.scalar = 0;
+            if (cvr_render(pool2, g, &o, &ref, NULL, &err)) {
+                TU_CHECK(0, "%s: render: %s", name, err.msg);
+                continue;
+            }
+            renders++;
+            for (int k = 0; k < 4; k++) {
+                o.tile_size = alt[k].tile, o.scalar = alt[k].scalar;
+                if (cvr_render(alt[k].p, g, &o, &im, NULL, &err)) {
+                    TU_CHECK(0, "%s: render: %s", name, err.msg);
+                    continue;
+                }
+                renders++;
+                const size_t n = (size_t)W * H * 4;
+                if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
+                    differ++;
+                    fprintf(stderr, "  %s eye view %d%s: the %s walk, tile %d, %d thread(s) differs from the "
+                                    "16-lane walk's\n", name, v, shade ? " shaded" : "",
+                            alt[k].scalar ? "scalar" : "16-lane", alt[k].tile, alt[k].p == pool1 ? 1 : 2);
+                }
+                cvr_image_free(&im);
+            }
+            cvr_image_free(&ref);
+        }
+    }
+    printf("  eye    %-10s %d renders (%d views inside or beside the grid, %d clip; shaded too): 16-lane and "
+           "scalar walks agree: %s\n", name, renders, nv, clipped, differ ? "NO" : "yes");
+    TU_CHECK(clipped == nv, "%s: %d of %d eye views clip at the near plane", name, clipped, nv);
+    TU_CHECK(renders == 10 * nv && differ == 0, "%s: %d of %d eye-view renders differ", name, differ, renders);
+    free(tf);
+}
+
 int main(void)
 {
     const char *dir = tu_data_dir();
@@ -389,6 +463,11 @@ int main(void)
     shaded_paths("bluntfin", bf, "density", 1u << 2 | 1u << 4);   /* jmin (the fin), kmin (the plate) */
     shaded_paths("loxpost", lox, "velocity_magnitude", 1u << 0);  /* imin: the post */
     shaded_paths("delta", delta, "scalar", 1u << 4);
+    printf("the eye inside and beside the grid (near-plane clipping), the 16-lane and the scalar walk:\n");
+    eye_paths("bluntfin", bf, "density");
+    eye_paths("loxpost", lox, "velocity_magnitude");
+    eye_paths("combustor", comb, "density");
+    eye_paths("delta", delta, "scalar");
     cvr_grid_destroy(bf);
     cvr_grid_destroy(lox);
     cvr_grid_destroy(comb);

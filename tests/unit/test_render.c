@@ -817,6 +817,108 @@ static void check_determinism(const scene_t *sc)
     cvr_grid_destroy(g);
 }
 
+/* ---- a cell at the eye --------------------------------------------------------
+ * One or two sheared cells of a slab [-1, 1]^2 x [0, th] with the eye just
+ * in front of it looking through it, one corner pushed behind the near
+ * plane (on the slab's front, so rays start at caps, or its back, so they
+ * leave by clipped triangles): the other corners lie so close to the eye
+ * plane that they project thousands of pixels off the image.  Any cell
+ * with a corner behind the near plane must take the scalar step;
+ * in the usual views the 16-lane test's float error bound, grown by that
+ * corner's X = CVR_PV_INVALID, sends it there anyway - here it does not,
+ * and only the corner test does.  Random slabs (fixed seed), the 16-lane
+ * walk against the scalar walk over threads and tiles: the same bytes. */
+static void check_clip_slabs(void)
+{
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, 0.3, 0.003);
+    uint64_t rng = 777;
+    const int W = 96, H = 96, nviews = 48;
+    int clipped = 0, differ = 0, renders = 0;
+    for (int it = 0; it < nviews; it++) {
+        cvr_gen_opts_t go;
+        cvr_gen_opts_init(&go);
+        go.dims[0] = go.dims[1] = 2 + (int)(2 * tu_urand(&rng)), go.dims[2] = 2;
+        cvr_grid_t *g;
+        if (cvr_generate("box", &go, &g, NULL)) {
+            TU_CHECK(0, "clip slab %d: generate", it);
+            continue;
+        }
+        const double push = pow(10, -3 - 3 * tu_urand(&rng)), angle = 40 + 100 * tu_urand(&rng);
+        /* about the near plane's depth (project.c: f rmax / 2^21) */
+        const double zn = W / (2 * tan(angle * M_PI / 360)) * 1.6 / 2097000.0;
+        const double ez = -zn * pow(10, 0.2 + 1.5 * tu_urand(&rng));
+        const double th = zn * pow(10, 2.5 * tu_urand(&rng));
+        const double shx = tu_urand(&rng) - 0.5, shy = tu_urand(&rng) - 0.5;
+        /* a front corner (rays start at caps) or a back one (rays leave by clipped triangles) */
+        const int64_t behind = it % 2 ? (int64_t)go.dims[0] * go.dims[1] : 0;
+        for (int64_t v = 0; v < g->n_vertices; v++) {
+            float *p = g->xyz + 3 * v;
+            p[0] = (float)(2 * p[0] - 1 + shx * p[2]), p[1] = (float)(2 * p[1] - 1 + shy * p[2]);
+            p[2] = (float)(p[2] * th);
+            if (v == behind) p[2] = (float)(2 * ez - push);   /* behind the eye */
+        }
+        cvr_grid_update_bounds(g);
+        const double e[3] = { 0.6 * (tu_urand(&rng) - 0.5), 0.6 * (tu_urand(&rng) - 0.5), ez };
+        const double tl = pow(10, -3 - 3 * tu_urand(&rng));
+        const double d[3] = { tl * (tu_urand(&rng) - 0.5), tl * (tu_urand(&rng) - 0.5), 1 };
+        cvr_render_opts_t o;
+        cvr_render_opts_init(&o);
+        o.width = W, o.height = H, o.tf = tf, o.field = 0, o.keep_float = 1, o.early_termination = 1;
+        tu_cam(&o.camera, e[0], e[1], e[2], e[0] + d[0], e[1] + d[1], e[2] + d[2], 0, 1, 0, angle, 0, 1);
+        clipped += tu_need_clip(pool1, g, &o) == 1;
+        const struct { cvr_pool_t *p; int tile, scalar; } alt[] = { { pool2, 16, 1 }, { pool1, 8, 1 },
+                                                                     { pool2, 8, 0 }, { pool1, 13, 0 } };
+        cvr_image_t ref, im;
+        cvr_err_t err;
+        o.tile_size = 32, o.scalar = 0;
+        if (cvr_render(pool1, g, &o, &ref, NULL, &err)) {
+            TU_CHECK(0, "clip slab %d: render: %s", it, err.msg);
+            cvr_grid_destroy(g);
+            continue;
+        }
+        renders++;
+        for (int k = 0; k < 4; k++) {
+            o.tile_size = alt[k].tile, o.scalar = alt[k].scalar;
+            if (cvr_render(alt[k].p, g, &o, &im, NULL, &err)) {
+                TU_CHECK(0, "clip slab %d: render: %s", it, err.msg);
+                continue;
+            }
+            renders++;
+            const size_t n = (size_t)W * H * 4;
+            if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
+                differ++;
+                fprintf(stderr, "  clip slab %d: the %s walk, tile %d, %d thread(s) differs from the 16-lane walk's\n",
+                        it, alt[k].scalar ? "scalar" : "16-lane", alt[k].tile, alt[k].p == pool1 ? 1 : 2);
+            }
+            cvr_image_free(&im);
+        }
+        cvr_image_free(&ref);
+        cvr_grid_destroy(g);
+    }
+    printf("  cells at the eye: %d slabs (%d clip), %d renders: 16-lane and scalar walks agree: %s\n", nviews,
+           clipped, renders, differ ? "NO" : "yes");
+    TU_CHECK(clipped == nviews, "clip slabs: %d of %d views clip at the near plane", clipped, nviews);
+    TU_CHECK(renders == 5 * nviews && differ == 0, "clip slabs: %d of %d renders differ", differ, renders);
+    free(tf);
+}
+
+/* The scene clips at the near plane (so its determinism check pits the
+ * 16-lane walk's handling of clipped cells against the scalar walk). */
+static void check_clips(const scene_t *sc)
+{
+    cvr_grid_t *g;
+    cvr_generate(sc->gen, &sc->go, &g, NULL);
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    tu_const_tf(tf, sc->a, sc->u);
+    cvr_render_opts_t o;
+    cvr_render_opts_init(&o);
+    o.width = sc->W, o.height = sc->H, o.camera = sc->cam, o.tf = tf, o.field = 0;
+    TU_CHECK(tu_need_clip(pool1, g, &o) == 1, "%s: the view does not clip at the near plane", sc->tag);
+    free(tf);
+    cvr_grid_destroy(g);
+}
+
 static scene_t mk(const char *tag, const char *gen, int ni, int nj, int nk, double amp, int hole,
                   cvr_camera_t cam, int W, int H, double a, double u, int box_exact)
 {
@@ -932,6 +1034,11 @@ int main(void)
         cvr_grid_destroy(wg);
         sc[n++] = mk("warped-fold-graze", "warped_box", 24, 20, 16, 0.06, 0, c, 350, 320, 0.3, 0.3, 0);
     }
+    /* the eye just outside the grid, beside it, which reaches behind the
+     * eye: rays enter through clipped triangles of its side (near-plane
+     * clipping without caps in view) */
+    tu_cam(&c, 1.08, 0.55, 0.62, 0.35, 0.45, -0.6, 0, 1, 0, 80, 0, 1);
+    sc[n++] = mk("eye-near-warped", "warped_box", 12, 11, 13, 0.06, 0, c, 64, 56, 0.3, 0.3, 0);
     for (int i = 0; i < n; i++) check_chords(&sc[i]);
     /* sub-steps no longer than sample_distance: the same answers */
     printf("chord-length oracle with sample_distance 0.03:\n");
@@ -960,6 +1067,13 @@ int main(void)
     check_determinism(&sc[5]);
     check_determinism(&sc[7]);
     check_determinism(&sc[11]);
+    /* near-plane clipping: the 16-lane walk against the scalar walk */
+    for (int i = 0; i < n; i++)
+        if (!strncmp(sc[i].tag, "eye-", 4)) {
+            check_clips(&sc[i]);
+            if (i != 11) check_determinism(&sc[i]);   /* (sc[11] above) */
+        }
+    check_clip_slabs();
 
     cvr_pool_destroy(pool1);
     cvr_pool_destroy(pool2);

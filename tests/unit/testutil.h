@@ -3,7 +3,7 @@
  * NASA data directory (skipped or required), a constant transfer function, the rays of PROTOCOL §2 computed independently of the
  * renderer, a brute-force chord oracle over all exterior triangles, and the
  * command that re-renders one failing pixel with a trace (written as a
- * request file for `cvrd render`).  Needs the core headers on the include
+ * request file for `cvrd render`), whether a render clips at the near plane.  Needs the core headers on the include
  * path (core_dep, or serve_dep which carries it); every function is inline, so
  * a test pays only for what it uses.
  */
@@ -328,6 +328,27 @@ static inline double tu_chord(const tu_tri_t *tris, int n, const double o[3], co
         inside = !inside;
     }
     return L;
+}
+
+/* Whether the render o of g clips at the near plane (some vertex behind
+ * it, so cells there take the scalar step): the render's trace header
+ * says need_clip=1.  Renders once more (pixel 0,0 traced, into memory);
+ * -1 if that render fails. */
+static inline int tu_need_clip(cvr_pool_t *pool, const cvr_grid_t *g, const cvr_render_opts_t *o)
+{
+    cvr_render_opts_t t = *o;
+    char *buf = NULL;
+    size_t len = 0;
+    FILE *f = open_memstream(&buf, &len);
+    if (!f) return -1;
+    t.trace_x = t.trace_y = 0, t.trace = f, t.on_segment = NULL, t.on_rows = NULL;
+    cvr_image_t im;
+    const int rc = cvr_render(pool, g, &t, &im, NULL, NULL);
+    fclose(f);
+    const int clips = rc ? -1 : strstr(buf, "need_clip=1") != NULL;
+    if (!rc) cvr_image_free(&im);
+    free(buf);
+    return clips;
 }
 
 /* Write a request reproducing a generator scene, and print the command
