@@ -407,7 +407,7 @@ static void sink_free(sink_t *sk, int ntiles)
  * image bytes, over thread counts and tile sizes: splits of a warped box,
  * one with holes, the annulus (rays leaving a block and coming back),
  * shaded, with walls, an opaque transfer function (runs split often),
- * early termination 0.9, 0.99 and off. */
+ * early termination 0.9, 0.99 and off, the eye outside and inside. */
 static void check_walks(const cam_def_t *box_cams, const cam_def_t *ann_cams)
 {
     static const struct { const char *gen; int hole, n; int32_t split[3]; } sc[] = {
@@ -429,13 +429,14 @@ static void check_walks(const cam_def_t *box_cams, const cam_def_t *ann_cams)
             continue;
         }
         const cam_def_t *cams = strcmp(sc[q].gen, "annulus") ? box_cams : ann_cams;
-        for (int v = 0; v < 8; v++) {
+        for (int v = 0; v < 12; v++) {
             const int field = v & 1;
-            /* v 0-1: the ramp; 2-3: opaque (a short unit distance); shading on odd views, walls from 4 */
+            /* v 0-1: the ramp; 2-3: opaque (a short unit distance); shading on odd views, walls from 4;
+             * from 8 the eye inside (near-plane clipping: rays starting at caps) */
             cvr_tf_t *tf = tu_ramp_tf(s.ranges[field], v & 2 ? 1.0 : 0.9, v & 2 ? 0.02 : 0.12);
             cvr_render_opts_t o;
             cvr_render_opts_init(&o);
-            o.width = W, o.height = H, o.camera = cams[v % 3].cam, o.tf = tf, o.field = field, o.keep_float = 1;
+            o.width = W, o.height = H, o.camera = cams[v < 8 ? v % 3 : 3].cam, o.tf = tf, o.field = field, o.keep_float = 1;
             o.early_termination = v % 3 == 0 ? 0.99 : v % 3 == 1 ? 0.9 : 1.0;
             o.shading.on = v & 1;
             if (v >= 4) {
