@@ -139,7 +139,7 @@ static int bin_face(const cvr_rctx_t *rc, cvr_binjob_t *bj, pairs_t *p, int64_t 
             bb[1] = a->X > b->X ? (a->X > c->X ? a->X : c->X) : (b->X > c->X ? b->X : c->X);
             bb[2] = a->Y < b->Y ? (a->Y < c->Y ? a->Y : c->Y) : (b->Y < c->Y ? b->Y : c->Y);
             bb[3] = a->Y > b->Y ? (a->Y > c->Y ? a->Y : c->Y) : (b->Y > c->Y ? b->Y : c->Y);
-        } else if (!cvr_clip_tri_bbox(rc, vid, bb, &o2d)) {
+        } else if (!cvr_clip_tri_bbox(rc, NULL, vid, bb, &o2d)) {
             continue;
         }
         /* Front-facing: screen winding (y down) is clockwise for an outward
@@ -182,7 +182,7 @@ static int bin_caps(const cvr_rctx_t *rc, pairs_t *p, const cvr_binitem_t *it)
                 for (int c = 0; c < 8; c++) nv += pv_valid(&rc->pv[base + rc->off[c]]);
                 if (nv == 0 || nv == 8 || !cvr_cell_live(rc, base)) continue;
                 int32_t bb[4];
-                if (!cvr_cap_bbox(rc, base, bb)) continue;
+                if (!cvr_cap_bbox(rc, NULL, base, bb)) continue;
                 if (bin_bbox(rc, p, bb, (uint64_t)base)) return CVR_ENOMEM;
             }
     return 0;
@@ -419,7 +419,7 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
     int32_t bb[4];
     int o2d, xa, xb, ya, yb;
     if (clipped) {
-        if (!cvr_clip_tri_bbox(rc, vid, bb, &o2d)) return 0;
+        if (!cvr_clip_tri_bbox(rc, ws->clip, vid, bb, &o2d)) return 0;
     } else {
         bb[0] = a->X < b->X ? (a->X < c->X ? a->X : c->X) : (b->X < c->X ? b->X : c->X);
         bb[1] = a->X > b->X ? (a->X > c->X ? a->X : c->X) : (b->X > c->X ? b->X : c->X);
@@ -508,7 +508,7 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
         for (int x = xa; x <= xb; x++) {
             double z, s;
             if (clipped) {
-                if (!cvr_clip_tri_test(rc, vid, x, y, &z, &s, &o2d)) continue;
+                if (!cvr_clip_tri_test(rc, ws->clip, vid, x, y, &z, &s, &o2d)) continue;
             } else {
                 const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
                 const int32_t dx[3] = { a->X - px, b->X - px, c->X - px };
@@ -530,12 +530,12 @@ static int raster_cap(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base, in
 {
     int32_t bb[4];
     int xa, xb, ya, yb;
-    if (!cvr_cap_bbox(rc, base, bb)) return 0;
+    if (!cvr_cap_bbox(rc, ws->clip, base, bb)) return 0;
     tile_px_box(rc, bb, x0, y0, w, h, &xa, &xb, &ya, &yb);
     for (int y = ya; y <= yb; y++)
         for (int x = xa; x <= xb; x++) {
             float s;
-            if (!cvr_cap_test(rc, base, x, y, &s)) continue;
+            if (!cvr_cap_test(rc, ws->clip, base, x, y, &s)) continue;
             if (push_entry(ws, (float)rc->view.z_near, s, base, CVR_ENTRY_CAP, 0, (y - y0) * w + (x - x0)))
                 return CVR_ENOMEM;
         }

@@ -11,7 +11,9 @@
  * keys of their end points), the same tie rule.  Where the near plane cuts
  * a cell, the cut face (the cap) is bounded by the clip edges of the
  * cell's triangles; rays whose near-plane point lies in a cap start in that
- * cell.  Only cells touching invalid vertices ever come here.
+ * cell.  Only cells touching invalid vertices ever come here.  Clip points
+ * are cached per worker (cvr_clipcache_t, clip.h): a tile tests the same
+ * few clipped triangles for many rays.
  */
 #include "clip.h"
 
@@ -45,26 +47,39 @@ static void clip_cam(const cvr_rctx_t *rc, int64_t a, int64_t b, double c[3], do
     if (s) *s = rc->pv[lo].s + t * (rc->pv[hi].s - rc->pv[lo].s);
 }
 
-static void clip_pt(const cvr_rctx_t *rc, int64_t a, int64_t b, cpt_t *p)
+static void clip_pt(const cvr_rctx_t *rc, cvr_clipcache_t *cc, int64_t a, int64_t b, cpt_t *p)
 {
+    p->k1 = (uint64_t)(a < b ? a : b);
+    p->k2 = (uint64_t)(a < b ? b : a);
+    if (cc) {
+        const uint64_t h = (p->k1 * 0x9e3779b97f4a7c15ull) ^ (p->k2 * 0xc2b2ae3d27d4eb4full);
+        __typeof__(cc->e[0]) *e = &cc->e[(h >> 40) & (CVR_CLIPCACHE_N - 1)];
+        if (e->gen == cc->gen && e->lo == p->k1 && e->hi == p->k2) {
+            p->X = e->X, p->Y = e->Y;
+            return;
+        }
+        double c[3];
+        clip_cam(rc, a, b, c, NULL);
+        cvr_view_screen(&rc->view, c, &p->X, &p->Y);
+        e->lo = p->k1, e->hi = p->k2, e->gen = cc->gen, e->X = p->X, e->Y = p->Y;
+        return;
+    }
     double c[3];
     clip_cam(rc, a, b, c, NULL);
     cvr_view_screen(&rc->view, c, &p->X, &p->Y);
-    p->k1 = (uint64_t)(a < b ? a : b);
-    p->k2 = (uint64_t)(a < b ? b : a);
 }
 
 /* The visible polygon of triangle vid[0..3) in cyclic order; returns its
  * vertex count (0, 3 or 4).  `clip_edge` receives the index of the polygon
  * edge that runs along the near plane (-1 if none). */
-static int clip_poly(const cvr_rctx_t *rc, const int64_t vid[3], cpt_t poly[4], int *clip_edge)
+static int clip_poly(const cvr_rctx_t *rc, cvr_clipcache_t *cc, const int64_t vid[3], cpt_t poly[4], int *clip_edge)
 {
     int n = 0;
     for (int e = 0; e < 3; e++) {
         int64_t a = vid[e], b = vid[(e + 1) % 3];
         int va = valid(rc, a), vb = valid(rc, b);
         if (va) vertex_pt(rc, a, &poly[n++]);
-        if (va != vb) clip_pt(rc, a, b, &poly[n++]);
+        if (va != vb) clip_pt(rc, cc, a, b, &poly[n++]);
     }
     *clip_edge = -1;
     for (int i = 0; i < n; i++) {
@@ -93,11 +108,11 @@ static inline int poly_edge_sign(const cpt_t *P, const cpt_t *Q, int32_t px, int
     return flip ? -s : s;
 }
 
-int cvr_clip_tri_test(const cvr_rctx_t *rc, const int64_t vid[3], int x, int y, double *z,
-                      double *s, int *o2d)
+int cvr_clip_tri_test(const cvr_rctx_t *rc, cvr_clipcache_t *cc, const int64_t vid[3], int x, int y,
+                      double *z, double *s, int *o2d)
 {
     cpt_t poly[4];
-    int ce, n = clip_poly(rc, vid, poly, &ce);
+    int ce, n = clip_poly(rc, cc, vid, poly, &ce);
     if (n < 3) return 0;
     const int32_t px = x << rc->view.sub_bits, py = y << rc->view.sub_bits;
     int s0 = poly_edge_sign(&poly[0], &poly[1], px, py);
@@ -131,10 +146,10 @@ int cvr_clip_tri_test(const cvr_rctx_t *rc, const int64_t vid[3], int x, int y, 
     return 1;
 }
 
-int cvr_clip_tri_bbox(const cvr_rctx_t *rc, const int64_t vid[3], int32_t bb[4], int *o2d)
+int cvr_clip_tri_bbox(const cvr_rctx_t *rc, cvr_clipcache_t *cc, const int64_t vid[3], int32_t bb[4], int *o2d)
 {
     cpt_t poly[4];
-    int ce, n = clip_poly(rc, vid, poly, &ce);
+    int ce, n = clip_poly(rc, cc, vid, poly, &ce);
     if (n < 3) return 0;
     bb[0] = bb[2] = INT32_MAX, bb[1] = bb[3] = INT32_MIN;
     __int128 area = 0;
@@ -153,8 +168,8 @@ int cvr_clip_tri_bbox(const cvr_rctx_t *rc, const int64_t vid[3], int32_t bb[4],
 
 /* Visit the clip edges of cell `base`, each oriented outward (as the cell's
  * closed surface winds): fn(P, Q, arg). */
-static int cap_edges(const cvr_rctx_t *rc, int64_t base, void (*fn)(const cpt_t *, const cpt_t *, void *),
-                     void *arg)
+static int cap_edges(const cvr_rctx_t *rc, cvr_clipcache_t *cc, int64_t base,
+                     void (*fn)(const cpt_t *, const cpt_t *, void *), void *arg)
 {
     int count = 0;
     for (int t = 0; t < 12; t++) {
@@ -163,7 +178,7 @@ static int cap_edges(const cvr_rctx_t *rc, int64_t base, void (*fn)(const cpt_t 
         int nv = valid(rc, vid[0]) + valid(rc, vid[1]) + valid(rc, vid[2]);
         if (nv == 0 || nv == 3) continue;
         cpt_t poly[4];
-        int ce, n = clip_poly(rc, vid, poly, &ce);
+        int ce, n = clip_poly(rc, cc, vid, poly, &ce);
         if (n < 3 || ce < 0) continue;
         const cpt_t *P = &poly[ce], *Q = &poly[(ce + 1) % n];
         if (CVR_FACE_OUT[t >> 1] < 0) {
@@ -188,10 +203,10 @@ static void bbox_fn(const cpt_t *P, const cpt_t *Q, void *arg)
     }
 }
 
-int cvr_cap_bbox(const cvr_rctx_t *rc, int64_t base, int32_t bb[4])
+int cvr_cap_bbox(const cvr_rctx_t *rc, cvr_clipcache_t *cc, int64_t base, int32_t bb[4])
 {
     bb[0] = bb[2] = INT32_MAX, bb[1] = bb[3] = INT32_MIN;
-    return cap_edges(rc, base, bbox_fn, bb) > 0;
+    return cap_edges(rc, cc, base, bbox_fn, bb) > 0;
 }
 
 typedef struct wind_arg {
@@ -267,24 +282,24 @@ static void trilinear_inverse(const double p[8][3], const double P[3], double u[
     for (int a = 0; a < 3; a++) u[a] = u[a] < 0 ? 0 : u[a] > 1 ? 1 : u[a];
 }
 
-int cvr_cap_test(const cvr_rctx_t *rc, int64_t base, int x, int y, float *s)
+int cvr_cap_test(const cvr_rctx_t *rc, cvr_clipcache_t *cc, int64_t base, int x, int y, float *s)
 {
     wind_arg_t w = { x << rc->view.sub_bits, y << rc->view.sub_bits, 0 };
-    cap_edges(rc, base, wind_fn, &w);
+    cap_edges(rc, cc, base, wind_fn, &w);
     if (w.winding == 0) return 0;
     /* Scalar where the ray starts: the cell's trilinear map inverted at the
      * ray's near-plane point (Newton from the centre), then the corners'
      * scalars interpolated there (exact for fields linear in a box). */
-    double org[3], dir[3], P0[3], cc[8][3], sc[8];
+    double org[3], dir[3], P0[3], cam[8][3], sc[8];
     cvr_view_ray(&rc->view, x, y, org, dir);
     for (int a = 0; a < 3; a++) P0[a] = org[a] + rc->view.z_near * dir[a];
     for (int c = 0; c < 8; c++) {
         const int64_t v = base + rc->off[c];
-        cvr_view_cam(&rc->view, rc->g->xyz + 3 * v, cc[c]);
+        cvr_view_cam(&rc->view, rc->g->xyz + 3 * v, cam[c]);
         sc[c] = rc->pv[v].s;
     }
     double u[3];
-    trilinear_inverse(cc, P0, u);
+    trilinear_inverse(cam, P0, u);
     *s = (float)trilinear(sc, u);
     return 1;
 }

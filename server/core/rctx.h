@@ -28,6 +28,7 @@ struct cvr_binitem;
 struct cvr_binjob;
 struct cvr_seg;
 struct cvr_run;   /* runs.h */
+struct cvr_clipcache;   /* clip.h */
 
 typedef struct cvr_wstats {
     double   t_entry, t_trav, t_comp;   /* ms (cvr_clock.h) */
@@ -94,6 +95,7 @@ typedef struct cvr_wscratch {
     struct cvr_run    *runs, *runs_sorted; /* the tile's runs (multi-block), runs_cap each */
     size_t             nruns, runs_cap;
     int                runs_fail;          /* a run was dropped: out of memory */
+    struct cvr_clipcache *clip;            /* clip.h; NULL until a render clips (or out of memory) */
     size_t             bytes;
 } cvr_wscratch_t;
 

@@ -24,6 +24,7 @@
 #include <string.h>
 
 #include "bucket.h"
+#include "clip.h"
 #include "compose.h"
 #include "gradient.h"
 #include "rctx.h"
@@ -60,6 +61,7 @@ static void scratch_free(void *p)
     free(ws->acc);
     free(ws->runs);
     free(ws->runs_sorted);
+    free(ws->clip);
     free(ws);
 }
 
@@ -202,6 +204,10 @@ static int tile_block(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st
                       int h)
 {
     double t0 = cvr_now_ms();
+    if (CVR_UNLIKELY(rc->need_clip)) {   /* clip points cached per tile and block (clip.h) */
+        if (!ws->clip && (ws->clip = calloc(1, sizeof *ws->clip))) ws->bytes += sizeof *ws->clip;
+        if (ws->clip) ws->clip->gen++;
+    }
     if (cvr_tile_buckets(rc, ws, tile, x0, y0, w, h)) return CVR_ENOMEM;
     double t1 = cvr_now_ms();
     st->t_entry += t1 - t0;

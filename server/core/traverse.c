@@ -82,8 +82,8 @@ static inline float hit_interp(const ray_t *ry, const cvr_pvert_t *p0, int t, co
 
 /* The slow cases of one cell: triangles touching the near plane (clipped
  * test); they are removed from the fast test through *excl. */
-static void clipped_hits(const ray_t *ry, int64_t base, int entry, int o_in, float zlo, unsigned invalid,
-                         unsigned *excl, cell_exit_t *best, cell_exit_t *back, int trace)
+static void clipped_hits(const ray_t *ry, cvr_clipcache_t *cc, int64_t base, int entry, int o_in, float zlo,
+                         unsigned invalid, unsigned *excl, cell_exit_t *best, cell_exit_t *back, int trace)
 {
     const cvr_rctx_t *rc = ry->rc;
     for (int t = 0; t < 12; t++) {
@@ -95,7 +95,7 @@ static void clipped_hits(const ray_t *ry, int64_t base, int entry, int o_in, flo
         int64_t vid[3] = { base + rc->off[tc[0]], base + rc->off[tc[1]], base + rc->off[tc[2]] };
         double z, s;
         int o2d;
-        if (!cvr_clip_tri_test(rc, vid, ry->x, ry->y, &z, &s, &o2d)) continue;
+        if (!cvr_clip_tri_test(rc, cc, vid, ry->x, ry->y, &z, &s, &o2d)) continue;
         int o = o2d * CVR_FACE_OUT[t >> 1];
         if (trace) fprintf(rc->trace, "    tri %2d (clipped) hit z=%.9g s=%.7g o=%+d\n", t, z, s, o);
         if (o_in != 0 && o != -o_in) continue;
@@ -192,8 +192,8 @@ static inline __attribute__((always_inline)) void cell_tri_signs(uint32_t epos, 
  * zero), then all 12 triangles' sign patterns at once; only the hits of
  * exit orientation (usually one) are interpolated.  The scalar path gets
  * the same hits from a bounding-box prefilter and per-edge evaluation. */
-static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, int entry, unsigned back_tri,
-                                              int o_in, float z_in, cell_exit_t *ex, int trace)
+static __attribute__((noinline)) int cell_exit(const ray_t *ry, cvr_clipcache_t *cc, int64_t base, int entry,
+                                              unsigned back_tri, int o_in, float z_in, cell_exit_t *ex, int trace)
 {
     const cvr_rctx_t *rc = ry->rc;
     const int32_t px = ry->px, py = ry->py;
@@ -209,7 +209,7 @@ static __attribute__((noinline)) int cell_exit(const ray_t *ry, int64_t base, in
         unsigned invalid = 0;
         for (int c = 0; c < 8; c++) invalid |= (unsigned)(p0[rc->off[c]].X == CVR_PV_INVALID) << c;
         if (invalid) {
-            clipped_hits(ry, base, entry, o_in, zlo, invalid, &excl, &best, &back, trace);
+            clipped_hits(ry, cc, base, entry, o_in, zlo, invalid, &excl, &best, &back, trace);
             slow = 1;
         }
     }
@@ -759,7 +759,7 @@ static int walk_slow_exit(tile_ctx_t *tc, walk_t *w, cell_exit_t *ex)
 {
     const unsigned back_tri = w->base == w->prev2_base ? 1u << w->prev2_exit : 0u;
     if (CVR_UNLIKELY(w->steps > tc->rc->max_steps) ||
-        CVR_UNLIKELY(!cell_exit(&w->ry, w->base, w->entry, back_tri, w->o_in, w->z_in, ex, w->trace))) {
+        CVR_UNLIKELY(!cell_exit(&w->ry, tc->ws->clip, w->base, w->entry, back_tri, w->o_in, w->z_in, ex, w->trace))) {
         tc->lost++;
         tc->st->lost_x = w->ry.x, tc->st->lost_y = w->ry.y;
         if (w->trace)
