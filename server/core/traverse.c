@@ -850,9 +850,10 @@ static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *t
  * several exits, a ray back in the cell of two steps ago, the step bound,
  * a cell touching the near plane or a ray starting at a cap there) takes
  * one step of the scalar walk above (walk_step) and rejoins; so do
- * entries, re-entries and finished rays, which go through walk_begin /
- * walk_enter, and rays leaving the grid through an opaque surface
- * (emit_surface, which composites it into the lane's pixel).  Every
+ * re-entries (walk_enter) and rays leaving the grid through an opaque
+ * surface (emit_surface, which composites it into the lane's pixel).  New
+ * rays start 16 at a time in vector form (lanes_start, below), or, with
+ * opaque surfaces or near-plane clipping, through walk_begin.  Every
  * decision is the exact one and every float is computed by the same
  * operations in the same order, so the images are bit for bit
  * those of the scalar walk; only the order in which pixels' segments
@@ -875,6 +876,11 @@ typedef struct lanes {
     v16f_t gx, gy, gz;            /* shading: the gradient where sin is (walk_t.g_in) */
     v16f_t rtau;                  /* runs: the open run's optical depth (walk_t.run_tau) */
     __mmask16 ropen;              /* runs: lanes whose open run has segments (walk_t.run_segs > 0) */
+    /* rays started by lanes_start: walks[l] not yet set up (lane_walk
+     * does it before the lane's first scalar work); rays with bucket
+     * entries left after the current one (walk_t.cur < walk_t.ne) */
+    __mmask16 lazy, more;
+    int       x0, y0, tw;   /* the tile's origin and width (lane_walk) */
     walk_t walks[NL];
 } lanes_t;
 
@@ -887,6 +893,7 @@ static const int32_t LANE_BIT[12][NL] __attribute__((aligned(64))) = {
 #undef LB
 static const int32_t EVEN32[NL] __attribute__((aligned(64))) = { 0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30 };
 static const int32_t ODD32[NL] __attribute__((aligned(64))) = { 1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31 };
+static const int32_t IOTA32[NL] __attribute__((aligned(64))) = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15 };
 
 /* The two floats of every lane's qword at float index idx (lanes in m). */
 static inline __attribute__((always_inline)) void lane_pair(const void *base, __m512i idx, int scale, __mmask16 m,
@@ -939,6 +946,32 @@ static void lane_spill(const cvr_rctx_t *rc, lanes_t *L, int l)
     w->acc[0] = L->ar.f[l], w->acc[1] = L->ag.f[l], w->acc[2] = L->ab.f[l], w->acc[3] = L->aT.f[l];
     if (rc->shade) w->g_in[0] = L->gx.f[l], w->g_in[1] = L->gy.f[l], w->g_in[2] = L->gz.f[l];
     if (rc->runs) w->run_tau = L->rtau.f[l], w->run_segs = (L->ropen >> l) & 1;
+}
+
+/* Set up walks[l] for the ray lanes_start gave lane l, as walk_begin and
+ * walk_enter would have (what lane_spill brings from the lanes aside),
+ * before its first scalar step, re-entry or run end. */
+static void lane_walk(tile_ctx_t *tc, lanes_t *L, int l)
+{
+    if (!((L->lazy >> l) & 1)) return;
+    L->lazy &= (__mmask16)~(1u << l);
+    const cvr_rctx_t *rc = tc->rc;
+    walk_t *w = &L->walks[l];
+    const int pix = L->pix.i[l];
+    const uint32_t a = tc->ws->pix_start[pix], b = tc->ws->pix_start[pix + 1];
+    w->ry = (ray_t){ rc, rc->pv, rc->sj, rc->sk, L->px.i[l], L->py.i[l], L->x0 + pix % L->tw, L->y0 + pix / L->tw,
+                     rc->need_clip, rc->scalar, rc->view.parallel };
+    w->kray = L->kray.f[l];
+    w->pix = pix;
+    w->traced = w->trace = 0;   /* (the 16-lane walk takes no tile with the traced pixel) */
+    w->fast = CVR_SIMD && !rc->scalar && !rc->need_clip;
+    w->e = tc->ws->sorted + a, w->ne = (int)(b - a), w->cur = 1, w->used = 1;
+    w->o_in = w->e[0].o_in;
+    w->zcur = -INFINITY;
+    w->runs = rc->runs;
+    w->run_z0 = w->e[0].z, w->run_tau = 0, w->run_segs = 0;   /* (lanes_split calls it first) */
+    w->sb = NULL;
+    w->pxv = _mm256_set1_epi32(w->ry.px), w->pyv = _mm256_set1_epi32(w->ry.py);
 }
 
 /* Lane l's ray goes on (fill), or it is finished (its pixel gets the
@@ -1663,6 +1696,7 @@ static __attribute__((noinline)) void lanes_split(tile_ctx_t *tc, lanes_t *L, __
     for (; m; m &= m - 1) {
         const int l = __builtin_ctz(m);
         walk_t *w = &L->walks[l];
+        lane_walk(tc, L, l);
         float a[4] = { L->ar.f[l], L->ag.f[l], L->ab.f[l], L->aT.f[l] };
         cvr_run_close_acc(tc->rc, tc->ws, (uint32_t)w->pix, w->run_z0, L->zin.f[l], a);
         L->ar.f[l] = a[0], L->ag.f[l] = a[1], L->ab.f[l] = a[2], L->aT.f[l] = a[3];
@@ -1802,6 +1836,243 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
     }
 }
 
+/* ---- ray starts, sixteen at a time ------------------------------------------
+ * Where the render has no opaque surfaces or near-plane clipping, a
+ * lane's next ray does not go through walk_begin / walk_enter /
+ * lane_fill: the tile's next 16 pixels with bucket entries are found by one
+ * vector compare of pix_start, and their rays' start - the first entry's
+ * cell, (i, j, k), triangle, orientation, depth, scalar and piece, the
+ * pixel's length per unit depth - computed in vector form (lanes_starts);
+ * lanes_start hands them to the lanes that need a ray.  Every value is
+ * the one the scalar start computes: the first entry is always taken (the
+ * ray is at -inf), the length per depth is cvr_view_ray_scale's double
+ * sqrt of the same terms rounded once, (i, j, k) are exact quotients
+ * (the double quotient of two 32-bit integers, truncated, is the integer
+ * quotient), the piece is cvr_pi_find's (pi_find16).  The
+ * ray's walk_t is set up only if the lane needs scalar work on it
+ * (lane_walk): most rays leave the grid or stop without any, and a
+ * finished ray's pixel takes the lanes' accumulator directly. */
+
+typedef struct lane_starts {
+    v16i_t    pix, px, py, base, ci, cj, ck, entry, oneg, pin;
+    v16f_t    kray, zin, sin, gx, gy, gz;
+    __mmask16 more;      /* rays with bucket entries after the first */
+    int       n, used;   /* starts held (lanes 0..n-1), handed out */
+} lane_starts_t;
+
+_Static_assert(sizeof(cvr_bentry_t) == 16 && offsetof(cvr_bentry_t, s) == 4 && offsetof(cvr_bentry_t, base) == 8 &&
+                   offsetof(cvr_bentry_t, local) == 12 && offsetof(cvr_bentry_t, o_in) == 13,
+               "lanes_starts reads an entry as (z, s) and (base, local | o_in << 8 | pix << 16)");
+
+/* The next (up to) 16 rays of the tile from pixel *next on, into S (S->n
+ * of them; 0: none left); *next moves past the last one. */
+static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *S, int *next, int x0, int y0,
+                         int tw, int npix, int shade)
+{
+    const cvr_rctx_t *rc = tc->rc;
+    const uint32_t *ps = tc->ws->pix_start;
+    const __m512i iota = _mm512_load_si512(IOTA32), one = _mm512_set1_epi32(1), zero = _mm512_setzero_si512();
+    __m512i p = zero, pa = zero, pb = zero;   /* the pixels, their pix_start and the next's */
+    int n = 0, q = *next;
+    while (n < NL && q < npix) {   /* pixels with entries: pix_start[p] != pix_start[p + 1] */
+        const __mmask16 in = (__mmask16)(npix - q >= NL ? 0xffffu : (1u << (npix - q)) - 1);
+        const __m512i a = _mm512_maskz_loadu_epi32(in, ps + q), b = _mm512_maskz_loadu_epi32(in, ps + q + 1);
+        const __mmask16 hit = _mm512_mask_cmpneq_epi32_mask(in, a, b);
+        const __mmask16 take = (__mmask16)_pdep_u32((1u << (NL - n)) - 1, hit);   /* as many as fit */
+        const int k = __builtin_popcount(take);
+        const __mmask16 to = (__mmask16)(((1u << k) - 1) << n);
+        p = _mm512_mask_expand_epi32(p, to, _mm512_maskz_compress_epi32(take, _mm512_add_epi32(iota, _mm512_set1_epi32(q))));
+        pa = _mm512_mask_expand_epi32(pa, to, _mm512_maskz_compress_epi32(take, a));
+        pb = _mm512_mask_expand_epi32(pb, to, _mm512_maskz_compress_epi32(take, b));
+        n += k;
+        q = take != hit ? q + 32 - __builtin_clz(take) : q + NL < npix ? q + NL : npix;
+    }
+    *next = q;
+    S->n = n, S->used = 0;
+    if (!n) return;
+    tc->st->rays_hit += (uint64_t)n;
+    const __mmask16 m = (__mmask16)((1u << n) - 1);
+    S->more = _mm512_mask_cmpgt_epi32_mask(m, _mm512_sub_epi32(pb, pa), one);
+    /* the first entry: (z, s) and (base, word 3), qwords 2a and 2a + 1 */
+    __m512 bf, wf;
+    const __m512i a2 = _mm512_add_epi32(pa, pa);
+    lane_pair(tc->ws->sorted, a2, 8, m, &S->zin.v, &S->sin.v);
+    lane_pair((const char *)tc->ws->sorted + 8, a2, 8, m, &bf, &wf);
+    const __m512i base = _mm512_castps_si512(bf), w3 = _mm512_castps_si512(wf);
+    S->base.v = base;
+    S->entry.v = _mm512_and_si512(w3, _mm512_set1_epi32(0xff));
+    const __m512i o_in = _mm512_srai_epi32(_mm512_slli_epi32(w3, 16), 24);
+    S->oneg.v = _mm512_maskz_mov_epi32(_mm512_cmplt_epi32_mask(o_in, zero), _mm512_set1_epi32(0x3ffff));
+    S->pix.v = p;
+    S->pin.v = pi_find16(K, &rc->tf->pi, S->sin.v, m);
+    /* the cell's (i, j, k) as walk_enter's divisions; the pixel's (x, y) */
+    const __m512d ni = _mm512_set1_pd(rc->ni), nj = _mm512_set1_pd(rc->nj), sk = _mm512_set1_pd((double)rc->sk);
+    const __m512d twd = _mm512_set1_pd(tw);
+    __m256i ci[2], cj[2], ck[2], yq[2];
+    for (int h = 0; h < 2; h++) {
+        const __m256i bh = h ? _mm512_extracti64x4_epi64(base, 1) : _mm512_castsi512_si256(base);
+        const __m256i ph = h ? _mm512_extracti64x4_epi64(p, 1) : _mm512_castsi512_si256(p);
+        const __m512d bd = _mm512_cvtepu32_pd(bh);
+        const __m512d q1 = _mm512_roundscale_pd(_mm512_div_pd(bd, ni), _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC);
+        const __m512d q2 = _mm512_roundscale_pd(_mm512_div_pd(q1, nj), _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC);
+        ci[h] = _mm512_cvttpd_epi32(_mm512_sub_pd(bd, _mm512_mul_pd(q1, ni)));
+        cj[h] = _mm512_cvttpd_epi32(_mm512_sub_pd(q1, _mm512_mul_pd(q2, nj)));
+        ck[h] = _mm512_cvttpd_epi32(_mm512_div_pd(bd, sk));
+        yq[h] = _mm512_cvttpd_epi32(_mm512_div_pd(_mm512_cvtepi32_pd(ph), twd));
+    }
+#define JOIN(x) _mm512_inserti64x4(_mm512_castsi256_si512(x[0]), x[1], 1)
+    S->ci.v = JOIN(ci), S->cj.v = JOIN(cj), S->ck.v = JOIN(ck);
+    const __m512i yt = JOIN(yq);
+#undef JOIN
+    const __m512i x = _mm512_add_epi32(_mm512_set1_epi32(x0), _mm512_sub_epi32(p, _mm512_mullo_epi32(yt, _mm512_set1_epi32(tw))));
+    const __m512i y = _mm512_add_epi32(_mm512_set1_epi32(y0), yt);
+    const unsigned sb = (unsigned)rc->view.sub_bits;
+    S->px.v = _mm512_sll_epi32(x, _mm_cvtsi32_si128((int)sb)), S->py.v = _mm512_sll_epi32(y, _mm_cvtsi32_si128((int)sb));
+    /* the length per unit depth: cvr_view_ray_scale */
+    if (rc->view.parallel) {
+        S->kray.v = _mm512_set1_ps(1.0f);
+    } else if (rc->view.ray_a2) {
+        __m256 kh[2];
+        for (int h = 0; h < 2; h++) {
+            const __m256i xh = h ? _mm512_extracti64x4_epi64(x, 1) : _mm512_castsi512_si256(x);
+            const __m256i yh = h ? _mm512_extracti64x4_epi64(y, 1) : _mm512_castsi512_si256(y);
+            const __mmask8 mh = (__mmask8)(m >> (8 * h));
+            const __m512d ta = _mm512_mask_i32gather_pd(_mm512_setzero_pd(), mh, xh, rc->view.ray_a2, 8);
+            const __m512d tb = _mm512_mask_i32gather_pd(_mm512_setzero_pd(), mh, yh, rc->view.ray_b2, 8);
+            kh[h] = _mm512_cvtpd_ps(_mm512_sqrt_pd(_mm512_add_pd(_mm512_add_pd(_mm512_set1_pd(1.0), ta), tb)));
+        }
+        S->kray.v = _mm512_insertf32x8(_mm512_castps256_ps512(kh[0]), kh[1], 1);
+    } else {
+        v16i_t xv, yv;
+        xv.v = x, yv.v = y;
+        for (int l = 0; l < n; l++) S->kray.f[l] = (float)cvr_view_ray_scale(&rc->view, xv.i[l], yv.i[l]);
+    }
+    if (shade)   /* the field's gradient where the ray enters (walk_enter) */
+        for (int l = 0; l < n; l++) {
+            const ray_t ry = { rc, rc->pv, rc->sj, rc->sk, S->px.i[l], S->py.i[l], 0, 0, rc->need_clip, rc->scalar,
+                               rc->view.parallel };
+            float g[3];
+            crossing_grad(rc, &ry, S->base.i[l], S->entry.i[l], g);
+            S->gx.f[l] = g[0], S->gy.f[l] = g[1], S->gz.f[l] = g[2];
+        }
+}
+
+/* The lanes in R take the tile's next rays (the lanes' fields as lane_fill
+ * would set them); lanes left without one leave *act. */
+static void lanes_start(tile_ctx_t *tc, const lane_consts_t *K, lanes_t *L, lane_starts_t *S, __mmask16 R,
+                        __mmask16 *act, int *next, int x0, int y0, int tw, int npix, int shade, int runs)
+{
+    const __m512i iota = _mm512_load_si512(IOTA32);
+    while (R) {
+        if (S->used == S->n) {
+            lanes_starts(tc, K, S, next, x0, y0, tw, npix, shade);
+            if (!S->n) break;
+        }
+        const int k = __builtin_popcount(R) < S->n - S->used ? __builtin_popcount(R) : S->n - S->used;
+        const __mmask16 r = (__mmask16)_pdep_u32((1u << k) - 1, R);   /* the lowest k lanes of R */
+        const __m512i sh = _mm512_add_epi32(iota, _mm512_set1_epi32(S->used));   /* start used + j to lane j */
+#define TAKE_I(x) L->x.v = _mm512_mask_expand_epi32(L->x.v, r, _mm512_permutexvar_epi32(sh, S->x.v))
+#define TAKE_F(x) L->x.v = _mm512_mask_expand_ps(L->x.v, r, _mm512_permutexvar_ps(sh, S->x.v))
+        TAKE_I(pix), TAKE_I(px), TAKE_I(py), TAKE_I(base), TAKE_I(ci), TAKE_I(cj), TAKE_I(ck);
+        TAKE_I(entry), TAKE_I(oneg), TAKE_I(pin);
+        TAKE_F(kray), TAKE_F(zin), TAKE_F(sin);
+        if (shade) TAKE_F(gx), TAKE_F(gy), TAKE_F(gz);
+#undef TAKE_I
+#undef TAKE_F
+        const __m512 fz = _mm512_setzero_ps();
+        L->ar.v = _mm512_mask_mov_ps(L->ar.v, r, fz), L->ag.v = _mm512_mask_mov_ps(L->ag.v, r, fz);
+        L->ab.v = _mm512_mask_mov_ps(L->ab.v, r, fz), L->aT.v = _mm512_mask_mov_ps(L->aT.v, r, _mm512_set1_ps(1.0f));
+        L->tau.v = _mm512_mask_mov_ps(L->tau.v, r, fz);
+        L->steps.v = _mm512_mask_mov_epi32(L->steps.v, r, _mm512_setzero_si512());
+        const __m512i none = _mm512_set1_epi32(-1);
+        L->prev_base.v = _mm512_mask_mov_epi32(L->prev_base.v, r, none);
+        L->prev2_base.v = _mm512_mask_mov_epi32(L->prev2_base.v, r, none);
+        L->more = (__mmask16)((L->more & ~r) | _pdep_u32((unsigned)S->more >> S->used, r));
+        L->lazy |= r;
+        if (runs) {   /* no run open (lane_walk: it will start at the first entry) */
+            L->rtau.v = _mm512_mask_mov_ps(L->rtau.v, r, fz);
+            L->ropen &= (__mmask16)~r;
+        }
+        S->used += k, R &= (__mmask16)~r;
+    }
+    *act &= (__mmask16)~R;
+}
+
+/* A finished ray's pixel gets lane l's accumulator. */
+static inline void lane_pixel(tile_ctx_t *tc, const lanes_t *L, int l)
+{
+    float *acc = &tc->ws->acc[4 * L->pix.i[l]];
+    acc[0] = L->ar.f[l], acc[1] = L->ag.f[l], acc[2] = L->ab.f[l], acc[3] = L->aT.f[l];
+}
+
+/* The lanes of group g (rays started by lanes_start) that need a scalar
+ * step (slow) or leave the grid with bucket entries left (reenter, exit
+ * depth in g->P.z): the scalar walk; *R gets the lanes whose ray ends. */
+static __attribute__((noinline)) void lanes_scalar(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow,
+                                                   __mmask16 reenter, __mmask16 *R)
+{
+    lanes_t *L = &g->L;
+    const cvr_rctx_t *rc = tc->rc;
+    const int runs = rc->runs;
+    v16f_t z;
+    z.v = g->P.z;
+    for (unsigned m = slow | reenter; m; m &= m - 1) {
+        const int l = __builtin_ctz(m);
+        walk_t *w = &L->walks[l];
+        lane_walk(tc, L, l);
+        lane_spill(rc, L, l);
+        int alive;
+        if ((slow >> l) & 1) {
+            alive = CVR_UNLIKELY(runs) ? walk_step(tc, w, 1) : walk_step(tc, w, 0);
+        } else {   /* as walk_advance */
+            w->zcur = z.f[l];
+            if (CVR_UNLIKELY(runs)) run_close(tc, w, z.f[l]);
+            alive = walk_enter(tc, w);
+        }
+        if (alive) {
+            lane_fill(rc, L, l);
+            L->more = (__mmask16)((L->more & ~(1u << l)) | (w->cur < w->ne ? 1u << l : 0u));
+        } else {
+            memcpy(&tc->ws->acc[4 * w->pix], w->acc, sizeof w->acc);
+            *R |= (__mmask16)(1u << l);
+        }
+    }
+}
+
+/* Runs: the finished rays in m whose run is open end it at their exit
+ * depth (as run_close). */
+static __attribute__((noinline)) void lanes_run_end(tile_ctx_t *tc, lane_group_t *g, __mmask16 m)
+{
+    lanes_t *L = &g->L;
+    v16f_t z;
+    z.v = g->P.z;
+    for (; m; m &= m - 1) {
+        const int l = __builtin_ctz(m);
+        lane_walk(tc, L, l);
+        float a[4] = { L->ar.f[l], L->ag.f[l], L->ab.f[l], L->aT.f[l] };
+        cvr_run_close_acc(tc->rc, tc->ws, (uint32_t)L->pix.i[l], L->walks[l].run_z0, z.f[l], a);
+        L->ar.f[l] = a[0], L->ag.f[l] = a[1], L->ab.f[l] = a[2], L->aT.f[l] = a[3];
+    }
+}
+
+/* lanes_events for tiles whose rays start by lanes_start: a ray that
+ * stops, or leaves the grid with no bucket entry left, is finished
+ * without the scalar walk (its pixel from the lanes' accumulator). */
+static inline __attribute__((always_inline)) void lanes_events_s(tile_ctx_t *tc, lane_group_t *g,
+                                                                const lane_consts_t *K, lane_starts_t *S,
+                                                                __mmask16 slow, __mmask16 leave, __mmask16 done,
+                                                                int *next, int x0, int y0, int tw, int npix,
+                                                                int shade, const int runs)
+{
+    lanes_t *L = &g->L;
+    const __mmask16 reenter = leave & L->more;
+    __mmask16 R = done | (leave & (__mmask16)~reenter);   /* lanes that need a ray */
+    if (runs && (R & L->ropen)) lanes_run_end(tc, g, R & L->ropen);
+    for (unsigned m = R; m; m &= m - 1) lane_pixel(tc, L, __builtin_ctz(m));
+    if (CVR_UNLIKELY(slow | reenter)) lanes_scalar(tc, g, slow, reenter, &R);
+    if (R) lanes_start(tc, K, L, S, R, &g->act, next, x0, y0, tw, npix, shade, runs);
+}
+
 /* The rays of a tile, 16 lanes at a time (see the banner above).  shade,
  * runs and clip are constants at every call (trace_tile_lanes): the
  * unshaded walk carries no trace of shading, the single-block one none of
@@ -1815,12 +2086,20 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
     lane_consts_init(&K, rc);
     lane_group_t grp[2];
     int next = 0, npix = w * h;
+    /* rays start 16 at a time (lanes_start) unless a start may need the
+     * scalar walk_enter: an opaque surface, a near-plane cap */
+    const int vstart = !rc->nsurf && !rc->need_clip && tc->ws->nent < ((size_t)1 << 30);
+    lane_starts_t S;
+    S.n = S.used = 0;
     for (int k = 0; k < 2; k++) {
         grp[k].act = 0xffff;
         grp[k].L.base.v = _mm512_setzero_si512();   /* idle lanes read cell 0 */
-        grp[k].L.ropen = 0;
+        grp[k].L.ropen = 0, grp[k].L.lazy = 0, grp[k].L.more = 0;
+        grp[k].L.x0 = x0, grp[k].L.y0 = y0, grp[k].L.tw = w;
         for (int l = 0; l < NL; l++) grp[k].L.walks[l].pix = -1;
-        for (int l = 0; l < NL; l++) lane_next(tc, &grp[k].L, l, 0, &grp[k].act, &next, x0, y0, w, npix);
+        if (vstart) lanes_start(tc, &K, &grp[k].L, &S, 0xffff, &grp[k].act, &next, x0, y0, w, npix, shade, runs);
+        else
+            for (int l = 0; l < NL; l++) lane_next(tc, &grp[k].L, l, 0, &grp[k].act, &next, x0, y0, w, npix);
     }
     const int parallel = rc->view.parallel;
     for (int k = 0; k < 2; k++)
@@ -1846,7 +2125,10 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
             __mmask16 leave, done;
             lanes_finish(tc, &g->L, &K, &g->P, shade, runs, &leave, &done);
             const __mmask16 slow = g->P.slow;
-            if (CVR_UNLIKELY(slow | leave | done)) lanes_events(tc, g, slow, leave, done, &next, x0, y0, w, npix);
+            if (CVR_UNLIKELY(slow | leave | done)) {
+                if (vstart) lanes_events_s(tc, g, &K, &S, slow, leave, done, &next, x0, y0, w, npix, shade, runs);
+                else lanes_events(tc, g, slow, leave, done, &next, x0, y0, w, npix);
+            }
             if (g->act) lanes_gather(rc, &g->L, g->act, &g->C, clip);
         }
     }
