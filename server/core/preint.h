@@ -21,7 +21,10 @@
  *
  * Error (RENDERING.md derives it; test_preint checks it): colour refinement
  * <= CVR_PI_COLOR_TOL per channel, sigma refinement <= CVR_PI_SIGMA_TOL
- * relative, |dQ| <= 7e-4 (1 - T) per piece; <= 1/255 per pixel in all.
+ * relative (everywhere in a piece, not only where the builder checks it:
+ * test_preint samples each densely; a piece's line meets the model at the
+ * breakpoints, between them it may pass above or below), |dQ| <= 7e-4
+ * (1 - T) per piece; <= 1/255 per pixel in all.
  * Opacity 1 over an interval is an opaque wall: a segment reaching it stops
  * there with the colour at its edge (no speckles).  Opacity reaching 1 at
  * a single point is not a wall (-ln(1-a) is integrable there): a is

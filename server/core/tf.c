@@ -140,15 +140,23 @@ static double adjust_hue(const double msh[3], double m_unsat)
     return msh[2] > -PI / 3 ? msh[2] + spin : msh[2] - spin;
 }
 
+/* Does the diverging path between colours of Msh m1 and m2 pass through a
+ * white at x = 0.5 (both saturated, hues more than 60 degrees apart)?  Its
+ * colour has a kink there. */
+static int diverging_splits(const double m1[3], const double m2[3])
+{
+    double dh = fabs(m1[2] - m2[2]);
+    if (dh > PI) dh = 2 * PI - dh;
+    return m1[1] > 0.05 && m2[1] > 0.05 && dh > PI / 3;
+}
+
 /* Moreland's diverging interpolation between two colours. */
 static void diverging(const double c1[3], const double c2[3], double x, double out[3])
 {
     double m1[3], m2[3];
     rgb_to_msh(c1, m1);
     rgb_to_msh(c2, m2);
-    double dh = fabs(m1[2] - m2[2]);
-    if (dh > PI) dh = 2 * PI - dh;
-    if (m1[1] > 0.05 && m2[1] > 0.05 && dh > PI / 3) {
+    if (diverging_splits(m1, m2)) {
         double mid = fmax(fmax(m1[0], m2[0]), 88.0);
         if (x < 0.5) {
             m2[0] = mid, m2[1] = 0, m2[2] = 0;
@@ -263,11 +271,24 @@ int cvr_tf_compile(cvr_tf_t *tf, const float data_range[2], cvr_err_t *err)
         lo -= pad, hi += pad;
     }
     tf->lo = lo, tf->hi = hi;
-    /* breakpoints: every point of both lists, sorted (merge of two sorted lists) */
-    double bp[2 * CVR_TF_MAX_POINTS + 2];
-    int nbp = 0, i = 0, j = 0;
-    while (i < tf->n_rgb || j < tf->n_opacity) {
-        const double a = i < tf->n_rgb ? tf->rgb[4 * i] : INFINITY, b = j < tf->n_opacity ? tf->opacity[2 * j] : INFINITY;
+    /* breakpoints: every point of both lists and the white points of diverging
+     * paths (kinks: cut there, not refined), sorted (merge of two sorted lists) */
+    double cs[2 * CVR_TF_MAX_POINTS], bp[3 * CVR_TF_MAX_POINTS + 2], m0[3], m1[3];
+    int ncs = 0, nbp = 0, i = 0, j = 0;
+    for (int k = 0; k < tf->n_rgb; k++) {
+        const double s1 = tf->rgb[4 * k];
+        if (tf->diverging) {
+            rgb_to_msh(&tf->rgb[4 * k + 1], m1);
+            if (k > 0 && s1 > cs[ncs - 1] && diverging_splits(m0, m1)) {
+                cs[ncs] = cs[ncs - 1] + 0.5 * (s1 - cs[ncs - 1]);
+                ncs++;
+            }
+            memcpy(m0, m1, sizeof m0);
+        }
+        cs[ncs++] = s1;
+    }
+    while (i < ncs || j < tf->n_opacity) {
+        const double a = i < ncs ? cs[i] : INFINITY, b = j < tf->n_opacity ? tf->opacity[2 * j] : INFINITY;
         if (a <= b) bp[nbp++] = a, i++;
         else bp[nbp++] = b, j++;
     }

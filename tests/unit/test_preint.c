@@ -8,9 +8,14 @@
  *     sum is in doubt) of the model evaluated from the points here: colour
  *     and alpha within 1/255;
  *   - the optical depth cvr_pi_tau agrees with the segment's transmittance;
+ *   - every compiled piece within the tolerances at 64 points inside it
+ *     (the builder checks a few), for presets, random colour maps in
+ *     Diverging and Lab and random opacities;
  *   - opacity 1 over an interval is an opaque wall (alpha exactly 1, the
  *     colour at its edge); opacity 1 at a single point is not.
  */
+#include <float.h>
+
 #include "preint.h"
 #include "testutil.h"
 #include "tf.h"
@@ -262,12 +267,131 @@ static void check_compile_cached(void)
     TU_CHECK(differ == 0 && cases > 12, "cached compile: %d of %d differ", differ, cases);
 }
 
+/* ---- the placement of the pieces, sampled densely -------------------------
+ * Every compiled piece against the model at 64 points inside it (the
+ * builder checks a few per piece; between them nothing else holds it): the
+ * colour within CVR_PI_COLOR_TOL per channel, sigma within CVR_PI_SIGMA_TOL
+ * relative (both plus float rounding).  Pieces at the builder's resolution
+ * floor (1e-7 of |s|: where opacity reaches 1 at a point, sigma's log
+ * singularity) are exempt.  Presets (their colour spaces) under several
+ * opacities at three ranges and random colour maps in Diverging and Lab
+ * through cvr_tf_compile, and the random transfer functions above through
+ * cvr_preint_build. */
+typedef struct dense {
+    double worst_c, worst_s;   /* in units of the tolerances */
+    int    pieces, bad;
+    const char *what;
+} dense_t;
+
+static void dense_pieces(dense_t *d, const cvr_preint_t *p, cvr_pi_eval_fn eval, void *arg, double unit, int rgb_linear)
+{
+    for (int i = 1; i + 1 < p->n; i++) {
+        const cvr_pi_piece_t *q = &p->piece[i];
+        const double s0 = q->s0, s1 = p->start[i + 1];
+        if (!(q->v0[3] < INFINITY) || s1 - s0 <= 4e-7 * (fabs(s0) + fabs(s1))) continue;
+        d->pieces++;
+        for (int j = 1; j < 64; j++) {
+            const float s = (float)(s0 + (s1 - s0) * j / 64.0);
+            if (!(s > s0 && s < s1)) continue;
+            float v[4];
+            _mm_storeu_ps(v, cvr_pi_at(q, s));
+            double m[4];
+            eval(arg, s, m);
+            const double a = m[3] < 0 ? 0 : m[3] > CVR_PI_AMAX ? CVR_PI_AMAX : m[3], sig = -log1p(-a) / unit;
+            double ec = 0;
+            if (!rgb_linear)
+                for (int c = 0; c < 3; c++) ec = fmax(ec, fabs(v[c] - m[c]) / CVR_PI_COLOR_TOL);
+            /* float rounding: of v0 + (s - s0) dv, and of the piece's start to float (an ulp of s times
+             * the slope: where sigma is steep, near opacity 1, or small next to a large s) */
+            const double slack = 4 * FLT_EPSILON * (fabs(q->v0[3]) + fabs((s - s0) * q->dv[3])) +
+                                 2 * FLT_EPSILON * fabs((double)s) * fabs((double)q->dv[3]);
+            const double es = fabs(v[3] - sig) / (CVR_PI_SIGMA_TOL * sig + 1e-12 / unit + slack);
+            d->worst_c = fmax(d->worst_c, ec), d->worst_s = fmax(d->worst_s, es);
+            if ((ec > 1 + 1e-4 || es > 1) && d->bad++ < 4)
+                fprintf(stderr, "  %s: piece %d [%.9g, %.9g) at %.9g: rgb %.6f %.6f %.6f sigma %.7g, model %.6f %.6f "
+                        "%.6f sigma %.7g\n", d->what, i, s0, s1, s, v[0], v[1], v[2], v[3], m[0], m[1], m[2], sig);
+        }
+    }
+}
+
+static void tf_model(void *arg, double s, double rgba[4]) { cvr_tf_eval_model(arg, s, rgba); }
+
+static void check_placement(void)
+{
+    dense_t d = { 0 };
+    const char *const *names = cvr_tf_preset_names();
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    int ntf = 0;
+    for (int p = 0; names[p]; p++)
+        for (int r = 0; r < 3; r++)
+            for (int o = 0; o < 5; o++) {
+                /* [0, 1]: s near 0 where opacity starts from 0 or 1, float rounding of s harmless */
+                const float range[2] = { r == 2 ? 0.0f : r ? -2.5f : 0.1926f, r == 2 ? 1.0f : r ? 7.0f : 4.9775f };
+                const double lo = range[0], hi = range[1], m = 0.5 * (lo + hi);
+                cvr_tf_init(tf);
+                cvr_tf_set_preset(tf, names[p], NULL);
+                if (o == 1) {   /* constant: the colour space's pieces only */
+                    const double op[4] = { lo, 0.5, hi, 0.5 };
+                    cvr_tf_set_opacity(tf, op, 2, "opacity_points", NULL);
+                } else if (o == 2) {   /* up to opacity 1 at a point and back */
+                    const double op[6] = { lo, 0.0, m, 1.0, hi, 0.05 };
+                    cvr_tf_set_opacity(tf, op, 3, "opacity_points", NULL);
+                } else if (o == 3) {   /* small opacities, a step */
+                    const double op[8] = { lo, 1e-3, m, 0.02, m, 0.3, hi, 0.9 };
+                    cvr_tf_set_opacity(tf, op, 4, "opacity_points", NULL);
+                } else if (o == 4) {   /* from opacity 1 down (through the clamp 1 - 1e-6) */
+                    const double op[4] = { lo, 1.0, hi, 0.0 };
+                    cvr_tf_set_opacity(tf, op, 2, "opacity_points", NULL);
+                }   /* o == 0: the default ramp 0 -> 0.5 */
+                cvr_tf_compile(tf, range, NULL);
+                d.what = names[p];
+                dense_pieces(&d, &tf->pi, tf_model, tf, tf->unit_distance, !tf->diverging && !tf->lab);
+                ntf++;
+            }
+    for (int f = 0; f < 40; f++) {   /* random colour points in Diverging and Lab, random opacity points */
+        double rgb[4 * 8], op[2 * 12];
+        const int nc = 2 + (int)(6 * urand()), no = 2 + (int)(10 * urand());
+        for (int k = 0; k < nc; k++) {
+            rgb[4 * k] = k == 0 ? 0 : k == nc - 1 ? 1 : rgb[4 * (k - 1)] + (1 - rgb[4 * (k - 1)]) * urand() * 0.6;
+            for (int c = 1; c < 4; c++) rgb[4 * k + c] = urand();
+        }
+        for (int k = 0; k < no; k++)
+            op[2 * k] = k == 0 ? 0 : k == no - 1 ? 1 : op[2 * (k - 1)] + (1 - op[2 * (k - 1)]) * urand() * 0.5,
+                   op[2 * k + 1] = urand() < 0.15 ? 1.0 : urand() < 0.2 ? 0.0 : urand();
+        cvr_tf_init(tf);
+        TU_CHECK(cvr_tf_set_rgb(tf, rgb, nc, "rgb_points", NULL) == 0 &&
+                 cvr_tf_set_opacity(tf, op, no, "opacity_points", NULL) == 0, "random tf %d: points", f);
+        tf->diverging = f % 2 == 0, tf->lab = f % 2 == 1;
+        const float range[2] = { 0, 1 };
+        cvr_tf_compile(tf, range, NULL);
+        d.what = tf->lab ? "random Lab" : "random Diverging";
+        dense_pieces(&d, &tf->pi, tf_model, tf, tf->unit_distance, 0);
+        ntf++;
+    }
+    free(tf);
+    for (int f = 0; f < 60; f++) {
+        tu_tf_t t;
+        tu_tf_random(&t, f % 3 == 0, &rng);
+        double bp[160];
+        const int nbp = tu_tf_breaks(&t, bp);
+        cvr_preint_build(&pi, bp, nbp, tu_tf_eval, &t, t.unit, 1);
+        d.what = "random";
+        dense_pieces(&d, &pi, tu_tf_eval, &t, t.unit, 1);
+        ntf++;
+    }
+    printf("  placement: %d pieces of %d transfer functions at 64 points each: max colour error %.3f x "
+           "CVR_PI_COLOR_TOL, max sigma error %.3f x CVR_PI_SIGMA_TOL (relative)\n", d.pieces, ntf, d.worst_c,
+           d.worst_s);
+    TU_CHECK(d.bad == 0, "placement: %d samples beyond the tolerances", d.bad);
+}
+
 int main(void)
 {
     printf("pre-integration (preint.h):\n");
     check_q();
     check_segments();
     check_opaque();
+    check_placement();
     check_colour_bar();
     check_compile_cached();
     return tu_summary("test_preint");
