@@ -206,6 +206,27 @@ static int compare(const scene_t *sc, const char *split, const int32_t parts[3],
     return worst;
 }
 
+/* compare() over cams[0..ncams) with walls on kmin and imax (the style
+ * they leave set), the scene tagged "TAG+walls" in tag: the worst 8-bit
+ * difference (and in *wf the worst float one). */
+static int walls_compare(const scene_t *sc, char tag[48], const char *split, const int32_t parts[3],
+                         const cvr_blocks_t *one, const cvr_blocks_t *set, const cam_def_t *cams, int ncams, int W,
+                         int H, double *wf)
+{
+    style = (struct style){ .field = 1, .shade = 1, .nsurf = 2 };
+    style.surf[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* kmin */
+    style.surf[1] = (cvr_surface_t){ 1, { 0.3f, 0.9f, 0.4f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* imax */
+    scene_t st = *sc;
+    snprintf(tag, 48, "%s+walls", sc->tag);
+    st.tag = tag;
+    int worst = 0;
+    for (int q = 0; q < ncams; q++) {
+        const int w = compare(&st, split, parts, one, set, &cams[q], W, H, 0.99, wf);
+        if (w > worst) worst = w;
+    }
+    return worst;
+}
+
 static void check_scene(const scene_t *sc, const cam_def_t *cams, int ncams, int W, int H)
 {
     cvr_grid_t *g;
@@ -729,20 +750,10 @@ static void check_shared_parts(const scene_t *sc, const cam_def_t *cams, int nca
     TU_CHECK(cvr_generate(sc->gen, &sc->go, &g, &err) == 0, "%s: generate", sc->tag);
     cvr_blocks_wrap(&one, g);
     l_blocks(g, 0, &s);
-    style = (struct style){ .field = 1, .shade = 1, .nsurf = 2 };
-    style.surf[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* kmin */
-    style.surf[1] = (cvr_surface_t){ 1, { 0.3f, 0.9f, 0.4f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* imax */
-    scene_t st = *sc;
-    char tag[48];
-    snprintf(tag, sizeof tag, "%s+walls", sc->tag);
-    st.tag = tag;
+    /* ties: the split faces of a 2 x 2 x 1 split hold the L's (and more) */
     double wf = 0;
-    int worst = 0;
-    for (int q = 0; q < ncams; q++) {
-        /* ties: the split faces of a 2 x 2 x 1 split hold the L's (and more) */
-        const int w = compare(&st, "L", (const int32_t[3]){ 2, 2, 1 }, &one, &s, &cams[q], W, H, 0.99, &wf);
-        if (w > worst) worst = w;
-    }
+    char tag[48];
+    const int worst = walls_compare(sc, tag, "L", (const int32_t[3]){ 2, 2, 1 }, &one, &s, cams, ncams, W, H, &wf);
     printf("%s: an L of blocks, walls on imax and kmin: max 8-bit diff %d, max float diff %.2e\n", tag, worst, wf);
     style = (struct style){ 0 };
     cvr_blocks_free(&s);
@@ -857,23 +868,14 @@ static void check_patched(const scene_t *sc, const cam_def_t *cams, int ncams, i
     cvr_shared_free(sh, comb.n);
 
     /* rendered against the oracle; ties: a's imax and the oracle's j splits */
-    style = (struct style){ .field = 1, .shade = 1, .nsurf = 2 };
-    style.surf[0] = (cvr_surface_t){ 4, { 0.9f, 0.8f, 0.2f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* kmin */
-    style.surf[1] = (cvr_surface_t){ 1, { 0.3f, 0.9f, 0.4f }, { 0, 0 }, { INT32_MAX, INT32_MAX }, -1 };   /* imax */
     split_tris_t ties = { 0 };
     add_face_tris(&ties, comb.b[0], 0);
     for (int p = 0; p < 8; p++) add_face_tris(&ties, oracle.b[p], 1);
     given_ties = &ties;
-    scene_t st = *sc;
-    char tag[48];
-    snprintf(tag, sizeof tag, "%s+walls", sc->tag);
-    st.tag = tag;
     double wf = 0;
-    int worst = 0;
-    for (int q = 0; q < ncams; q++) {
-        const int w = compare(&st, "comb", (const int32_t[3]){ 1, 1, 1 }, &oracle, &comb, &cams[q], W, H, 0.99, &wf);
-        if (w > worst) worst = w;
-    }
+    char tag[48];
+    const int worst =
+        walls_compare(sc, tag, "comb", (const int32_t[3]){ 1, 1, 1 }, &oracle, &comb, cams, ncams, W, H, &wf);
     printf("%s: a face meeting 5 blocks, walls on imax and kmin: max 8-bit diff %d, max float diff %.2e\n", tag, worst,
            wf);
     given_ties = NULL;

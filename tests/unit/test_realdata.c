@@ -296,6 +296,42 @@ static void orbit_and_paths(const char *name, const cvr_grid_t *g, const char *f
     free(tf);
 }
 
+/* o rendered by the 16-lane walk on two threads (pool2), tile 32 - the
+ * reference - and by each of alt[0..4) (a pool, a tile size, the scalar
+ * walk or not): how many of them differ from it in any byte (each named
+ * on stderr after `what`); *renders counts the renders made. */
+typedef struct alt { cvr_pool_t *p; int tile, scalar; } alt_t;
+static int paths_differ4(cvr_pool_t *two, cvr_pool_t *one, const cvr_grid_t *g, cvr_render_opts_t *o,
+                         const alt_t alt[4], const char *what, int *renders)
+{
+    cvr_image_t ref, im;
+    cvr_err_t err;
+    o->tile_size = 32, o->scalar = 0;
+    if (cvr_render(two, g, o, &ref, NULL, &err)) {
+        TU_CHECK(0, "%s: render: %s", what, err.msg);
+        return 0;
+    }
+    ++*renders;
+    int differ = 0;
+    for (int k = 0; k < 4; k++) {
+        o->tile_size = alt[k].tile, o->scalar = alt[k].scalar;
+        if (cvr_render(alt[k].p, g, o, &im, NULL, &err)) {
+            TU_CHECK(0, "%s: render: %s", what, err.msg);
+            continue;
+        }
+        ++*renders;
+        const size_t n = (size_t)o->width * o->height * 4;
+        if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
+            differ++;
+            fprintf(stderr, "  %s: the %s walk, tile %d, %d thread(s) differs from the 16-lane walk's\n", what,
+                    alt[k].scalar ? "scalar" : "16-lane", alt[k].tile, alt[k].p == one ? 1 : 2);
+        }
+        cvr_image_free(&im);
+    }
+    cvr_image_free(&ref);
+    return differ;
+}
+
 /* Shading and walls (the faces in `walls`, a bit per face) through the
  * 16-lane walk and the scalar walk, over threads and tiles: the same bytes. */
 static void shaded_paths(const char *name, const cvr_grid_t *g, const char *field_name, unsigned walls)
@@ -322,34 +358,11 @@ static void shaded_paths(const char *name, const cvr_grid_t *g, const char *fiel
                         o.surfaces[o.nsurfaces++] = (cvr_surface_t){ f, { 0.85f, 0.8f, 0.7f }, { 0, 0 },
                                                                      { INT32_MAX, INT32_MAX }, -1 };
             }
-            /* the reference: the 16-lane walk, two threads, tile 32 */
-            const struct { cvr_pool_t *p; int tile, scalar; } alt[] = { { pool2, 32, 1 }, { pool1, 8, 1 },
-                                                                         { pool1, 19, 0 }, { pool2, 64, 1 } };
-            cvr_image_t ref, im;
-            cvr_err_t err;
-            o.tile_size = 32, o.scalar = 0;
-            if (cvr_render(pool2, g, &o, &ref, NULL, &err)) {
-                TU_CHECK(0, "%s: render: %s", name, err.msg);
-                continue;
-            }
-            renders++;
-            for (int k = 0; k < 4; k++) {
-                o.tile_size = alt[k].tile, o.scalar = alt[k].scalar;
-                if (cvr_render(alt[k].p, g, &o, &im, NULL, &err)) {
-                    TU_CHECK(0, "%s: render: %s", name, err.msg);
-                    continue;
-                }
-                renders++;
-                const size_t n = (size_t)W * H * 4;
-                if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
-                    differ++;
-                    fprintf(stderr, "  %s view %d %s: the %s walk, tile %d, %d thread(s) differs from the 16-lane "
-                                    "walk's\n", name, v, mode == 0 ? "shaded" : mode == 1 ? "walls" : "shaded, walls",
-                            alt[k].scalar ? "scalar" : "16-lane", alt[k].tile, alt[k].p == pool1 ? 1 : 2);
-                }
-                cvr_image_free(&im);
-            }
-            cvr_image_free(&ref);
+            const alt_t alt[4] = { { pool2, 32, 1 }, { pool1, 8, 1 }, { pool1, 19, 0 }, { pool2, 64, 1 } };
+            char what[64];
+            snprintf(what, sizeof what, "%s view %d %s", name, v,
+                     mode == 0 ? "shaded" : mode == 1 ? "walls" : "shaded, walls");
+            differ += paths_differ4(pool2, pool1, g, &o, alt, what, &renders);
         }
     }
     printf("  shaded %-10s %d renders (shading, walls, both; 4 views): 16-lane and scalar walks agree: %s\n", name,
@@ -394,34 +407,10 @@ static void eye_paths(const char *name, const cvr_grid_t *g, const char *field_n
             o.early_termination = shade ? 0.97 : 1.0;
             o.shading = (cvr_shading_t){ shade, 0.1, 0.7, 0.2, 10 };
             if (!shade) clipped += tu_need_clip(pool1, g, &o) == 1;
-            /* the reference: the 16-lane walk, two threads, tile 32 */
-            const struct { cvr_pool_t *p; int tile, scalar; } alt[] = { { pool2, 64, 1 }, { pool1, 8, 1 },
-                                                                         { pool1, 19, 0 }, { pool2, 13, 0 } };
-            cvr_image_t ref, im;
-            cvr_err_t err;
-            o.tile_size = 32, o.scalar = 0;
-            if (cvr_render(pool2, g, &o, &ref, NULL, &err)) {
-                TU_CHECK(0, "%s: render: %s", name, err.msg);
-                continue;
-            }
-            renders++;
-            for (int k = 0; k < 4; k++) {
-                o.tile_size = alt[k].tile, o.scalar = alt[k].scalar;
-                if (cvr_render(alt[k].p, g, &o, &im, NULL, &err)) {
-                    TU_CHECK(0, "%s: render: %s", name, err.msg);
-                    continue;
-                }
-                renders++;
-                const size_t n = (size_t)W * H * 4;
-                if (memcmp(im.rgba8, ref.rgba8, n) || memcmp(im.rgbaf, ref.rgbaf, n * sizeof(float))) {
-                    differ++;
-                    fprintf(stderr, "  %s eye view %d%s: the %s walk, tile %d, %d thread(s) differs from the "
-                                    "16-lane walk's\n", name, v, shade ? " shaded" : "",
-                            alt[k].scalar ? "scalar" : "16-lane", alt[k].tile, alt[k].p == pool1 ? 1 : 2);
-                }
-                cvr_image_free(&im);
-            }
-            cvr_image_free(&ref);
+            const alt_t alt[4] = { { pool2, 64, 1 }, { pool1, 8, 1 }, { pool1, 19, 0 }, { pool2, 13, 0 } };
+            char what[64];
+            snprintf(what, sizeof what, "%s eye view %d%s", name, v, shade ? " shaded" : "");
+            differ += paths_differ4(pool2, pool1, g, &o, alt, what, &renders);
         }
     }
     printf("  eye    %-10s %d renders (%d views inside or beside the grid, %d clip; shaded too): 16-lane and "
