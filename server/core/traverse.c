@@ -59,6 +59,12 @@ typedef struct ray {
     int                need_clip, scalar, parallel;
 } ray_t;
 
+/* The ray of pixel (x, y), its centre (px, py) in fixed point. */
+static inline ray_t ray_at(const cvr_rctx_t *rc, int32_t px, int32_t py, int x, int y)
+{
+    return (ray_t){ rc, rc->pv, rc->sj, rc->sk, px, py, x, y, rc->need_clip, rc->scalar, rc->view.parallel };
+}
+
 /* Keep the best exit among several hits: the nearest at or beyond zlo (the
  * entry depth less a tolerance), else the latest before it. */
 static inline void take_hit(int t, int o, float z, float s, float zlo, cell_exit_t *best, cell_exit_t *back)
@@ -665,8 +671,7 @@ static int walk_begin(tile_ctx_t *tc, walk_t *w, int x, int y, int pix, segbuf_t
     const cvr_rctx_t *rc = tc->rc;
     const uint32_t a = tc->ws->pix_start[pix], b = tc->ws->pix_start[pix + 1];
     if (a == b) return 0;
-    w->ry = (ray_t){ rc, rc->pv, rc->sj, rc->sk, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y,
-                     rc->need_clip, rc->scalar, rc->view.parallel };
+    w->ry = ray_at(rc, x << rc->view.sub_bits, y << rc->view.sub_bits, x, y);
     w->kray = (float)cvr_view_ray_scale(&rc->view, x, y);
     w->pix = pix;
     w->traced = CVR_UNLIKELY(x == rc->trace_x && y == rc->trace_y);
@@ -959,8 +964,7 @@ static void lane_walk(tile_ctx_t *tc, lanes_t *L, int l)
     walk_t *w = &L->walks[l];
     const int pix = L->pix.i[l];
     const uint32_t a = tc->ws->pix_start[pix], b = tc->ws->pix_start[pix + 1];
-    w->ry = (ray_t){ rc, rc->pv, rc->sj, rc->sk, L->px.i[l], L->py.i[l], L->x0 + pix % L->tw, L->y0 + pix / L->tw,
-                     rc->need_clip, rc->scalar, rc->view.parallel };
+    w->ry = ray_at(rc, L->px.i[l], L->py.i[l], L->x0 + pix % L->tw, L->y0 + pix / L->tw);
     w->kray = L->kray.f[l];
     w->pix = pix;
     w->traced = w->trace = 0;   /* (the 16-lane walk takes no tile with the traced pixel) */
@@ -1949,8 +1953,7 @@ static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *
     }
     if (shade)   /* the field's gradient where the ray enters (walk_enter) */
         for (int l = 0; l < n; l++) {
-            const ray_t ry = { rc, rc->pv, rc->sj, rc->sk, S->px.i[l], S->py.i[l], 0, 0, rc->need_clip, rc->scalar,
-                               rc->view.parallel };
+            const ray_t ry = ray_at(rc, S->px.i[l], S->py.i[l], 0, 0);
             float g[3];
             crossing_grad(rc, &ry, S->base.i[l], S->entry.i[l], g);
             S->gx.f[l] = g[0], S->gy.f[l] = g[1], S->gz.f[l] = g[2];
@@ -2136,18 +2139,19 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
 
 static void trace_tile_lanes(tile_ctx_t *tc, int x0, int y0, int w, int h)
 {
-    const int shade = tc->rc->shade;
-    if (CVR_UNLIKELY(tc->rc->need_clip)) {
-        if (tc->rc->runs) {
-            if (shade) tile_lanes(tc, x0, y0, w, h, 1, 1, 1);
-            else tile_lanes(tc, x0, y0, w, h, 0, 1, 1);
-        } else if (shade) tile_lanes(tc, x0, y0, w, h, 1, 0, 1);
-        else tile_lanes(tc, x0, y0, w, h, 0, 0, 1);
-    } else if (CVR_UNLIKELY(tc->rc->runs)) {
-        if (shade) tile_lanes(tc, x0, y0, w, h, 1, 1, 0);
-        else tile_lanes(tc, x0, y0, w, h, 0, 1, 0);
-    } else if (shade) tile_lanes(tc, x0, y0, w, h, 1, 0, 0);
-    else tile_lanes(tc, x0, y0, w, h, 0, 0, 0);
+    const cvr_rctx_t *rc = tc->rc;
+#define TL(shade, runs, clip) tile_lanes(tc, x0, y0, w, h, shade, runs, clip)
+    switch ((rc->need_clip ? 4 : 0) | (rc->runs ? 2 : 0) | (rc->shade ? 1 : 0)) {
+    case 0: TL(0, 0, 0); break;
+    case 1: TL(1, 0, 0); break;
+    case 2: TL(0, 1, 0); break;
+    case 3: TL(1, 1, 0); break;
+    case 4: TL(0, 0, 1); break;
+    case 5: TL(1, 0, 1); break;
+    case 6: TL(0, 1, 1); break;
+    default: TL(1, 1, 1); break;
+    }
+#undef TL
 }
 #endif
 

@@ -250,13 +250,23 @@ static void lox_blocks(const cvr_grid_t *lox, const cvr_grid_t *bf)
     free(tf);
 }
 
+/* The paper's transfer function over field_name's range (*field its
+ * index), or NULL (a failed check) when g has no such field. */
+static cvr_tf_t *paper_tf(const char *name, const cvr_grid_t *g, const char *field_name, int *field)
+{
+    *field = cvr_grid_find_field(g, field_name);
+    TU_CHECK(*field >= 0, "%s: no field %s", name, field_name);
+    if (*field < 0) return NULL;
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_paper(tf, g->fields[*field].range);
+    return tf;
+}
+
 static void orbit_and_paths(const char *name, const cvr_grid_t *g, const char *field_name)
 {
-    int field = cvr_grid_find_field(g, field_name);
-    TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
-    if (field < 0) return;
-    cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_paper(tf, g->fields[field].range);
+    int field;
+    cvr_tf_t *tf = paper_tf(name, g, field_name, &field);
+    if (!tf) return;
     const int W = 120, H = 100;
     uint64_t lost = 0, hits = 0, cells = 0;
     int views = 0, differ = 0;
@@ -336,11 +346,9 @@ static int paths_differ4(cvr_pool_t *two, cvr_pool_t *one, const cvr_grid_t *g, 
  * 16-lane walk and the scalar walk, over threads and tiles: the same bytes. */
 static void shaded_paths(const char *name, const cvr_grid_t *g, const char *field_name, unsigned walls)
 {
-    const int field = cvr_grid_find_field(g, field_name);
-    TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
-    if (field < 0) return;
-    cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_paper(tf, g->fields[field].range);
+    int field;
+    cvr_tf_t *tf = paper_tf(name, g, field_name, &field);
+    if (!tf) return;
     const int W = 100, H = 90;
     int renders = 0, differ = 0;
     for (int v = 0; v < 4; v++) {
@@ -377,11 +385,9 @@ static void shaded_paths(const char *name, const cvr_grid_t *g, const char *fiel
  * against the scalar walk, over threads and tiles - the same bytes. */
 static void eye_paths(const char *name, const cvr_grid_t *g, const char *field_name)
 {
-    const int field = cvr_grid_find_field(g, field_name);
-    TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
-    if (field < 0) return;
-    cvr_tf_t *tf = malloc(sizeof *tf);
-    cvr_tf_paper(tf, g->fields[field].range);
+    int field;
+    cvr_tf_t *tf = paper_tf(name, g, field_name, &field);
+    if (!tf) return;
     const int W = 100, H = 90;
     /* eye and focal point as fractions of the bounding box; the view angle */
     static const double views[][7] = {
