@@ -13,7 +13,7 @@ cd "$(dirname "$0")/../.."
 NAME=${1:?usage: run.sh NAME|all SECONDS [BUILD_DIR]}
 SECS=${2:?usage: run.sh NAME|all SECONDS [BUILD_DIR]}
 B=${3:-build-fuzz}
-ALL=(request gridsrc form body shm plot3d)
+ALL=(request gridsrc form body shm plot3d shared)
 if [ "$NAME" = all ]; then names=("${ALL[@]}"); else names=("$NAME"); fi
 for n in "${names[@]}"; do
   [ -d "tests/fuzz/corpus/$n" ] || { echo "run.sh: no harness '$n' (have: ${ALL[*]})" >&2; exit 2; }
