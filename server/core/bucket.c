@@ -19,6 +19,7 @@
 #endif
 #if defined(__AVX512F__) && defined(__AVX512VL__) && defined(__AVX512BW__) && defined(__AVX512DQ__)
 #define RASTER16 1
+#define NL16     16
 #else
 #define RASTER16 0
 #endif
@@ -549,6 +550,21 @@ static inline int entry_less(const cvr_bentry_t *p, const cvr_bentry_t *q)
     return p->local < q->local;
 }
 
+/* Insertion sort of the entries [e, end) by entry_less. */
+static void bucket_sort(cvr_bentry_t *e, cvr_bentry_t *end)
+{
+    const int n = (int)(end - e);
+    for (int i = 1; i < n; i++) {
+        cvr_bentry_t v = e[i];
+        int j = i - 1;
+        while (j >= 0 && entry_less(&v, &e[j])) {
+            e[j + 1] = e[j];
+            j--;
+        }
+        e[j + 1] = v;
+    }
+}
+
 int cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0, int y0, int w, int h)
 {
     ws->nent = 0;
@@ -562,31 +578,49 @@ int cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0,
     }
     if (!ws->nent) return 0;   /* no ray to cast (most tiles of most blocks of many) */
     /* Counting sort by pixel, then insertion sort of each bucket by depth
-     * (ties by cell and triangle, so the order never depends on tiling). */
-    int npix = w * h;
-    uint32_t *st = ws->pix_start;
-    memset(st, 0, ((size_t)npix + 1) * sizeof *st);
-    for (size_t i = 0; i < ws->nent; i++) st[ws->ent[i].pix + 1]++;
-    for (int p = 0; p < npix; p++) st[p + 1] += st[p];
-    for (size_t i = 0; i < ws->nent; i++) {
-        uint32_t at = st[ws->ent[i].pix]++;
-        ws->sorted[at] = ws->ent[i];
-    }
-    for (int p = npix; p > 0; p--) st[p] = st[p - 1];
-    st[0] = 0;
-    for (int p = 0; p < npix; p++) {
-        const int n = (int)(st[p + 1] - st[p]);
-        if (n < 2) continue;   /* nothing to sort (and sorted is NULL before a tile's first entry) */
-        cvr_bentry_t *e = ws->sorted + st[p];
-        for (int i = 1; i < n; i++) {
-            cvr_bentry_t v = e[i];
-            int j = i - 1;
-            while (j >= 0 && entry_less(&v, &e[j])) {
-                e[j + 1] = e[j];
-                j--;
-            }
-            e[j + 1] = v;
+     * (ties by cell and triangle, so the order never depends on tiling).
+     * The counts go two ahead (pixel p's at st[p + 2]), so that after the
+     * prefix sum st[p + 1] is where p's bucket starts, the scatter moves it
+     * to where p + 1's starts, and st[0..npix] are the buckets' starts. */
+    const int npix = w * h;
+    uint32_t *st = ws->pix_start;   /* npix + 2 (scratch_get) */
+    memset(st, 0, ((size_t)npix + 2) * sizeof *st);
+    for (size_t i = 0; i < ws->nent; i++) st[ws->ent[i].pix + 2]++;
+#if RASTER16
+    {   /* prefix sum, 16 at a time: in-register scan plus the carry */
+        const __m512i zero = _mm512_setzero_si512(), last = _mm512_set1_epi32(NL16 - 1);
+        __m512i carry = zero;
+        for (int p = 0; p < npix + 2; p += NL16) {
+            const __mmask16 in = (__mmask16)(npix + 2 - p >= NL16 ? 0xffffu : (1u << (npix + 2 - p)) - 1);
+            __m512i x = _mm512_maskz_loadu_epi32(in, st + p);
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32(x, zero, 15));
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32(x, zero, 14));
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32(x, zero, 12));
+            x = _mm512_add_epi32(x, _mm512_alignr_epi32(x, zero, 8));
+            x = _mm512_add_epi32(x, carry);
+            _mm512_mask_storeu_epi32(st + p, in, x);
+            carry = _mm512_permutexvar_epi32(last, x);
         }
     }
+#else
+    for (int p = 2; p < npix + 2; p++) st[p] += st[p - 1];
+#endif
+    for (size_t i = 0; i < ws->nent; i++) {
+        uint32_t at = st[ws->ent[i].pix + 1]++;
+        ws->sorted[at] = ws->ent[i];
+    }
+#if RASTER16
+    /* the buckets of two or more, found 16 pixels at a time */
+    for (int p0 = 0; p0 < npix; p0 += NL16) {
+        const __mmask16 in = (__mmask16)(npix - p0 >= NL16 ? 0xffffu : (1u << (npix - p0)) - 1);
+        const __m512i a = _mm512_maskz_loadu_epi32(in, st + p0), b = _mm512_maskz_loadu_epi32(in, st + p0 + 1);
+        for (unsigned m = _mm512_mask_cmpgt_epu32_mask(in, _mm512_sub_epi32(b, a), _mm512_set1_epi32(1)); m;
+             m &= m - 1)
+            bucket_sort(ws->sorted + st[p0 + __builtin_ctz(m)], ws->sorted + st[p0 + __builtin_ctz(m) + 1]);
+    }
+#else
+    for (int p = 0; p < npix; p++)
+        if (st[p + 1] - st[p] >= 2) bucket_sort(ws->sorted + st[p], ws->sorted + st[p + 1]);
+#endif
     return 0;
 }

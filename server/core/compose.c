@@ -265,6 +265,24 @@ void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, 
     put_tile(rc->img, rc->bg, ws->acc, x0, y0, w, h);
 }
 
+void cvr_compose_tile_empty(const cvr_rctx_t *rc, int x0, int y0, int w, int h)
+{
+    cvr_image_t *im = rc->img;
+    static const float clear[4] = { 0.0f, 0.0f, 0.0f, 1.0f };
+    /* one row of the tile, then copies of it (put_tile's every path gives
+     * each pixel put_px's bits) */
+    const size_t o0 = 4 * ((size_t)y0 * im->width + (size_t)x0);
+    put_px(im, _mm_loadu_ps(rc->bg), clear, o0);
+    for (int x = 1; x < w; x++) memcpy(&im->rgba8[o0 + 4 * (size_t)x], &im->rgba8[o0], 4);
+    if (im->rgbaf)
+        for (int x = 1; x < w; x++) memcpy(&im->rgbaf[o0 + 4 * (size_t)x], &im->rgbaf[o0], 4 * sizeof(float));
+    for (int y = 1; y < h; y++) {
+        const size_t o = 4 * ((size_t)(y0 + y) * im->width + (size_t)x0);
+        memcpy(&im->rgba8[o], &im->rgba8[o0], 4 * (size_t)w);
+        if (im->rgbaf) memcpy(&im->rgbaf[o], &im->rgbaf[o0], 4 * (size_t)w * sizeof(float));
+    }
+}
+
 void cvr_runs_write_tile(cvr_image_t *im, const float background[4], const float *acc, int x0, int y0, int w,
                          int h)
 {

@@ -53,4 +53,8 @@ void cvr_compose_segs(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_seg_t 
  * premultiplied float copy when the image has one). */
 void cvr_compose_tile(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int x0, int y0, int w, int h);
 
+/* The same for a tile no ray entered (every accumulator (0, 0, 0, 1), not
+ * read): the background's pixel, once, in every pixel of the tile. */
+void cvr_compose_tile_empty(const cvr_rctx_t *rc, int x0, int y0, int w, int h);
+
 #endif

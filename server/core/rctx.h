@@ -88,7 +88,7 @@ typedef struct cvr_wscratch {
     int                pix_cap;            /* tile pixels */
     struct cvr_bentry *ent, *sorted;       /* bucket.h */
     size_t             ent_cap, nent;
-    uint32_t          *pix_start;          /* pix_cap + 1 */
+    uint32_t          *pix_start;          /* pix_cap + 2 (cvr_tile_buckets) */
     struct cvr_seg    *seg;                /* compose.h: CVR_LANES buffers of seg_cap segments */
     size_t             seg_cap;
     float             *acc;                /* pix_cap * 4: premultiplied rgb, transmittance */

@@ -83,7 +83,7 @@ static cvr_wscratch_t *scratch_get(cvr_pool_t *pool, int worker, int npix)
         sl->free_fn = scratch_free;
     }
     if (ws->pix_cap < npix) {
-        uint32_t *ps = realloc(ws->pix_start, ((size_t)npix + 1) * sizeof *ps);
+        uint32_t *ps = realloc(ws->pix_start, ((size_t)npix + 2) * sizeof *ps);   /* (cvr_tile_buckets) */
         if (ps) ws->pix_start = ps;
         float *acc = realloc(ws->acc, (size_t)npix * 4 * sizeof *acc);
         if (acc) ws->acc = acc;
@@ -199,9 +199,11 @@ static void acc_clear(cvr_wscratch_t *ws, int npix)
 }
 
 /* One block's rays of the tile: buckets, then traversal and compositing
- * (into pixels, or into runs).  Returns 0 or CVR_ENOMEM. */
+ * (into pixels, or into runs); with clear, the accumulators are cleared
+ * first if any ray enters (else they are left as they are: the caller
+ * writes the background).  Returns 0 or CVR_ENOMEM. */
 static int tile_block(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st, int tile, int x0, int y0, int w,
-                      int h)
+                      int h, int clear)
 {
     double t0 = cvr_now_ms();
     if (CVR_UNLIKELY(rc->need_clip)) {   /* clip points cached per tile and block (clip.h) */
@@ -213,6 +215,7 @@ static int tile_block(const cvr_rctx_t *rc, cvr_wscratch_t *ws, cvr_wstats_t *st
     st->t_entry += t1 - t0;
     st->entries += ws->nent;
     double comp0 = st->t_comp;
+    if (ws->nent && clear) acc_clear(ws, w * h);
     if (ws->nent) cvr_trace_tile(rc, ws, st, x0, y0, w, h);
     double t2 = cvr_now_ms();
     st->t_trav += (t2 - t1) - (st->t_comp - comp0);
@@ -232,13 +235,14 @@ static void tile_job(void *ctx, int tile, int worker)
     }
     int x0, y0, w, h;
     tile_rect(rc, tile, &x0, &y0, &w, &h);
-    acc_clear(ws, w * h);
-    if (tile_block(rc, ws, st, tile, x0, y0, w, h)) {
+    if (tile_block(rc, ws, st, tile, x0, y0, w, h, 1)) {
         rc->fail = 1;
         return;
     }
     double t2 = cvr_now_ms();
-    cvr_compose_tile(rc, ws, x0, y0, w, h);
+    /* (most tiles of a frame no ray enters: nothing to clear, one pixel) */
+    if (ws->nent) cvr_compose_tile(rc, ws, x0, y0, w, h);
+    else cvr_compose_tile_empty(rc, x0, y0, w, h);
     st->t_comp += cvr_now_ms() - t2;
     st->scratch = ws->bytes;
     if (R->row_tiles) tile_done(R, rc, tile / rc->tx);
@@ -263,7 +267,7 @@ static void tile_job_blocks(void *ctx, int tile, int worker)
     const uint64_t hit0 = st->rays_hit;
     for (int b = 0; b < R->nb; b++) {
         if (cvr_rctx_canceled(rc0)) return;   /* cancelled: no further block, no merge */
-        if (tile_block(&R->rc[b], ws, st, tile, x0, y0, w, h)) {
+        if (tile_block(&R->rc[b], ws, st, tile, x0, y0, w, h, 0)) {
             rc0->fail = 1;
             return;
         }

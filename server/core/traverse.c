@@ -1843,98 +1843,105 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
 /* ---- ray starts, sixteen at a time ------------------------------------------
  * Where the render has no opaque surfaces or near-plane clipping, a
  * lane's next ray does not go through walk_begin / walk_enter /
- * lane_fill: the tile's next 16 pixels with bucket entries are found by one
- * vector compare of pix_start, and their rays' start - the first entry's
- * cell, (i, j, k), triangle, orientation, depth, scalar and piece, the
- * pixel's length per unit depth - computed in vector form (lanes_starts);
- * lanes_start hands them to the lanes that need a ray.  Every value is
- * the one the scalar start computes: the first entry is always taken (the
- * ray is at -inf), the length per depth is cvr_view_ray_scale's double
- * sqrt of the same terms rounded once, (i, j, k) are exact quotients
- * (the double quotient of two 32-bit integers, truncated, is the integer
- * quotient), the piece is cvr_pi_find's (pi_find16).  The
+ * lane_fill: the tile's next pixels with bucket entries are found by
+ * vector compares of pix_start, 16 pixels a compare, and the start of up
+ * to 64 of their rays - the first entry's cell, (i, j, k), triangle,
+ * orientation, depth, scalar and piece, the pixel's length per unit depth
+ * - computed in vector form (lanes_starts); lanes_start hands them to the
+ * lanes that need a ray.  Every value is the one the scalar start
+ * computes: the first entry is always taken (the ray is at -inf), the
+ * length per depth is cvr_view_ray_scale's double sqrt of the same terms
+ * rounded once, (i, j, k) are the exact integer quotients (quot_pd), the
+ * piece is cvr_pi_find's (pi_find16).  The
  * ray's walk_t is set up only if the lane needs scalar work on it
  * (lane_walk): most rays leave the grid or stop without any, and a
  * finished ray's pixel takes the lanes' accumulator directly. */
 
+/* Starts are found and computed NS at a time (four vectors): the chain of
+ * one vector's start (pix_start, the entry gather, the piece search, the
+ * cell's quotients) is latency, and four independent ones overlap. */
+#define NS 64
+
 typedef struct lane_starts {
-    v16i_t    pix, px, py, base, ci, cj, ck, entry, oneg, pin;
-    v16f_t    kray, zin, sin, gx, gy, gz;
-    __mmask16 more;      /* rays with bucket entries after the first */
-    int       n, used;   /* starts held (lanes 0..n-1), handed out */
+    /* lanes 0..n-1 of each array; NL more of room, for the 16-wide
+     * stores of the scan and the loads of lanes_start at any used < n */
+    int32_t  pix[NS + NL], px[NS + NL], py[NS + NL], base[NS + NL], ci[NS + NL], cj[NS + NL], ck[NS + NL];
+    int32_t  entry[NS + NL], oneg[NS + NL], pin[NS + NL];
+    float    kray[NS + NL], zin[NS + NL], sin[NS + NL], gx[NS + NL], gy[NS + NL], gz[NS + NL];
+    uint32_t pa[NS + NL], pb[NS + NL];   /* the scan's: the pixels' pix_start and the next's */
+    uint64_t more;       /* rays with bucket entries after the first */
+    int      n, used;    /* starts held (0..n-1), handed out */
 } lane_starts_t;
 
 _Static_assert(sizeof(cvr_bentry_t) == 16 && offsetof(cvr_bentry_t, s) == 4 && offsetof(cvr_bentry_t, base) == 8 &&
                    offsetof(cvr_bentry_t, local) == 12 && offsetof(cvr_bentry_t, o_in) == 13,
                "lanes_starts reads an entry as (z, s) and (base, local | o_in << 8 | pix << 16)");
 
-/* The next (up to) 16 rays of the tile from pixel *next on, into S (S->n
- * of them; 0: none left); *next moves past the last one. */
-static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *S, int *next, int x0, int y0,
-                         int tw, int npix, int shade)
+/* floor(n / d) of integers 0 <= n < 2^31, 1 <= d < 2^31 held as doubles
+ * (exact), by the reciprocal rd = 1 / d: n rd is within n / d 2^-52 of
+ * n / d, less than 1 / d, so its truncation is the quotient or one less;
+ * the remainder (exact) says which.  *r gets n - d floor(n / d). */
+static inline __attribute__((always_inline)) __m512d quot_pd(__m512d n, __m512d d, __m512d rd, __m512d *r)
+{
+    __m512d q = _mm512_roundscale_pd(_mm512_mul_pd(n, rd), _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC);
+    __m512d rem = _mm512_sub_pd(n, _mm512_mul_pd(q, d));
+    const __mmask8 up = _mm512_cmp_pd_mask(rem, d, _CMP_GE_OQ);
+    q = _mm512_mask_add_pd(q, up, q, _mm512_set1_pd(1.0));
+    *r = _mm512_mask_sub_pd(rem, up, rem, d);
+    return q;
+}
+
+/* The starts of the rays of lanes 16c..16c+15 of S (lanes in m): their
+ * pixels and first entries are in S->pix, S->pa, S->pb. */
+static inline __attribute__((always_inline)) void starts_chunk(tile_ctx_t *tc, const lane_consts_t *K,
+                                                               lane_starts_t *S, int c, __mmask16 m, int x0, int y0,
+                                                               int tw, int shade)
 {
     const cvr_rctx_t *rc = tc->rc;
-    const uint32_t *ps = tc->ws->pix_start;
-    const __m512i iota = _mm512_load_si512(IOTA32), one = _mm512_set1_epi32(1), zero = _mm512_setzero_si512();
-    __m512i p = zero, pa = zero, pb = zero;   /* the pixels, their pix_start and the next's */
-    int n = 0, q = *next;
-    while (n < NL && q < npix) {   /* pixels with entries: pix_start[p] != pix_start[p + 1] */
-        const __mmask16 in = (__mmask16)(npix - q >= NL ? 0xffffu : (1u << (npix - q)) - 1);
-        const __m512i a = _mm512_maskz_loadu_epi32(in, ps + q), b = _mm512_maskz_loadu_epi32(in, ps + q + 1);
-        const __mmask16 hit = _mm512_mask_cmpneq_epi32_mask(in, a, b);
-        const __mmask16 take = (__mmask16)_pdep_u32((1u << (NL - n)) - 1, hit);   /* as many as fit */
-        const int k = __builtin_popcount(take);
-        const __mmask16 to = (__mmask16)(((1u << k) - 1) << n);
-        p = _mm512_mask_expand_epi32(p, to, _mm512_maskz_compress_epi32(take, _mm512_add_epi32(iota, _mm512_set1_epi32(q))));
-        pa = _mm512_mask_expand_epi32(pa, to, _mm512_maskz_compress_epi32(take, a));
-        pb = _mm512_mask_expand_epi32(pb, to, _mm512_maskz_compress_epi32(take, b));
-        n += k;
-        q = take != hit ? q + 32 - __builtin_clz(take) : q + NL < npix ? q + NL : npix;
-    }
-    *next = q;
-    S->n = n, S->used = 0;
-    if (!n) return;
-    tc->st->rays_hit += (uint64_t)n;
-    const __mmask16 m = (__mmask16)((1u << n) - 1);
-    S->more = _mm512_mask_cmpgt_epi32_mask(m, _mm512_sub_epi32(pb, pa), one);
+    const int o = NL * c;
+    const __m512i p = _mm512_load_si512(S->pix + o), pa = _mm512_load_si512(S->pa + o);
+    const __m512i pb = _mm512_load_si512(S->pb + o);
+    const __m512i zero = _mm512_setzero_si512();
+    S->more |= (uint64_t)_mm512_mask_cmpgt_epi32_mask(m, _mm512_sub_epi32(pb, pa), _mm512_set1_epi32(1)) << o;
     /* the first entry: (z, s) and (base, word 3), qwords 2a and 2a + 1 */
-    __m512 bf, wf;
+    __m512 zin, sin, bf, wf;
     const __m512i a2 = _mm512_add_epi32(pa, pa);
-    lane_pair(tc->ws->sorted, a2, 8, m, &S->zin.v, &S->sin.v);
+    lane_pair(tc->ws->sorted, a2, 8, m, &zin, &sin);
     lane_pair((const char *)tc->ws->sorted + 8, a2, 8, m, &bf, &wf);
     const __m512i base = _mm512_castps_si512(bf), w3 = _mm512_castps_si512(wf);
-    S->base.v = base;
-    S->entry.v = _mm512_and_si512(w3, _mm512_set1_epi32(0xff));
+    _mm512_store_ps(S->zin + o, zin), _mm512_store_ps(S->sin + o, sin);
+    _mm512_store_si512(S->base + o, base);
+    _mm512_store_si512(S->entry + o, _mm512_and_si512(w3, _mm512_set1_epi32(0xff)));
     const __m512i o_in = _mm512_srai_epi32(_mm512_slli_epi32(w3, 16), 24);
-    S->oneg.v = _mm512_maskz_mov_epi32(_mm512_cmplt_epi32_mask(o_in, zero), _mm512_set1_epi32(0x3ffff));
-    S->pix.v = p;
-    S->pin.v = pi_find16(K, &rc->tf->pi, S->sin.v, m);
-    /* the cell's (i, j, k) as walk_enter's divisions; the pixel's (x, y) */
-    const __m512d ni = _mm512_set1_pd(rc->ni), nj = _mm512_set1_pd(rc->nj), sk = _mm512_set1_pd((double)rc->sk);
-    const __m512d twd = _mm512_set1_pd(tw);
+    _mm512_store_si512(S->oneg + o, _mm512_maskz_mov_epi32(_mm512_cmplt_epi32_mask(o_in, zero), _mm512_set1_epi32(0x3ffff)));
+    _mm512_store_si512(S->pin + o, pi_find16(K, &rc->tf->pi, sin, m));
+    /* the cell's (i, j, k): walk_enter's quotients; the pixel's row in the tile */
+    const __m512d ni = _mm512_set1_pd(rc->ni), nj = _mm512_set1_pd(rc->nj);
+    const __m512d rni = _mm512_set1_pd(1.0 / rc->ni), rnj = _mm512_set1_pd(1.0 / rc->nj);
+    const __m512d twd = _mm512_set1_pd(tw), rtw = _mm512_set1_pd(1.0 / tw);
     __m256i ci[2], cj[2], ck[2], yq[2];
     for (int h = 0; h < 2; h++) {
         const __m256i bh = h ? _mm512_extracti64x4_epi64(base, 1) : _mm512_castsi512_si256(base);
         const __m256i ph = h ? _mm512_extracti64x4_epi64(p, 1) : _mm512_castsi512_si256(p);
         const __m512d bd = _mm512_cvtepu32_pd(bh);
-        const __m512d q1 = _mm512_roundscale_pd(_mm512_div_pd(bd, ni), _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC);
-        const __m512d q2 = _mm512_roundscale_pd(_mm512_div_pd(q1, nj), _MM_FROUND_TO_ZERO | _MM_FROUND_NO_EXC);
-        ci[h] = _mm512_cvttpd_epi32(_mm512_sub_pd(bd, _mm512_mul_pd(q1, ni)));
-        cj[h] = _mm512_cvttpd_epi32(_mm512_sub_pd(q1, _mm512_mul_pd(q2, nj)));
-        ck[h] = _mm512_cvttpd_epi32(_mm512_div_pd(bd, sk));
-        yq[h] = _mm512_cvttpd_epi32(_mm512_div_pd(_mm512_cvtepi32_pd(ph), twd));
+        __m512d ri, rj, ry;
+        const __m512d q1 = quot_pd(bd, ni, rni, &ri);   /* base / ni: (j, k) as j + k nj */
+        ck[h] = _mm512_cvtpd_epi32(quot_pd(q1, nj, rnj, &rj));
+        ci[h] = _mm512_cvtpd_epi32(ri), cj[h] = _mm512_cvtpd_epi32(rj);
+        yq[h] = _mm512_cvtpd_epi32(quot_pd(_mm512_cvtepi32_pd(ph), twd, rtw, &ry));
     }
 #define JOIN(x) _mm512_inserti64x4(_mm512_castsi256_si512(x[0]), x[1], 1)
-    S->ci.v = JOIN(ci), S->cj.v = JOIN(cj), S->ck.v = JOIN(ck);
+    _mm512_store_si512(S->ci + o, JOIN(ci)), _mm512_store_si512(S->cj + o, JOIN(cj));
+    _mm512_store_si512(S->ck + o, JOIN(ck));
     const __m512i yt = JOIN(yq);
 #undef JOIN
     const __m512i x = _mm512_add_epi32(_mm512_set1_epi32(x0), _mm512_sub_epi32(p, _mm512_mullo_epi32(yt, _mm512_set1_epi32(tw))));
     const __m512i y = _mm512_add_epi32(_mm512_set1_epi32(y0), yt);
-    const unsigned sb = (unsigned)rc->view.sub_bits;
-    S->px.v = _mm512_sll_epi32(x, _mm_cvtsi32_si128((int)sb)), S->py.v = _mm512_sll_epi32(y, _mm_cvtsi32_si128((int)sb));
+    const __m128i sb = _mm_cvtsi32_si128(rc->view.sub_bits);
+    _mm512_store_si512(S->px + o, _mm512_sll_epi32(x, sb)), _mm512_store_si512(S->py + o, _mm512_sll_epi32(y, sb));
     /* the length per unit depth: cvr_view_ray_scale */
     if (rc->view.parallel) {
-        S->kray.v = _mm512_set1_ps(1.0f);
+        _mm512_store_ps(S->kray + o, _mm512_set1_ps(1.0f));
     } else if (rc->view.ray_a2) {
         __m256 kh[2];
         for (int h = 0; h < 2; h++) {
@@ -1945,19 +1952,52 @@ static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *
             const __m512d tb = _mm512_mask_i32gather_pd(_mm512_setzero_pd(), mh, yh, rc->view.ray_b2, 8);
             kh[h] = _mm512_cvtpd_ps(_mm512_sqrt_pd(_mm512_add_pd(_mm512_add_pd(_mm512_set1_pd(1.0), ta), tb)));
         }
-        S->kray.v = _mm512_insertf32x8(_mm512_castps256_ps512(kh[0]), kh[1], 1);
+        _mm512_store_ps(S->kray + o, _mm512_insertf32x8(_mm512_castps256_ps512(kh[0]), kh[1], 1));
     } else {
         v16i_t xv, yv;
         xv.v = x, yv.v = y;
-        for (int l = 0; l < n; l++) S->kray.f[l] = (float)cvr_view_ray_scale(&rc->view, xv.i[l], yv.i[l]);
+        for (unsigned q = m; q; q &= q - 1) {
+            const int l = __builtin_ctz(q);
+            S->kray[o + l] = (float)cvr_view_ray_scale(&rc->view, xv.i[l], yv.i[l]);
+        }
     }
     if (shade)   /* the field's gradient where the ray enters (walk_enter) */
-        for (int l = 0; l < n; l++) {
-            const ray_t ry = ray_at(rc, S->px.i[l], S->py.i[l], 0, 0);
+        for (unsigned q = m; q; q &= q - 1) {
+            const int l = o + __builtin_ctz(q);
+            const ray_t ry = ray_at(rc, S->px[l], S->py[l], 0, 0);
             float g[3];
-            crossing_grad(rc, &ry, S->base.i[l], S->entry.i[l], g);
-            S->gx.f[l] = g[0], S->gy.f[l] = g[1], S->gz.f[l] = g[2];
+            crossing_grad(rc, &ry, S->base[l], S->entry[l], g);
+            S->gx[l] = g[0], S->gy[l] = g[1], S->gz[l] = g[2];
         }
+}
+
+/* The next (up to) NS rays of the tile from pixel *next on, into S (S->n
+ * of them; 0: none left); *next moves past the last one. */
+static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *S, int *next, int x0, int y0,
+                         int tw, int npix, int shade)
+{
+    const uint32_t *ps = tc->ws->pix_start;
+    const __m512i iota = _mm512_load_si512(IOTA32);
+    int n = 0, q = *next;
+    while (n < NS && q < npix) {   /* pixels with entries: pix_start[p] != pix_start[p + 1] */
+        const __mmask16 in = (__mmask16)(npix - q >= NL ? 0xffffu : (1u << (npix - q)) - 1);
+        const __m512i a = _mm512_maskz_loadu_epi32(in, ps + q), b = _mm512_maskz_loadu_epi32(in, ps + q + 1);
+        const __mmask16 hit = _mm512_mask_cmpneq_epi32_mask(in, a, b);
+        const __mmask16 take = NS - n >= NL ? hit : (__mmask16)_pdep_u32((1u << (NS - n)) - 1, hit);   /* as many as fit */
+        _mm512_storeu_si512(S->pix + n, _mm512_maskz_compress_epi32(take, _mm512_add_epi32(iota, _mm512_set1_epi32(q))));
+        _mm512_storeu_si512(S->pa + n, _mm512_maskz_compress_epi32(take, a));
+        _mm512_storeu_si512(S->pb + n, _mm512_maskz_compress_epi32(take, b));
+        n += __builtin_popcount(take);
+        q = take != hit ? q + 32 - __builtin_clz(take) : q + NL < npix ? q + NL : npix;
+    }
+    *next = q;
+    S->n = n, S->used = 0, S->more = 0;
+    if (!n) return;
+    tc->st->rays_hit += (uint64_t)n;
+    for (int c = 0; NL * c < n; c++) {
+        const int left = n - NL * c;
+        starts_chunk(tc, K, S, c, (__mmask16)(left >= NL ? 0xffffu : (1u << left) - 1), x0, y0, tw, shade);
+    }
 }
 
 /* The lanes in R take the tile's next rays (the lanes' fields as lane_fill
@@ -1965,7 +2005,6 @@ static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *
 static void lanes_start(tile_ctx_t *tc, const lane_consts_t *K, lanes_t *L, lane_starts_t *S, __mmask16 R,
                         __mmask16 *act, int *next, int x0, int y0, int tw, int npix, int shade, int runs)
 {
-    const __m512i iota = _mm512_load_si512(IOTA32);
     while (R) {
         if (S->used == S->n) {
             lanes_starts(tc, K, S, next, x0, y0, tw, npix, shade);
@@ -1973,9 +2012,10 @@ static void lanes_start(tile_ctx_t *tc, const lane_consts_t *K, lanes_t *L, lane
         }
         const int k = __builtin_popcount(R) < S->n - S->used ? __builtin_popcount(R) : S->n - S->used;
         const __mmask16 r = (__mmask16)_pdep_u32((1u << k) - 1, R);   /* the lowest k lanes of R */
-        const __m512i sh = _mm512_add_epi32(iota, _mm512_set1_epi32(S->used));   /* start used + j to lane j */
-#define TAKE_I(x) L->x.v = _mm512_mask_expand_epi32(L->x.v, r, _mm512_permutexvar_epi32(sh, S->x.v))
-#define TAKE_F(x) L->x.v = _mm512_mask_expand_ps(L->x.v, r, _mm512_permutexvar_ps(sh, S->x.v))
+        /* start used + j to the j-th lane of r */
+        const int u = S->used;
+#define TAKE_I(x) L->x.v = _mm512_mask_expandloadu_epi32(L->x.v, r, S->x + u)
+#define TAKE_F(x) L->x.v = _mm512_mask_expandloadu_ps(L->x.v, r, S->x + u)
         TAKE_I(pix), TAKE_I(px), TAKE_I(py), TAKE_I(base), TAKE_I(ci), TAKE_I(cj), TAKE_I(ck);
         TAKE_I(entry), TAKE_I(oneg), TAKE_I(pin);
         TAKE_F(kray), TAKE_F(zin), TAKE_F(sin);
@@ -1990,7 +2030,7 @@ static void lanes_start(tile_ctx_t *tc, const lane_consts_t *K, lanes_t *L, lane
         const __m512i none = _mm512_set1_epi32(-1);
         L->prev_base.v = _mm512_mask_mov_epi32(L->prev_base.v, r, none);
         L->prev2_base.v = _mm512_mask_mov_epi32(L->prev2_base.v, r, none);
-        L->more = (__mmask16)((L->more & ~r) | _pdep_u32((unsigned)S->more >> S->used, r));
+        L->more = (__mmask16)((L->more & ~r) | _pdep_u32((unsigned)(S->more >> u), r));
         L->lazy |= r;
         if (runs) {   /* no run open (lane_walk: it will start at the first entry) */
             L->rtau.v = _mm512_mask_mov_ps(L->rtau.v, r, fz);
@@ -2092,7 +2132,7 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
     /* rays start 16 at a time (lanes_start) unless a start may need the
      * scalar walk_enter: an opaque surface, a near-plane cap */
     const int vstart = !rc->nsurf && !rc->need_clip && tc->ws->nent < ((size_t)1 << 30);
-    lane_starts_t S;
+    lane_starts_t S __attribute__((aligned(64)));
     S.n = S.used = 0;
     for (int k = 0; k < 2; k++) {
         grp[k].act = 0xffff;
