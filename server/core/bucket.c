@@ -406,6 +406,182 @@ static int raster_tri16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_pver
         }
     return 0;
 }
+/* Both triangles of face f of cell base, unclipped, both of orientation
+ * o2d (bin_face bins front faces only, so both wind alike; the caller
+ * checks), with pixels box[k] in the tile.  A pixel centre inside one of
+ * them is on that one's side of their shared edge p00-p11 (a centre
+ * inside a triangle has all three edge functions of its orientation; the
+ * shared edge's is one function, of opposite signs in the two), so each
+ * lane tests one triangle, the one on its side: three edge functions a
+ * block (raster_tri16 would take three for each triangle, over boxes that
+ * are mostly one).  Every lane's operations are raster_tri16's for its
+ * triangle, operand for operand; a pixel gets at most one entry of the
+ * face, so the order of the hits in ws->ent is each pixel's as before. */
+static int raster_face16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base, int f, int o2d, const int box[2][4],
+                         int x0, int y0, int w)
+{
+    /* slots: p00 p10 p11 p01 = a b c d; triangle 2f = (a, b, c), 2f + 1 = (a, c, d) */
+    const uint8_t *ta = CVR_TRI[2 * f];
+    const int id[4] = { ta[0], ta[1], ta[2], CVR_TRI[2 * f + 1][2] };
+    const cvr_pvert_t *V[4];
+    for (int k = 0; k < 4; k++) V[k] = &rc->pv[base + rc->off[id[k]]];
+    const int xa = box[0][0] < box[1][0] ? box[0][0] : box[1][0], xb = box[0][1] > box[1][1] ? box[0][1] : box[1][1];
+    const int ya = box[0][2] < box[1][2] ? box[0][2] : box[1][2], yb = box[0][3] > box[1][3] ? box[0][3] : box[1][3];
+    const int bw = xb - xa + 1, bh = yb - ya + 1;
+    /* lane layout: 2^lw columns by 16 >> lw rows (as raster_tri16) */
+    int lw = 4, best = ((bw + 15) >> 4) * bh;
+    for (int l = 3; l >= 2; l--) {
+        const int rows = 16 >> l, n = ((bw + (1 << l) - 1) >> l) * ((bh + rows - 1) / rows);
+        if (n < best) best = n, lw = l;
+    }
+    const int cols = 1 << lw, rows = 16 >> lw;
+    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    const __m512i ldx = _mm512_and_si512(lane, _mm512_set1_epi32(cols - 1));
+    const __m512i ldy = _mm512_srli_epi32(lane, (unsigned)lw);
+    const int sb = rc->view.sub_bits;
+    /* the edges, each from its lower-numbered corner (canonical): D the
+     * shared one; X triangle 2f's a->b or 2f + 1's d->a, Y its b->c or
+     * c->d; fl*: the triangle's cyclic edge runs against the canonical */
+    enum { D, XA, XB, YA, YB, NE };
+    static const int EU[NE] = { 2, 0, 3, 1, 2 }, EV[NE] = { 0, 1, 0, 2, 3 };   /* cyclic u -> v, slots */
+    __m512i UX[NE], UY[NE], WX[NE], WY[NE];
+    int fl[NE];
+    for (int e = 0; e < NE; e++) {
+        int u = EU[e], v = EV[e];
+        fl[e] = id[u] > id[v];
+        if (fl[e]) { const int tmp = u; u = v; v = tmp; }
+        UX[e] = _mm512_set1_epi32(V[u]->X), UY[e] = _mm512_set1_epi32(V[u]->Y);
+        WX[e] = _mm512_set1_epi32(V[v]->X), WY[e] = _mm512_set1_epi32(V[v]->Y);
+    }
+    /* D runs c->a in 2f and a->c in 2f + 1: its flips are opposite */
+    const __mmask16 fDA = fl[D] ? 0xffff : 0, fXA = fl[XA] ? 0xffff : 0, fXB = fl[XB] ? 0xffff : 0;
+    const __mmask16 fYA = fl[YA] ? 0xffff : 0, fYB = fl[YB] ? 0xffff : 0;
+    const __m512 absm = _mm512_castsi512_ps(_mm512_set1_epi32(0x7fffffff));
+    const __m512 eps = _mm512_set1_ps(0x1p-20f);
+    const int parallel = rc->view.parallel;
+    const __m512 qa = _mm512_set1_ps(V[0]->q), qbA = _mm512_set1_ps(V[1]->q), qc = _mm512_set1_ps(V[2]->q);
+    const __m512 qd = _mm512_set1_ps(V[3]->q);
+    const __m512 sa = _mm512_set1_ps(V[0]->s), sbA = _mm512_set1_ps(V[1]->s), sc = _mm512_set1_ps(V[2]->s);
+    const __m512 sd = _mm512_set1_ps(V[3]->s);
+    /* entry word 3: local | o_in << 8 | pix << 16; o_in = o2d * CVR_FACE_OUT */
+    const int t = 2 * f, o_face = CVR_FACE_OUT[f];
+    const __m512i w3pA = _mm512_set1_epi32(t | (int)(uint8_t)(int8_t)o_face << 8);
+    const __m512i w3nA = _mm512_set1_epi32(t | (int)(uint8_t)(int8_t)-o_face << 8);
+    const __m512i one = _mm512_set1_epi32(1);
+    const __m512i basev = _mm512_set1_epi32((int32_t)(uint32_t)base);
+    const __m512i tr = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
+    for (int ys = ya; ys <= yb; ys += rows)
+        for (int xs = xa; xs <= xb; xs += cols) {
+            const __m512i xv = _mm512_add_epi32(_mm512_set1_epi32(xs), ldx);
+            const __m512i yv = _mm512_add_epi32(_mm512_set1_epi32(ys), ldy);
+            const __m512i px = _mm512_slli_epi32(xv, (unsigned)sb), py = _mm512_slli_epi32(yv, (unsigned)sb);
+            __mmask16 valid[2];
+            for (int k = 0; k < 2; k++)
+                valid[k] = _mm512_cmpge_epi32_mask(xv, _mm512_set1_epi32(box[k][0])) &
+                           _mm512_cmple_epi32_mask(xv, _mm512_set1_epi32(box[k][1])) &
+                           _mm512_cmpge_epi32_mask(yv, _mm512_set1_epi32(box[k][2])) &
+                           _mm512_cmple_epi32_mask(yv, _mm512_set1_epi32(box[k][3]));
+            const __mmask16 anyv = valid[0] | valid[1];
+            if (!anyv) continue;
+            /* one canonical edge (vertices u, w per lane): its float value and exact sign masks */
+#define EDGE(ux, uy, wx, wy, Eo, po, no)                                                                        \
+    do {                                                                                                        \
+        const __m512i ixu = _mm512_sub_epi32(ux, px), iyu = _mm512_sub_epi32(uy, py);                           \
+        const __m512i ixv = _mm512_sub_epi32(wx, px), iyv = _mm512_sub_epi32(wy, py);                           \
+        const __m512 fxu = _mm512_cvtepi32_ps(ixu), fyu = _mm512_cvtepi32_ps(iyu);                              \
+        const __m512 fxv = _mm512_cvtepi32_ps(ixv), fyv = _mm512_cvtepi32_ps(iyv);                              \
+        const __m512 Ee = _mm512_fmsub_ps(fxu, fyv, _mm512_mul_ps(fyu, fxv));                                   \
+        const __m512 bound = _mm512_mul_ps(                                                                     \
+            _mm512_mul_ps(_mm512_add_ps(_mm512_and_ps(fxu, absm), _mm512_and_ps(fyu, absm)),                    \
+                          _mm512_add_ps(_mm512_and_ps(fxv, absm), _mm512_and_ps(fyv, absm))),                   \
+            eps);                                                                                               \
+        __mmask16 p_ = _mm512_cmp_ps_mask(Ee, bound, _CMP_GT_OQ);                                               \
+        __mmask16 n_ = _mm512_cmp_ps_mask(Ee, _mm512_sub_ps(_mm512_setzero_ps(), bound), _CMP_LT_OQ);          \
+        unsigned unsure = (unsigned)(~(p_ | n_) & anyv);                                                        \
+        if (CVR_UNLIKELY(unsure)) { /* near a tie: exact */                                                     \
+            int32_t dxu[16], dyu[16], dxv[16], dyv[16];                                                         \
+            _mm512_storeu_si512(dxu, ixu), _mm512_storeu_si512(dyu, iyu);                                       \
+            _mm512_storeu_si512(dxv, ixv), _mm512_storeu_si512(dyv, iyv);                                       \
+            for (; unsure; unsure &= unsure - 1) {                                                              \
+                const int k = __builtin_ctz(unsure);                                                            \
+                int64_t val;                                                                                    \
+                const int sg = cvr_edge_sign(dxu[k], dyu[k], dxv[k], dyv[k], &val);                             \
+                p_ |= (__mmask16)((sg > 0) << k), n_ |= (__mmask16)((sg < 0) << k);                             \
+            }                                                                                                   \
+        }                                                                                                       \
+        Eo = Ee, po = p_, no = n_;                                                                              \
+    } while (0)
+            __m512 ED, EX, EY;
+            __mmask16 pD, nD, pX, nX, pY, nY;
+            EDGE(UX[D], UY[D], WX[D], WY[D], ED, pD, nD);
+            /* the lanes of triangle 2f: the shared edge, as 2f runs it, of sign o2d */
+            const __mmask16 A = o2d > 0 ? (__mmask16)((pD & ~fDA) | (nD & fDA)) : (__mmask16)((nD & ~fDA) | (pD & fDA));
+            EDGE(_mm512_mask_mov_epi32(UX[XB], A, UX[XA]), _mm512_mask_mov_epi32(UY[XB], A, UY[XA]),
+                 _mm512_mask_mov_epi32(WX[XB], A, WX[XA]), _mm512_mask_mov_epi32(WY[XB], A, WY[XA]), EX, pX, nX);
+            EDGE(_mm512_mask_mov_epi32(UX[YB], A, UX[YA]), _mm512_mask_mov_epi32(UY[YB], A, UY[YA]),
+                 _mm512_mask_mov_epi32(WX[YB], A, WX[YA]), _mm512_mask_mov_epi32(WY[YB], A, WY[YA]), EY, pY, nY);
+#undef EDGE
+            /* signs along each lane's triangle's cycle */
+            const __mmask16 fD = (A & fDA) | (~A & ~fDA), fX = (A & fXA) | (~A & fXB), fY = (A & fYA) | (~A & fYB);
+            const __mmask16 posD = (pD & ~fD) | (nD & fD), negD = (nD & ~fD) | (pD & fD);
+            const __mmask16 posX = (pX & ~fX) | (nX & fX), negX = (nX & ~fX) | (pX & fX);
+            const __mmask16 posY = (pY & ~fY) | (nY & fY), negY = (nY & ~fY) | (pY & fY);
+            const __mmask16 vk = (A & valid[0]) | (~A & valid[1]);
+            const __mmask16 hitp = posD & posX & posY & vk, hitn = negD & negX & negY & vk;
+            const __mmask16 hits = hitp | hitn;
+            if (!hits) continue;
+            /* cvr_interp, lane by lane: corner weights |E1|, |E2|, |E0| of
+             * (a, b, c) = (|Y|, |D|, |X|) in 2f, of (a, c, d) = (|Y|, |X|, |D|) in 2f + 1 */
+            const __m512 aX = _mm512_and_ps(EX, absm), aD = _mm512_and_ps(ED, absm);
+            const __m512 l0 = _mm512_and_ps(EY, absm), l1 = _mm512_mask_mov_ps(aX, A, aD), l2 = _mm512_mask_mov_ps(aD, A, aX);
+            const __m512 qb = _mm512_mask_mov_ps(qc, A, qbA), qcc = _mm512_mask_mov_ps(qd, A, qc);
+            const __m512 sbv = _mm512_mask_mov_ps(sc, A, sbA), scc = _mm512_mask_mov_ps(sd, A, sc);
+            __m512 z, s;
+            if (parallel) {
+                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(l0, l1), l2));
+                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, sa), _mm512_mul_ps(l1, sbv)),
+                                                _mm512_mul_ps(l2, scc)), inv);
+                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, qa), _mm512_mul_ps(l1, qb)),
+                                                _mm512_mul_ps(l2, qcc)), inv);
+            } else {
+                const __m512 w0 = _mm512_mul_ps(l0, qa), w1 = _mm512_mul_ps(l1, qb), w2 = _mm512_mul_ps(l2, qcc);
+                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(w0, w1), w2));
+                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(w0, sa), _mm512_mul_ps(w1, sbv)),
+                                                _mm512_mul_ps(w2, scc)), inv);
+                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(l0, l1), l2), inv);
+            }
+            const __m512i pix = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_sub_epi32(yv, _mm512_set1_epi32(y0)),
+                                                                    _mm512_set1_epi32(w)),
+                                                 _mm512_sub_epi32(xv, _mm512_set1_epi32(x0)));
+            /* 2f + 1's lanes: local t + 1 */
+            const __m512i w3t = _mm512_mask_add_epi32(_mm512_mask_mov_epi32(w3nA, hitp, w3pA), (__mmask16)~A,
+                                                      _mm512_mask_mov_epi32(w3nA, hitp, w3pA), one);
+            const __m512i w3 = _mm512_or_si512(w3t, _mm512_slli_epi32(pix, 16));
+            /* compress the hits to lanes 0..n-1, then interleave
+             * (z, s, base, word 3) into 16-byte entries (as raster_tri16) */
+            const int n = __builtin_popcount(hits);
+            if (ent_reserve(ws, 16)) return CVR_ENOMEM;
+            const __m512 zc = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, z));
+            const __m512 scv = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, s));
+            const __m512i wc = _mm512_permutexvar_epi32(tr, _mm512_maskz_compress_epi32(hits, w3));
+            const __m512 zs_lo = _mm512_unpacklo_ps(zc, scv), zs_hi = _mm512_unpackhi_ps(zc, scv);
+            const __m512 bw_lo = _mm512_castsi512_ps(_mm512_unpacklo_epi32(basev, wc));
+            const __m512 bw_hi = _mm512_castsi512_ps(_mm512_unpackhi_epi32(basev, wc));
+            float *out = (float *)(ws->ent + ws->nent);
+            _mm512_storeu_pd((double *)out, _mm512_unpacklo_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
+            if (n > 4)
+                _mm512_storeu_pd((double *)(out + 16),
+                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
+            if (n > 8)
+                _mm512_storeu_pd((double *)(out + 32),
+                                 _mm512_unpacklo_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
+            if (n > 12)
+                _mm512_storeu_pd((double *)(out + 48),
+                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
+            ws->nent += (size_t)n;
+        }
+    return 0;
+}
 #endif
 
 static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, int x0, int y0, int w, int h)
@@ -527,6 +703,41 @@ static int raster_tri(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, in
     return 0;
 }
 
+/* Both triangles of one face, binned to the tile as refs ref (its even
+ * triangle) and ref + 1: in one pass where both are unclipped, wind alike
+ * and have pixels here (raster_face16), else as raster_tri does each. */
+static int raster_pair(const cvr_rctx_t *rc, cvr_wscratch_t *ws, uint64_t ref, int x0, int y0, int w, int h)
+{
+#if RASTER16
+    if (!rc->scalar) {
+        const int64_t base = (int64_t)(ref >> 4);
+        const int t = (int)(ref & 15);
+        int box[2][4], o2d[2] = { 0, 0 }, unclipped = 1;
+        for (int k = 0; k < 2 && unclipped; k++) {
+            const uint8_t *tc = CVR_TRI[t + k];
+            const cvr_pvert_t *a = &rc->pv[base + rc->off[tc[0]]], *b = &rc->pv[base + rc->off[tc[1]]],
+                              *c = &rc->pv[base + rc->off[tc[2]]];
+            unclipped = pv_valid(a) && pv_valid(b) && pv_valid(c);
+            const int64_t area = ((int64_t)b->X - a->X) * ((int64_t)c->Y - a->Y) -
+                                 ((int64_t)b->Y - a->Y) * ((int64_t)c->X - a->X);
+            o2d[k] = (area > 0) - (area < 0);
+            const int32_t bb[4] = {
+                a->X < b->X ? (a->X < c->X ? a->X : c->X) : (b->X < c->X ? b->X : c->X),
+                a->X > b->X ? (a->X > c->X ? a->X : c->X) : (b->X > c->X ? b->X : c->X),
+                a->Y < b->Y ? (a->Y < c->Y ? a->Y : c->Y) : (b->Y < c->Y ? b->Y : c->Y),
+                a->Y > b->Y ? (a->Y > c->Y ? a->Y : c->Y) : (b->Y > c->Y ? b->Y : c->Y),
+            };
+            tile_px_box(rc, bb, x0, y0, w, h, &box[k][0], &box[k][1], &box[k][2], &box[k][3]);
+        }
+        if (unclipped && o2d[0] != 0 && o2d[0] == o2d[1] && box[0][0] <= box[0][1] && box[0][2] <= box[0][3] &&
+            box[1][0] <= box[1][1] && box[1][2] <= box[1][3])
+            return raster_face16(rc, ws, base, t >> 1, o2d[0], box, x0, y0, w);
+    }
+#endif
+    if (raster_tri(rc, ws, ref, x0, y0, w, h)) return CVR_ENOMEM;
+    return raster_tri(rc, ws, ref + 1, x0, y0, w, h);
+}
+
 static int raster_cap(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base, int x0, int y0, int w, int h)
 {
     int32_t bb[4];
@@ -570,8 +781,17 @@ int cvr_tile_buckets(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int tile, int x0,
     ws->nent = 0;
     for (int b = 0; b < rc->nbj; b++) {
         const cvr_binjob_t *bj = &rc->bj[b];
-        for (uint32_t r = bj->tri_start[tile]; r < bj->tri_start[tile + 1]; r++)
-            if (raster_tri(rc, ws, bj->tri[r], x0, y0, w, h)) return CVR_ENOMEM;
+        /* a face's two triangles are neighbours in the list (bin_face) */
+        const uint32_t end = bj->tri_start[tile + 1];
+        for (uint32_t r = bj->tri_start[tile]; r < end; r++) {
+            const uint64_t ref = bj->tri[r];
+            if (!(ref & 1) && r + 1 < end && bj->tri[r + 1] == ref + 1) {
+                if (raster_pair(rc, ws, ref, x0, y0, w, h)) return CVR_ENOMEM;
+                r++;
+            } else if (raster_tri(rc, ws, ref, x0, y0, w, h)) {
+                return CVR_ENOMEM;
+            }
+        }
         if (bj->cap_start)
             for (uint32_t r = bj->cap_start[tile]; r < bj->cap_start[tile + 1]; r++)
                 if (raster_cap(rc, ws, bj->cap[r], x0, y0, w, h)) return CVR_ENOMEM;
