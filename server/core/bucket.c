@@ -270,8 +270,8 @@ static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int lo
 #if RASTER16
 /* ---- sixteen pixels at once (AVX-512) -----------------------------------
  * The lanes cover a block of the triangle's pixel box: 16 columns of one
- * row, 8 of two rows or 4 of four rows, whichever takes the fewest blocks
- * (most front triangles are a few pixels across).  Each lane does exactly
+ * row, 8 of two rows, 4 of four, 2 of eight or 1 of 16, whichever takes
+ * the fewest blocks (most front triangles are a few pixels across).  Each lane does exactly
  * the float arithmetic of cvr_edge_eval and cvr_interp (the same
  * operations in the same order, -ffp-contract=off), with the exact int64
  * sign where the float is unsure, so every decision, depth and scalar is
@@ -282,9 +282,9 @@ static int raster_tri16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_pver
                         int64_t base, int t, int xa, int xb, int ya, int yb, int x0, int y0, int w)
 {
     const int bw = xb - xa + 1, bh = yb - ya + 1;
-    /* lane layout: 2^lw columns by 16 >> lw rows */
+    /* lane layout: 2^lw columns by 16 >> lw rows (16x1 to 1x16) */
     int lw = 4, best = ((bw + 15) >> 4) * bh;
-    for (int l = 3; l >= 2; l--) {
+    for (int l = 3; l >= 0; l--) {
         const int rows = 16 >> l, n = ((bw + (1 << l) - 1) >> l) * ((bh + rows - 1) / rows);
         if (n < best) best = n, lw = l;
     }
@@ -430,7 +430,7 @@ static int raster_face16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base,
     const int bw = xb - xa + 1, bh = yb - ya + 1;
     /* lane layout: 2^lw columns by 16 >> lw rows (as raster_tri16) */
     int lw = 4, best = ((bw + 15) >> 4) * bh;
-    for (int l = 3; l >= 2; l--) {
+    for (int l = 3; l >= 0; l--) {
         const int rows = 16 >> l, n = ((bw + (1 << l) - 1) >> l) * ((bh + rows - 1) / rows);
         if (n < best) best = n, lw = l;
     }
