@@ -1973,8 +1973,8 @@ static inline __attribute__((always_inline)) void starts_chunk(tile_ctx_t *tc, c
 
 /* The next (up to) NS rays of the tile from pixel *next on, into S (S->n
  * of them; 0: none left); *next moves past the last one. */
-static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *S, int *next, int x0, int y0,
-                         int tw, int npix, int shade)
+static __attribute__((noinline)) void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *S,
+                                                   int *next, int x0, int y0, int tw, int npix, int shade)
 {
     const uint32_t *ps = tc->ws->pix_start;
     const __m512i iota = _mm512_load_si512(IOTA32);
@@ -2002,8 +2002,10 @@ static void lanes_starts(tile_ctx_t *tc, const lane_consts_t *K, lane_starts_t *
 
 /* The lanes in R take the tile's next rays (the lanes' fields as lane_fill
  * would set them); lanes left without one leave *act. */
-static void lanes_start(tile_ctx_t *tc, const lane_consts_t *K, lanes_t *L, lane_starts_t *S, __mmask16 R,
-                        __mmask16 *act, int *next, int x0, int y0, int tw, int npix, int shade, int runs)
+static inline __attribute__((always_inline)) void lanes_start(tile_ctx_t *tc, const lane_consts_t *K, lanes_t *L,
+                                                               lane_starts_t *S, __mmask16 R, __mmask16 *act,
+                                                               int *next, int x0, int y0, int tw, int npix, int shade,
+                                                               int runs)
 {
     while (R) {
         if (S->used == S->n) {
