@@ -376,21 +376,6 @@ int cvr_preint_build(cvr_preint_t *pi, const double *bp, int nbp, cvr_pi_eval_fn
     pi->start[0] = -INFINITY;
     for (int i = 1; i < n; i++) pi->start[i] = pi->piece[i].s0;
     pi->start[n] = INFINITY;
-    /* cumulative optical depth (per world unit) from lo, of the float values
-     * the evaluation uses; opaque pieces are counted instead */
-    double cum = 0;
-    int nop = 0;
-    pi->piece[0].cum = 0, pi->piece[0].nopaque = 0;
-    for (int i = 1; i < n; i++) {
-        cvr_pi_piece_t *p = &pi->piece[i], *q = &pi->piece[i - 1];
-        if (i > 1) {
-            if (!(q->v0[3] < INFINITY)) nop++;
-            else cum += 0.5 * ((double)p->s0 - q->s0) * (2.0 * q->v0[3] + ((double)p->s0 - q->s0) * q->dv[3]);
-        }
-        p->cum = cum, p->nopaque = nop;
-    }
-    if (!(pi->piece[0].v0[3] < INFINITY)) /* below lo opaque: everything above is behind it */
-        for (int i = 1; i < n; i++) pi->piece[i].nopaque++;
     pi->minv = pi->hi > pi->lo ? (float)(CVR_PI_INDEX / ((double)pi->hi - pi->lo)) : 0.0f;
     int i = 0;
     for (int m = 0; m < CVR_PI_INDEX; m++) {

@@ -54,11 +54,9 @@
 /* One piece: at scalar s in it, (r, g, b, sigma) = v0 + (s - s0) dv.  An
  * opaque piece has sigma = +inf and dv = 0. */
 typedef struct cvr_pi_piece {
-    float  v0[4] __attribute__((aligned(16)));
-    float  dv[4];
-    float  s0;
-    int32_t nopaque;      /* opaque pieces before this one */
-    double cum;           /* int_lo^s0 sigma ds (per world unit; < 0 below lo) */
+    float v0[4] __attribute__((aligned(16)));
+    float dv[4];
+    float s0;
 } cvr_pi_piece_t;
 
 /* The compiled segment integrator.  Piece 0 is s < lo and piece n-1 is s >=
@@ -243,26 +241,35 @@ static inline float cvr_pi_segment(const cvr_preint_t *pi, const float *qt, floa
     return T;
 }
 
-/* Optical depth of the segment s_f -> s_b (pieces i_f, i_b: cvr_pi_find),
- * world length d, as cvr_pi_segment integrates it (up to rounding): from
- * the cumulative integral across pieces; +inf if it reaches an opaque
+/* Optical depth of the segment s_f -> s_b, world length d, as
+ * cvr_pi_segment integrates it: within one piece 0.5 (sigma_f + sigma_b) d;
+ * across pieces the sum, front to back, of each part's 0.5 (a + b) (the
+ * exponent of its transmittance, at cvr_pi_segment's lengths and sigmas;
+ * the 16-lane walk sums the same terms); +inf if it reaches an opaque
  * piece. */
-static inline float cvr_pi_tau_at(const cvr_preint_t *pi, int i_f, int i_b, float s_f, float s_b, float d)
+static inline float cvr_pi_sigma(const cvr_pi_piece_t *p, float s)   /* lane 3 of cvr_pi_at */
 {
-    const cvr_pi_piece_t *pf = &pi->piece[i_f], *pb = &pi->piece[i_b];
-    const __m128 vf = cvr_pi_at(pf, s_f), vb = cvr_pi_at(pb, s_b);
-    const float sf = _mm_cvtss_f32(_mm_shuffle_ps(vf, vf, 0xff)), sb = _mm_cvtss_f32(_mm_shuffle_ps(vb, vb, 0xff));
-    if (CVR_LIKELY(i_f == i_b)) return 0.5f * (sf + sb) * d;   /* inf for an opaque piece */
-    if (pf->nopaque != pb->nopaque || !(sf < INFINITY) || !(sb < INFINITY)) return INFINITY;
-    /* Sigma(s) = cum + (s - s0) (sigma(s0) + sigma(s)) / 2 (sigma linear in the piece) */
-    const double Sf = pf->cum + 0.5 * ((double)s_f - pf->s0) * ((double)pf->v0[3] + sf);
-    const double Sb = pb->cum + 0.5 * ((double)s_b - pb->s0) * ((double)pb->v0[3] + sb);
-    return (float)((double)d * fabs(Sb - Sf) / fabs((double)s_b - (double)s_f));
+    return __builtin_fmaf(s - p->s0, p->dv[3], p->v0[3]);
 }
 
 static inline float cvr_pi_tau(const cvr_preint_t *pi, float s_f, float s_b, float d)
 {
-    return cvr_pi_tau_at(pi, cvr_pi_find(pi, s_f), cvr_pi_find(pi, s_b), s_f, s_b, d);
+    const int i_f = cvr_pi_find(pi, s_f), i_b = cvr_pi_find(pi, s_b);
+    if (CVR_LIKELY(i_f == i_b)) {   /* inf for an opaque piece */
+        const cvr_pi_piece_t *p = &pi->piece[i_f];
+        return 0.5f * (cvr_pi_sigma(p, s_f) + cvr_pi_sigma(p, s_b)) * d;
+    }
+    const float k = d / __builtin_fabsf(s_b - s_f);
+    const int step = i_b > i_f ? 1 : -1;
+    float tau = 0.0f, u = s_f;
+    for (int i = i_f;; i += step) {
+        const cvr_pi_piece_t *p = &pi->piece[i];
+        const float v = i == i_b ? s_b : step > 0 ? pi->start[i + 1] : pi->start[i], L = k * __builtin_fabsf(v - u);
+        const float sf = cvr_pi_sigma(p, u), sb = cvr_pi_sigma(p, v);
+        tau += sf < INFINITY ? 0.5f * (sf * L + sb * L) : INFINITY;
+        if (i == i_b) return tau;
+        u = v;
+    }
 }
 
 #endif

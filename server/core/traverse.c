@@ -995,9 +995,8 @@ static void lane_next(tile_ctx_t *tc, lanes_t *L, int l, int alive, __mmask16 *a
 }
 
 /* Fields of a transfer-function piece: s0, v0 (r g b sigma), dv (r g b
- * sigma), its first scalar and the next piece's, its count of opaque
- * pieces before it (as an int). */
-enum { PF_S0, PF_V0, PF_DV = PF_V0 + 4, PF_ST = PF_DV + 4, PF_ST1, PF_NOPQ, PF_N };
+ * sigma), its first scalar and the next piece's. */
+enum { PF_S0, PF_V0, PF_DV = PF_V0 + 4, PF_ST = PF_DV + 4, PF_ST1, PF_N };
 
 /* Per-tile constants of the vector step. */
 typedef struct lane_consts {
@@ -1017,7 +1016,6 @@ typedef struct lane_consts {
      * by gathers from the pieces themselves. */
     int     npieces, small;   /* small: 1 up to 32 pieces, 2 up to 64, else 0 */
     float   pt[PF_N][64] __attribute__((aligned(64)));
-    double  cum[32] __attribute__((aligned(64)));   /* pieces' cum, up to 32 pieces */
 } lane_consts_t;
 
 /* Whether cvr_powf16 gives this libm's powf bits (it is glibc's algorithm;
@@ -1087,8 +1085,6 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
             for (int c = 0; c < 4; c++) K->pt[PF_V0 + c][i] = pc->v0[c], K->pt[PF_DV + c][i] = pc->dv[c];
             K->pt[PF_ST][i] = i < pi->n ? pi->start[i] : INFINITY;
             K->pt[PF_ST1][i] = i < pi->n ? pi->start[i + 1] : INFINITY;
-            memcpy(&K->pt[PF_NOPQ][i], &pc->nopaque, sizeof(int32_t));
-            if (i < 32) K->cum[i] = pc->cum;
         }
 }
 
@@ -1115,23 +1111,11 @@ static inline __attribute__((always_inline)) __m512 pf_get(const lane_consts_t *
     if (f == PF_ST || f == PF_ST1)
         return _mm512_mask_i32gather_ps(_mm512_setzero_ps(), m, f == PF_ST1 ? _mm512_add_epi32(idx, _mm512_set1_epi32(1)) : idx,
                                         pi->start, 4);
-    /* a piece is 12 dwords: v0 0..3, dv 4..7, s0 8, nopaque 9 */
-    static const int off[PF_N] = { 8, 0, 1, 2, 3, 4, 5, 6, 7, 0, 0, 9 };
+    /* a piece is 12 dwords: v0 0..3, dv 4..7, s0 8 */
+    _Static_assert(sizeof(cvr_pi_piece_t) == 48, "pf_get's piece stride");
+    static const int off[PF_N] = { 8, 0, 1, 2, 3, 4, 5, 6, 7, 0, 0 };
     const __m512i di = _mm512_add_epi32(_mm512_mullo_epi32(idx, _mm512_set1_epi32(12)), _mm512_set1_epi32(off[f]));
     return _mm512_mask_i32gather_ps(_mm512_setzero_ps(), m, di, (const float *)pi->piece, 4);
-}
-
-/* The cumulative integrals (cvr_pi_piece_t.cum) of pieces idx, 8 lanes. */
-static inline __attribute__((always_inline)) __m512d cum_get(const lane_consts_t *K, const cvr_preint_t *pi,
-                                                             __m512i idx, __mmask8 m)
-{
-    if (CVR_LIKELY(K->small == 1)) {
-        const __m512d lo = _mm512_permutex2var_pd(_mm512_load_pd(K->cum), idx, _mm512_load_pd(K->cum + 8));
-        const __m512d hi = _mm512_permutex2var_pd(_mm512_load_pd(K->cum + 16), idx, _mm512_load_pd(K->cum + 24));
-        return _mm512_mask_blend_pd(_mm512_test_epi64_mask(idx, _mm512_set1_epi64(16)), lo, hi);
-    }
-    const __m512i six = _mm512_set1_epi64(6);   /* a piece is 6 doubles */
-    return _mm512_mask_i64gather_pd(_mm512_setzero_pd(), m, _mm512_mullo_epi64(idx, six), &pi->piece[0].cum, 8);
 }
 
 /* cvr_pi_find for the lanes in m (the others 0). */
@@ -1242,12 +1226,13 @@ static inline __attribute__((always_inline)) __m512 q16(const float *qt, __m512 
 }
 
 /* cvr_pi_piece_eval of pieces idx between scalars uf and ub, length len
- * (lanes in m): colour c[3], transmittance (returned), and the sigmas at
- * both ends. */
+ * (lanes in m): colour c[3], transmittance (returned), the sigmas at both
+ * ends, and the optical depth 0.5 (a + b) (+inf if opaque) as cvr_pi_tau
+ * sums it across pieces. */
 static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t *K, const cvr_preint_t *pi,
                                                             const float *qt, __m512i idx, __m512 uf, __m512 ub,
                                                             __m512 len, __mmask16 m, __m512 c[3], __m512 *sf,
-                                                            __m512 *sb)
+                                                            __m512 *sb, __m512 *h)
 {
     const __m512 s0 = pf_get(K, pi, PF_S0, idx, m), df = _mm512_sub_ps(uf, s0), db = _mm512_sub_ps(ub, s0);
     __m512 vf[4], vb[4];
@@ -1258,7 +1243,8 @@ static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t 
     *sf = vf[3], *sb = vb[3];
     const __mmask16 opq = m & ~_mm512_cmp_ps_mask(vf[3], _mm512_set1_ps(INFINITY), _CMP_LT_OQ);
     const __m512 a = _mm512_mul_ps(vf[3], len), b = _mm512_mul_ps(vb[3], len);
-    const __m512 T = exp_neg16(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(a, b)));
+    const __m512 ht = _mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(a, b)), T = exp_neg16(ht);
+    *h = _mm512_mask_blend_ps(opq, ht, _mm512_set1_ps(INFINITY));
     const __m512 q = q16(qt, a, b, m & ~opq), omt = _mm512_sub_ps(_mm512_set1_ps(1.0f), T);
     for (int k = 0; k < 3; k++)   /* opaque: the colour where the ray meets it */
         c[k] = _mm512_mask_blend_ps(opq, _mm512_fmadd_ps(_mm512_sub_ps(vf[k], vb[k]), q, _mm512_mul_ps(vb[k], omt)), vf[k]);
@@ -1270,9 +1256,9 @@ static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t 
  * (multi) what the rest of cvr_pi_segment's loop needs. */
 typedef struct seg16 {
     __m512    T, C[3], tau;
-    __m512i   i_f, i_b;                /* pieces of the front and back scalars */
-    __m512    s_f, s_b, d, k, v, sf;   /* scalars, length, length per scalar, first boundary, front sigma */
-    __mmask16 multi, up;               /* up: the scalar rises */
+    __m512i   i_f, i_b;     /* pieces of the front and back scalars */
+    __m512    s_b, k, v;    /* back scalar, length per scalar, first boundary */
+    __mmask16 multi, up;    /* up: the scalar rises */
 } seg16_t;
 
 /* cvr_pi_segment and cvr_pi_tau of the lanes in m, the first piece: front
@@ -1284,7 +1270,7 @@ static inline __attribute__((always_inline)) void segment16(const lane_consts_t 
                                                             __m512 s_b, __m512 d, __mmask16 m, seg16_t *Q)
 {
     const __mmask16 one = m & _mm512_cmpeq_epi32_mask(i_f, i_b), multi = m & ~one;
-    __m512 sf, sb;
+    __m512 sf, sb, h;
     /* one piece (the common case); for the others this is their first piece */
     /* (without a branch: whether a group has such lanes is hard to predict) */
     const __mmask16 up = _mm512_cmpgt_epi32_mask(i_b, i_f);
@@ -1292,23 +1278,25 @@ static inline __attribute__((always_inline)) void segment16(const lane_consts_t 
     __m512 v = _mm512_mask_blend_ps(multi & up, s_b, pf_get(K, pi, PF_ST1, i_f, multi & up));
     v = _mm512_mask_blend_ps(multi & ~up, v, pf_get(K, pi, PF_ST, i_f, multi & ~up));
     const __m512 L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
-    Q->T = piece16(K, pi, qt, i_f, s_f, v, L0, m, Q->C, &sf, &sb);
-    /* optical depth: one piece, 0.5 (sigma_f + sigma_b) d */
-    Q->tau = _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(sf, sb)), d);
+    Q->T = piece16(K, pi, qt, i_f, s_f, v, L0, m, Q->C, &sf, &sb, &h);
+    /* optical depth (cvr_pi_tau): one piece, 0.5 (sigma_f + sigma_b) d;
+     * across pieces, the first part's, the others' added by segment16_rest */
+    Q->tau = _mm512_mask_blend_ps(multi, _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(sf, sb)), d), h);
     Q->multi = multi;
     if (CVR_LIKELY(!multi)) return;
-    Q->i_f = i_f, Q->i_b = i_b, Q->s_f = s_f, Q->s_b = s_b, Q->d = d, Q->k = k, Q->v = v, Q->sf = sf, Q->up = up;
+    Q->i_f = i_f, Q->i_b = i_b, Q->s_b = s_b, Q->k = k, Q->v = v, Q->up = up;
 }
 
 /* The lanes of Q->multi: the pieces after the first, front to back
- * (cvr_pi_segment's loop), and the optical depth across pieces. */
+ * (cvr_pi_segment's loop), their optical depths added to Q->tau as
+ * cvr_pi_tau adds them. */
 static inline __attribute__((always_inline)) void segment16_rest(const lane_consts_t *K, const cvr_preint_t *pi,
                                                                  const float *qt, seg16_t *Q)
 {
     const __mmask16 multi = Q->multi, up = Q->up;
     const __m512i i_f = Q->i_f, i_b = Q->i_b;
-    const __m512 s_f = Q->s_f, s_b = Q->s_b, d = Q->d, k = Q->k, sf = Q->sf;
-    __m512 T = Q->T, *C = Q->C;
+    const __m512 s_b = Q->s_b, k = Q->k;
+    __m512 T = Q->T, *C = Q->C, tau = Q->tau;
     const __m512i step = _mm512_mask_blend_epi32(up, _mm512_set1_epi32(-1), _mm512_set1_epi32(1));
     /* pieces after the first, per lane; the loop runs for the most.  Where
      * cvr_pi_segment stops at T = 0 (an opaque piece) the lane goes on
@@ -1322,47 +1310,18 @@ static inline __attribute__((always_inline)) void segment16_rest(const lane_cons
         const __mmask16 go = multi & _mm512_cmpge_epi32_mask(cnt, _mm512_set1_epi32(it));
         i = _mm512_mask_add_epi32(i, go, i, step);
         const __mmask16 last = go & _mm512_cmpeq_epi32_mask(i, i_b);
-        __m512 vv = _mm512_mask_blend_ps(up, pf_get(K, pi, PF_ST, i, go & ~up), pf_get(K, pi, PF_ST1, i, go & up));
-        vv = _mm512_mask_blend_ps(last, vv, s_b);
+        __m512 vv = s_b;
+        if (it < n)   /* (the last iteration has only last pieces) */
+            vv = _mm512_mask_blend_ps(last, _mm512_mask_blend_ps(up, pf_get(K, pi, PF_ST, i, go & ~up), pf_get(K, pi, PF_ST1, i, go & up)), s_b);
         const __m512 Lp = _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(vv, u)));
-        __m512 c[3], a0, a1;
-        const __m512 t = piece16(K, pi, qt, i, u, vv, Lp, go, c, &a0, &a1);
+        __m512 c[3], a0, a1, h;
+        const __m512 t = piece16(K, pi, qt, i, u, vv, Lp, go, c, &a0, &a1, &h);
         for (int q = 0; q < 3; q++) C[q] = _mm512_mask_add_ps(C[q], go, C[q], _mm512_mul_ps(T, c[q]));
         T = _mm512_mask_mul_ps(T, go, T, t);
+        tau = _mm512_mask_add_ps(tau, go, tau, h);
         u = _mm512_mask_mov_ps(u, go & ~last, vv);
     }
-    Q->T = T;
-    /* optical depth across pieces (cvr_pi_tau_at): the cumulative integral,
-     * in double; +inf through an opaque piece */
-    const __m512 sbb = _mm512_fmadd_ps(_mm512_sub_ps(s_b, pf_get(K, pi, PF_S0, i_b, multi)),
-                                       pf_get(K, pi, PF_DV + 3, i_b, multi), pf_get(K, pi, PF_V0 + 3, i_b, multi));
-    const __m512 inf = _mm512_set1_ps(INFINITY);
-    const __mmask16 opq = multi & (_mm512_cmpneq_epi32_mask(_mm512_castps_si512(pf_get(K, pi, PF_NOPQ, i_f, multi)),
-                                                            _mm512_castps_si512(pf_get(K, pi, PF_NOPQ, i_b, multi))) |
-                                   ~_mm512_cmp_ps_mask(sf, inf, _CMP_LT_OQ) | ~_mm512_cmp_ps_mask(sbb, inf, _CMP_LT_OQ));
-    const __m512 s0f = pf_get(K, pi, PF_S0, i_f, multi), s0b = pf_get(K, pi, PF_S0, i_b, multi);
-    const __m512 v0f = pf_get(K, pi, PF_V0 + 3, i_f, multi), v0b = pf_get(K, pi, PF_V0 + 3, i_b, multi);
-    __m512 tm = _mm512_setzero_ps();
-    for (int h = 0; h < 2; h++) {
-        const __mmask8 mh = (__mmask8)(multi >> (8 * h));
-        if (!mh) continue;
-#define LO8(x) (h ? _mm512_extractf32x8_ps(x, 1) : _mm512_castps512_ps256(x))
-        const __m256i ifh = h ? _mm512_extracti64x4_epi64(i_f, 1) : _mm512_castsi512_si256(i_f);
-        const __m256i ibh = h ? _mm512_extracti64x4_epi64(i_b, 1) : _mm512_castsi512_si256(i_b);
-        const __m512d cf = cum_get(K, pi, _mm512_cvtepi32_epi64(ifh), mh);
-        const __m512d cb = cum_get(K, pi, _mm512_cvtepi32_epi64(ibh), mh);
-        const __m512d hf = _mm512_set1_pd(0.5);
-        const __m512d Sf = _mm512_add_pd(cf, _mm512_mul_pd(_mm512_mul_pd(hf, _mm512_sub_pd(_mm512_cvtps_pd(LO8(s_f)), _mm512_cvtps_pd(LO8(s0f)))),
-                                                          _mm512_add_pd(_mm512_cvtps_pd(LO8(v0f)), _mm512_cvtps_pd(LO8(sf)))));
-        const __m512d Sb = _mm512_add_pd(cb, _mm512_mul_pd(_mm512_mul_pd(hf, _mm512_sub_pd(_mm512_cvtps_pd(LO8(s_b)), _mm512_cvtps_pd(LO8(s0b)))),
-                                                          _mm512_add_pd(_mm512_cvtps_pd(LO8(v0b)), _mm512_cvtps_pd(LO8(sbb)))));
-        const __m512d r = _mm512_div_pd(_mm512_mul_pd(_mm512_cvtps_pd(LO8(d)), _mm512_abs_pd(_mm512_sub_pd(Sb, Sf))),
-                                        _mm512_abs_pd(_mm512_sub_pd(_mm512_cvtps_pd(LO8(s_b)), _mm512_cvtps_pd(LO8(s_f)))));
-#undef LO8
-        const __m256 rf = _mm512_cvtpd_ps(r);
-        tm = h ? _mm512_insertf32x8(tm, rf, 1) : _mm512_insertf32x8(tm, rf, 0);
-    }
-    Q->tau = _mm512_mask_blend_ps(multi, Q->tau, _mm512_mask_blend_ps(opq, tm, inf));
+    Q->T = T, Q->tau = tau;
 }
 
 /* Both groups' lanes that cross pieces, finished together when they fit in
@@ -1386,7 +1345,7 @@ static inline __attribute__((always_inline)) void segment16_rest2(const lane_con
     seg16_t J;
     J.T = JOIN_PS(T), J.C[0] = JOIN_PS(C[0]), J.C[1] = JOIN_PS(C[1]), J.C[2] = JOIN_PS(C[2]), J.tau = JOIN_PS(tau);
     J.i_f = JOIN_EPI(i_f), J.i_b = JOIN_EPI(i_b);
-    J.s_f = JOIN_PS(s_f), J.s_b = JOIN_PS(s_b), J.d = JOIN_PS(d), J.k = JOIN_PS(k), J.v = JOIN_PS(v), J.sf = JOIN_PS(sf);
+    J.s_b = JOIN_PS(s_b), J.k = JOIN_PS(k), J.v = JOIN_PS(v);
 #undef JOIN_PS
 #undef JOIN_EPI
     J.multi = (__mmask16)((1u << (na + nb)) - 1);

@@ -14,7 +14,10 @@
  *     walk against the scalar walk); with the eye inside and beside the
  *     grid (near-plane clipping) too;
  *   - LOX Post's seam faces (jmin, jmax) are shared, so no wall; split into
- *     blocks, with the post as a wall, it renders as the one block does.
+ *     blocks, with the post as a wall, it renders as the one block does;
+ *   - early termination on a thick default transfer function: the 16-lane
+ *     and the scalar walk stop every ray in the same cell (the same cells
+ *     visited, the same bytes; their optical depths across pieces agree).
  */
 #include "blocks.h"
 #include "plot3d.h"
@@ -426,6 +429,75 @@ static void eye_paths(const char *name, const cvr_grid_t *g, const char *field_n
     free(tf);
 }
 
+/* Early termination where most rays stop inside the grid: the default
+ * transfer function with a unit distance of 1/400 of the bounding box's
+ * diagonal, early_termination 0.99.  A ray stops at the segment where its
+ * optical depth (the walk's sum of cvr_pi_tau, across pieces the sum of the
+ * parts') reaches -ln(0.01): the 16-lane and the scalar walk must stop each
+ * ray at the same segment, so visit as many cells, and give the same bytes. */
+static void stop_paths(const char *name, const cvr_grid_t *g, const char *field_name)
+{
+    const int field = cvr_grid_find_field(g, field_name);
+    TU_CHECK(field >= 0, "%s: no field %s", name, field_name);
+    if (field < 0) return;
+    const float *b = g->bounds;
+    const double diag = sqrt(((double)b[1] - b[0]) * (b[1] - b[0]) + ((double)b[3] - b[2]) * (b[3] - b[2]) +
+                             ((double)b[5] - b[4]) * (b[5] - b[4]));
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    cvr_tf_init(tf);
+    tf->unit_distance = diag / 400;
+    cvr_err_t err;
+    if (cvr_tf_compile(tf, g->fields[field].range, &err)) {
+        TU_CHECK(0, "%s: compile: %s", name, err.msg);
+        free(tf);
+        return;
+    }
+    const int W = 120, H = 100;
+    int differ = 0, renders = 0;
+    uint64_t cells_all = 0, cells_stop = 0;
+    for (int v = 0; v < 4; v++) {
+        cvr_camera_t cam;
+        default_cam(g, 40.0 + 90.0 * v, v & 1 ? -30 : 25, 1.0, W, H, &cam);
+        cvr_render_opts_t o;
+        cvr_render_opts_init(&o);
+        o.width = W, o.height = H, o.camera = cam, o.tf = tf, o.field = field, o.keep_float = 1;
+        cvr_image_t im[3];
+        cvr_render_stats_t st[3];
+        /* 16-lane, scalar (early termination 0.99); 16-lane without it */
+        const struct { cvr_pool_t *p; int tile, scalar; double et; } alt[3] = {
+            { pool2, 32, 0, 0.99 }, { pool1, 19, 1, 0.99 }, { pool2, 32, 0, 1.0 } };
+        int ok = 1;
+        for (int k = 0; k < 3; k++) {
+            o.tile_size = alt[k].tile, o.scalar = alt[k].scalar, o.early_termination = alt[k].et;
+            if (cvr_render(alt[k].p, g, &o, &im[k], &st[k], &err)) {
+                TU_CHECK(0, "%s view %d: render: %s", name, v, err.msg);
+                for (int j = 0; j < k; j++) cvr_image_free(&im[j]);
+                ok = 0;
+                break;
+            }
+        }
+        if (!ok) continue;
+        renders++;
+        const size_t n = (size_t)W * H * 4;
+        if (st[0].cells_visited != st[1].cells_visited || memcmp(im[0].rgba8, im[1].rgba8, n) ||
+            memcmp(im[0].rgbaf, im[1].rgbaf, n * sizeof(float))) {
+            differ++;
+            fprintf(stderr, "  %s view %d: the 16-lane walk visits %llu cells, the scalar walk %llu%s\n", name, v,
+                    (unsigned long long)st[0].cells_visited, (unsigned long long)st[1].cells_visited,
+                    memcmp(im[0].rgbaf, im[1].rgbaf, n * sizeof(float)) ? ", the images differ" : "");
+        }
+        cells_stop += st[0].cells_visited, cells_all += st[2].cells_visited;
+        for (int k = 0; k < 3; k++) cvr_image_free(&im[k]);
+    }
+    printf("  stop   %-10s %d views: %llu cells with early termination, %llu without; 16-lane and scalar "
+           "walks agree: %s\n", name, renders, (unsigned long long)cells_stop, (unsigned long long)cells_all,
+           differ ? "NO" : "yes");
+    TU_CHECK(renders == 4 && differ == 0, "%s: %d of %d early-termination renders differ", name, differ, renders);
+    TU_CHECK(cells_stop * 10 < cells_all * 7, "%s: early termination stops too few rays (%llu of %llu cells)", name,
+             (unsigned long long)cells_stop, (unsigned long long)cells_all);
+    free(tf);
+}
+
 int main(void)
 {
     const char *dir = tu_data_dir();
@@ -463,6 +535,10 @@ int main(void)
     eye_paths("loxpost", lox, "velocity_magnitude");
     eye_paths("combustor", comb, "density");
     eye_paths("delta", delta, "scalar");
+    printf("early termination, the 16-lane and the scalar walk:\n");
+    stop_paths("bluntfin", bf, "density");
+    stop_paths("loxpost", lox, "velocity_magnitude");
+    stop_paths("combustor", comb, "density");
     cvr_grid_destroy(bf);
     cvr_grid_destroy(lox);
     cvr_grid_destroy(comb);
