@@ -1275,8 +1275,9 @@ static inline __attribute__((always_inline)) void segment16(const lane_consts_t 
     /* (without a branch: whether a group has such lanes is hard to predict) */
     const __mmask16 up = _mm512_cmpgt_epi32_mask(i_b, i_f);
     const __m512 k = _mm512_div_ps(d, _mm512_abs_ps(_mm512_sub_ps(s_b, s_f)));
-    __m512 v = _mm512_mask_blend_ps(multi & up, s_b, pf_get(K, pi, PF_ST1, i_f, multi & up));
-    v = _mm512_mask_blend_ps(multi & ~up, v, pf_get(K, pi, PF_ST, i_f, multi & ~up));
+    /* the first boundary: start[i_f + 1] rising, start[i_f] falling (one lookup) */
+    const __m512i ib1 = _mm512_mask_add_epi32(i_f, up, i_f, _mm512_set1_epi32(1));
+    const __m512 v = _mm512_mask_blend_ps(multi, s_b, pf_get(K, pi, PF_ST, ib1, multi));
     const __m512 L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
     Q->T = piece16(K, pi, qt, i_f, s_f, v, L0, m, Q->C, &sf, &sb, &h);
     /* optical depth (cvr_pi_tau): one piece, 0.5 (sigma_f + sigma_b) d;
@@ -1325,9 +1326,11 @@ static inline __attribute__((always_inline)) void segment16_rest(const lane_cons
 }
 
 /* Both groups' lanes that cross pieces, finished together when they fit in
- * one vector (compressed into it, the results expanded back), else each
- * group's on its own: the rest of the integral is the costly part, and one
- * lane in six of a group needs it (Blunt Fin; two in five on LOX Post). */
+ * one vector, else each group's on its own: the rest of the integral is the
+ * costly part, and one lane in six of a group needs it (Blunt Fin; two in
+ * five on LOX Post).  Joined by one two-source permute a field (its lanes'
+ * places from compressed lane numbers, computed once), split back by one
+ * masked permute a field and group (compress and expand a field: 3 and 2). */
 static inline __attribute__((always_inline)) void segment16_rest2(const lane_consts_t *K, const cvr_preint_t *pi,
                                                                   const float *qt, seg16_t *A, seg16_t *B)
 {
@@ -1338,10 +1341,13 @@ static inline __attribute__((always_inline)) void segment16_rest2(const lane_con
         if (nb) segment16_rest(K, pi, qt, B);
         return;
     }
-    /* lanes 0..na-1 from A, na..na+nb-1 from B */
+    /* J's lanes 0..na-1 from A, na..na+nb-1 from B: their lane numbers in
+     * (A, B) as one 32-lane source (those beyond, A's lane 0: not in J.multi) */
+    const __m512i iota = _mm512_load_si512(IOTA32), hb_lanes = _mm512_add_epi32(iota, _mm512_set1_epi32(NL));
     const __mmask16 hb = (__mmask16)(((1u << (na + nb)) - 1) & ~((1u << na) - 1));
-#define JOIN_PS(x) _mm512_mask_expand_ps(_mm512_maskz_compress_ps(ma, A->x), hb, _mm512_maskz_compress_ps(mb, B->x))
-#define JOIN_EPI(x) _mm512_mask_expand_epi32(_mm512_maskz_compress_epi32(ma, A->x), hb, _mm512_maskz_compress_epi32(mb, B->x))
+    const __m512i src = _mm512_mask_expand_epi32(_mm512_maskz_compress_epi32(ma, iota), hb, _mm512_maskz_compress_epi32(mb, hb_lanes));
+#define JOIN_PS(x) _mm512_permutex2var_ps(A->x, src, B->x)
+#define JOIN_EPI(x) _mm512_permutex2var_epi32(A->x, src, B->x)
     seg16_t J;
     J.T = JOIN_PS(T), J.C[0] = JOIN_PS(C[0]), J.C[1] = JOIN_PS(C[1]), J.C[2] = JOIN_PS(C[2]), J.tau = JOIN_PS(tau);
     J.i_f = JOIN_EPI(i_f), J.i_b = JOIN_EPI(i_b);
@@ -1351,8 +1357,9 @@ static inline __attribute__((always_inline)) void segment16_rest2(const lane_con
     J.multi = (__mmask16)((1u << (na + nb)) - 1);
     J.up = (__mmask16)(_pext_u32(A->up, ma) | _pext_u32(B->up, mb) << na);
     segment16_rest(K, pi, qt, &J);
-#define SPLIT_PS(x) (A->x = _mm512_mask_expand_ps(A->x, ma, J.x), \
-                     B->x = _mm512_mask_expand_ps(B->x, mb, _mm512_maskz_compress_ps(hb, J.x)))
+    /* each group's lanes from their places in J */
+    const __m512i ja = _mm512_maskz_expand_epi32(ma, iota), jb = _mm512_maskz_expand_epi32(mb, _mm512_add_epi32(iota, _mm512_set1_epi32(na)));
+#define SPLIT_PS(x) (A->x = _mm512_mask_permutexvar_ps(A->x, ma, ja, J.x), B->x = _mm512_mask_permutexvar_ps(B->x, mb, jb, J.x))
     SPLIT_PS(T), SPLIT_PS(C[0]), SPLIT_PS(C[1]), SPLIT_PS(C[2]), SPLIT_PS(tau);
 #undef SPLIT_PS
 }
