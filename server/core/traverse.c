@@ -1373,22 +1373,15 @@ typedef struct lane_corners {
     __mmask16 F;
 } lane_corners_t;
 
-static const int32_t XY_IDX_V[2][NL] __attribute__((aligned(64))) = {
-    { 0, 2, 16, 18, 8, 10, 24, 26, 1, 3, 17, 19, 9, 11, 25, 27 },   /* X, Y of corner a of a pair, 8 lanes */
-    { 4, 6, 20, 22, 12, 14, 28, 30, 5, 7, 21, 23, 13, 15, 29, 31 },   /* the same of corner b */
-};
-static const int32_t XY_IDX_F[2][NL] __attribute__((aligned(64))) = {
-    { 0, 1, 2, 3, 16, 17, 18, 19, 4, 5, 6, 7, 20, 21, 22, 23 },       /* X of 16 lanes in lane order */
-    { 8, 9, 10, 11, 24, 25, 26, 27, 12, 13, 14, 15, 28, 29, 30, 31 }, /* Y */
-};
-
 /* Why loads and a transpose, not gathers: a gather costs about a cycle per
  * element; the 32 bytes of a corner pair (i, i+1) are one load per lane,
- * and 12 shuffles turn a pair's 16 loads into its 4 vectors of (X, Y), 12
- * more into those of (q, s), which the step then picks for its exit
- * triangle without gathering them again.  clip (rc->need_clip, a constant
- * at every call) also sends to the scalar step the lanes whose cell has a
- * corner behind the near plane (X == CVR_PV_INVALID): its clipped
+ * and a pair's 16 loads become its 8 vectors (X, Y, q, s of both corners)
+ * by 8 inserts, 8 128-bit shuffles and 16 in-lane unpacks (a 4x4 transpose
+ * of dwords in each 128-bit chunk: no index vectors, no register copies
+ * for destructive two-source permutes); the step picks the exit
+ * triangle's q and s from them without gathering them again.  clip
+ * (rc->need_clip, a constant at every call) also sends to the scalar step
+ * the lanes whose cell has a corner behind the near plane (X == CVR_PV_INVALID): its clipped
  * triangles are cell_exit's, and so are rays starting at a cap (entry -1,
  * o_in 0, z0 0), which lie only in such cells (the near plane cuts them).
  * Why the test even where the float error bound, grown by that corner's
@@ -1402,32 +1395,33 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
     C->F = act & (__mmask16)~s0;
     const cvr_pvert_t *pv = rc->pv;
     const int64_t poff[4] = { 0, rc->sj, rc->sk, rc->sk + rc->sj };   /* corners 0, 2, 4, 6 */
-    const __m512i va = _mm512_load_si512(XY_IDX_V[0]), vb = _mm512_load_si512(XY_IDX_V[1]);
-    const __m512i fx = _mm512_load_si512(XY_IDX_F[0]), fy = _mm512_load_si512(XY_IDX_F[1]);
+    /* the lanes' cells as byte offsets, once: a load is then one base +
+     * index address (the compiler takes them from the vector into
+     * registers; forced to be read back from memory they cost 2%) */
+    int64_t off[NL] __attribute__((aligned(64)));
+    _mm512_store_si512(off, _mm512_slli_epi64(_mm512_cvtepi32_epi64(_mm512_castsi512_si256(L->base.v)), 4));
+    _mm512_store_si512(off + 8, _mm512_slli_epi64(_mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(L->base.v, 1)), 4));
     for (int j = 0; j < 4; j++) {
-        __m512i U[4], V[4];
-        for (int m = 0; m < 4; m++) {
-            __m512i Z[2];
-            for (int h = 0; h < 2; h++) {
-                const int l = 2 * m + h;   /* lanes l and l + 8 */
-                const __m256i lo = _mm256_loadu_si256((const __m256i *)(pv + L->base.i[l] + poff[j]));
-                const __m256i hi = _mm256_loadu_si256((const __m256i *)(pv + L->base.i[l + 8] + poff[j]));
-                Z[h] = _mm512_inserti64x4(_mm512_castsi256_si512(lo), hi, 1);
-            }
-            U[m] = _mm512_unpacklo_epi64(Z[0], Z[1]);   /* the (X, Y) qwords of lanes l, l+1, l+8, l+9 */
-            V[m] = _mm512_unpackhi_epi64(Z[0], Z[1]);   /* their (q, s) */
+        const char *pj = (const char *)(pv + poff[j]);
+        /* A[r] (B[r]), 128-bit chunk k: (X, Y, q, s) of the pair's corner
+         * a (b) in lane 4k + r; from lanes r, r + 4 (E) and r + 8, r + 12 (G) */
+        __m512i A[4], B[4];
+        for (int r = 0; r < 4; r++) {
+#define PAIR(l) _mm256_loadu_si256((const __m256i *)(pj + off[l]))
+            const __m512i E = _mm512_inserti64x4(_mm512_castsi256_si512(PAIR(r)), PAIR(r + 4), 1);
+            const __m512i G = _mm512_inserti64x4(_mm512_castsi256_si512(PAIR(r + 8)), PAIR(r + 12), 1);
+#undef PAIR
+            A[r] = _mm512_shuffle_i64x2(E, G, _MM_SHUFFLE(2, 0, 2, 0));
+            B[r] = _mm512_shuffle_i64x2(E, G, _MM_SHUFFLE(3, 1, 3, 1));
         }
-        const __m512i a01 = _mm512_permutex2var_epi32(U[0], va, U[1]), a23 = _mm512_permutex2var_epi32(U[2], va, U[3]);
-        const __m512i b01 = _mm512_permutex2var_epi32(U[0], vb, U[1]), b23 = _mm512_permutex2var_epi32(U[2], vb, U[3]);
-        C->X[2 * j] = _mm512_permutex2var_epi32(a01, fx, a23), C->Y[2 * j] = _mm512_permutex2var_epi32(a01, fy, a23);
-        C->X[2 * j + 1] = _mm512_permutex2var_epi32(b01, fx, b23);
-        C->Y[2 * j + 1] = _mm512_permutex2var_epi32(b01, fy, b23);
-        const __m512i c01 = _mm512_permutex2var_epi32(V[0], va, V[1]), c23 = _mm512_permutex2var_epi32(V[2], va, V[3]);
-        const __m512i d01 = _mm512_permutex2var_epi32(V[0], vb, V[1]), d23 = _mm512_permutex2var_epi32(V[2], vb, V[3]);
-        C->Q[2 * j] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(c01, fx, c23));
-        C->S[2 * j] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(c01, fy, c23));
-        C->Q[2 * j + 1] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(d01, fx, d23));
-        C->S[2 * j + 1] = _mm512_castsi512_ps(_mm512_permutex2var_epi32(d01, fy, d23));
+        for (int c = 0; c < 2; c++) {   /* per chunk: 4 lanes x (X, Y, q, s) -> (X, Y, q, s) x 4 lanes */
+            const __m512i *W = c ? B : A;
+            const __m512i t0 = _mm512_unpacklo_epi32(W[0], W[1]), t1 = _mm512_unpackhi_epi32(W[0], W[1]);
+            const __m512i t2 = _mm512_unpacklo_epi32(W[2], W[3]), t3 = _mm512_unpackhi_epi32(W[2], W[3]);
+            C->X[2 * j + c] = _mm512_unpacklo_epi64(t0, t2), C->Y[2 * j + c] = _mm512_unpackhi_epi64(t0, t2);
+            C->Q[2 * j + c] = _mm512_castsi512_ps(_mm512_unpacklo_epi64(t1, t3));
+            C->S[2 * j + c] = _mm512_castsi512_ps(_mm512_unpackhi_epi64(t1, t3));
+        }
     }
     if (clip) {
         const __m512i inv = _mm512_set1_epi32(CVR_PV_INVALID);
