@@ -1378,10 +1378,10 @@ typedef struct lane_corners {
  * and a pair's 16 loads become its 8 vectors (X, Y, q, s of both corners)
  * by 8 inserts, 8 128-bit shuffles and 16 in-lane unpacks (a 4x4 transpose
  * of dwords in each 128-bit chunk: no index vectors, no register copies
- * for destructive two-source permutes); the step picks the exit
- * triangle's q and s from them without gathering them again.  clip
- * (rc->need_clip, a constant at every call) also sends to the scalar step
- * the lanes whose cell has a corner behind the near plane (X == CVR_PV_INVALID): its clipped
+ * for destructive two-source permutes); the step picks the exit triangle's
+ * q and s from them without gathering them again.  clip (rc->need_clip, a
+ * constant at every call) also sends to the scalar step the lanes whose
+ * cell has a corner behind the near plane (X == CVR_PV_INVALID): its clipped
  * triangles are cell_exit's, and so are rays starting at a cap (entry -1,
  * o_in 0, z0 0), which lie only in such cells (the near plane cuts them).
  * Why the test even where the float error bound, grown by that corner's
@@ -1401,6 +1401,9 @@ static inline __attribute__((always_inline)) void lanes_gather(const cvr_rctx_t 
     int64_t off[NL] __attribute__((aligned(64)));
     _mm512_store_si512(off, _mm512_slli_epi64(_mm512_cvtepi32_epi64(_mm512_castsi512_si256(L->base.v)), 4));
     _mm512_store_si512(off + 8, _mm512_slli_epi64(_mm512_cvtepi32_epi64(_mm512_extracti64x4_epi64(L->base.v, 1)), 4));
+    /* (GCC leaves this loop rolled, the four pairs' offsets read from
+     * memory; unrolled, 0.98-0.99 of a render's CPU time) */
+#pragma GCC unroll 4
     for (int j = 0; j < 4; j++) {
         const char *pj = (const char *)(pv + poff[j]);
         /* A[r] (B[r]), 128-bit chunk k: (X, Y, q, s) of the pair's corner
