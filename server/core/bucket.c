@@ -268,6 +268,54 @@ static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int lo
 }
 
 #if RASTER16
+/* The hits of a block of 16 pixels (lanes `hits`) as bucket entries, in
+ * lane order: depth and scalar by cvr_interp's arithmetic from the corner
+ * weights l0..l2 (|E| of the edges opposite corners a, b, c) and the
+ * corners' depth terms q and scalars s, then (z, s, base, word 3 | pixel
+ * << 16) interleaved into 16-byte entries (raster_tri16, raster_face16, below).
+ * Returns 0 or CVR_ENOMEM. */
+static inline __attribute__((always_inline)) int emit16(cvr_wscratch_t *ws, int parallel, __m512 l0, __m512 l1,
+                                                        __m512 l2, __m512 qa, __m512 qb, __m512 qc, __m512 sa,
+                                                        __m512 sb, __m512 sc, __m512i xv, __m512i yv, int x0, int y0,
+                                                        int w, __m512i w3lo, __m512i basev, __m512i tr,
+                                                        __mmask16 hits)
+{
+    __m512 z, s;
+    if (parallel) {
+        const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(l0, l1), l2));
+        s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, sa), _mm512_mul_ps(l1, sb)), _mm512_mul_ps(l2, sc)),
+                          inv);
+        z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, qa), _mm512_mul_ps(l1, qb)), _mm512_mul_ps(l2, qc)),
+                          inv);
+    } else {
+        const __m512 w0 = _mm512_mul_ps(l0, qa), w1 = _mm512_mul_ps(l1, qb), w2 = _mm512_mul_ps(l2, qc);
+        const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(w0, w1), w2));
+        s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(w0, sa), _mm512_mul_ps(w1, sb)), _mm512_mul_ps(w2, sc)),
+                          inv);
+        z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(l0, l1), l2), inv);
+    }
+    const __m512i pix = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_sub_epi32(yv, _mm512_set1_epi32(y0)), _mm512_set1_epi32(w)),
+                                         _mm512_sub_epi32(xv, _mm512_set1_epi32(x0)));
+    const __m512i w3 = _mm512_or_si512(w3lo, _mm512_slli_epi32(pix, 16));
+    /* compress the hits to lanes 0..n-1, then interleave (z, s, base,
+     * word 3) into 16-byte entries */
+    const int n = __builtin_popcount(hits);
+    if (ent_reserve(ws, 16)) return CVR_ENOMEM;
+    const __m512 zc = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, z));
+    const __m512 scv = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, s));
+    const __m512i wc = _mm512_permutexvar_epi32(tr, _mm512_maskz_compress_epi32(hits, w3));
+    const __m512 zs_lo = _mm512_unpacklo_ps(zc, scv), zs_hi = _mm512_unpackhi_ps(zc, scv);
+    const __m512 bw_lo = _mm512_castsi512_ps(_mm512_unpacklo_epi32(basev, wc));
+    const __m512 bw_hi = _mm512_castsi512_ps(_mm512_unpackhi_epi32(basev, wc));
+    float *out = (float *)(ws->ent + ws->nent);
+    _mm512_storeu_pd((double *)out, _mm512_unpacklo_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
+    if (n > 4) _mm512_storeu_pd((double *)(out + 16), _mm512_unpackhi_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
+    if (n > 8) _mm512_storeu_pd((double *)(out + 32), _mm512_unpacklo_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
+    if (n > 12) _mm512_storeu_pd((double *)(out + 48), _mm512_unpackhi_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
+    ws->nent += (size_t)n;
+    return 0;
+}
+
 /* ---- sixteen pixels at once (AVX-512) -----------------------------------
  * The lanes cover a block of the triangle's pixel box: 16 columns of one
  * row, 8 of two rows, 4 of four, 2 of eight or 1 of 16, whichever takes
@@ -363,46 +411,9 @@ static int raster_tri16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_pver
             if (!hits) continue;
             /* cvr_interp, lane by lane: corner weights |E1|, |E2|, |E0| */
             const __m512 l0 = _mm512_and_ps(E[1], absm), l1 = _mm512_and_ps(E[2], absm), l2 = _mm512_and_ps(E[0], absm);
-            __m512 z, s;
-            if (parallel) {
-                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(l0, l1), l2));
-                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, sa), _mm512_mul_ps(l1, sbv)),
-                                                _mm512_mul_ps(l2, sc)), inv);
-                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, qa), _mm512_mul_ps(l1, qb)),
-                                                _mm512_mul_ps(l2, qc)), inv);
-            } else {
-                const __m512 w0 = _mm512_mul_ps(l0, qa), w1 = _mm512_mul_ps(l1, qb), w2 = _mm512_mul_ps(l2, qc);
-                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(w0, w1), w2));
-                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(w0, sa), _mm512_mul_ps(w1, sbv)),
-                                                _mm512_mul_ps(w2, sc)), inv);
-                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(l0, l1), l2), inv);
-            }
-            const __m512i pix = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_sub_epi32(yv, _mm512_set1_epi32(y0)),
-                                                                    _mm512_set1_epi32(w)),
-                                                 _mm512_sub_epi32(xv, _mm512_set1_epi32(x0)));
-            const __m512i w3 = _mm512_or_si512(_mm512_mask_mov_epi32(w3n, hitp, w3p), _mm512_slli_epi32(pix, 16));
-            /* compress the hits to lanes 0..n-1, then interleave
-             * (z, s, base, word 3) into 16-byte entries */
-            const int n = __builtin_popcount(hits);
-            if (ent_reserve(ws, 16)) return CVR_ENOMEM;
-            const __m512 zc = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, z));
-            const __m512 scv = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, s));
-            const __m512i wc = _mm512_permutexvar_epi32(tr, _mm512_maskz_compress_epi32(hits, w3));
-            const __m512 zs_lo = _mm512_unpacklo_ps(zc, scv), zs_hi = _mm512_unpackhi_ps(zc, scv);
-            const __m512 bw_lo = _mm512_castsi512_ps(_mm512_unpacklo_epi32(basev, wc));
-            const __m512 bw_hi = _mm512_castsi512_ps(_mm512_unpackhi_epi32(basev, wc));
-            float *out = (float *)(ws->ent + ws->nent);
-            _mm512_storeu_pd((double *)out, _mm512_unpacklo_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
-            if (n > 4)
-                _mm512_storeu_pd((double *)(out + 16),
-                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
-            if (n > 8)
-                _mm512_storeu_pd((double *)(out + 32),
-                                 _mm512_unpacklo_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
-            if (n > 12)
-                _mm512_storeu_pd((double *)(out + 48),
-                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
-            ws->nent += (size_t)n;
+            if (emit16(ws, parallel, l0, l1, l2, qa, qb, qc, sa, sbv, sc, xv, yv, x0, y0, w,
+                       _mm512_mask_mov_epi32(w3n, hitp, w3p), basev, tr, hits))
+                return CVR_ENOMEM;
         }
     return 0;
 }
@@ -536,49 +547,11 @@ static int raster_face16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base,
             const __m512 l0 = _mm512_and_ps(EY, absm), l1 = _mm512_mask_mov_ps(aX, A, aD), l2 = _mm512_mask_mov_ps(aD, A, aX);
             const __m512 qb = _mm512_mask_mov_ps(qc, A, qbA), qcc = _mm512_mask_mov_ps(qd, A, qc);
             const __m512 sbv = _mm512_mask_mov_ps(sc, A, sbA), scc = _mm512_mask_mov_ps(sd, A, sc);
-            __m512 z, s;
-            if (parallel) {
-                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(l0, l1), l2));
-                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, sa), _mm512_mul_ps(l1, sbv)),
-                                                _mm512_mul_ps(l2, scc)), inv);
-                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(l0, qa), _mm512_mul_ps(l1, qb)),
-                                                _mm512_mul_ps(l2, qcc)), inv);
-            } else {
-                const __m512 w0 = _mm512_mul_ps(l0, qa), w1 = _mm512_mul_ps(l1, qb), w2 = _mm512_mul_ps(l2, qcc);
-                const __m512 inv = _mm512_div_ps(_mm512_set1_ps(1.0f), _mm512_add_ps(_mm512_add_ps(w0, w1), w2));
-                s = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(_mm512_mul_ps(w0, sa), _mm512_mul_ps(w1, sbv)),
-                                                _mm512_mul_ps(w2, scc)), inv);
-                z = _mm512_mul_ps(_mm512_add_ps(_mm512_add_ps(l0, l1), l2), inv);
-            }
-            const __m512i pix = _mm512_add_epi32(_mm512_mullo_epi32(_mm512_sub_epi32(yv, _mm512_set1_epi32(y0)),
-                                                                    _mm512_set1_epi32(w)),
-                                                 _mm512_sub_epi32(xv, _mm512_set1_epi32(x0)));
             /* 2f + 1's lanes: local t + 1 */
             const __m512i w3t = _mm512_mask_add_epi32(_mm512_mask_mov_epi32(w3nA, hitp, w3pA), (__mmask16)~A,
                                                       _mm512_mask_mov_epi32(w3nA, hitp, w3pA), one);
-            const __m512i w3 = _mm512_or_si512(w3t, _mm512_slli_epi32(pix, 16));
-            /* compress the hits to lanes 0..n-1, then interleave
-             * (z, s, base, word 3) into 16-byte entries (as raster_tri16) */
-            const int n = __builtin_popcount(hits);
-            if (ent_reserve(ws, 16)) return CVR_ENOMEM;
-            const __m512 zc = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, z));
-            const __m512 scv = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, s));
-            const __m512i wc = _mm512_permutexvar_epi32(tr, _mm512_maskz_compress_epi32(hits, w3));
-            const __m512 zs_lo = _mm512_unpacklo_ps(zc, scv), zs_hi = _mm512_unpackhi_ps(zc, scv);
-            const __m512 bw_lo = _mm512_castsi512_ps(_mm512_unpacklo_epi32(basev, wc));
-            const __m512 bw_hi = _mm512_castsi512_ps(_mm512_unpackhi_epi32(basev, wc));
-            float *out = (float *)(ws->ent + ws->nent);
-            _mm512_storeu_pd((double *)out, _mm512_unpacklo_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
-            if (n > 4)
-                _mm512_storeu_pd((double *)(out + 16),
-                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_lo), _mm512_castps_pd(bw_lo)));
-            if (n > 8)
-                _mm512_storeu_pd((double *)(out + 32),
-                                 _mm512_unpacklo_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
-            if (n > 12)
-                _mm512_storeu_pd((double *)(out + 48),
-                                 _mm512_unpackhi_pd(_mm512_castps_pd(zs_hi), _mm512_castps_pd(bw_hi)));
-            ws->nent += (size_t)n;
+            if (emit16(ws, parallel, l0, l1, l2, qa, qb, qcc, sa, sbv, scc, xv, yv, x0, y0, w, w3t, basev, tr, hits))
+                return CVR_ENOMEM;
         }
     return 0;
 }
