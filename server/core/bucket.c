@@ -268,6 +268,22 @@ static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int lo
 }
 
 #if RASTER16
+/* The lanes' layout over a pixel box bw x bh: 2^lw columns by 16 >> lw
+ * rows (16x1 to 1x16), whichever takes the fewest blocks; each lane's
+ * column and row in the block (ldx, ldy).  Returns lw. */
+static inline int lane_layout(int bw, int bh, __m512i *ldx, __m512i *ldy)
+{
+    int lw = 4, best = ((bw + 15) >> 4) * bh;
+    for (int l = 3; l >= 0; l--) {
+        const int rows = 16 >> l, n = ((bw + (1 << l) - 1) >> l) * ((bh + rows - 1) / rows);
+        if (n < best) best = n, lw = l;
+    }
+    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+    *ldx = _mm512_and_si512(lane, _mm512_set1_epi32((1 << lw) - 1));
+    *ldy = _mm512_srli_epi32(lane, (unsigned)lw);
+    return lw;
+}
+
 /* The hits of a block of 16 pixels (lanes `hits`) as bucket entries, in
  * lane order: depth and scalar by cvr_interp's arithmetic from the corner
  * weights l0..l2 (|E| of the edges opposite corners a, b, c) and the
@@ -277,7 +293,7 @@ static int push_entry(cvr_wscratch_t *ws, float z, float s, int64_t base, int lo
 static inline __attribute__((always_inline)) int emit16(cvr_wscratch_t *ws, int parallel, __m512 l0, __m512 l1,
                                                         __m512 l2, __m512 qa, __m512 qb, __m512 qc, __m512 sa,
                                                         __m512 sb, __m512 sc, __m512i xv, __m512i yv, int x0, int y0,
-                                                        int w, __m512i w3lo, __m512i basev, __m512i tr,
+                                                        int w, __m512i w3lo, __m512i basev,
                                                         __mmask16 hits)
 {
     __m512 z, s;
@@ -298,7 +314,10 @@ static inline __attribute__((always_inline)) int emit16(cvr_wscratch_t *ws, int 
                                          _mm512_sub_epi32(xv, _mm512_set1_epi32(x0)));
     const __m512i w3 = _mm512_or_si512(w3lo, _mm512_slli_epi32(pix, 16));
     /* compress the hits to lanes 0..n-1, then interleave (z, s, base,
-     * word 3) into 16-byte entries */
+     * word 3) into 16-byte entries; the hits' lanes 0..15 go to the lanes
+     * that the interleave takes entry by entry (a 4x4 transpose of lane
+     * numbers) */
+    const __m512i tr = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
     const int n = __builtin_popcount(hits);
     if (ent_reserve(ws, 16)) return CVR_ENOMEM;
     const __m512 zc = _mm512_permutexvar_ps(tr, _mm512_maskz_compress_ps(hits, z));
@@ -330,16 +349,8 @@ static int raster_tri16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_pver
                         int64_t base, int t, int xa, int xb, int ya, int yb, int x0, int y0, int w)
 {
     const int bw = xb - xa + 1, bh = yb - ya + 1;
-    /* lane layout: 2^lw columns by 16 >> lw rows (16x1 to 1x16) */
-    int lw = 4, best = ((bw + 15) >> 4) * bh;
-    for (int l = 3; l >= 0; l--) {
-        const int rows = 16 >> l, n = ((bw + (1 << l) - 1) >> l) * ((bh + rows - 1) / rows);
-        if (n < best) best = n, lw = l;
-    }
-    const int cols = 1 << lw, rows = 16 >> lw;
-    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    const __m512i ldx = _mm512_and_si512(lane, _mm512_set1_epi32(cols - 1));
-    const __m512i ldy = _mm512_srli_epi32(lane, (unsigned)lw);
+    __m512i ldx, ldy;
+    const int lw = lane_layout(bw, bh, &ldx, &ldy), cols = 1 << lw, rows = 16 >> lw;
     const int sb = rc->view.sub_bits;
     int eu[3], ev[3], flip[3];
     for (int e = 0; e < 3; e++) {
@@ -360,9 +371,6 @@ static int raster_tri16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_pver
     const __m512i w3p = _mm512_set1_epi32(t | (int)(uint8_t)(int8_t)o_face << 8);
     const __m512i w3n = _mm512_set1_epi32(t | (int)(uint8_t)(int8_t)-o_face << 8);
     const __m512i basev = _mm512_set1_epi32((int32_t)(uint32_t)base);
-    /* the hits' lanes 0..15 go to the lanes that the interleave below
-     * takes entry by entry (a 4x4 transpose of lane numbers) */
-    const __m512i tr = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
     for (int ys = ya; ys <= yb; ys += rows)
         for (int xs = xa; xs <= xb; xs += cols) {
             const __m512i xv = _mm512_add_epi32(_mm512_set1_epi32(xs), ldx);
@@ -412,7 +420,7 @@ static int raster_tri16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, const cvr_pver
             /* cvr_interp, lane by lane: corner weights |E1|, |E2|, |E0| */
             const __m512 l0 = _mm512_and_ps(E[1], absm), l1 = _mm512_and_ps(E[2], absm), l2 = _mm512_and_ps(E[0], absm);
             if (emit16(ws, parallel, l0, l1, l2, qa, qb, qc, sa, sbv, sc, xv, yv, x0, y0, w,
-                       _mm512_mask_mov_epi32(w3n, hitp, w3p), basev, tr, hits))
+                       _mm512_mask_mov_epi32(w3n, hitp, w3p), basev, hits))
                 return CVR_ENOMEM;
         }
     return 0;
@@ -439,16 +447,8 @@ static int raster_face16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base,
     const int xa = box[0][0] < box[1][0] ? box[0][0] : box[1][0], xb = box[0][1] > box[1][1] ? box[0][1] : box[1][1];
     const int ya = box[0][2] < box[1][2] ? box[0][2] : box[1][2], yb = box[0][3] > box[1][3] ? box[0][3] : box[1][3];
     const int bw = xb - xa + 1, bh = yb - ya + 1;
-    /* lane layout: 2^lw columns by 16 >> lw rows (as raster_tri16) */
-    int lw = 4, best = ((bw + 15) >> 4) * bh;
-    for (int l = 3; l >= 0; l--) {
-        const int rows = 16 >> l, n = ((bw + (1 << l) - 1) >> l) * ((bh + rows - 1) / rows);
-        if (n < best) best = n, lw = l;
-    }
-    const int cols = 1 << lw, rows = 16 >> lw;
-    const __m512i lane = _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
-    const __m512i ldx = _mm512_and_si512(lane, _mm512_set1_epi32(cols - 1));
-    const __m512i ldy = _mm512_srli_epi32(lane, (unsigned)lw);
+    __m512i ldx, ldy;
+    const int lw = lane_layout(bw, bh, &ldx, &ldy), cols = 1 << lw, rows = 16 >> lw;
     const int sb = rc->view.sub_bits;
     /* the edges, each from its lower-numbered corner (canonical): D the
      * shared one; X triangle 2f's a->b or 2f + 1's d->a, Y its b->c or
@@ -480,7 +480,6 @@ static int raster_face16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base,
     const __m512i w3nA = _mm512_set1_epi32(t | (int)(uint8_t)(int8_t)-o_face << 8);
     const __m512i one = _mm512_set1_epi32(1);
     const __m512i basev = _mm512_set1_epi32((int32_t)(uint32_t)base);
-    const __m512i tr = _mm512_setr_epi32(0, 4, 8, 12, 1, 5, 9, 13, 2, 6, 10, 14, 3, 7, 11, 15);
     for (int ys = ya; ys <= yb; ys += rows)
         for (int xs = xa; xs <= xb; xs += cols) {
             const __m512i xv = _mm512_add_epi32(_mm512_set1_epi32(xs), ldx);
@@ -550,7 +549,7 @@ static int raster_face16(const cvr_rctx_t *rc, cvr_wscratch_t *ws, int64_t base,
             /* 2f + 1's lanes: local t + 1 */
             const __m512i w3t = _mm512_mask_add_epi32(_mm512_mask_mov_epi32(w3nA, hitp, w3pA), (__mmask16)~A,
                                                       _mm512_mask_mov_epi32(w3nA, hitp, w3pA), one);
-            if (emit16(ws, parallel, l0, l1, l2, qa, qb, qcc, sa, sbv, scc, xv, yv, x0, y0, w, w3t, basev, tr, hits))
+            if (emit16(ws, parallel, l0, l1, l2, qa, qb, qcc, sa, sbv, scc, xv, yv, x0, y0, w, w3t, basev, hits))
                 return CVR_ENOMEM;
         }
     return 0;
