@@ -521,24 +521,21 @@ int main(void)
     lox_no_wedge(lox, 90, 35, 0);    /* from the seam's side (+x), looking down on it */
     printf("shared faces and blocks on real data:\n");
     lox_blocks(lox, bf);
+    /* the four sets and their fields, in the order the checks below take them */
+    const struct { const char *name; cvr_grid_t *g; const char *field; } set[4] = {
+        { "bluntfin", bf, "density" }, { "loxpost", lox, "velocity_magnitude" },
+        { "combustor", comb, "density" }, { "delta", delta, "scalar" },
+    };
     printf("orbits with the paper's transfer function:\n");
-    orbit_and_paths("bluntfin", bf, "density");
-    orbit_and_paths("loxpost", lox, "velocity_magnitude");
-    orbit_and_paths("combustor", comb, "density");
-    orbit_and_paths("delta", delta, "scalar");
+    for (int i = 0; i < 4; i++) orbit_and_paths(set[i].name, set[i].g, set[i].field);
     printf("shading and walls, the 16-lane and the scalar walk:\n");
     shaded_paths("bluntfin", bf, "density", 1u << 2 | 1u << 4);   /* jmin (the fin), kmin (the plate) */
     shaded_paths("loxpost", lox, "velocity_magnitude", 1u << 0);  /* imin: the post */
     shaded_paths("delta", delta, "scalar", 1u << 4);
     printf("the eye inside and beside the grid (near-plane clipping), the 16-lane and the scalar walk:\n");
-    eye_paths("bluntfin", bf, "density");
-    eye_paths("loxpost", lox, "velocity_magnitude");
-    eye_paths("combustor", comb, "density");
-    eye_paths("delta", delta, "scalar");
+    for (int i = 0; i < 4; i++) eye_paths(set[i].name, set[i].g, set[i].field);
     printf("early termination, the 16-lane and the scalar walk:\n");
-    stop_paths("bluntfin", bf, "density");
-    stop_paths("loxpost", lox, "velocity_magnitude");
-    stop_paths("combustor", comb, "density");
+    for (int i = 0; i < 3; i++) stop_paths(set[i].name, set[i].g, set[i].field);   /* (not the stand-in) */
     cvr_grid_destroy(bf);
     cvr_grid_destroy(lox);
     cvr_grid_destroy(comb);
