@@ -14,9 +14,11 @@
  * length in the piece), T = exp(-(a+b)/2) exactly and, integrating by parts
  * (sigma T = -dT/dt):
  *     C = c_b (1 - T) + (c_f - c_b) Q(a, b),  Q = 1 - int_0^1 T(u L) du,
- * Q from a 4-term series when (a+b)/2 < 0.1, else from a 128 x 128 table over
- * x = 1 - 1/sqrt(1 + a/2) (exact where a or b is 0 or large: the table
- * ends follow Q's asymptotics).  A segment is split at the pieces it
+ * Q from a 4-term series when (a+b)/2 < 0.5 (within 2.1e-4 (1 - T) there;
+ * why so far: the series costs nothing more, every lane computes it, while
+ * the table's lookups cost a vector's every lane where one needs it), else
+ * from a 128 x 128 table over x = 1 - 1/sqrt(1 + a/2) (exact where a or b is
+ * 0 or large: the table ends follow Q's asymptotics).  A segment is split at the pieces it
  * crosses (usually none: one piece, two lookups and an exp).
  *
  * Error (RENDERING.md derives it; test_preint checks it): colour refinement
@@ -49,7 +51,7 @@
 #define CVR_PI_AMAX       (1 - 1e-6)    /* opacity clamp outside opaque pieces */
 #define CVR_PI_QN         128           /* Q table side */
 #define CVR_PI_QK         2.0f          /* Q table axis scale */
-#define CVR_PI_SERIES_TAU 0.1f          /* below: Q from its series */
+#define CVR_PI_SERIES_TAU 0.5f          /* below: Q from its series */
 
 /* One piece: at scalar s in it, (r, g, b, sigma) = v0 + (s - s0) dv.  An
  * opaque piece has sigma = +inf and dv = 0. */

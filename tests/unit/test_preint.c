@@ -1,7 +1,8 @@
 /* test_preint.c - the exact segment integral (preint.h) against numerical
  * integrals computed here, independently of its tables:
  *   - Q(a, b) against adaptive Simpson in long double, a and b from 0 to
- *     1e6: |dQ| <= 7e-4 (1 - e^-tau) (the bound RENDERING.md states);
+ *     1e6, and densely where its series gives way to its table: |dQ| <=
+ *     7e-4 (1 - e^-tau) (the bound RENDERING.md states);
  *   - whole segments through random transfer functions (narrow peaks up to
  *     opacity 1, steps, colour ramps, opaque plateaus; seeded) against
  *     front-to-back compositing with 10000 sub-steps (400000 where that
@@ -61,6 +62,27 @@ static void check_q(void)
     printf("  Q(a, b): max |dQ| %.2e, max |dQ| / (1 - T) %.2e (at a %.3g b %.3g), 20000 points\n", worst_abs, worst,
            wa, wb);
     TU_CHECK(bad == 0, "Q: %d points off by more than 7e-4 (1 - T)", bad);
+}
+
+/* Q where the series gives way to the table (CVR_PI_SERIES_TAU): tau =
+ * (a + b) / 2 on a grid from 0.01 to 1 across it, the front's share of the
+ * optical depth from 0 to 1 - the series' remainder grows as tau^5, so a
+ * threshold set beyond where it holds the bound fails here. */
+static void check_q_seam(void)
+{
+    double worst = 0, wt = 0;
+    int bad = 0;
+    for (int n = 1; n <= 100; n++)
+        for (int k = 0; k <= 100; k++) {
+            const float tau = 0.01f * (float)n, a = 2 * tau * 0.01f * (float)k, b = 2 * tau - a;
+            const double ref = q_ref(a, b), got = cvr_preint_q(a, b), al = -expm1(-0.5 * ((double)a + b));
+            const double e = fabs(got - ref) / al;
+            if (e > worst) worst = e, wt = tau;
+            if (e > 7e-4 && bad++ < 3) fprintf(stderr, "  Q(%g, %g) = %.7g, integral %.7g\n", a, b, got, ref);
+        }
+    printf("  Q(a, b) across the series' threshold %.2f: max |dQ| / (1 - T) %.2e (at tau %.2f), 10100 points\n",
+           (double)CVR_PI_SERIES_TAU, worst, wt);
+    TU_CHECK(bad == 0, "Q at the series' threshold: %d points off by more than 7e-4 (1 - T)", bad);
 }
 
 /* Front-to-back compositing with m equal sub-steps (midpoint samples). */
@@ -389,6 +411,7 @@ int main(void)
 {
     printf("pre-integration (preint.h):\n");
     check_q();
+    check_q_seam();
     check_segments();
     check_opaque();
     check_placement();
