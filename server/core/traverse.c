@@ -1150,9 +1150,11 @@ static inline __attribute__((always_inline)) __m512i pi_find16(const lane_consts
 
 /* cvr_pi_find of s for the lanes in m whose scalar was in piece p: the
  * piece itself or a neighbour (the last piece whose first scalar is <= s,
- * checked directly), else the full search. */
+ * checked directly), else the full search.  *bound: piece p's boundary
+ * towards s (start[p + 1] where the piece found is above p, else start[p]),
+ * a segment's first boundary when it crosses pieces (segment16). */
 static inline __attribute__((always_inline)) __m512i pi_next16(const lane_consts_t *K, const cvr_preint_t *pi,
-                                                               __m512i p, __m512 s, __mmask16 m)
+                                                               __m512i p, __m512 s, __mmask16 m, __m512 *bound)
 {
     const __m512i one = _mm512_set1_epi32(1), pm = _mm512_max_epi32(_mm512_sub_epi32(p, one), _mm512_setzero_si512());
     const __m512i pp = _mm512_min_epi32(_mm512_add_epi32(p, one), _mm512_set1_epi32(K->npieces - 1));
@@ -1168,6 +1170,7 @@ static inline __attribute__((always_inline)) __m512i pi_next16(const lane_consts
     __m512i i = _mm512_mask_mov_epi32(_mm512_mask_mov_epi32(p, up, pp), down, pm);
     const __mmask16 rest = m & ~(here | up | down);
     if (CVR_UNLIKELY(rest)) i = _mm512_mask_mov_epi32(i, rest, pi_find16(K, pi, s, rest));
+    *bound = _mm512_mask_blend_ps(_mm512_cmpgt_epi32_mask(i, p), lo, hi);
     return i;
 }
 
@@ -1243,12 +1246,16 @@ static inline __attribute__((always_inline)) __m512 piece16(const lane_consts_t 
     *sf = vf[3], *sb = vb[3];
     const __mmask16 opq = m & ~_mm512_cmp_ps_mask(vf[3], _mm512_set1_ps(INFINITY), _CMP_LT_OQ);
     const __m512 a = _mm512_mul_ps(vf[3], len), b = _mm512_mul_ps(vb[3], len);
+    /* (T is 0 where opaque: exp_neg16 of +inf, or of NaN where len is 0) */
     const __m512 ht = _mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(a, b)), T = exp_neg16(ht);
-    *h = _mm512_mask_blend_ps(opq, ht, _mm512_set1_ps(INFINITY));
     const __m512 q = q16(qt, a, b, m & ~opq), omt = _mm512_sub_ps(_mm512_set1_ps(1.0f), T);
-    for (int k = 0; k < 3; k++)   /* opaque: the colour where the ray meets it */
-        c[k] = _mm512_mask_blend_ps(opq, _mm512_fmadd_ps(_mm512_sub_ps(vf[k], vb[k]), q, _mm512_mul_ps(vb[k], omt)), vf[k]);
-    return _mm512_mask_blend_ps(opq, T, _mm512_setzero_ps());
+    for (int k = 0; k < 3; k++) c[k] = _mm512_fmadd_ps(_mm512_sub_ps(vf[k], vb[k]), q, _mm512_mul_ps(vb[k], omt));
+    *h = ht;
+    if (CVR_UNLIKELY(opq)) {   /* opaque: the colour where the ray meets it, infinitely thick */
+        for (int k = 0; k < 3; k++) c[k] = _mm512_mask_blend_ps(opq, c[k], vf[k]);
+        *h = _mm512_mask_blend_ps(opq, ht, _mm512_set1_ps(INFINITY));
+    }
+    return T;
 }
 
 /* A segment's integral in the making: its transmittance, colour and
@@ -1262,12 +1269,12 @@ typedef struct seg16 {
 } seg16_t;
 
 /* cvr_pi_segment and cvr_pi_tau of the lanes in m, the first piece: front
- * scalars s_f in pieces i_f, back scalars s_b in pieces i_b, lengths d.
- * Lanes whose segment crosses pieces (Q->multi) are finished by
- * segment16_rest. */
+ * scalars s_f in pieces i_f, back scalars s_b in pieces i_b, lengths d, b1
+ * piece i_f's boundary towards s_b (pi_next16).  Lanes whose segment
+ * crosses pieces (Q->multi) are finished by segment16_rest. */
 static inline __attribute__((always_inline)) void segment16(const lane_consts_t *K, const cvr_preint_t *pi,
                                                             const float *qt, __m512i i_f, __m512i i_b, __m512 s_f,
-                                                            __m512 s_b, __m512 d, __mmask16 m, seg16_t *Q)
+                                                            __m512 s_b, __m512 d, __m512 b1, __mmask16 m, seg16_t *Q)
 {
     const __mmask16 one = m & _mm512_cmpeq_epi32_mask(i_f, i_b), multi = m & ~one;
     __m512 sf, sb, h;
@@ -1275,9 +1282,9 @@ static inline __attribute__((always_inline)) void segment16(const lane_consts_t 
     /* (without a branch: whether a group has such lanes is hard to predict) */
     const __mmask16 up = _mm512_cmpgt_epi32_mask(i_b, i_f);
     const __m512 k = _mm512_div_ps(d, _mm512_abs_ps(_mm512_sub_ps(s_b, s_f)));
-    /* the first boundary: start[i_f + 1] rising, start[i_f] falling (one lookup) */
-    const __m512i ib1 = _mm512_mask_add_epi32(i_f, up, i_f, _mm512_set1_epi32(1));
-    const __m512 v = _mm512_mask_blend_ps(multi, s_b, pf_get(K, pi, PF_ST, ib1, multi));
+    /* the first boundary: start[i_f + 1] rising, start[i_f] falling (from
+     * pi_next16's lookups) */
+    const __m512 v = _mm512_mask_blend_ps(multi, s_b, b1);
     const __m512 L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
     Q->T = piece16(K, pi, qt, i_f, s_f, v, L0, m, Q->C, &sf, &sb, &h);
     /* optical depth (cvr_pi_tau): one piece, 0.5 (sigma_f + sigma_b) d;
@@ -1304,16 +1311,20 @@ static inline __attribute__((always_inline)) void segment16_rest(const lane_cons
      * adding 0 * (finite colour) and multiplying 0 by finite transmittances,
      * which changes no bit, and the loop's branch does not wait for T. */
     const __m512i cnt = _mm512_abs_epi32(_mm512_sub_epi32(i_b, i_f));
-    const int n = _mm512_mask_reduce_max_epi32(multi, cnt);
     __m512i i = i_f;
     __m512 u = Q->v;
-    for (int it = 1; it <= n; it++) {
-        const __mmask16 go = multi & _mm512_cmpge_epi32_mask(cnt, _mm512_set1_epi32(it));
+    /* (the loop's branch on a mask of the counts, not on their maximum: no
+     * reduction in its way) */
+    for (__m512i it = _mm512_set1_epi32(1);; it = _mm512_add_epi32(it, _mm512_set1_epi32(1))) {
+        const __mmask16 go = multi & _mm512_cmpge_epi32_mask(cnt, it);
+        if (!go) break;
         i = _mm512_mask_add_epi32(i, go, i, step);
         const __mmask16 last = go & _mm512_cmpeq_epi32_mask(i, i_b);
         __m512 vv = s_b;
-        if (it < n)   /* (the last iteration has only last pieces) */
-            vv = _mm512_mask_blend_ps(last, _mm512_mask_blend_ps(up, pf_get(K, pi, PF_ST, i, go & ~up), pf_get(K, pi, PF_ST1, i, go & up)), s_b);
+        /* the piece's far boundary: start[i + 1] rising, start[i] falling
+         * (one lookup; a permute costs less than a branch, gathers more) */
+        if (CVR_LIKELY(K->small) || (go & ~last))
+            vv = _mm512_mask_blend_ps(last, pf_get(K, pi, PF_ST, _mm512_mask_add_epi32(i, up, i, _mm512_set1_epi32(1)), go & ~last), s_b);
         const __m512 Lp = _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(vv, u)));
         __m512 c[3], a0, a1, h;
         const __m512 t = piece16(K, pi, qt, i, u, vv, Lp, go, c, &a0, &a1, &h);
@@ -1647,10 +1658,11 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     const __m512 len = _mm512_mul_ps(_mm512_sub_ps(z, zin), L->kray.v);
     const __mmask16 seg = G & _mm512_cmp_ps_mask(len, _mm512_setzero_ps(), _CMP_GT_OQ);
     const cvr_preint_t *pi = &tc->rc->tf->pi;
-    P->ib = pi_next16(K, pi, L->pin.v, s, G);
+    __m512 b1;
+    P->ib = pi_next16(K, pi, L->pin.v, s, G, &b1);
     P->Q.multi = 0;
     if (shade && G) lanes_shade(tc->rc, L, K, G, t, cx, cy, q, parallel, P);
-    if (seg) segment16(K, pi, tc->qt, L->pin.v, P->ib, L->sin.v, s, len, seg, &P->Q);
+    if (seg) segment16(K, pi, tc->qt, L->pin.v, P->ib, L->sin.v, s, len, b1, seg, &P->Q);
     P->z = z, P->s = s, P->t = t, P->G = G, P->seg = seg;
 }
 

@@ -532,6 +532,50 @@ static void check_exact_integral(void)
     cvr_grid_destroy(g);
 }
 
+/* The oracle's box under random transfer functions with opaque plateaus
+ * (and peaks reaching opacity 1): the 16-lane walk's segments through
+ * opaque pieces give the scalar walk's bits, every channel finite (the
+ * oracle above compares with fmax, which passes a NaN channel). */
+static void check_opaque_walks(void)
+{
+    cvr_grid_t *g = x_box();
+    cvr_camera_t cam;
+    tu_cam(&cam, 2.1, 1.4, 2.6, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
+    const int W = 48, H = 48, NTF = 8;
+    const size_t n = (size_t)W * H * 4;
+    cvr_tf_t *tf = malloc(sizeof *tf);
+    uint64_t rng = 20261222;   /* the seed */
+    int same = 0, finite = 1;
+    for (int f = 0; f < NTF; f++) {
+        tu_tf_t t;
+        tu_tf_random(&t, 1, &rng);
+        set_tu_tf(tf, &t);
+        cvr_image_t im[2];
+        int ok = 1;
+        for (int k = 0; k < 2; k++) {
+            force_scalar = k;
+            cvr_render_opts_t o;
+            cvr_render_opts_init(&o);
+            o.width = W, o.height = H, o.camera = cam, o.tf = tf, o.field = 1, o.early_termination = 1;
+            o.keep_float = 1, o.scalar = force_scalar;
+            ok &= cvr_render(pool2, g, &o, &im[k], NULL, NULL) == 0;
+        }
+        force_scalar = 0;
+        TU_CHECK(ok, "opaque plateaus: render failed");
+        if (!ok) continue;
+        for (size_t i = 0; i < n; i++) finite &= isfinite(im[0].rgbaf[i]) != 0;
+        const int eq = memcmp(im[0].rgbaf, im[1].rgbaf, n * sizeof(float)) == 0 && memcmp(im[0].rgba8, im[1].rgba8, n) == 0;
+        TU_CHECK(eq, "opaque plateaus: tf %d: the 16-lane walk's image differs from the scalar walk's", f);
+        same += eq;
+        cvr_image_free(&im[0]), cvr_image_free(&im[1]);
+    }
+    TU_CHECK(finite, "opaque plateaus: a channel of the 16-lane walk's image is not finite");
+    printf("  opaque plateaus: %d of %d random transfer functions, the 16-lane and the scalar walk the same bits\n", same,
+           NTF);
+    free(tf);
+    cvr_grid_destroy(g);
+}
+
 /* ---- the exact integral on unseen transfer functions ---------------------------
  * The oracle above, over many more transfer functions of the same kinds,
  * drawn from a wider generator than the one the renderer was tuned on
@@ -1051,6 +1095,7 @@ int main(void)
     printf("exact segment integral (box, field x, random transfer functions):\n");
     check_unseen_tfs();
     check_exact_integral();
+    check_opaque_walks();
     printf("eye inside the grid:\n");
     check_eye_start();
     printf("camera:\n");
