@@ -1295,51 +1295,62 @@ static inline __attribute__((always_inline)) void segment16(const lane_consts_t 
     Q->i_f = i_f, Q->i_b = i_b, Q->s_b = s_b, Q->k = k, Q->v = v, Q->up = up;
 }
 
-/* The lanes of Q->multi: the pieces after the first, front to back
- * (cvr_pi_segment's loop), their optical depths added to Q->tau as
- * cvr_pi_tau adds them. */
-static inline __attribute__((always_inline)) void segment16_rest(const lane_consts_t *K, const cvr_preint_t *pi,
-                                                                 const float *qt, seg16_t *Q)
+/* The lanes of Q[0..nq)->multi (nq 1 or 2, a constant: two groups' lanes
+ * that do not fit in one vector go through one loop, their iterations side
+ * by side): the pieces after the first, front to back (cvr_pi_segment's
+ * loop), their optical depths added to Q->tau as cvr_pi_tau adds them. */
+static inline __attribute__((always_inline)) void segment16_restn(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                                  const float *qt, seg16_t *const *Q, const int nq)
 {
-    const __mmask16 multi = Q->multi, up = Q->up;
-    const __m512i i_f = Q->i_f, i_b = Q->i_b;
-    const __m512 s_b = Q->s_b, k = Q->k;
-    __m512 T = Q->T, *C = Q->C, tau = Q->tau;
-    const __m512i step = _mm512_mask_blend_epi32(up, _mm512_set1_epi32(-1), _mm512_set1_epi32(1));
+    __m512i step[2], cnt[2], i[2];
+    __m512 u[2];
+    for (int j = 0; j < nq; j++) {
+        step[j] = _mm512_mask_blend_epi32(Q[j]->up, _mm512_set1_epi32(-1), _mm512_set1_epi32(1));
+        cnt[j] = _mm512_abs_epi32(_mm512_sub_epi32(Q[j]->i_b, Q[j]->i_f));
+        i[j] = Q[j]->i_f, u[j] = Q[j]->v;
+    }
     /* pieces after the first, per lane; the loop runs for the most.  Where
      * cvr_pi_segment stops at T = 0 (an opaque piece) the lane goes on
      * adding 0 * (finite colour) and multiplying 0 by finite transmittances,
-     * which changes no bit, and the loop's branch does not wait for T. */
-    const __m512i cnt = _mm512_abs_epi32(_mm512_sub_epi32(i_b, i_f));
-    __m512i i = i_f;
-    __m512 u = Q->v;
-    /* (the loop's branch on a mask of the counts, not on their maximum: no
-     * reduction in its way) */
+     * which changes no bit, and the loop's branch does not wait for T.
+     * (The branch on a mask of the counts, not on their maximum: no
+     * reduction in its way.) */
     for (__m512i it = _mm512_set1_epi32(1);; it = _mm512_add_epi32(it, _mm512_set1_epi32(1))) {
-        const __mmask16 go = multi & _mm512_cmpge_epi32_mask(cnt, it);
-        if (!go) break;
-        i = _mm512_mask_add_epi32(i, go, i, step);
-        const __mmask16 last = go & _mm512_cmpeq_epi32_mask(i, i_b);
-        __m512 vv = s_b;
-        /* the piece's far boundary: start[i + 1] rising, start[i] falling
-         * (one lookup; a permute costs less than a branch, gathers more) */
-        if (CVR_LIKELY(K->small) || (go & ~last))
-            vv = _mm512_mask_blend_ps(last, pf_get(K, pi, PF_ST, _mm512_mask_add_epi32(i, up, i, _mm512_set1_epi32(1)), go & ~last), s_b);
-        const __m512 Lp = _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(vv, u)));
-        __m512 c[3], a0, a1, h;
-        const __m512 t = piece16(K, pi, qt, i, u, vv, Lp, go, c, &a0, &a1, &h);
-        for (int q = 0; q < 3; q++) C[q] = _mm512_mask_add_ps(C[q], go, C[q], _mm512_mul_ps(T, c[q]));
-        T = _mm512_mask_mul_ps(T, go, T, t);
-        tau = _mm512_mask_add_ps(tau, go, tau, h);
-        u = _mm512_mask_mov_ps(u, go & ~last, vv);
+        __mmask16 go[2] = { 0, 0 };
+        for (int j = 0; j < nq; j++) go[j] = Q[j]->multi & _mm512_cmpge_epi32_mask(cnt[j], it);
+        if (!(go[0] | go[1])) break;
+        for (int j = 0; j < nq; j++) {
+            if (nq > 1 && !go[j]) continue;
+            seg16_t *q = Q[j];
+            const __mmask16 g = go[j], up = q->up;
+            i[j] = _mm512_mask_add_epi32(i[j], g, i[j], step[j]);
+            const __mmask16 last = g & _mm512_cmpeq_epi32_mask(i[j], q->i_b);
+            __m512 vv = q->s_b;
+            /* the piece's far boundary: start[i + 1] rising, start[i] falling
+             * (one lookup; a permute costs less than a branch, gathers more) */
+            if (CVR_LIKELY(K->small) || (g & ~last))
+                vv = _mm512_mask_blend_ps(last, pf_get(K, pi, PF_ST, _mm512_mask_add_epi32(i[j], up, i[j], _mm512_set1_epi32(1)), g & ~last), q->s_b);
+            const __m512 Lp = _mm512_mul_ps(q->k, _mm512_abs_ps(_mm512_sub_ps(vv, u[j])));
+            __m512 c[3], a0, a1, h;
+            const __m512 t = piece16(K, pi, qt, i[j], u[j], vv, Lp, g, c, &a0, &a1, &h);
+            for (int r = 0; r < 3; r++) q->C[r] = _mm512_mask_add_ps(q->C[r], g, q->C[r], _mm512_mul_ps(q->T, c[r]));
+            q->T = _mm512_mask_mul_ps(q->T, g, q->T, t);
+            q->tau = _mm512_mask_add_ps(q->tau, g, q->tau, h);
+            u[j] = _mm512_mask_mov_ps(u[j], g & ~last, vv);
+        }
     }
-    Q->T = T, Q->tau = tau;
+}
+
+static inline __attribute__((always_inline)) void segment16_rest(const lane_consts_t *K, const cvr_preint_t *pi,
+                                                                 const float *qt, seg16_t *Q)
+{
+    segment16_restn(K, pi, qt, &Q, 1);
 }
 
 /* Both groups' lanes that cross pieces, finished together when they fit in
- * one vector, else each group's on its own: the rest of the integral is the
- * costly part, and one lane in six of a group needs it (Blunt Fin; two in
- * five on LOX Post).  Joined by one two-source permute a field (its lanes'
+ * one vector, else each group's in its own vector, both in one loop: the
+ * rest of the integral is the costly part, and one lane in six of a group
+ * needs it (Blunt Fin; two in five on LOX Post).  Joined by one two-source permute a field (its lanes'
  * places from compressed lane numbers, computed once), split back by one
  * masked permute a field and group (compress and expand a field: 3 and 2). */
 static inline __attribute__((always_inline)) void segment16_rest2(const lane_consts_t *K, const cvr_preint_t *pi,
@@ -1347,9 +1358,13 @@ static inline __attribute__((always_inline)) void segment16_rest2(const lane_con
 {
     const __mmask16 ma = A->multi, mb = B->multi;
     const int na = __builtin_popcount(ma), nb = __builtin_popcount(mb);
-    if (!na || !nb || na + nb > NL) {
-        if (na) segment16_rest(K, pi, qt, A);
-        if (nb) segment16_rest(K, pi, qt, B);
+    if (!na || !nb) {
+        segment16_rest(K, pi, qt, na ? A : B);
+        return;
+    }
+    if (na + nb > NL) {
+        seg16_t *const AB[2] = { A, B };
+        segment16_restn(K, pi, qt, AB, 2);
         return;
     }
     /* J's lanes 0..na-1 from A, na..na+nb-1 from B: their lane numbers in
