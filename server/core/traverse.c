@@ -870,11 +870,38 @@ static inline __attribute__((always_inline)) void trace_tile_walks(tile_ctx_t *t
 typedef union { __m512i v; int32_t i[NL]; } v16i_t;
 typedef union { __m512 v; float f[NL]; } v16f_t;
 
+/* A cell's (i, j, k) in one 32-bit lane (lanes_t.cpos): i in the low bits,
+ * then j, then k, each field as wide as its axis's last cell index needs.
+ * Why one lane, not three: a face crossing is then one add, and whether it
+ * leaves the grid one test of the exit face's field (is it 0, or the last
+ * cell, on that face's side) - a third of the operations and fields of
+ * three coordinates.  It fits: an axis of n points needs floor(log2(n -
+ * 2)) + 1 < log2(n) + 1 bits, so the three fewer than log2(ni nj nk) + 3
+ * < 33 where the 16-lane walk runs (rctx.n < 2^30). */
+typedef struct cpos_layout {
+    int      sh[3];     /* each field's shift */
+    uint32_t mask[3];   /* each field's mask, unshifted */
+} cpos_layout_t;
+
+static void cpos_layout(const cvr_rctx_t *rc, cpos_layout_t *c)
+{
+    const int32_t lim[3] = { rc->ni - 2, rc->nj - 2, rc->nk - 2 };
+    int sh = 0;
+    for (int a = 0; a < 3; a++) {
+        const int bits = lim[a] > 0 ? 32 - __builtin_clz((uint32_t)lim[a]) : 0;
+        c->sh[a] = sh, c->mask[a] = (uint32_t)(((uint64_t)1 << bits) - 1);
+        sh += bits;
+    }
+}
+
 /* The lanes' hot state, one vector per field; walks[l] holds the rest of
  * lane l's ray (its bucket entries) and is brought up to date (spill)
  * before any scalar step of that lane, and read back (fill) after. */
 typedef struct lanes {
-    v16i_t base, ci, cj, ck, entry, oneg, px, py, pix, steps, prev_base, prev2_base, prev_exit, prev2_exit;
+    v16i_t base, cpos, entry, oneg, px, py, pix, steps, prev_base, prev2_base, prev2_exit;
+    /* (walk_t.prev_exit is no field: wherever prev_base is a cell, the ray
+     * left it through the face it entered this one by, the same triangle
+     * seen from the other side, entry ^ 2; a start's is never read) */
     v16i_t pin;                   /* transfer-function piece of sin (preint.h) */
     v16f_t zin, sin, tau, kray;
     v16f_t ar, ag, ab, aT;        /* the pixel's accumulator: premultiplied colour, transmittance */
@@ -886,6 +913,7 @@ typedef struct lanes {
      * entries left after the current one (walk_t.cur < walk_t.ne) */
     __mmask16 lazy, more;
     int       x0, y0, tw;   /* the tile's origin and width (lane_walk) */
+    cpos_layout_t cl;       /* cpos's fields (lane_fill, lane_spill) */
     walk_t walks[NL];
 } lanes_t;
 
@@ -924,11 +952,12 @@ static void lane_fill(const cvr_rctx_t *rc, lanes_t *L, int l)
     L->pin.i[l] = cvr_pi_find(&rc->tf->pi, w->s_in);
     L->ar.f[l] = w->acc[0], L->ag.f[l] = w->acc[1], L->ab.f[l] = w->acc[2], L->aT.f[l] = w->acc[3];
     L->base.i[l] = (int32_t)w->base;
-    L->ci.i[l] = POS_I(w->pos), L->cj.i[l] = POS_J(w->pos), L->ck.i[l] = POS_K(w->pos);
+    L->cpos.i[l] = (int32_t)(uint32_t)((uint64_t)POS_I(w->pos) | (uint64_t)POS_J(w->pos) << L->cl.sh[1] |
+                                       (uint64_t)POS_K(w->pos) << L->cl.sh[2]);
     L->entry.i[l] = w->entry, L->oneg.i[l] = w->o_in < 0 ? 0x3ffff : 0;
     L->px.i[l] = w->ry.px, L->py.i[l] = w->ry.py, L->pix.i[l] = w->pix, L->steps.i[l] = w->steps;
     L->prev_base.i[l] = (int32_t)w->prev_base, L->prev2_base.i[l] = (int32_t)w->prev2_base;
-    L->prev_exit.i[l] = w->prev_exit, L->prev2_exit.i[l] = w->prev2_exit;
+    L->prev2_exit.i[l] = w->prev2_exit;
     L->zin.f[l] = w->z_in, L->sin.f[l] = w->s_in, L->tau.f[l] = w->tau, L->kray.f[l] = w->kray;
     if (rc->shade) L->gx.f[l] = w->g_in[0], L->gy.f[l] = w->g_in[1], L->gz.f[l] = w->g_in[2];
     if (rc->runs) {
@@ -941,11 +970,12 @@ static void lane_spill(const cvr_rctx_t *rc, lanes_t *L, int l)
 {
     walk_t *w = &L->walks[l];
     w->base = L->base.i[l];
-    w->pos = (uint64_t)L->ci.i[l] | (uint64_t)L->cj.i[l] << 21 | (uint64_t)L->ck.i[l] << 42;
+    const uint64_t cp = (uint32_t)L->cpos.i[l];
+    w->pos = (cp & L->cl.mask[0]) | ((cp >> L->cl.sh[1]) & L->cl.mask[1]) << 21 | ((cp >> L->cl.sh[2]) & L->cl.mask[2]) << 42;
     w->entry = L->entry.i[l];
     w->steps = L->steps.i[l];
     w->prev_base = L->prev_base.i[l], w->prev2_base = L->prev2_base.i[l];
-    w->prev_exit = L->prev_exit.i[l], w->prev2_exit = L->prev2_exit.i[l];
+    w->prev_exit = L->entry.i[l] ^ 2, w->prev2_exit = L->prev2_exit.i[l];   /* (lanes_t.entry) */
     w->z_in = L->zin.f[l], w->s_in = L->sin.f[l], w->tau = L->tau.f[l];
     w->z0 = w->entry < 0 ? 0.0f : w->z_in;   /* a cap start integrates from the eye (walk_enter) */
     w->acc[0] = L->ar.f[l], w->acc[1] = L->ag.f[l], w->acc[2] = L->ab.f[l], w->acc[3] = L->aT.f[l];
@@ -1001,8 +1031,8 @@ enum { PF_S0, PF_V0, PF_DV = PF_V0 + 4, PF_ST = PF_DV + 4, PF_ST1, PF_N };
 /* Per-tile constants of the vector step. */
 typedef struct lane_consts {
     __m512i tcorner[3];              /* by triangle: its corners (CVR_TRI) */
-    __m512i fstride, di, dj, dk;     /* by face */
-    __m512i lim_i, lim_j, lim_k;     /* last cell index per axis */
+    __m512i fstride, cdelta;         /* by face: the step in base and in cpos */
+    __m512i cmask, cbound;           /* by face: its axis's cpos field, and its value on the boundary */
     __m512i tmask[12], tpat[12];     /* edge set and exit sign pattern of each triangle */
     __m512  one_m6, tau_max;
     /* shading: by triangle, its corners' vertex offsets (rctx.toff); the
@@ -1053,11 +1083,19 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
         for (int k = 0; k < 3; k++) tc[k][t] = CVR_TRI[t][k];
     for (int k = 0; k < 3; k++) K->tcorner[k] = _mm512_loadu_si512(tc[k]);
     const int32_t fs[NL] = { -1, 1, (int32_t)-rc->sj, (int32_t)rc->sj, (int32_t)-rc->sk, (int32_t)rc->sk };
-    const int32_t di[NL] = { -1, 1 }, dj[NL] = { 0, 0, -1, 1 }, dk[NL] = { 0, 0, 0, 0, -1, 1 };
-    K->fstride = _mm512_loadu_si512(fs), K->di = _mm512_loadu_si512(di), K->dj = _mm512_loadu_si512(dj);
-    K->dk = _mm512_loadu_si512(dk);
-    K->lim_i = _mm512_set1_epi32(rc->ni - 2), K->lim_j = _mm512_set1_epi32(rc->nj - 2);
-    K->lim_k = _mm512_set1_epi32(rc->nk - 2);
+    K->fstride = _mm512_loadu_si512(fs);
+    cpos_layout_t cl;
+    cpos_layout(rc, &cl);
+    const uint32_t lim[3] = { (uint32_t)rc->ni - 2, (uint32_t)rc->nj - 2, (uint32_t)rc->nk - 2 };
+    uint32_t cd[NL] = { 0 }, cm[NL] = { 0 }, cb[NL] = { 0 };
+    for (int f = 0; f < 6; f++) {   /* faces 2a, 2a + 1: axis a's first and last cell */
+        const int a = f >> 1;
+        const uint32_t one = (uint32_t)((uint64_t)1 << cl.sh[a]);
+        cd[f] = f & 1 ? one : 0u - one;
+        cm[f] = (uint32_t)((uint64_t)cl.mask[a] << cl.sh[a]);
+        cb[f] = f & 1 ? (uint32_t)((uint64_t)lim[a] << cl.sh[a]) : 0u;
+    }
+    K->cdelta = _mm512_loadu_si512(cd), K->cmask = _mm512_loadu_si512(cm), K->cbound = _mm512_loadu_si512(cb);
     for (int t = 0; t < 12; t++) {
         /* exit of a ray entered with o_in = +1: o2d = -winding; lanes with
          * o_in = -1 flip every edge sign first (oneg), which flips o2d */
@@ -1742,11 +1780,13 @@ static inline __attribute__((always_inline)) void lanes_finish(tile_ctx_t *tc, l
     const __mmask16 go = G & (__mmask16)~fin;
     const __m512i f = _mm512_srli_epi32(t, 1);
     const __m512i nb = _mm512_add_epi32(base, _mm512_permutexvar_epi32(f, K->fstride));
-    const __m512i ni = _mm512_add_epi32(L->ci.v, _mm512_permutexvar_epi32(f, K->di));
-    const __m512i nj = _mm512_add_epi32(L->cj.v, _mm512_permutexvar_epi32(f, K->dj));
-    const __m512i nk = _mm512_add_epi32(L->ck.v, _mm512_permutexvar_epi32(f, K->dk));
-    __mmask16 out = go & (_mm512_cmpgt_epu32_mask(ni, K->lim_i) | _mm512_cmpgt_epu32_mask(nj, K->lim_j) |
-                          _mm512_cmpgt_epu32_mask(nk, K->lim_k));
+    /* out of the grid: the exit face's axis field is the boundary's (the
+     * first cell, or the last); else one add moves to the neighbour (its
+     * field stays inside the axis: no carry) */
+    const __m512i cp = L->cpos.v;
+    __mmask16 out = _mm512_mask_testn_epi32_mask(go, _mm512_xor_si512(cp, _mm512_permutexvar_epi32(f, K->cbound)),
+                                                 _mm512_permutexvar_epi32(f, K->cmask));
+    const __m512i ncp = _mm512_add_epi32(cp, _mm512_permutexvar_epi32(f, K->cdelta));
     if (CVR_UNLIKELY(rc->blank != NULL)) {
         int32_t nbv[NL];
         _mm512_storeu_si512(nbv, nb);
@@ -1757,13 +1797,10 @@ static inline __attribute__((always_inline)) void lanes_finish(tile_ctx_t *tc, l
     }
     const __mmask16 cont = go & (__mmask16)~out;
     L->prev2_base.v = _mm512_mask_mov_epi32(L->prev2_base.v, cont, L->prev_base.v);
-    L->prev2_exit.v = _mm512_mask_mov_epi32(L->prev2_exit.v, cont, L->prev_exit.v);
+    L->prev2_exit.v = _mm512_mask_xor_epi32(L->prev2_exit.v, cont, L->entry.v, _mm512_set1_epi32(2));
     L->prev_base.v = _mm512_mask_mov_epi32(L->prev_base.v, cont, base);
-    L->prev_exit.v = _mm512_mask_mov_epi32(L->prev_exit.v, cont, t);
     L->base.v = _mm512_mask_mov_epi32(base, cont, nb);
-    L->ci.v = _mm512_mask_mov_epi32(L->ci.v, cont, ni);
-    L->cj.v = _mm512_mask_mov_epi32(L->cj.v, cont, nj);
-    L->ck.v = _mm512_mask_mov_epi32(L->ck.v, cont, nk);
+    L->cpos.v = _mm512_mask_mov_epi32(cp, cont, ncp);
     L->entry.v = _mm512_mask_xor_epi32(L->entry.v, cont, t, _mm512_set1_epi32(2));   /* ((f ^ 1) << 1) | (t & 1) */
     L->zin.v = _mm512_mask_mov_ps(L->zin.v, cont, z);
     L->sin.v = _mm512_mask_mov_ps(L->sin.v, cont, s);
@@ -1855,11 +1892,12 @@ static void lanes_events(tile_ctx_t *tc, lane_group_t *g, __mmask16 slow, __mmas
 typedef struct lane_starts {
     /* lanes 0..n-1 of each array; NL more of room, for the 16-wide
      * stores of the scan and the loads of lanes_start at any used < n */
-    int32_t  pix[NS + NL], px[NS + NL], py[NS + NL], base[NS + NL], ci[NS + NL], cj[NS + NL], ck[NS + NL];
+    int32_t  pix[NS + NL], px[NS + NL], py[NS + NL], base[NS + NL], cpos[NS + NL];
     int32_t  entry[NS + NL], oneg[NS + NL], pin[NS + NL];
     float    kray[NS + NL], zin[NS + NL], sin[NS + NL], gx[NS + NL], gy[NS + NL], gz[NS + NL];
     uint32_t pa[NS + NL], pb[NS + NL];   /* the scan's: the pixels' pix_start and the next's */
     uint64_t more;       /* rays with bucket entries after the first */
+    cpos_layout_t cl;    /* cpos's fields */
     int      n, used;    /* starts held (0..n-1), handed out */
 } lane_starts_t;
 
@@ -1921,8 +1959,9 @@ static inline __attribute__((always_inline)) void starts_chunk(tile_ctx_t *tc, c
         yq[h] = _mm512_cvtpd_epi32(quot_pd(_mm512_cvtepi32_pd(ph), twd, rtw, &ry));
     }
 #define JOIN(x) _mm512_inserti64x4(_mm512_castsi256_si512(x[0]), x[1], 1)
-    _mm512_store_si512(S->ci + o, JOIN(ci)), _mm512_store_si512(S->cj + o, JOIN(cj));
-    _mm512_store_si512(S->ck + o, JOIN(ck));
+    const cpos_layout_t *cl = &S->cl;
+    _mm512_store_si512(S->cpos + o, _mm512_or_si512(_mm512_or_si512(JOIN(ci), _mm512_sll_epi32(JOIN(cj), _mm_cvtsi32_si128(cl->sh[1]))),
+                                                    _mm512_sll_epi32(JOIN(ck), _mm_cvtsi32_si128(cl->sh[2]))));
     const __m512i yt = JOIN(yq);
 #undef JOIN
     const __m512i x = _mm512_add_epi32(_mm512_set1_epi32(x0), _mm512_sub_epi32(p, _mm512_mullo_epi32(yt, _mm512_set1_epi32(tw))));
@@ -2008,7 +2047,7 @@ static inline __attribute__((always_inline)) void lanes_start(tile_ctx_t *tc, co
         const int u = S->used;
 #define TAKE_I(x) L->x.v = _mm512_mask_expandloadu_epi32(L->x.v, r, S->x + u)
 #define TAKE_F(x) L->x.v = _mm512_mask_expandloadu_ps(L->x.v, r, S->x + u)
-        TAKE_I(pix), TAKE_I(px), TAKE_I(py), TAKE_I(base), TAKE_I(ci), TAKE_I(cj), TAKE_I(ck);
+        TAKE_I(pix), TAKE_I(px), TAKE_I(py), TAKE_I(base), TAKE_I(cpos);
         TAKE_I(entry), TAKE_I(oneg), TAKE_I(pin);
         TAKE_F(kray), TAKE_F(zin), TAKE_F(sin);
         if (shade) TAKE_F(gx), TAKE_F(gy), TAKE_F(gz);
@@ -2126,11 +2165,12 @@ static inline __attribute__((always_inline)) void tile_lanes(tile_ctx_t *tc, int
     const int vstart = !rc->nsurf && !rc->need_clip && tc->ws->nent < ((size_t)1 << 30);
     lane_starts_t S __attribute__((aligned(64)));
     S.n = S.used = 0;
+    cpos_layout(rc, &S.cl);
     for (int k = 0; k < 2; k++) {
         grp[k].act = 0xffff;
         grp[k].L.base.v = _mm512_setzero_si512();   /* idle lanes read cell 0 */
         grp[k].L.ropen = 0, grp[k].L.lazy = 0, grp[k].L.more = 0;
-        grp[k].L.x0 = x0, grp[k].L.y0 = y0, grp[k].L.tw = w;
+        grp[k].L.x0 = x0, grp[k].L.y0 = y0, grp[k].L.tw = w, grp[k].L.cl = S.cl;
         for (int l = 0; l < NL; l++) grp[k].L.walks[l].pix = -1;
         if (vstart) lanes_start(tc, &K, &grp[k].L, &S, 0xffff, &grp[k].act, &next, x0, y0, w, npix, shade, runs);
         else
