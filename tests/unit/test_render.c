@@ -533,7 +533,8 @@ static void check_exact_integral(void)
 }
 
 /* The oracle's box under random transfer functions with opaque plateaus
- * (and peaks reaching opacity 1): the 16-lane walk's segments through
+ * (and peaks reaching opacity 1), and one of few pieces with an opaque
+ * interval: the 16-lane walk's segments through
  * opaque pieces give the scalar walk's bits, every channel finite (the
  * oracle above compares with fmax, which passes a NaN channel). */
 static void check_opaque_walks(void)
@@ -545,11 +546,20 @@ static void check_opaque_walks(void)
     const size_t n = (size_t)W * H * 4;
     cvr_tf_t *tf = malloc(sizeof *tf);
     uint64_t rng = 20261222;   /* the seed */
-    int same = 0, finite = 1;
-    for (int f = 0; f < NTF; f++) {
+    int same = 0, finite = 1, pmin = 1 << 30, pmax = 0;
+    for (int f = 0; f <= NTF; f++) {
         tu_tf_t t;
-        tu_tf_random(&t, 1, &rng);
+        if (f < NTF) {
+            tu_tf_random(&t, 1, &rng);
+        } else {   /* and one of few pieces (the walk's tables by permutes, not gathers) */
+            tu_tf_t few = { .nc = 2, .no = 6, .unit = 0.2 };
+            const double c[2][4] = { { 0, 0.9, 0.2, 0.1 }, { 1, 0.1, 0.5, 0.9 } };
+            const double op[6][2] = { { 0, 0.05 }, { 0.4, 0.05 }, { 0.4, 1 }, { 0.6, 1 }, { 0.6, 0.1 }, { 1, 0.1 } };
+            memcpy(few.c, c, sizeof c), memcpy(few.o, op, sizeof op);
+            t = few;
+        }
         set_tu_tf(tf, &t);
+        pmin = tf->pi.n < pmin ? tf->pi.n : pmin, pmax = tf->pi.n > pmax ? tf->pi.n : pmax;
         cvr_image_t im[2];
         int ok = 1;
         for (int k = 0; k < 2; k++) {
@@ -570,8 +580,8 @@ static void check_opaque_walks(void)
         cvr_image_free(&im[0]), cvr_image_free(&im[1]);
     }
     TU_CHECK(finite, "opaque plateaus: a channel of the 16-lane walk's image is not finite");
-    printf("  opaque plateaus: %d of %d random transfer functions, the 16-lane and the scalar walk the same bits\n", same,
-           NTF);
+    printf("  opaque plateaus: %d of %d transfer functions (%d..%d pieces), the 16-lane and the scalar walk the same "
+           "bits\n", same, NTF + 1, pmin, pmax);
     free(tf);
     cvr_grid_destroy(g);
 }
