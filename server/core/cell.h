@@ -146,6 +146,55 @@ static const uint32_t CVR_TRI_EPOS_V[16] __attribute__((aligned(32))) = { 0x410,
 static const uint32_t CVR_TRI_ENEG_V[16] __attribute__((aligned(32))) = { 0x1000, 0x140, 0x2000, 0x280, 0x4000, 0x104, 0x8000, 0x408, 0x10000, 0x12, 0x20000, 0x48, 0x7fffffff, 0x7fffffff, 0x7fffffff, 0x7fffffff };
 #define CVR_TRI_OUTWARD 0xc3cu
 
+/* Picks by blends (the 16-lane step): a lane's exit triangle t is known
+ * as one bit of a 12-bit set, so whether t is in CVR_PICK_SET[j] is one
+ * test a set, and a value of t - a corner of t, an edge of t - is a tree
+ * of blends on those four masks.  A node blends its operands a (t not in
+ * its set) and b (t in it); an operand below CVR_PICK_NODE is a leaf (a
+ * corner 0..7 or an edge 0..17), else the result of node (operand -
+ * CVR_PICK_NODE) before it; a tree's value is its last node's.  The four
+ * sets serve all six trees: corner k of t (CVR_TRI[t][k]) in 3, 5, 5
+ * blends and the edge opposite corner k (CVR_TRI_EDGE[t][(k + 1) % 3],
+ * whose |E| is corner k's weight, cvr_tri_test3) in 9, 10, 10, where
+ * picking one of n values takes at least n - 1 (4, 6, 5; 9, 11, 11).
+ * test_render checks every tree against those tables for every t. */
+#define CVR_PICK_NSETS 4
+#define CVR_PICK_NODE  32
+#define CVR_PICK_MAXN  10
+typedef struct cvr_pick_node {
+    uint8_t set, a, b;
+} cvr_pick_node_t;
+static const uint16_t CVR_PICK_SET[CVR_PICK_NSETS] = { 0x666, 0xd23, 0x31e, 0xccc };
+#define N_ CVR_PICK_NODE +
+static const uint8_t CVR_PICK_CORNER_N[3] = { 3, 5, 5 };
+static const cvr_pick_node_t CVR_PICK_CORNER[3][CVR_PICK_MAXN] = {
+    { { 2, 2, 1 }, { 1, N_ 0, 4 }, { 3, 0, N_ 1 } },
+    { { 2, 2, 1 }, { 3, N_ 0, 7 }, { 2, 5, 6 }, { 1, 3, N_ 2 }, { 0, N_ 1, N_ 3 } },
+    { { 1, 5, 3 }, { 2, 6, N_ 0 }, { 1, 2, 4 }, { 3, N_ 2, 7 }, { 0, N_ 1, N_ 3 } },
+};
+static const uint8_t CVR_PICK_WEIGHT_N[3] = { 9, 10, 10 };
+static const cvr_pick_node_t CVR_PICK_WEIGHT[3][CVR_PICK_MAXN] = {
+    { { 3, 10, 3 }, { 3, 9, 7 }, { 1, N_ 1, 5 }, { 2, N_ 0, N_ 2 }, { 3, 1, 11 }, { 3, 2, 7 }, { 2, N_ 5, 6 },
+      { 1, N_ 4, N_ 6 }, { 0, N_ 3, N_ 7 } },
+    { { 3, 14, 9 }, { 2, 10, N_ 0 }, { 3, 12, 6 }, { 2, N_ 2, 16 }, { 1, N_ 1, N_ 3 }, { 3, 4, 13 }, { 2, 15, N_ 5 },
+      { 3, 8, 17 }, { 1, N_ 6, N_ 7 }, { 0, N_ 4, N_ 8 } },
+    { { 3, 4, 17 }, { 1, 15, N_ 0 }, { 3, 0, 13 }, { 2, N_ 1, N_ 2 }, { 3, 16, 5 }, { 2, 1, N_ 4 }, { 3, 14, 2 },
+      { 2, N_ 6, 12 }, { 1, N_ 5, N_ 7 }, { 0, N_ 3, N_ 8 } },
+};
+#undef N_
+
+/* The value tree P of n nodes gives for triangle t (what the 16-lane
+ * step's blends compute per lane; test_render checks the tables by it). */
+static inline int cvr_pick_eval(const cvr_pick_node_t *P, int n, int t)
+{
+    int x[CVR_PICK_MAXN] = { 0 };
+    for (int i = 0; i < n; i++) {
+        const int o = (CVR_PICK_SET[P[i].set] >> t) & 1 ? P[i].b : P[i].a;
+        x[i] = o < CVR_PICK_NODE ? o : x[o - CVR_PICK_NODE];
+    }
+    return x[n - 1];
+}
+
 /* Sign of the edge function of the canonical edge a->b at the perturbed
  * pixel centre, from pixel-relative coordinates (dx = X - px, ...).
  * (a-p) x (b-p), ties broken by p + (eps, eps^2): first (ay - by), then

@@ -917,13 +917,6 @@ typedef struct lanes {
     walk_t walks[NL];
 } lanes_t;
 
-#define LB(b) { 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), \
-               1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b), 1 << (b) }
-/* bit b in every lane (memory operands, not 18 registers) */
-static const int32_t LANE_BIT[12][NL] __attribute__((aligned(64))) = {
-    LB(0), LB(1), LB(2), LB(3), LB(4), LB(5), LB(6), LB(7), LB(8), LB(9), LB(10), LB(11),
-};
-#undef LB
 static const int32_t EVEN32[NL] __attribute__((aligned(64))) = { 0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30 };
 static const int32_t ODD32[NL] __attribute__((aligned(64))) = { 1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31 };
 static const int32_t IOTA32[NL] __attribute__((aligned(64))) = { 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15 };
@@ -1030,10 +1023,12 @@ enum { PF_S0, PF_V0, PF_DV = PF_V0 + 4, PF_ST = PF_DV + 4, PF_ST1, PF_N };
 
 /* Per-tile constants of the vector step. */
 typedef struct lane_consts {
-    __m512i tcorner[3];              /* by triangle: its corners (CVR_TRI) */
     __m512i fstride, cdelta;         /* by face: the step in base and in cpos */
     __m512i cmask, cbound;           /* by face: its axis's cpos field, and its value on the boundary */
-    __m512i tmask[12], tpat[12];     /* edge set and exit sign pattern of each triangle */
+    /* by triangle t, 1 << t; the sets of the pick trees (cell.h): memory
+     * operands (as compile-time constants GCC would build each one in a
+     * register from an immediate, two instructions a use) */
+    __m512i tbit[12], pickset[CVR_PICK_NSETS];
     __m512  one_m6, tau_max;
     /* shading: by triangle, its corners' vertex offsets (rctx.toff); the
      * headlight; whether cvr_powf16 is libm's powf here (else the lanes
@@ -1078,10 +1073,6 @@ static int powf16_agrees(void)
 
 static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
 {
-    int32_t tc[3][NL] = { { 0 } };
-    for (int t = 0; t < 12; t++)
-        for (int k = 0; k < 3; k++) tc[k][t] = CVR_TRI[t][k];
-    for (int k = 0; k < 3; k++) K->tcorner[k] = _mm512_loadu_si512(tc[k]);
     const int32_t fs[NL] = { -1, 1, (int32_t)-rc->sj, (int32_t)rc->sj, (int32_t)-rc->sk, (int32_t)rc->sk };
     K->fstride = _mm512_loadu_si512(fs);
     cpos_layout_t cl;
@@ -1096,13 +1087,8 @@ static void lane_consts_init(lane_consts_t *K, const cvr_rctx_t *rc)
         cb[f] = f & 1 ? (uint32_t)((uint64_t)lim[a] << cl.sh[a]) : 0u;
     }
     K->cdelta = _mm512_loadu_si512(cd), K->cmask = _mm512_loadu_si512(cm), K->cbound = _mm512_loadu_si512(cb);
-    for (int t = 0; t < 12; t++) {
-        /* exit of a ray entered with o_in = +1: o2d = -winding; lanes with
-         * o_in = -1 flip every edge sign first (oneg), which flips o2d */
-        const uint32_t pos = CVR_TRI_EPOS[t], neg = CVR_TRI_EMASK[t] ^ pos;
-        K->tmask[t] = _mm512_set1_epi32((int32_t)CVR_TRI_EMASK[t]);
-        K->tpat[t] = _mm512_set1_epi32((int32_t)((CVR_TRI_OUTWARD >> t) & 1 ? neg : pos));
-    }
+    for (int t = 0; t < 12; t++) K->tbit[t] = _mm512_set1_epi32(1 << t);
+    for (int j = 0; j < CVR_PICK_NSETS; j++) K->pickset[j] = _mm512_set1_epi32(CVR_PICK_SET[j]);
     K->one_m6 = _mm512_set1_ps(1e-6f);
     K->tau_max = _mm512_set1_ps(rc->tau_max);
     if (rc->shade) {
@@ -1586,14 +1572,20 @@ static inline __attribute__((always_inline)) void lanes_shade(const cvr_rctx_t *
     P->spec = _mm512_mul_ps(_mm512_set1_ps(K->ks), pw);
 }
 
-/* Per lane, corner c of v[0..8) where c's bits are b[0..2] (a tree of
- * blends: corner 0..7 picked without gathers). */
-static inline __attribute__((always_inline)) __m512 corner_pick(const __mmask16 b[3], const __m512 *v)
+/* Per lane, the value of pick tree P (n nodes, cell.h) for the lane's exit
+ * triangle, from the masks m[j] of the lanes whose exit is in
+ * CVR_PICK_SET[j] and the leaves v (corners or edge functions). */
+static inline __attribute__((always_inline)) __m512 tree_pick(const cvr_pick_node_t *P, int n,
+                                                              const __mmask16 m[CVR_PICK_NSETS], const __m512 *v)
 {
-    __m512 x[4];
-    for (int c = 0; c < 4; c++) x[c] = _mm512_mask_blend_ps(b[0], v[2 * c], v[2 * c + 1]);
-    for (int c = 0; c < 2; c++) x[c] = _mm512_mask_blend_ps(b[1], x[2 * c], x[2 * c + 1]);
-    return _mm512_mask_blend_ps(b[2], x[0], x[1]);
+    __m512 x[CVR_PICK_MAXN];
+#pragma GCC unroll 10
+    for (int i = 0; i < n; i++) {
+        const __m512 a = P[i].a < CVR_PICK_NODE ? v[P[i].a] : x[P[i].a - CVR_PICK_NODE];
+        const __m512 b = P[i].b < CVR_PICK_NODE ? v[P[i].b] : x[P[i].b - CVR_PICK_NODE];
+        x[i] = _mm512_mask_blend_ps(m[P[i].set], a, b);
+    }
+    return x[n - 1];
 }
 
 /* The first half of a step of every active lane (act), from its gathered
@@ -1646,7 +1638,7 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
                                                     _mm512_castps_si512(Ev[CVR_TRI_EDGE[t][1]]),                 \
                                                     _mm512_castps_si512(Ev[CVR_TRI_EDGE[t][2]]), imm);           \
         hw2[t & 1] = _mm512_mask_or_epi32(hw2[t & 1], _mm512_cmpge_epi32_mask(d, _mm512_setzero_si512()),       \
-                                          hw2[t & 1], _mm512_load_si512(LANE_BIT[t]));                           \
+                                          hw2[t & 1], K->tbit[t]);                                              \
     } while (0)
     TRI_HIT(0, 0xfd); TRI_HIT(1, 0xf7); TRI_HIT(2, 0xbf); TRI_HIT(3, 0xef); TRI_HIT(4, 0xbf); TRI_HIT(5, 0xef);
     TRI_HIT(6, 0xfd); TRI_HIT(7, 0xf7); TRI_HIT(8, 0xfd); TRI_HIT(9, 0xf7); TRI_HIT(10, 0xbf); TRI_HIT(11, 0xef);
@@ -1654,41 +1646,27 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
     __m512i hw = _mm512_or_si512(hw2[0], hw2[1]);
     hw = _mm512_andnot_si512(_mm512_sllv_epi32(_mm512_set1_epi32(1), L->entry.v), hw);
     const __mmask16 one = _mm512_test_epi32_mask(hw, hw) &
-                          _mm512_testn_epi32_mask(hw, _mm512_and_si512(hw, _mm512_sub_epi32(hw, _mm512_set1_epi32(1))));
+                          _mm512_testn_epi32_mask(hw, _mm512_sub_epi32(hw, _mm512_set1_epi32(1)));
     const __mmask16 G = F & one & (__mmask16)~unsure;
     P->slow = s0 | (F & (__mmask16)~G);
     const __m512i t = _mm512_sub_epi32(_mm512_set1_epi32(31), _mm512_lzcnt_epi32(hw));
-    /* depth and scalar at the exit, as cvr_interp */
-    /* (corner k of the exit triangle per lane, from the gathered corners
-     * by a tree of blends on the corner number's bits) */
-    __m512 q[3], sc[3], l[3] = { _mm512_setzero_ps(), _mm512_setzero_ps(), _mm512_setzero_ps() };
+    /* depth and scalar at the exit, as cvr_interp: the exit triangle's
+     * corners and weights picked per lane by blend trees (cell.h) whose
+     * masks test hw itself (one bit, t's, in every lane of G), so the picks
+     * need not wait for t (and E never goes to memory) */
+    __mmask16 pm[CVR_PICK_NSETS];
+    for (int j = 0; j < CVR_PICK_NSETS; j++) pm[j] = _mm512_test_epi32_mask(hw, K->pickset[j]);
+    __m512 q[3], sc[3], l[3];
     __m512i cx[3], cy[3];   /* shading: the corners' X, Y */
+#pragma GCC unroll 3
     for (int k = 0; k < 3; k++) {
-        const __m512i ck = _mm512_permutexvar_epi32(t, K->tcorner[k]);
-        const __mmask16 b[3] = { _mm512_test_epi32_mask(ck, _mm512_set1_epi32(1)),
-                                 _mm512_test_epi32_mask(ck, _mm512_set1_epi32(2)),
-                                 _mm512_test_epi32_mask(ck, _mm512_set1_epi32(4)) };
-        q[k] = corner_pick(b, C->Q), sc[k] = corner_pick(b, C->S);
+        q[k] = tree_pick(CVR_PICK_CORNER[k], CVR_PICK_CORNER_N[k], pm, C->Q);
+        sc[k] = tree_pick(CVR_PICK_CORNER[k], CVR_PICK_CORNER_N[k], pm, C->S);
         if (shade) {   /* (blends select bits: the same for integers) */
-            cx[k] = _mm512_castps_si512(corner_pick(b, (const __m512 *)C->X));
-            cy[k] = _mm512_castps_si512(corner_pick(b, (const __m512 *)C->Y));
+            cx[k] = _mm512_castps_si512(tree_pick(CVR_PICK_CORNER[k], CVR_PICK_CORNER_N[k], pm, (const __m512 *)C->X));
+            cy[k] = _mm512_castps_si512(tree_pick(CVR_PICK_CORNER[k], CVR_PICK_CORNER_N[k], pm, (const __m512 *)C->Y));
         }
-    }
-    /* the weights: |E| of the exit triangle's edges, picked per lane by a
-     * tree of blends on the bits of t (11 a weight, and E never goes to
-     * memory: fewer operations than 12 masked loads a weight from it) */
-    {
-        const __mmask16 t0 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(1)), t1 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(2));
-        const __mmask16 t2 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(4)), t3 = _mm512_test_epi32_mask(t, _mm512_set1_epi32(8));
-        for (int k = 0; k < 3; k++) {
-            const int kk = (k + 1) % 3;
-            __m512 x[6];
-            for (int c = 0; c < 6; c++)
-                x[c] = _mm512_mask_blend_ps(t0, Ev[CVR_TRI_EDGE[2 * c][kk]], Ev[CVR_TRI_EDGE[2 * c + 1][kk]]);
-            for (int c = 0; c < 3; c++) x[c] = _mm512_mask_blend_ps(t1, x[2 * c], x[2 * c + 1]);
-            x[0] = _mm512_mask_blend_ps(t2, x[0], x[1]);
-            l[k] = _mm512_mask_blend_ps(t3, x[0], x[2]);
-        }
+        l[k] = tree_pick(CVR_PICK_WEIGHT[k], CVR_PICK_WEIGHT_N[k], pm, Ev);
     }
     for (int k = 0; k < 3; k++) l[k] = _mm512_abs_ps(l[k]);
     __m512 z, s;

@@ -10,6 +10,7 @@
  * 3. Images are bitwise identical across thread counts and tile sizes.
  * Every failing pixel prints the command that re-renders it with a trace.
  */
+#include "cell.h"
 #include "cvr_clock.h"
 #include "testutil.h"
 
@@ -882,6 +883,38 @@ static void check_determinism(const scene_t *sc)
  * corner's X = CVR_PV_INVALID, sends it there anyway - here it does not,
  * and only the corner test does.  Random slabs (fixed seed), the 16-lane
  * walk against the scalar walk over threads and tiles: the same bytes. */
+/* cell.h's tables against CVR_TRI: each triangle's cyclic edges (lower
+ * corner first, the direction's sign as CVR_TRI_ESIGN), their edge sets and
+ * positive sets, and the pick trees of the 16-lane step - corner k and the
+ * edge opposite it - for every triangle. */
+static void check_cell_tables(void)
+{
+    for (int t = 0; t < 12; t++) {
+        uint32_t mask = 0, pos = 0;
+        for (int j = 0; j < 3; j++) {
+            const int a = CVR_TRI[t][j], b = CVR_TRI[t][(j + 1) % 3], e = CVR_TRI_EDGE[t][j];
+            TU_CHECK(CVR_EDGE[e][0] == (a < b ? a : b) && CVR_EDGE[e][1] == (a < b ? b : a),
+                     "triangle %d edge %d: CVR_EDGE[%d] is (%d, %d), not corners %d, %d", t, j, e,
+                     CVR_EDGE[e][0], CVR_EDGE[e][1], a, b);
+            TU_CHECK(CVR_TRI_ESIGN[t & 1][j] == (a < b ? 1 : -1), "triangle %d edge %d: direction sign", t, j);
+            mask |= 1u << e;
+            if (a < b) pos |= 1u << e;
+        }
+        TU_CHECK(CVR_TRI_EMASK[t] == mask && CVR_TRI_EMASK_V[t] == mask, "triangle %d: edge set 0x%x, not 0x%x", t,
+                 CVR_TRI_EMASK[t], mask);
+        TU_CHECK(CVR_TRI_EPOS[t] == pos && CVR_TRI_EPOS_V[t] == pos && CVR_TRI_ENEG_V[t] == (mask ^ pos),
+                 "triangle %d: positive set 0x%x, not 0x%x", t, CVR_TRI_EPOS[t], pos);
+        TU_CHECK(((CVR_TRI_OUTWARD >> t) & 1) == (CVR_FACE_OUT[t >> 1] > 0), "triangle %d: CVR_TRI_OUTWARD", t);
+        for (int k = 0; k < 3; k++) {
+            const int c = cvr_pick_eval(CVR_PICK_CORNER[k], CVR_PICK_CORNER_N[k], t);
+            const int e = cvr_pick_eval(CVR_PICK_WEIGHT[k], CVR_PICK_WEIGHT_N[k], t);
+            TU_CHECK(c == CVR_TRI[t][k], "triangle %d: corner pick %d gives corner %d, not %d", t, k, c, CVR_TRI[t][k]);
+            TU_CHECK(e == CVR_TRI_EDGE[t][(k + 1) % 3], "triangle %d: weight pick %d gives edge %d, not %d", t, k, e,
+                     CVR_TRI_EDGE[t][(k + 1) % 3]);
+        }
+    }
+}
+
 static void check_clip_slabs(void)
 {
     cvr_tf_t *tf = malloc(sizeof *tf);
@@ -1038,6 +1071,8 @@ int main(void)
     cvr_camera_t c;
     scene_t sc[32];
     int n = 0;
+    printf("cell tables:\n");
+    check_cell_tables();
     printf("chord-length oracle, constant opacity:\n");
     tu_cam(&c, 2.3, 1.6, 3.1, 0.5, 0.5, 0.5, 0, 1, 0, 30, 0, 1);
     sc[n++] = mk("box-persp", "box", 5, 4, 6, 0, 0, c, 64, 48, 0.3, 0.25, 1);
