@@ -1623,31 +1623,35 @@ static inline __attribute__((always_inline)) void lanes_step(tile_ctx_t *tc, lan
         em3[e % 3] = _mm512_range_ps(em3[e % 3], Ev[e], 0x0a);   /* min(|.|, |.|) */
     }
     const __m512 emin = _mm512_range_ps(_mm512_range_ps(em3[0], em3[1], 0x0a), em3[2], 0x0a);
-    const __mmask16 unsure = _mm512_cmp_ps_mask(emin, S, _CMP_LE_OQ);
+    /* the lanes of F whose every E is safely away from zero (not emin <= S) */
+    const __mmask16 sure = _mm512_mask_cmp_ps_mask(F, emin, S, _CMP_NLE_UQ);
     /* triangles of exit orientation, less the entry: exactly one is the
      * common case.  A triangle is hit when its three edges have the signs
      * of its exit pattern (CVR_TRI_EPOS, CVR_TRI_OUTWARD): one ternary
      * logic of the three E on their sign bits, whose truth table is 0 only
      * at the wanted signs (a lane whose E may be 0 is unsure, so the sign
      * bit is the sign); the tables' derivation is checked by the images
-     * matching the scalar walk's (test_render). */
+     * matching the scalar walk's (test_render).  Its sign spread over the
+     * lane (shift) selects bit t into the lane's hit set by one more
+     * ternary logic (no mask register and no masked or, whose merge GCC
+     * does with register copies). */
     __m512i hw2[2] = { _mm512_setzero_si512(), _mm512_setzero_si512() };
 #define TRI_HIT(t, imm)                                                                                          \
     do {                                                                                                         \
         const __m512i d = _mm512_ternarylogic_epi32(_mm512_castps_si512(Ev[CVR_TRI_EDGE[t][0]]),                 \
                                                     _mm512_castps_si512(Ev[CVR_TRI_EDGE[t][1]]),                 \
                                                     _mm512_castps_si512(Ev[CVR_TRI_EDGE[t][2]]), imm);           \
-        hw2[t & 1] = _mm512_mask_or_epi32(hw2[t & 1], _mm512_cmpge_epi32_mask(d, _mm512_setzero_si512()),       \
-                                          hw2[t & 1], K->tbit[t]);                                              \
+        hw2[t & 1] = _mm512_ternarylogic_epi32(hw2[t & 1], _mm512_srai_epi32(d, 31), K->tbit[t], 0xf2);          \
     } while (0)
     TRI_HIT(0, 0xfd); TRI_HIT(1, 0xf7); TRI_HIT(2, 0xbf); TRI_HIT(3, 0xef); TRI_HIT(4, 0xbf); TRI_HIT(5, 0xef);
     TRI_HIT(6, 0xfd); TRI_HIT(7, 0xf7); TRI_HIT(8, 0xfd); TRI_HIT(9, 0xf7); TRI_HIT(10, 0xbf); TRI_HIT(11, 0xef);
 #undef TRI_HIT
     __m512i hw = _mm512_or_si512(hw2[0], hw2[1]);
     hw = _mm512_andnot_si512(_mm512_sllv_epi32(_mm512_set1_epi32(1), L->entry.v), hw);
-    const __mmask16 one = _mm512_test_epi32_mask(hw, hw) &
-                          _mm512_testn_epi32_mask(hw, _mm512_sub_epi32(hw, _mm512_set1_epi32(1)));
-    const __mmask16 G = F & one & (__mmask16)~unsure;
+    /* exactly one hit: hw != 0 and hw & (hw - 1) == 0 (masked tests: G
+     * stays in mask registers) */
+    const __mmask16 G = _mm512_mask_testn_epi32_mask(_mm512_mask_test_epi32_mask(sure, hw, hw), hw,
+                                                     _mm512_sub_epi32(hw, _mm512_set1_epi32(1)));
     P->slow = s0 | (F & (__mmask16)~G);
     const __m512i t = _mm512_sub_epi32(_mm512_set1_epi32(31), _mm512_lzcnt_epi32(hw));
     /* depth and scalar at the exit, as cvr_interp: the exit triangle's
