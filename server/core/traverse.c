@@ -1371,47 +1371,23 @@ static inline __attribute__((always_inline)) void segment16_rest(const lane_cons
     segment16_restn(K, pi, qt, &Q, 1);
 }
 
-/* Both groups' lanes that cross pieces, finished together when they fit in
- * one vector, else each group's in its own vector, both in one loop: the
- * rest of the integral is the costly part, and one lane in six of a group
- * needs it (Blunt Fin; two in five on LOX Post).  Joined by one two-source permute a field (its lanes'
- * places from compressed lane numbers, computed once), split back by one
- * masked permute a field and group (compress and expand a field: 3 and 2). */
+/* Both groups' lanes that cross pieces: the rest of the integral is the
+ * costly part, and one lane in six of a group needs it (Blunt Fin; two in
+ * five on LOX Post).  Why each group's in its own vector, both in one loop,
+ * and not joined in one vector when they fit (two-source permutes a field
+ * and back, one piece evaluation where side by side there are two): the
+ * join's permutes stand between the first pieces and the rest, and the two
+ * groups' independent chains side by side finish sooner (one-thread CPU
+ * 0.975 LOX Post, 0.969 Blunt Fin against the join). */
 static inline __attribute__((always_inline)) void segment16_rest2(const lane_consts_t *K, const cvr_preint_t *pi,
                                                                   const float *qt, seg16_t *A, seg16_t *B)
 {
-    const __mmask16 ma = A->multi, mb = B->multi;
-    const int na = __builtin_popcount(ma), nb = __builtin_popcount(mb);
-    if (!na || !nb) {
-        segment16_rest(K, pi, qt, na ? A : B);
-        return;
-    }
-    if (na + nb > NL) {
+    if (A->multi && B->multi) {
         seg16_t *const AB[2] = { A, B };
         segment16_restn(K, pi, qt, AB, 2);
-        return;
+    } else {
+        segment16_rest(K, pi, qt, A->multi ? A : B);
     }
-    /* J's lanes 0..na-1 from A, na..na+nb-1 from B: their lane numbers in
-     * (A, B) as one 32-lane source (those beyond, A's lane 0: not in J.multi) */
-    const __m512i iota = _mm512_load_si512(IOTA32), hb_lanes = _mm512_add_epi32(iota, _mm512_set1_epi32(NL));
-    const __mmask16 hb = (__mmask16)(((1u << (na + nb)) - 1) & ~((1u << na) - 1));
-    const __m512i src = _mm512_mask_expand_epi32(_mm512_maskz_compress_epi32(ma, iota), hb, _mm512_maskz_compress_epi32(mb, hb_lanes));
-#define JOIN_PS(x) _mm512_permutex2var_ps(A->x, src, B->x)
-#define JOIN_EPI(x) _mm512_permutex2var_epi32(A->x, src, B->x)
-    seg16_t J;
-    J.T = JOIN_PS(T), J.C[0] = JOIN_PS(C[0]), J.C[1] = JOIN_PS(C[1]), J.C[2] = JOIN_PS(C[2]), J.tau = JOIN_PS(tau);
-    J.i_f = JOIN_EPI(i_f), J.i_b = JOIN_EPI(i_b);
-    J.s_b = JOIN_PS(s_b), J.k = JOIN_PS(k), J.v = JOIN_PS(v);
-#undef JOIN_PS
-#undef JOIN_EPI
-    J.multi = (__mmask16)((1u << (na + nb)) - 1);
-    J.up = (__mmask16)(_pext_u32(A->up, ma) | _pext_u32(B->up, mb) << na);
-    segment16_rest(K, pi, qt, &J);
-    /* each group's lanes from their places in J */
-    const __m512i ja = _mm512_maskz_expand_epi32(ma, iota), jb = _mm512_maskz_expand_epi32(mb, _mm512_add_epi32(iota, _mm512_set1_epi32(na)));
-#define SPLIT_PS(x) (A->x = _mm512_mask_permutexvar_ps(A->x, ma, ja, J.x), B->x = _mm512_mask_permutexvar_ps(B->x, mb, jb, J.x))
-    SPLIT_PS(T), SPLIT_PS(C[0]), SPLIT_PS(C[1]), SPLIT_PS(C[2]), SPLIT_PS(tau);
-#undef SPLIT_PS
 }
 
 /* The corners' (X, Y) of every active lane's cell, gathered one group
