@@ -126,11 +126,11 @@ static void check_segments(void)
             double ref[4];
             reference(&t, sf, sb, d, 10000, ref);
             double e = fabs((1 - T) - ref[3]);
-            for (int ch = 0; ch < 3; ch++) e = fmax(e, fabs(c[ch] - ref[ch]));
+            for (int ch = 0; ch < 3; ch++) e = tu_worse(e, fabs(c[ch] - ref[ch]));
             if (e > 0.25 / 255) {   /* the 10000-step sum itself may be that far off: refine it */
                 reference(&t, sf, sb, d, 400000, ref);
                 e = fabs((1 - T) - ref[3]);
-                for (int ch = 0; ch < 3; ch++) e = fmax(e, fabs(c[ch] - ref[ch]));
+                for (int ch = 0; ch < 3; ch++) e = tu_worse(e, fabs(c[ch] - ref[ch]));
             }
             nseg++;
             if (e > worst) worst = e;
@@ -242,8 +242,8 @@ static void check_colour_bar(void)
             cvr_tf_eval(tf, s, pieces);
             if (nr >= 2) lerp_at(rgbp, nr, s, naive);
             for (int c = 0; c < 3; c++) {
-                worst_model = fmax(worst_model, fabs(bar[c] - model[c]));
-                worst_pieces = fmax(worst_pieces, fabs(bar[c] - pieces[c]));
+                worst_model = tu_worse(worst_model, fabs(bar[c] - model[c]));
+                worst_pieces = tu_worse(worst_pieces, fabs(bar[c] - pieces[c]));
                 if (nr >= 2 && fabs(naive[c] - model[c]) > worst_rgb)
                     worst_rgb = fabs(naive[c] - model[c]), worst_rgb_name = names[p];
             }
@@ -322,13 +322,13 @@ static void dense_pieces(dense_t *d, const cvr_preint_t *p, cvr_pi_eval_fn eval,
             const double a = m[3] < 0 ? 0 : m[3] > CVR_PI_AMAX ? CVR_PI_AMAX : m[3], sig = -log1p(-a) / unit;
             double ec = 0;
             if (!rgb_linear)
-                for (int c = 0; c < 3; c++) ec = fmax(ec, fabs(v[c] - m[c]) / CVR_PI_COLOR_TOL);
+                for (int c = 0; c < 3; c++) ec = tu_worse(ec, fabs(v[c] - m[c]) / CVR_PI_COLOR_TOL);
             /* float rounding: of v0 + (s - s0) dv, and of the piece's start to float (an ulp of s times
              * the slope: where sigma is steep, near opacity 1, or small next to a large s) */
             const double slack = 4 * FLT_EPSILON * (fabs(q->v0[3]) + fabs((s - s0) * q->dv[3])) +
                                  2 * FLT_EPSILON * fabs((double)s) * fabs((double)q->dv[3]);
             const double es = fabs(v[3] - sig) / (CVR_PI_SIGMA_TOL * sig + 1e-12 / unit + slack);
-            d->worst_c = fmax(d->worst_c, ec), d->worst_s = fmax(d->worst_s, es);
+            d->worst_c = tu_worse(d->worst_c, ec), d->worst_s = tu_worse(d->worst_s, es);
             if ((ec > 1 + 1e-4 || es > 1) && d->bad++ < 4)
                 fprintf(stderr, "  %s: piece %d [%.9g, %.9g) at %.9g: rgb %.6f %.6f %.6f sigma %.7g, model %.6f %.6f "
                         "%.6f sigma %.7g\n", d->what, i, s0, s1, s, v[0], v[1], v[2], v[3], m[0], m[1], m[2], sig);

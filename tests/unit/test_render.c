@@ -265,7 +265,7 @@ static void check_eye_start(void)
                 cvr_image_free(&im);
                 if (!f.n) continue;
                 probes++;
-                worst = fmax(worst, fabs(f.s0 - want));
+                worst = tu_worse(worst, fabs(f.s0 - want));
             }
     }
     printf("  eye inside: %d rays start at the eye's scalar within %.2e (field x+2y+3z)\n", probes, worst);
@@ -457,7 +457,7 @@ static int render_x_box(cvr_grid_t *g, const cvr_camera_t *cam, const cvr_tf_t *
 static double pixel_err(const float *px, const double ref[4])
 {
     double e = 0;
-    for (int c = 0; c < 4; c++) e = fmax(e, fabs(px[c] - ref[c]));
+    for (int c = 0; c < 4; c++) e = tu_worse(e, fabs(px[c] - ref[c]));
     return e;
 }
 
@@ -519,7 +519,7 @@ static void check_exact_integral(void)
             cvr_image_t im;
             if (render_x_box(g, &cam, tf, W, H, sds[k], &im)) continue;
             double mx = 0;
-            for (int i = 0; i < 4 * W * H; i++) mx = fmax(mx, fabs(im.rgbaf[i] - ref.rgbaf[i]));
+            for (int i = 0; i < 4 * W * H; i++) mx = tu_worse(mx, fabs(im.rgbaf[i] - ref.rgbaf[i]));
             printf("  sample_distance %.4f: max difference to the exact integral %.3f/255\n", sds[k], mx * 255);
             monotone &= mx < prev;
             prev = mx;
@@ -536,8 +536,7 @@ static void check_exact_integral(void)
 /* The oracle's box under random transfer functions with opaque plateaus
  * (and peaks reaching opacity 1), and one of few pieces with an opaque
  * interval: the 16-lane walk's segments through
- * opaque pieces give the scalar walk's bits, every channel finite (the
- * oracle above compares with fmax, which passes a NaN channel). */
+ * opaque pieces give the scalar walk's bits, every channel finite. */
 static void check_opaque_walks(void)
 {
     cvr_grid_t *g = x_box();

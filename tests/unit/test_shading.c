@@ -57,11 +57,11 @@ static void check_linear_gradient(void)
     cvr_gradient_range(g, f, 0, g->n_vertices, gr);
     double worst = 0, warp = 0;
     for (int64_t v = 0; v < g->n_vertices; v++)
-        for (int c = 0; c < 3; c++) worst = fmax(worst, fabs(gr[3 * v + c] - a[c]));
+        for (int c = 0; c < 3; c++) worst = tu_worse(worst, fabs(gr[3 * v + c] - a[c]));
     /* how far from Cartesian: a vertex's offset from its straight position */
     for (int64_t v = 0; v < g->n_vertices; v++) {
         const int i = (int)(v % 17);
-        warp = fmax(warp, fabs(g->xyz[3 * v] - i / 16.0));
+        warp = tu_worse(warp, fabs(g->xyz[3 * v] - i / 16.0));
     }
     printf("  linear field on a warped grid (max offset %.3f of the unit box): gradient max error %.2e\n", warp,
            worst);
@@ -171,7 +171,7 @@ static void check_sphere(void)
             const double got = im.rgbaf[4 * (y * W + x)];
             const double e = fabs(got - want);
             sum += e, n++;
-            worst = fmax(worst, e);
+            worst = tu_worse(worst, e);
             const int r = (int)(rho * 5 / 0.9);
             ring[r < 5 ? r : 4] += got, nring[r < 5 ? r : 4]++;
         }

@@ -26,6 +26,14 @@
 #include "tf.h"
 #include "tucheck.h"
 
+/* ---- errors ---------------------------------------------------------------- */
+/* The larger of a running worst error and d, NaN once either is: fmax
+ * drops a NaN, so a NaN channel would pass every "worst < tol" check. */
+static inline double tu_worse(double worst, double d)
+{
+    return (d > worst || d != d) ? d : worst;
+}
+
 /* ---- the NASA data ------------------------------------------------------ */
 static int tu_data_state;   /* 0 not looked up, 1 present, -1 absent */
 
