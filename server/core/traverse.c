@@ -1193,7 +1193,25 @@ static inline __attribute__((always_inline)) __m512i pi_next16(const lane_consts
                            _mm512_cmp_ps_mask(pf_get(K, pi, PF_ST, pm, m & ~ge_lo), s, _CMP_LE_OQ);
     __m512i i = _mm512_mask_mov_epi32(_mm512_mask_mov_epi32(p, up, pp), down, pm);
     const __mmask16 rest = m & ~(here | up | down);
-    if (CVR_UNLIKELY(rest)) i = _mm512_mask_mov_epi32(i, rest, pi_find16(K, pi, s, rest));
+    if (CVR_UNLIKELY(rest)) {
+        if (CVR_LIKELY(K->small)) {
+            /* from the neighbour on, one piece a lookup (most such lanes are
+             * two pieces away): above, while start[i + 1] <= s; below (or
+             * NaN), while start[i] > s - the last piece whose first scalar
+             * is <= s, as pi_find16 (piece 0 for none and for NaN) */
+            const __mmask16 ru = rest & ge_lo;
+            const __m512i top = _mm512_set1_epi32(K->npieces - 1);
+            for (__mmask16 go = rest; go;) {
+                const __mmask16 le = _mm512_cmp_ps_mask(pf_get(K, pi, PF_ST, _mm512_mask_add_epi32(i, ru, i, one), go), s, _CMP_LE_OQ);
+                const __mmask16 au = go & ru & le & _mm512_cmplt_epi32_mask(i, top);
+                const __mmask16 ad = go & ~ru & ~le & _mm512_cmpgt_epi32_mask(i, _mm512_setzero_si512());
+                i = _mm512_mask_sub_epi32(_mm512_mask_add_epi32(i, au, i, one), ad, i, one);
+                go = au | ad;
+            }
+        } else {
+            i = _mm512_mask_mov_epi32(i, rest, pi_find16(K, pi, s, rest));
+        }
+    }
     *bound = _mm512_mask_blend_ps(_mm512_cmpgt_epi32_mask(i, p), lo, hi);
     return i;
 }
@@ -1351,8 +1369,10 @@ static inline __attribute__((always_inline)) void segment16_restn(const lane_con
             const __mmask16 last = g & _mm512_cmpeq_epi32_mask(i[j], q->i_b);
             __m512 vv = q->s_b;
             /* the piece's far boundary: start[i + 1] rising, start[i] falling
-             * (one lookup; a permute costs less than a branch, gathers more) */
-            if (CVR_LIKELY(K->small) || (g & ~last))
+             * (one lookup), behind a branch: in 92% of LOX Post's calls every
+             * lane's first piece after the first is its last, and the back
+             * scalar is there before the permute could be */
+            if (g & ~last)
                 vv = _mm512_mask_blend_ps(last, pf_get(K, pi, PF_ST, _mm512_mask_add_epi32(i[j], up, i[j], _mm512_set1_epi32(1)), g & ~last), q->s_b);
             const __m512 Lp = _mm512_mul_ps(q->k, _mm512_abs_ps(_mm512_sub_ps(vv, u[j])));
             __m512 c[3], a0, a1, h;
