@@ -1174,7 +1174,8 @@ static inline __attribute__((always_inline)) __m512i pi_find16(const lane_consts
 
 /* cvr_pi_find of s for the lanes in m whose scalar was in piece p: the
  * piece itself or a neighbour (the last piece whose first scalar is <= s,
- * checked directly), else the full search.  *bound: piece p's boundary
+ * checked directly), else a walk from p one piece a lookup (permuted
+ * tables) or the full search (gathered ones).  *bound: piece p's boundary
  * towards s (start[p + 1] where the piece found is above p, else start[p]),
  * a segment's first boundary when it crosses pieces (segment16). */
 static inline __attribute__((always_inline)) __m512i pi_next16(const lane_consts_t *K, const cvr_preint_t *pi,
