@@ -4,8 +4,11 @@
  *        [--max-rss-growth MB]
  *
  * Starts its own cvrd (private --shm-prefix, 127.0.0.1, port 0), creates
- * the grids, then runs N client threads until the time is up.  Each thread
- * picks its next request at random (fixed seed per thread): renders of
+ * the grids, then runs N client threads until the time is up.  The first
+ * requests, across all threads, take each kind once (cheap ones first), so
+ * that even a short run on a slow machine (sanitizers, a loaded host: a few
+ * requests a client) has every kind; after that each thread picks its next
+ * request at random (fixed seed per thread): renders of
  * three sizes (POST), GET renders, listings, vertex PUTs and DELETE +
  * re-create of its own grid; and among them slow clients (a request head
  * trickled over ~1.5 s) and hang-ups (a large render abandoned after
@@ -58,6 +61,9 @@ typedef struct client {
 } client_t;
 
 static float *g_vertices;    /* the per-client grid's vertices, once */
+/* The kinds the first requests take, one each (DELETE brings its POST). */
+static const int FIRST[] = { K_LIST, K_SMALL, K_GET, K_PUT, K_DELETE, K_SLOW, K_HANGUP, K_MEDIUM, K_LARGE };
+static atomic_int g_started;   /* requests begun, all clients */
 static size_t g_vbytes;
 
 static void record(client_t *c, int kind, long status, double ms)
@@ -132,6 +138,7 @@ static void *client_main(void *arg)
     char path[128], body[256];
     int have_grid = 1;
     while (cvr_now_ms() < c->until_ms) {
+        const int nth = atomic_fetch_add(&g_started, 1);
         int pick = (int)(rand_r(&c->seed) % 100), kind;
         /* mix: renders 40%, GET renders 12%, listings 12%, PUTs 14%,
          * delete + re-create 8%, slow clients 8%, hang-ups 6% */
@@ -144,6 +151,7 @@ static void *client_main(void *arg)
         else if (pick < 86) kind = K_DELETE;
         else if (pick < 94) kind = K_SLOW;
         else kind = K_HANGUP;
+        if (nth < (int)(sizeof FIRST / sizeof FIRST[0])) kind = FIRST[nth];
         double t0 = cvr_now_ms();
         long st = 0;
         int rc = 0;
