@@ -97,39 +97,6 @@ static int bin_bbox(const cvr_rctx_t *rc, pairs_t *p, const int32_t bb[4], uint6
 /* Handedness of cell `base` seen from face f: +1 when the cell maps index
  * space with positive orientation near that face (its outward normal is
  * CVR_FACE_OUT[f] times the spec-order normal), -1 when mirrored. */
-#if RASTER16
-/* The same (below, the portable form) with the three axes as three lanes:
- * every lane's operations are the portable form's on its axis, in its
- * order (no contraction: -ffp-contract=off; the cross product's and the
- * dot's terms in its order), so the same bits, in about a third of the
- * instructions (a corner is one load and one conversion, not three).  The
- * corner's fourth float is masked off (the last vertex's is past the
- * array). */
-static int handedness(const cvr_rctx_t *rc, int64_t base, int f)
-{
-    const float *xyz = rc->g->xyz;
-    const __m256d e8 = _mm256_set1_pd(0.125), q4 = _mm256_set1_pd(0.25);
-#define CORNER(o) _mm256_cvtps_pd(_mm_maskz_loadu_ps(7, xyz + 3 * (base + (o))))
-    __m256d cc = _mm256_setzero_pd(), fc = _mm256_setzero_pd();
-    for (int c = 0; c < 8; c++) cc = _mm256_add_pd(cc, _mm256_mul_pd(e8, CORNER(rc->off[c])));
-    const __m256d p0 = CORNER(rc->off[CVR_TRI[2 * f][0]]), p1 = CORNER(rc->off[CVR_TRI[2 * f][1]]);
-    const __m256d p2 = CORNER(rc->off[CVR_TRI[2 * f][2]]), p3 = CORNER(rc->off[CVR_TRI[2 * f + 1][2]]);
-#undef CORNER
-    fc = _mm256_add_pd(fc, _mm256_mul_pd(q4, p0));
-    fc = _mm256_add_pd(fc, _mm256_mul_pd(q4, p1));
-    fc = _mm256_add_pd(fc, _mm256_mul_pd(q4, p2));
-    fc = _mm256_add_pd(fc, _mm256_mul_pd(q4, p3));
-    const __m256d d1 = _mm256_sub_pd(p2, p0), d2 = _mm256_sub_pd(p3, p1);
-    /* n[a] = d1[a+1] d2[a+2] - d1[a+2] d2[a+1] (axes mod 3): (1,2,0) and (2,0,1) */
-    const __m256d n = _mm256_sub_pd(_mm256_mul_pd(_mm256_permute4x64_pd(d1, 0xC9), _mm256_permute4x64_pd(d2, 0xD2)),
-                                    _mm256_mul_pd(_mm256_permute4x64_pd(d1, 0xD2), _mm256_permute4x64_pd(d2, 0xC9)));
-    double m[4];
-    _mm256_storeu_pd(m, _mm256_mul_pd(n, _mm256_sub_pd(fc, cc)));
-    const double dot = m[0] + m[1] + m[2];
-    int h = (dot > 0) - (dot < 0);
-    return h == 0 ? 1 : h * CVR_FACE_OUT[f];
-}
-#else
 static int handedness(const cvr_rctx_t *rc, int64_t base, int f)
 {
     const float *xyz = rc->g->xyz;
@@ -149,7 +116,6 @@ static int handedness(const cvr_rctx_t *rc, int64_t base, int f)
     int h = (dot > 0) - (dot < 0);
     return h == 0 ? 1 : h * CVR_FACE_OUT[f];
 }
-#endif
 
 static inline int pv_valid(const cvr_pvert_t *v) { return v->X != CVR_PV_INVALID; }
 
