@@ -1314,7 +1314,7 @@ typedef struct seg16 {
 /* cvr_pi_segment and cvr_pi_tau of the lanes in m, the first piece: front
  * scalars s_f in pieces i_f, back scalars s_b in pieces i_b, lengths d, b1
  * piece i_f's boundary towards s_b (pi_next16).  Lanes whose segment
- * crosses pieces (Q->multi) are finished by segment16_rest. */
+ * crosses pieces (Q->multi) are finished by segment16_restn. */
 static inline __attribute__((always_inline)) void segment16(const lane_consts_t *K, const cvr_preint_t *pi,
                                                             const float *qt, __m512i i_f, __m512i i_b, __m512 s_f,
                                                             __m512 s_b, __m512 d, __m512 b1, __mmask16 m, seg16_t *Q)
@@ -1331,16 +1331,16 @@ static inline __attribute__((always_inline)) void segment16(const lane_consts_t 
     const __m512 L0 = _mm512_mask_blend_ps(multi, d, _mm512_mul_ps(k, _mm512_abs_ps(_mm512_sub_ps(v, s_f))));
     Q->T = piece16(K, pi, qt, i_f, s_f, v, L0, m, Q->C, &sf, &sb, &h);
     /* optical depth (cvr_pi_tau): one piece, 0.5 (sigma_f + sigma_b) d;
-     * across pieces, the first part's, the others' added by segment16_rest */
+     * across pieces, the first part's, the others' added by segment16_restn */
     Q->tau = _mm512_mask_blend_ps(multi, _mm512_mul_ps(_mm512_mul_ps(_mm512_set1_ps(0.5f), _mm512_add_ps(sf, sb)), d), h);
     Q->multi = multi;
     if (CVR_LIKELY(!multi)) return;
     Q->i_f = i_f, Q->i_b = i_b, Q->s_b = s_b, Q->k = k, Q->v = v, Q->up = up;
 }
 
-/* The lanes of Q[0..nq)->multi (nq 1 or 2, a constant: two groups' lanes
- * that do not fit in one vector go through one loop, their iterations side
- * by side): the pieces after the first, front to back (cvr_pi_segment's
+/* The lanes of Q[0..nq)->multi (nq 1 or 2, a constant: both groups' lanes
+ * in one loop, each group in its own vector, their iterations side by
+ * side): the pieces after the first, front to back (cvr_pi_segment's
  * loop), their optical depths added to Q->tau as cvr_pi_tau adds them. */
 static inline __attribute__((always_inline)) void segment16_restn(const lane_consts_t *K, const cvr_preint_t *pi,
                                                                   const float *qt, seg16_t *const *Q, const int nq)
@@ -1386,12 +1386,6 @@ static inline __attribute__((always_inline)) void segment16_restn(const lane_con
     }
 }
 
-static inline __attribute__((always_inline)) void segment16_rest(const lane_consts_t *K, const cvr_preint_t *pi,
-                                                                 const float *qt, seg16_t *Q)
-{
-    segment16_restn(K, pi, qt, &Q, 1);
-}
-
 /* Both groups' lanes that cross pieces: the rest of the integral is the
  * costly part, and one lane in six of a group needs it (Blunt Fin; two in
  * five on LOX Post).  Why each group's in its own vector, both in one loop,
@@ -1407,7 +1401,8 @@ static inline __attribute__((always_inline)) void segment16_rest2(const lane_con
         seg16_t *const AB[2] = { A, B };
         segment16_restn(K, pi, qt, AB, 2);
     } else {
-        segment16_rest(K, pi, qt, A->multi ? A : B);
+        seg16_t *const one[1] = { A->multi ? A : B };
+        segment16_restn(K, pi, qt, one, 1);
     }
 }
 
